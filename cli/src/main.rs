@@ -1,0 +1,67 @@
+//! The `meshpad` command: local tools over the mesh core, sketches, corpus, engine and evaluation.
+//!
+//! Every subcommand lives in its own module under `cmd/` with a clap `Args` struct and a
+//! `run(args) -> anyhow::Result<()>`. Exit codes: 0 on success, 2 with a one-line message on
+//! stderr for any error (bad input, unreadable file, ...). Clap's own usage errors also exit 2.
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod cmd;
+
+/// Interactive sketch-conditioned creation and editing of artist-style triangle meshes.
+#[derive(Debug, Parser)]
+#[command(name = "meshpad", version, about, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Import a mesh file (OBJ, PLY, STL, OFF, glTF, GLB), normalise it and write GLB or OBJ.
+    Import(cmd::import::Args),
+    /// Print topology statistics of a mesh.
+    Stats(cmd::stats::Args),
+    /// Tokenize a mesh with Adjacent Mesh Tokenization.
+    Tokenize(cmd::tokenize::Args),
+    /// Turn a token sequence (JSON) back into a mesh.
+    Detokenize(cmd::detokenize::Args),
+    /// Chamfer distance between two meshes (x1e-3, unit-cube normalised).
+    Chamfer(cmd::chamfer::Args),
+    /// Render the sketch (edge map) of a mesh from a camera view.
+    Sketch(cmd::sketch::Args),
+    /// Write procedural editing-sample training shards.
+    Dataset(cmd::dataset::Args),
+    /// Benchmark the engine (tokens/s, prefill, deletion), optionally against the PyTorch reference.
+    Bench(cmd::bench::Args),
+    /// Evaluate the shipped models on the held-out test split.
+    Eval(cmd::eval::Args),
+    /// Generate a mesh from a sketch PNG with the shipped addition model.
+    Generate(cmd::generate::Args),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Import(a) => cmd::import::run(a),
+        Command::Stats(a) => cmd::stats::run(a),
+        Command::Tokenize(a) => cmd::tokenize::run(a),
+        Command::Detokenize(a) => cmd::detokenize::run(a),
+        Command::Chamfer(a) => cmd::chamfer::run(a),
+        Command::Sketch(a) => cmd::sketch::run(a),
+        Command::Dataset(a) => cmd::dataset::run(a),
+        Command::Bench(a) => cmd::bench::run(a),
+        Command::Eval(a) => cmd::eval::run(a),
+        Command::Generate(a) => cmd::generate::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(err) => {
+            // One line: the chain of causes joined, never a backtrace.
+            eprintln!("meshpad: {}", format!("{err:#}").replace('\n', " "));
+            ExitCode::from(2)
+        }
+    }
+}

@@ -1,0 +1,1 @@
+//! Procedural corpus (placeholder until the data issue lands).

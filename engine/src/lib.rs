@@ -1,0 +1,1 @@
+//! Model execution engine (placeholder until the engine issue lands).

@@ -1,0 +1,1 @@
+//! Mesh core (placeholder until the mesh issue lands).

@@ -1,0 +1,1 @@
+//! Sketch pipeline (placeholder until the sketch issue lands).
