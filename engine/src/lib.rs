@@ -1,1 +1,53 @@
-//! Model execution engine (placeholder until the engine issue lands).
+//! Model execution for MeshPad: weights, kernels, model graphs and decoding.
+//!
+//! Owns: the networks of `MODEL_SPEC.md` (the [sketch encoder](models::sketch_encoder), the
+//! [`AdditionModel`] with its vertex-aligned [speculator](models::speculator), the
+//! [`DeletionModel`]), loading them from a model directory ([`config`], [`weights`]), the
+//! [`Backend`] seam with its [CPU implementation](CpuBackend), and decoding: grammar mask,
+//! sampling, the step-level [`DecodeBatch`] for continuous batching and the blocking
+//! [`generate`]. Does not own: tokenization and meshes (`meshpad-mesh`), sketches
+//! (`meshpad-sketch`), serving.
+//!
+//! ```no_run
+//! use std::sync::Arc;
+//! use meshpad_engine::{generate, AdditionModel, AdditionRequest, CancelToken, CpuBackend, SamplingParams};
+//!
+//! let backend = Arc::new(CpuBackend::new(0));
+//! let model = Arc::new(AdditionModel::load("models/addition".as_ref(), backend)?);
+//! let request = AdditionRequest {
+//!     sketch: vec![0.0; 2 * 128 * 128],
+//!     kept: Vec::new(),
+//!     sampling: SamplingParams::default(),
+//!     use_speculator: true,
+//!     max_faces: 400,
+//!     min_new_tokens: 0,
+//! };
+//! let out = generate(&model, &request, &CancelToken::new(), |_event| {})?;
+//! println!("{} faces, {:?}", out.faces, out.finish);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
+//! `unsafe` is confined to the CPU kernel modules (`backend::cpu::{simd, gemm, attention,
+//! norm, pool, dispatch}`) and the memory map of the weight file.
+#![deny(missing_docs)]
+#![deny(unsafe_code)]
+
+pub mod backend;
+pub mod config;
+pub mod decode;
+pub mod error;
+pub mod layout;
+pub mod models;
+pub mod random;
+pub mod weights;
+
+pub use backend::cpu::CpuBackend;
+pub use backend::Backend;
+pub use config::{Config, ModelType, RawConfig};
+pub use decode::batch::{AdditionRequest, DecodeBatch, SeqEvent, SeqId};
+pub use decode::generate::{generate, CancelToken, Generation};
+pub use decode::grammar::{Face, FinishReason};
+pub use decode::sampling::SamplingParams;
+pub use error::{DecodeError, LoadError};
+pub use models::addition::AdditionModel;
+pub use models::deletion::{deletion_mask, DeletionMask, DeletionModel};

@@ -1,1 +1,40 @@
-//! Mesh core (placeholder until the mesh issue lands).
+//! `meshpad-mesh`: the mesh core of MeshPad.
+//!
+//! Owns the float mesh type [`Mesh`] and the quantized mesh type [`QuantizedMesh`] (128-bin
+//! grid, cleaned and canonically ordered as MeshAnything V2 does), the Adjacent Mesh
+//! Tokenization [`tokenizer`] (sequence layout `amt-v1`), the mesh operations the editing loop
+//! needs ([`ops`]: crop, merge, re-orientation), file import and export ([`io`]) and geometry
+//! metrics ([`metrics`]: Chamfer distance, topology statistics).
+//!
+//! It does not own rendering or sketches (`meshpad-sketch`), the procedural corpus
+//! (`meshpad-data`) or any model (`meshpad-engine`).
+//!
+//! ```
+//! use meshpad_mesh::{tokenizer, Mesh, QuantizedMesh, Vec3};
+//!
+//! let mesh = Mesh::new(
+//!     vec![Vec3::new(0.0, 0.0, 0.0), Vec3::new(2.0, 0.0, 0.0), Vec3::new(0.0, 1.0, 0.0)],
+//!     vec![[0, 1, 2]],
+//! )?;
+//! let q = QuantizedMesh::from_mesh(&mesh);
+//! let tokens = tokenizer::tokenize(&q);
+//! assert_eq!(tokens.tokens.len(), 9);
+//! assert_eq!(tokenizer::detokenize(&tokens.tokens)?, q);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+
+#![deny(missing_docs)]
+#![forbid(unsafe_code)]
+
+mod error;
+pub mod io;
+mod mesh;
+pub mod metrics;
+pub mod ops;
+mod quantized;
+pub mod tokenizer;
+
+pub use error::{ExportError, ImportError, MeshError, MetricError, TokenError};
+pub use glam::Vec3;
+pub use mesh::Mesh;
+pub use quantized::{dequantize, quantize, QuantizedMesh};

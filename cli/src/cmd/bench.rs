@@ -1,10 +1,270 @@
-//! `meshpad bench` (placeholder until the engine issue lands).
+//! `meshpad bench`: engine decode speed, prefill and deletion time, optionally against the
+//! PyTorch reference (`training/bench_reference.py`) on the same weights in the same run.
+//!
+//! Tokens/s are measured over the first `--tokens` (300, the paper's measure) generated tokens
+//! of an addition from a sketch and an empty kept mesh, greedy, timing the decode steps only
+//! (prefill is `prefill_ms`). `eos` is masked until that many tokens exist (the request's
+//! `min_new_tokens`), which is how the reference forces past `eos` too (it takes the best
+//! non-`eos` token). Batch 8 runs eight such requests (different sketches) in one batch and
+//! reports the aggregate.
+//!
+//! Weights: `--model DIR` (an addition model directory), else `models/addition` if present,
+//! else a randomly initialised default-config model (seed 0, BF16) written to a temporary
+//! directory, so that the reference loads the very same file. The deletion model likewise from
+//! `--deletion-model`, `models/deletion`, or random.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::{bail, Context};
+use meshpad_engine::config::Config;
+use meshpad_engine::random::write_random_model;
+use meshpad_engine::weights::WeightDtype;
+use meshpad_engine::{
+    AdditionModel, AdditionRequest, Backend, CpuBackend, DecodeBatch, DeletionModel, ModelType,
+    SamplingParams,
+};
+use serde_json::{json, Value};
 
 /// Arguments of `meshpad bench`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    json: bool,
+    /// Addition model directory (default: models/addition, else random-init).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// Deletion model directory (default: models/deletion, else random-init).
+    #[arg(long)]
+    deletion_model: Option<PathBuf>,
+    /// Also run the PyTorch reference (python3 training/bench_reference.py) on the same weights.
+    #[arg(long)]
+    with_reference: bool,
+    /// Threads for the engine and the reference (default: available cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Generated tokens to time per sequence.
+    #[arg(long, default_value_t = 300)]
+    tokens: usize,
+}
+
+/// A model directory and whether it was made up for this run.
+struct ModelDir {
+    path: PathBuf,
+    random: bool,
+}
+
+fn resolve(given: Option<&Path>, shipped: &str, kind: ModelType, tmp: &Path) -> anyhow::Result<ModelDir> {
+    if let Some(p) = given {
+        return Ok(ModelDir {
+            path: p.to_owned(),
+            random: false,
+        });
+    }
+    let shipped = Path::new(shipped);
+    if shipped.join("config.json").is_file() {
+        return Ok(ModelDir {
+            path: shipped.to_owned(),
+            random: false,
+        });
+    }
+    let path = tmp.join(format!("{kind:?}").to_lowercase());
+    write_random_model(&path, &Config::default_raw(kind), 0, WeightDtype::Bf16)
+        .with_context(|| format!("writing a random-init model to {}", path.display()))?;
+    Ok(ModelDir { path, random: true })
+}
+
+/// A seeded stroke-like bitmap `[2, S, S]`: a few random horizontal and vertical segments.
+fn sketch(size: usize, seed: u64) -> Vec<f32> {
+    let mut s = vec![0.0f32; 2 * size * size];
+    let mut state = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(1);
+    let mut next = |n: usize| {
+        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((state >> 33) as usize) % n.max(1)
+    };
+    for _ in 0..24 {
+        let ch = next(2);
+        let (a, b, len) = (next(size), next(size), next(size / 2) + 4);
+        let vertical = next(2) == 1;
+        for i in 0..len {
+            let (y, x) = if vertical { ((a + i) % size, b) } else { (a, (b + i) % size) };
+            s[ch * size * size + y * size + x] = 1.0;
+        }
+    }
+    s
+}
+
+fn request(cfg: &Config, seed: u64, use_speculator: bool, tokens: usize) -> AdditionRequest {
+    AdditionRequest {
+        sketch: sketch(cfg.image_size, seed),
+        kept: Vec::new(),
+        sampling: SamplingParams {
+            seed,
+            ..SamplingParams::default()
+        },
+        use_speculator,
+        max_faces: usize::MAX,
+        min_new_tokens: tokens,
+    }
+}
+
+/// Decodes `n` requests in one batch until each has `tokens` tokens; returns aggregate
+/// tokens/s over the decode steps.
+fn decode_rate(model: &Arc<AdditionModel<CpuBackend>>, n: usize, spec: bool, tokens: usize) -> anyhow::Result<f64> {
+    let cfg = model.config().clone();
+    let mut batch = DecodeBatch::new(Arc::clone(model), n);
+    let mut counts = Vec::with_capacity(n);
+    for i in 0..n {
+        let id = batch.add(&request(&cfg, i as u64, spec, tokens))?;
+        counts.push((id, 0usize));
+    }
+    let start = Instant::now();
+    let mut total = 0usize;
+    while !batch.is_empty() {
+        let events: Vec<_> = batch.step().to_vec();
+        let mut done = Vec::new();
+        for ev in &events {
+            if let Some(c) = counts.iter_mut().find(|c| c.0 == ev.id) {
+                c.1 += ev.tokens().len();
+                total += ev.tokens().len();
+                if ev.finished.is_some() {
+                    c.1 = usize::MAX;
+                } else if c.1 >= tokens {
+                    done.push(ev.id);
+                }
+            }
+        }
+        for id in done {
+            batch.remove(id)?;
+        }
+    }
+    let secs = start.elapsed().as_secs_f64();
+    if total < n * tokens {
+        bail!("decoding stopped after {total} of {} tokens", n * tokens);
+    }
+    Ok(total as f64 / secs)
+}
+
+/// Median of `runs` timings of `f`, in milliseconds.
+fn median_ms(runs: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<f64> {
+    let mut t = Vec::with_capacity(runs);
+    for _ in 0..runs {
+        let s = Instant::now();
+        f()?;
+        t.push(s.elapsed().as_secs_f64() * 1e3);
+    }
+    t.sort_by(f64::total_cmp);
+    Ok(t[t.len() / 2])
+}
+
+/// A valid token body of `vertices` distinct vertices in one run.
+fn strip_body(vertices: usize) -> Vec<u16> {
+    (0..vertices)
+        .flat_map(|i| [(i % 128) as u16 + 3, ((i * 7 + i / 128) % 128) as u16 + 3, (i / 128) as u16 + 3])
+        .collect()
+}
+
+fn reference(model: &Path, threads: usize, tokens: usize) -> anyhow::Result<Value> {
+    let out = Command::new("python3")
+        .arg("training/bench_reference.py")
+        .arg(model)
+        .args(["--threads", &threads.to_string(), "--tokens", &tokens.to_string()])
+        .output()
+        .context("running python3 training/bench_reference.py (run from the repository root)")?;
+    if !out.status.success() {
+        bail!(
+            "training/bench_reference.py failed: {}",
+            String::from_utf8_lossy(&out.stderr).lines().last().unwrap_or("")
+        );
+    }
+    let text = String::from_utf8_lossy(&out.stdout);
+    let line = text.lines().rev().find(|l| l.trim_start().starts_with('{')).context("no JSON line from the reference")?;
+    serde_json::from_str(line).context("parsing the reference's JSON")
+}
 
 /// Runs the subcommand.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`meshpad bench` is not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    if args.tokens == 0 {
+        bail!("--tokens must be positive");
+    }
+    let threads = args.threads.unwrap_or(0);
+    let backend = Arc::new(CpuBackend::new(threads));
+    let threads = backend.threads();
+    let tmp = std::env::temp_dir().join(format!("meshpad-bench-{}", std::process::id()));
+    let result = (|| -> anyhow::Result<Value> {
+        let add_dir = resolve(args.model.as_deref(), "models/addition", ModelType::Addition, &tmp)?;
+        let del_dir = resolve(args.deletion_model.as_deref(), "models/deletion", ModelType::Deletion, &tmp)?;
+        let model = Arc::new(
+            AdditionModel::load(&add_dir.path, Arc::clone(&backend))
+                .with_context(|| format!("loading {}", add_dir.path.display()))?,
+        );
+        let cfg = model.config().clone();
+        if args.tokens + 2 > cfg.max_seq_len {
+            bail!("--tokens {} does not fit max_seq_len {}", args.tokens, cfg.max_seq_len);
+        }
+        // Warm-up: page in the weights, spin up the pool.
+        decode_rate(&model, 1, true, args.tokens.min(30))?;
+        let prefill_ms = median_ms(5, || {
+            let mut b = DecodeBatch::new(Arc::clone(&model), 1);
+            b.add(&request(&cfg, 0, true, 0))?;
+            Ok(())
+        })?;
+        let spec = decode_rate(&model, 1, true, args.tokens)?;
+        let no_spec = decode_rate(&model, 1, false, args.tokens)?;
+        let batch8 = decode_rate(&model, 8, true, args.tokens)?;
+
+        let deletion = DeletionModel::load(&del_dir.path, Arc::clone(&backend))
+            .with_context(|| format!("loading {}", del_dir.path.display()))?;
+        let dcfg = deletion.config().clone();
+        let body = strip_body((args.tokens / 3).clamp(3, (dcfg.max_seq_len - 2) / 3));
+        let dsketch = sketch(dcfg.image_size, 1);
+        deletion.predict(&dsketch, &body)?;
+        let deletion_ms = median_ms(5, || {
+            deletion.predict(&dsketch, &body)?;
+            Ok(())
+        })?;
+
+        let mut out = json!({
+            "backend": backend.name(),
+            "threads": threads,
+            "model": if add_dir.random { "random-init default config (seed 0, BF16)".to_owned() } else { add_dir.path.display().to_string() },
+            "tokens": args.tokens,
+            "tokens_per_s": round(spec),
+            "tokens_per_s_no_spec": round(no_spec),
+            "tokens_per_s_batch8": round(batch8),
+            "speculator_speedup": round(spec / no_spec),
+            "batch8_speedup": round(batch8 / spec),
+            "prefill_ms": round(prefill_ms),
+            "deletion_ms": round(deletion_ms),
+            "deletion_tokens": body.len() + 2,
+        });
+        if args.with_reference {
+            let r = reference(&add_dir.path, threads, args.tokens)?;
+            let rt = r.get("reference_tokens_per_s").and_then(Value::as_f64).context("reference JSON lacks reference_tokens_per_s")?;
+            out["reference_tokens_per_s"] = json!(rt);
+            out["ratio_no_spec_vs_reference"] = json!(round(no_spec / rt));
+            out["ratio_spec_vs_reference"] = json!(round(spec / rt));
+            out["ratio_batch8_vs_reference"] = json!(round(batch8 / rt));
+            out["reference"] = r;
+        }
+        Ok(out)
+    })();
+    // The temporary model is only for this run.
+    let _ = std::fs::remove_dir_all(&tmp);
+    let out = result?;
+    if args.json {
+        println!("{out}");
+    } else if let Value::Object(map) = &out {
+        for (k, v) in map {
+            println!("{k:>28}  {v}");
+        }
+    }
+    Ok(())
+}
+
+fn round(x: f64) -> f64 {
+    (x * 100.0).round() / 100.0
 }

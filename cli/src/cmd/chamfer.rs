@@ -1,10 +1,42 @@
-//! `meshpad chamfer` (placeholder until the mesh issue lands).
+//! `meshpad chamfer`: Chamfer distance between two mesh files (x1e-3, unit-cube normalised).
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use meshpad_mesh::io::{import_path, Limits};
+use meshpad_mesh::metrics::chamfer_1e3;
 
 /// Arguments of `meshpad chamfer`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// First mesh.
+    pub a: PathBuf,
+    /// Second mesh.
+    pub b: PathBuf,
+    /// Surface samples per mesh.
+    #[arg(long, default_value_t = 10_000)]
+    pub samples: usize,
+    /// Sampling seed (the result is reproducible for a given seed).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Print `{"chamfer_1e3": ...}` instead of the bare number.
+    #[arg(long)]
+    pub json: bool,
+}
 
 /// Runs the subcommand.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`meshpad chamfer` is not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let limits = Limits::default();
+    let a =
+        import_path(&args.a, &limits).with_context(|| format!("importing {}", args.a.display()))?;
+    let b =
+        import_path(&args.b, &limits).with_context(|| format!("importing {}", args.b.display()))?;
+    let d =
+        chamfer_1e3(&a, &b, args.samples, args.seed).context("computing the Chamfer distance")?;
+    if args.json {
+        println!("{}", serde_json::json!({ "chamfer_1e3": d }));
+    } else {
+        println!("{d}");
+    }
+    Ok(())
 }

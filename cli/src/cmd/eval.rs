@@ -1,10 +1,101 @@
-//! `meshpad eval` (placeholder until the evaluation issue lands).
+//! `meshpad eval`: evaluates the shipped models on the held-out test split (generation from
+//! scratch with baselines and ablations, editing by addition and deletion) and writes a report
+//! directory: report.json, report.md, gallery.png and the output meshes.
+
+use std::path::PathBuf;
+
+use anyhow::Context as _;
+use meshpad_eval::models::default_models_dir;
+use meshpad_eval::{evaluate, EvalConfig, GenerationSettings};
+
+/// The split evaluated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum EvalSplit {
+    /// The held-out test split.
+    Test,
+}
 
 /// Arguments of `meshpad eval`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Split to evaluate.
+    #[arg(long, value_enum, default_value = "test")]
+    pub split: EvalSplit,
+    /// Print report.json on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// Generation samples (and at most this many editing samples) to evaluate.
+    #[arg(long, default_value_t = 100)]
+    pub limit: usize,
+    /// Candidates per request (default: the shipped settings').
+    #[arg(long)]
+    pub candidates: Option<usize>,
+    /// Directory holding addition/ and deletion/ (default: ./models, else the repository's).
+    #[arg(long, env = "MESHPAD_MODELS")]
+    pub models: Option<PathBuf>,
+    /// Report directory.
+    #[arg(long, default_value = "eval-report")]
+    pub out: PathBuf,
+    /// Training shapes in the retrieval baseline's index.
+    #[arg(long, default_value_t = 3000)]
+    pub retrieval_size: usize,
+    /// Threads (0: one per core).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Seed of the test dataset.
+    #[arg(long, default_value_t = 0)]
+    pub test_seed: u64,
+    /// Seed of the training dataset the retrieval index draws from (the training shards').
+    #[arg(long, default_value_t = 1)]
+    pub train_seed: u64,
+    /// Sequences decoded together.
+    #[arg(long, default_value_t = meshpad_eval::candidates::DEFAULT_MAX_BATCH)]
+    pub max_batch: usize,
+    /// No progress lines on stderr.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
 
 /// Runs the subcommand.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`meshpad eval` is not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let EvalSplit::Test = args.split;
+    let mut settings = GenerationSettings::shipped_default();
+    if let Some(n) = args.candidates {
+        settings = settings.with_candidates(n);
+    }
+    let mut cfg = EvalConfig::new(args.models.unwrap_or_else(default_models_dir));
+    cfg.limit = args.limit;
+    cfg.settings = settings;
+    cfg.retrieval_size = args.retrieval_size;
+    cfg.threads = args.threads;
+    cfg.test_seed = args.test_seed;
+    cfg.train_seed = args.train_seed;
+    cfg.max_batch = args.max_batch;
+    let quiet = args.quiet;
+    let evaluation = evaluate(&cfg, &mut |line| {
+        if !quiet {
+            eprintln!("meshpad eval: {line}");
+        }
+    })?;
+    evaluation
+        .write(&args.out)
+        .with_context(|| format!("writing the report to {}", args.out.display()))?;
+    let r = &evaluation.report;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(r)?);
+    } else {
+        let f = |v: Option<f64>| v.map_or("n/a".to_owned(), |v| format!("{v:.2}"));
+        println!(
+            "{} samples: CD {} (single {}, no speculator {}, retrieval {}), valid {:.1}%, deletion vertex F1 {:.3}; report in {}",
+            r.samples,
+            f(r.cd_1e3),
+            f(r.cd_1e3_single),
+            f(r.cd_1e3_no_spec),
+            f(r.retrieval_cd_1e3),
+            100.0 * r.valid_fraction,
+            r.deletion_vertex_f1,
+            args.out.display()
+        );
+    }
+    Ok(())
 }

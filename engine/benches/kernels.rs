@@ -1,0 +1,108 @@
+//! Criterion benchmarks of the hot CPU kernels at the default model's sizes: GEMM/GEMV
+//! (decode rows 1, 3, 24 and a 366-row prefill; bf16 and f32 weights), attention over the KV
+//! cache, and LayerNorm. Throughput is reported in elements = FLOPs (GEMM, attention) or bytes
+//! (LayerNorm), so criterion prints GFLOP/s or GB/s directly ("Gelem/s" = GFLOP/s).
+//!
+//! `cargo bench -p meshpad-engine --bench kernels`
+
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
+use meshpad_engine::backend::cpu::attention::{attention, AttnSeq, KvStore};
+use meshpad_engine::backend::cpu::dispatch::Isa;
+use meshpad_engine::backend::cpu::gemm::{gemm, Act, GemmArgs, PackedMatrix};
+use meshpad_engine::backend::cpu::norm::{row_norm, NormArgs, NormOp};
+use meshpad_engine::backend::cpu::pool::ThreadPool;
+
+fn values(n: usize, seed: u64) -> Vec<f32> {
+    let mut s = seed;
+    (0..n)
+        .map(|_| {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((s >> 40) as f32 / (1u64 << 24) as f32) - 0.5
+        })
+        .collect()
+}
+
+fn bench_gemm(c: &mut Criterion) {
+    let pool = ThreadPool::new(2);
+    let isa = Isa::detect();
+    let mut g = c.benchmark_group(format!("gemm-{}", isa.name()));
+    for &(n, k) in &[(768usize, 256usize), (1024, 256), (256, 1024)] {
+        let wf = values(n * k, 1);
+        let wb: Vec<u16> = wf.iter().map(|v| (v.to_bits() >> 16) as u16).collect();
+        for (dt, w) in [("bf16", PackedMatrix::from_bf16(&wb, n, k)), ("f32", PackedMatrix::from_f32(&wf, n, k))] {
+            for &m in &[1usize, 3, 24, 366] {
+                let x = values(m * k, 2);
+                let mut out = vec![0.0; m * n];
+                g.throughput(Throughput::Elements((2 * m * n * k) as u64));
+                g.bench_function(BenchmarkId::new(format!("{dt}-{n}x{k}"), m), |b| {
+                    b.iter(|| {
+                        let args = GemmArgs { x: &x, m, w: &w, bias: None, act: Act::Identity };
+                        gemm(isa, &pool, &args, &mut out);
+                    })
+                });
+            }
+        }
+    }
+    g.finish();
+}
+
+fn bench_attention(c: &mut Criterion) {
+    let pool = ThreadPool::new(2);
+    let isa = Isa::detect();
+    let (h, dh) = (8usize, 32usize);
+    let d = h * dh;
+    let mut g = c.benchmark_group(format!("attention-{}", isa.name()));
+    for &(rows, ctx) in &[(1usize, 364usize), (3, 364), (24, 364)] {
+        let mut kv = KvStore::new(1, h, dh, 2112, 8);
+        // Fill the caches up to ctx positions.
+        let fill = values(ctx * 3 * d, 3);
+        for slot in 0..8 {
+            let seq = AttnSeq { slot, row0: 0, rows: ctx, pos0: 0, prefix: 64 };
+            let mut o = vec![0.0; ctx * d];
+            attention(isa, &pool, &mut kv, 0, &fill, &[seq], &mut o);
+        }
+        let per = rows.min(3);
+        let nseq = rows / per;
+        let qkv = values(rows * 3 * d, 4);
+        let seqs: Vec<AttnSeq> = (0..nseq)
+            .map(|s| AttnSeq { slot: s, row0: s * per, rows: per, pos0: ctx, prefix: 64 })
+            .collect();
+        let mut out = vec![0.0; rows * d];
+        // Scores and weighted sum: 2 * 2 * ctx * d FLOPs per row.
+        g.throughput(Throughput::Elements((4 * rows * ctx * d) as u64));
+        g.bench_function(BenchmarkId::new("ctx364", rows), |b| {
+            b.iter(|| attention(isa, &pool, &mut kv, 0, &qkv, &seqs, &mut out))
+        });
+    }
+    g.finish();
+}
+
+fn bench_norm(c: &mut Criterion) {
+    let isa = Isa::detect();
+    let d = 256;
+    let mut g = c.benchmark_group(format!("layernorm-{}", isa.name()));
+    for &rows in &[1usize, 24, 366] {
+        let x = values(rows * d, 5);
+        let delta = values(rows * d, 6);
+        let w = values(d, 7);
+        let bias = values(d, 8);
+        let mut out = vec![0.0; rows * d];
+        let mut xs = x.clone();
+        // Bytes read and written: x, delta, x (updated), out.
+        g.throughput(Throughput::Bytes((4 * 4 * rows * d) as u64));
+        g.bench_function(BenchmarkId::new("add_layer_norm", rows), |b| {
+            b.iter(|| {
+                let a = NormArgs { d, weight: &w, bias: &bias, eps: 1e-5 };
+                row_norm(isa, rows, &a, NormOp::AddLayerNorm { x: &mut xs, delta: &delta }, &mut out);
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group! {
+    name = kernels;
+    config = Criterion::default().sample_size(20).warm_up_time(std::time::Duration::from_millis(300)).measurement_time(std::time::Duration::from_secs(1));
+    targets = bench_gemm, bench_attention, bench_norm
+}
+criterion_main!(kernels);

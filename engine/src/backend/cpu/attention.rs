@@ -1,0 +1,374 @@
+//! Attention over the KV cache, fused: scores, online softmax and the weighted sum of values
+//! in one pass over the keys, for one (sequence, head, query row) per task.
+//!
+//! Cache layout, per slot, layer and head: keys transposed, `Kt[dh][cap]`, so that the scores
+//! of 32 consecutive keys are `dh` broadcast-FMAs over contiguous memory (no horizontal
+//! reductions per key); values row-major, `V[cap][dh]`, so that the weighted sum adds whole
+//! value rows. `cap` is a multiple of 32; lanes past the visible keys are masked to `-inf`.
+#![allow(unsafe_code)]
+
+use super::dispatch::{isa_entry, Isa};
+use super::pool::ThreadPool;
+use super::simd::{Simd, LANES};
+
+/// Largest head width the kernel supports.
+pub const MAX_HEAD_DIM: usize = 256;
+
+/// One slot's cache: every layer's keys and values for one sequence.
+#[derive(Debug, Clone)]
+struct Slot {
+    k: Vec<f32>,
+    v: Vec<f32>,
+}
+
+/// Key/value storage for a set of sequences ("slots"), each up to `capacity` positions.
+#[derive(Debug, Clone)]
+pub struct KvStore {
+    layers: usize,
+    heads: usize,
+    dh: usize,
+    cap: usize,
+    slots: Vec<Slot>,
+}
+
+impl KvStore {
+    /// Storage for `slots` sequences of up to `capacity` positions each.
+    pub fn new(layers: usize, heads: usize, dh: usize, capacity: usize, slots: usize) -> Self {
+        let cap = capacity.div_ceil(LANES).max(1) * LANES;
+        let mut s = Self {
+            layers,
+            heads,
+            dh,
+            cap,
+            slots: Vec::new(),
+        };
+        s.ensure_slots(slots);
+        s
+    }
+
+    /// Grows to at least `slots` slots (allocates; not for the decode loop).
+    pub fn ensure_slots(&mut self, slots: usize) {
+        let per = self.layers * self.heads * self.dh * self.cap;
+        while self.slots.len() < slots {
+            self.slots.push(Slot {
+                k: vec![0.0; per],
+                v: vec![0.0; per],
+            });
+        }
+    }
+
+    /// Number of slots.
+    pub fn slots(&self) -> usize {
+        self.slots.len()
+    }
+
+    /// Positions per slot.
+    pub fn capacity(&self) -> usize {
+        self.cap
+    }
+
+    fn head_offset(&self, layer: usize, head: usize) -> usize {
+        (layer * self.heads + head) * self.dh * self.cap
+    }
+}
+
+/// One sequence's rows in an attention call.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct AttnSeq {
+    /// Cache slot.
+    pub slot: usize,
+    /// First row of this sequence in `qkv` / `out`.
+    pub row0: usize,
+    /// Row count.
+    pub rows: usize,
+    /// Cache position of the first row.
+    pub pos0: usize,
+    /// Positions below this are visible to every row (the bidirectional prefix); a row at
+    /// position `p >= prefix` sees positions `<= p`.
+    pub prefix: usize,
+}
+
+/// Writes the keys and values of `qkv` (`[rows, 3d]`: q, k, v) into the cache, then
+/// computes `out` (`[rows, d]`) for every sequence of `seqs` at `layer`.
+///
+/// Panics only on inconsistent sizes or positions, which the backend checks first.
+pub fn attention(
+    isa: Isa,
+    pool: &ThreadPool,
+    kv: &mut KvStore,
+    layer: usize,
+    qkv: &[f32],
+    seqs: &[AttnSeq],
+    out: &mut [f32],
+) {
+    let (h, dh) = (kv.heads, kv.dh);
+    let d = h * dh;
+    assert!(dh <= MAX_HEAD_DIM && layer < kv.layers, "attention: bad shape");
+    let cap = kv.cap;
+    for s in seqs {
+        assert!(s.slot < kv.slots.len() && s.pos0 + s.rows <= cap, "attention: bad sequence");
+        assert!((s.row0 + s.rows) * 3 * d <= qkv.len() && (s.row0 + s.rows) * d <= out.len());
+        let slot = &mut kv.slots[s.slot];
+        for r in 0..s.rows {
+            let row = &qkv[(s.row0 + r) * 3 * d..(s.row0 + r + 1) * 3 * d];
+            let pos = s.pos0 + r;
+            for head in 0..h {
+                let base = (layer * h + head) * dh * cap;
+                let k = &row[d + head * dh..d + (head + 1) * dh];
+                let v = &row[2 * d + head * dh..2 * d + (head + 1) * dh];
+                for (j, &kj) in k.iter().enumerate() {
+                    slot.k[base + j * cap + pos] = kj;
+                }
+                slot.v[base + pos * dh..base + (pos + 1) * dh].copy_from_slice(v);
+            }
+        }
+    }
+    let total_rows: usize = seqs.iter().map(|s| s.rows).sum();
+    let tasks_total = total_rows * h;
+    if tasks_total == 0 {
+        return;
+    }
+    let keys: usize = seqs.iter().map(|s| s.rows * (s.pos0 + s.rows)).sum();
+    let threads = if keys * h * dh < 1 << 15 { 1 } else { pool.threads() };
+    let kv_ref: &KvStore = kv;
+    let out_ptr = OutPtr(out.as_mut_ptr());
+    pool.run(threads, &|t| {
+        let t0 = tasks_total * t / threads;
+        let t1 = tasks_total * (t + 1) / threads;
+        let job = Job {
+            kv: kv_ref,
+            layer,
+            qkv,
+            seqs,
+            out: out_ptr,
+            t0,
+            t1,
+        };
+        attention_task(isa, &job);
+    });
+}
+
+#[derive(Clone, Copy)]
+struct OutPtr(*mut f32);
+// SAFETY: every task writes the disjoint (row, head) slices of the output it owns, and the
+// output borrow outlives the pool job.
+unsafe impl Send for OutPtr {}
+// SAFETY: as above.
+unsafe impl Sync for OutPtr {}
+
+struct Job<'a> {
+    kv: &'a KvStore,
+    layer: usize,
+    qkv: &'a [f32],
+    seqs: &'a [AttnSeq],
+    out: OutPtr,
+    t0: usize,
+    t1: usize,
+}
+
+isa_entry!(
+    /// One thread's share of (row, head) pairs, compiled for `isa`.
+    attention_task => attention_task_generic(j: &Job<'_>) -> ()
+);
+
+#[inline(always)]
+fn attention_task_generic<S: Simd>(s: S, j: &Job<'_>) {
+    let (h, dh, cap) = (j.kv.heads, j.kv.dh, j.kv.cap);
+    let d = h * dh;
+    let scale = 1.0 / (dh as f32).sqrt();
+    let mut q = [0.0f32; MAX_HEAD_DIM];
+    // Walk the flattened (sequence, row, head) list from t0 to t1.
+    let mut index = 0usize;
+    for seq in j.seqs {
+        let n = seq.rows * h;
+        if index + n <= j.t0 {
+            index += n;
+            continue;
+        }
+        if index >= j.t1 {
+            break;
+        }
+        let slot = &j.kv.slots[seq.slot];
+        let lo = j.t0.saturating_sub(index);
+        let hi = (j.t1 - index).min(n);
+        for task in lo..hi {
+            let (r, head) = (task / h, task % h);
+            let row = seq.row0 + r;
+            let pos = seq.pos0 + r;
+            let visible = if pos < seq.prefix { seq.prefix } else { pos + 1 };
+            let qs = &j.qkv[row * 3 * d + head * dh..row * 3 * d + (head + 1) * dh];
+            for (dst, &src) in q.iter_mut().zip(qs) {
+                *dst = src * scale;
+            }
+            let base = j.kv.head_offset(j.layer, head);
+            let kt = &slot.k[base..base + dh * cap];
+            let v = &slot.v[base..base + dh * cap];
+            // SAFETY: (row, head) belongs to this task alone; row < total rows and the
+            // slice [row * d + head * dh, +dh) lies inside `out` (checked by `attention`).
+            let o = unsafe { j.out.0.add(row * d + head * dh) };
+            match dh.div_ceil(LANES) {
+                1 => attend::<S, 1>(s, &q[..dh], kt, v, cap, visible, o),
+                2 => attend::<S, 2>(s, &q[..dh], kt, v, cap, visible, o),
+                3 | 4 => attend::<S, 4>(s, &q[..dh], kt, v, cap, visible, o),
+                _ => attend::<S, 8>(s, &q[..dh], kt, v, cap, visible, o),
+            }
+        }
+        index += n;
+    }
+}
+
+/// Softmax attention of one pre-scaled query over the first `n` cached keys; `NC` is the
+/// number of 32-lane chunks of the head (`dh <= 32 * NC`).
+#[inline(always)]
+fn attend<S: Simd, const NC: usize>(
+    s: S,
+    q: &[f32],
+    kt: &[f32],
+    v: &[f32],
+    cap: usize,
+    n: usize,
+    out: *mut f32,
+) {
+    let dh = q.len();
+    let n = n.min(cap);
+    let mut acc = [s.zero(); NC];
+    let mut m = f32::NEG_INFINITY;
+    let mut l = 0.0f32;
+    let mut p = [0.0f32; LANES];
+    let mut b = 0;
+    while b < n {
+        let nb = (n - b).min(LANES);
+        let mut sc = s.zero();
+        for (jq, &qj) in q.iter().enumerate() {
+            // SAFETY: jq < dh and b + 32 <= cap (cap is a multiple of 32 and b < n <= cap),
+            // so the 32 keys at jq * cap + b lie inside kt (dh * cap values).
+            let kv = unsafe { s.load(kt.as_ptr().add(jq * cap + b)) };
+            sc = s.fma(s.splat(qj), kv, sc);
+        }
+        if nb < LANES {
+            sc = s.mask_tail(sc, nb, f32::NEG_INFINITY);
+        }
+        let m_new = m.max(s.reduce_max(sc));
+        let rescale = (m - m_new).exp();
+        let e = s.exp(s.sub(sc, s.splat(m_new)));
+        l = l * rescale + s.reduce_sum(e);
+        let rv = s.splat(rescale);
+        for a in acc.iter_mut() {
+            *a = s.mul(*a, rv);
+        }
+        // SAFETY: `p` holds 32 writable values.
+        unsafe { s.store(p.as_mut_ptr(), e) };
+        for (t, &pt) in p.iter().enumerate().take(nb) {
+            let pv = s.splat(pt);
+            let row = (b + t) * dh;
+            for (c, a) in acc.iter_mut().enumerate() {
+                let c0 = c * LANES;
+                if c0 >= dh {
+                    break;
+                }
+                let valid = (dh - c0).min(LANES);
+                // SAFETY: b + t < n <= cap, so row + c0 + valid <= cap * dh = v.len().
+                let vv = unsafe {
+                    if valid == LANES {
+                        s.load(v.as_ptr().add(row + c0))
+                    } else {
+                        s.load_partial(v.as_ptr().add(row + c0), valid)
+                    }
+                };
+                *a = s.fma(pv, vv, *a);
+            }
+        }
+        m = m_new;
+        b += LANES;
+    }
+    let inv = s.splat(if l > 0.0 { 1.0 / l } else { 0.0 });
+    for (c, a) in acc.iter().enumerate() {
+        let c0 = c * LANES;
+        if c0 >= dh {
+            break;
+        }
+        let valid = (dh - c0).min(LANES);
+        // SAFETY: the caller hands `out` valid for dh values.
+        unsafe { s.store_partial(out.add(c0), s.mul(*a, inv), valid) };
+    }
+}
+
+/// Plain reference for tests: the same computation with a materialised softmax.
+pub fn attention_reference(
+    heads: usize,
+    dh: usize,
+    qkv: &[f32],
+    rows: usize,
+    prefix: usize,
+    out: &mut [f32],
+) {
+    let d = heads * dh;
+    for i in 0..rows {
+        let visible = if i < prefix { prefix } else { i + 1 };
+        for h in 0..heads {
+            let q = &qkv[i * 3 * d + h * dh..][..dh];
+            let scores: Vec<f64> = (0..visible)
+                .map(|t| {
+                    let k = &qkv[t * 3 * d + d + h * dh..][..dh];
+                    q.iter().zip(k).map(|(a, b)| f64::from(*a) * f64::from(*b)).sum::<f64>()
+                        / (dh as f64).sqrt()
+                })
+                .collect();
+            let mx = scores.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let e: Vec<f64> = scores.iter().map(|s| (s - mx).exp()).collect();
+            let z: f64 = e.iter().sum();
+            for j in 0..dh {
+                let acc: f64 = (0..visible)
+                    .map(|t| e[t] * f64::from(qkv[t * 3 * d + 2 * d + h * dh + j]))
+                    .sum();
+                out[i * d + h * dh + j] = (acc / z) as f32;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_isa_matches_the_reference_incremental_and_batched() {
+        let pool = ThreadPool::new(2);
+        let mut seed = 11u64;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((seed >> 40) as f32 / (1u64 << 24) as f32) * 4.0 - 2.0
+        };
+        for &(heads, dh, rows, prefix) in &[(2, 16, 45, 5), (8, 32, 70, 64), (1, 40, 33, 0), (2, 64, 3, 1)] {
+            let d = heads * dh;
+            let qkv: Vec<f32> = (0..rows * 3 * d).map(|_| rnd()).collect();
+            let mut want = vec![0.0; rows * d];
+            attention_reference(heads, dh, &qkv, rows, prefix, &mut want);
+            for isa in Isa::available() {
+                // All rows at once.
+                let mut kv = KvStore::new(1, heads, dh, rows, 2);
+                let mut got = vec![0.0; rows * d];
+                let seq = AttnSeq { slot: 1, row0: 0, rows, pos0: 0, prefix };
+                attention(isa, &pool, &mut kv, 0, &qkv, &[seq], &mut got);
+                for (g, w) in got.iter().zip(&want) {
+                    assert!((g - w).abs() < 1e-5, "{}: {g} vs {w}", isa.name());
+                }
+                // Prefix first, then one row at a time (the decode path).
+                let mut kv = KvStore::new(1, heads, dh, rows, 1);
+                let first = prefix.max(1).min(rows);
+                let mut got = vec![0.0; rows * d];
+                let seq = AttnSeq { slot: 0, row0: 0, rows: first, pos0: 0, prefix };
+                attention(isa, &pool, &mut kv, 0, &qkv, &[seq], &mut got);
+                for r in first..rows {
+                    let seq = AttnSeq { slot: 0, row0: 0, rows: 1, pos0: r, prefix };
+                    let mut one = vec![0.0; d];
+                    attention(isa, &pool, &mut kv, 0, &qkv[r * 3 * d..(r + 1) * 3 * d], &[seq], &mut one);
+                    got[r * d..(r + 1) * d].copy_from_slice(&one);
+                }
+                for (g, w) in got.iter().zip(&want) {
+                    assert!((g - w).abs() < 1e-5, "{} incremental: {g} vs {w}", isa.name());
+                }
+            }
+        }
+    }
+}

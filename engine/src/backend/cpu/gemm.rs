@@ -1,0 +1,398 @@
+//! `y = act(x W^T + b)`: one kernel for prefill GEMM, decode GEMV and small-M batches.
+//!
+//! Weights are repacked at load into panels of 32 output columns: panel `p` holds, for every
+//! input index `k`, the 32 weights `W[32p .. 32p + 32][k]` next to each other (one 128-byte
+//! row in f32, one 64-byte cache line in bf16; bf16 is kept as bf16 and widened in registers,
+//! interleaved so that two shifts give the two halves in order). The micro-kernel keeps an
+//! `MR x NP` block of 32-lane accumulators in registers and streams `NP` panels once for all
+//! `MR` rows, so a decode batch (8 sequences, or 3 rows of a vertex step each) reads the
+//! weights once. Small `MR` take several panels at a time to keep enough independent FMA
+//! chains in flight.
+//!
+//! Every output is accumulated over `k` in the same order whatever `MR`, `NP` or the thread
+//! split, so a row's result does not depend on which other rows share the batch: this is what
+//! makes seeded sampling independent of batch composition.
+//!
+//! Threads split the panels (each reads a disjoint slice of the weights); the row loop is
+//! inside, so a panel stays in L1/L2 while every row block passes over it.
+#![allow(unsafe_code)]
+
+use super::dispatch::{isa_entry, Isa};
+use super::pool::ThreadPool;
+use super::simd::{gelu_scalar, Simd, LANES};
+
+/// Output columns per panel.
+pub const NR: usize = LANES;
+
+/// Activation applied after the bias.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Act {
+    /// None.
+    Identity,
+    /// GELU (tanh approximation).
+    Gelu,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+enum Panels {
+    F32(Vec<f32>),
+    Bf16(Vec<u16>),
+}
+
+/// A weight matrix `[n, k]` (PyTorch `[out, in]`) repacked into column panels.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PackedMatrix {
+    n: usize,
+    k: usize,
+    panels: usize,
+    data: Panels,
+}
+
+fn bf16_slot(c: usize) -> usize {
+    if c < 16 {
+        2 * c
+    } else {
+        2 * (c - 16) + 1
+    }
+}
+
+impl PackedMatrix {
+    /// Packs row-major f32 weights `w[n * k]`.
+    pub fn from_f32(w: &[f32], n: usize, k: usize) -> Self {
+        let panels = n.div_ceil(NR);
+        let mut data = vec![0.0f32; panels * k * NR];
+        for (row, wr) in w.chunks_exact(k.max(1)).take(n).enumerate() {
+            let (p, c) = (row / NR, row % NR);
+            for (kk, &v) in wr.iter().enumerate() {
+                data[(p * k + kk) * NR + c] = v;
+            }
+        }
+        Self {
+            n,
+            k,
+            panels,
+            data: Panels::F32(data),
+        }
+    }
+
+    /// Packs row-major bf16 bit patterns `w[n * k]`, keeping them bf16.
+    pub fn from_bf16(w: &[u16], n: usize, k: usize) -> Self {
+        let panels = n.div_ceil(NR);
+        let mut data = vec![0u16; panels * k * NR];
+        for (row, wr) in w.chunks_exact(k.max(1)).take(n).enumerate() {
+            let (p, c) = (row / NR, row % NR);
+            for (kk, &v) in wr.iter().enumerate() {
+                data[(p * k + kk) * NR + bf16_slot(c)] = v;
+            }
+        }
+        Self {
+            n,
+            k,
+            panels,
+            data: Panels::Bf16(data),
+        }
+    }
+
+    /// Output size `n`.
+    pub fn rows(&self) -> usize {
+        self.n
+    }
+
+    /// Input size `k`.
+    pub fn cols(&self) -> usize {
+        self.k
+    }
+
+    /// Bytes of packed weights (what one pass over the matrix reads).
+    pub fn bytes(&self) -> usize {
+        match &self.data {
+            Panels::F32(v) => v.len() * 4,
+            Panels::Bf16(v) => v.len() * 2,
+        }
+    }
+
+    /// Weight `(row, col)` widened to f32 (tests and the scalar reference).
+    pub fn get(&self, row: usize, col: usize) -> f32 {
+        let (p, c) = (row / NR, row % NR);
+        match &self.data {
+            Panels::F32(v) => v[(p * self.k + col) * NR + c],
+            Panels::Bf16(v) => f32::from_bits(u32::from(v[(p * self.k + col) * NR + bf16_slot(c)]) << 16),
+        }
+    }
+}
+
+/// Arguments of one GEMM; `x` is `[m, k]` and `out` `[m, n]`, both row-major and dense.
+#[derive(Debug)]
+pub struct GemmArgs<'a> {
+    /// Input rows.
+    pub x: &'a [f32],
+    /// Row count.
+    pub m: usize,
+    /// Weights.
+    pub w: &'a PackedMatrix,
+    /// Optional bias `[n]`.
+    pub bias: Option<&'a [f32]>,
+    /// Activation.
+    pub act: Act,
+}
+
+/// A raw output pointer shared by the tasks of one GEMM, each writing its own columns.
+#[derive(Clone, Copy)]
+struct OutPtr(*mut f32);
+// SAFETY: tasks write disjoint column ranges of the output, and the borrow of the output
+// outlives the pool job.
+unsafe impl Send for OutPtr {}
+// SAFETY: as above.
+unsafe impl Sync for OutPtr {}
+
+/// Computes `out = act(x W^T + b)` on the pool. Panics only on inconsistent sizes, which
+/// the backend rules out before calling.
+pub fn gemm(isa: Isa, pool: &ThreadPool, a: &GemmArgs<'_>, out: &mut [f32]) {
+    let (m, n, k) = (a.m, a.w.n, a.w.k);
+    assert!(a.x.len() >= m * k && out.len() >= m * n, "gemm: buffer too small");
+    assert!(a.bias.is_none_or(|b| b.len() >= n), "gemm: bias too small");
+    if m == 0 || n == 0 {
+        return;
+    }
+    let out_ptr = OutPtr(out.as_mut_ptr());
+    // Below ~64k multiply-adds the second thread's hand-off costs more than it saves.
+    let work = m * n * k;
+    let tasks = if work < 1 << 16 { 1 } else { pool.threads().min(a.w.panels) };
+    let panels = a.w.panels;
+    pool.run(tasks, &|t| {
+        let p0 = panels * t / tasks;
+        let p1 = panels * (t + 1) / tasks;
+        let task = Task {
+            a,
+            out: out_ptr,
+            p0,
+            p1,
+        };
+        gemm_task(isa, &task);
+    });
+}
+
+struct Task<'a, 'b> {
+    a: &'b GemmArgs<'a>,
+    out: OutPtr,
+    p0: usize,
+    p1: usize,
+}
+
+isa_entry!(
+    /// One task's panels, compiled for `isa`.
+    gemm_task => gemm_task_generic(t: &Task<'_, '_>) -> ()
+);
+
+/// Weight element types of the panels.
+trait Elem: Copy {
+    /// Loads one 32-wide panel row.
+    ///
+    /// # Safety
+    /// `p` is valid for reading 32 elements.
+    unsafe fn load<S: Simd>(s: S, p: *const Self) -> S::V;
+}
+
+impl Elem for f32 {
+    #[inline(always)]
+    unsafe fn load<S: Simd>(s: S, p: *const Self) -> S::V {
+        // SAFETY: forwarded contract.
+        unsafe { s.load(p) }
+    }
+}
+
+impl Elem for u16 {
+    #[inline(always)]
+    unsafe fn load<S: Simd>(s: S, p: *const Self) -> S::V {
+        // SAFETY: forwarded contract.
+        unsafe { s.load_bf16(p) }
+    }
+}
+
+#[inline(always)]
+fn gemm_task_generic<S: Simd>(s: S, t: &Task<'_, '_>) {
+    match &t.a.w.data {
+        Panels::F32(w) => panels_loop::<S, f32>(s, t, w),
+        Panels::Bf16(w) => panels_loop::<S, u16>(s, t, w),
+    }
+}
+
+#[inline(always)]
+fn panels_loop<S: Simd, E: Elem>(s: S, t: &Task<'_, '_>, w: &[E]) {
+    let m = t.a.m;
+    let wide = S::MR_MAX >= 8;
+    let mut p = t.p0;
+    while p < t.p1 {
+        let left = t.p1 - p;
+        // With one to three rows, take two or four panels at a time so that at least eight
+        // accumulator chains hide the FMA latency (32 registers allow it on AVX-512).
+        let np = if wide && m == 1 && left >= 4 {
+            4
+        } else if wide && m <= 3 && left >= 2 {
+            2
+        } else {
+            1
+        };
+        let mut row = 0;
+        while row < m {
+            let mr = (m - row).min(S::MR_MAX);
+            match (np, mr) {
+                (4, _) => block::<S, E, 1, 4>(s, t, w, row, p),
+                (2, 1) => block::<S, E, 1, 2>(s, t, w, row, p),
+                (2, 2) => block::<S, E, 2, 2>(s, t, w, row, p),
+                (2, _) => block::<S, E, 3, 2>(s, t, w, row, p),
+                (_, 1) => block::<S, E, 1, 1>(s, t, w, row, p),
+                (_, 2) => block::<S, E, 2, 1>(s, t, w, row, p),
+                (_, 3) => block::<S, E, 3, 1>(s, t, w, row, p),
+                (_, 4) => block::<S, E, 4, 1>(s, t, w, row, p),
+                (_, 5) => block::<S, E, 5, 1>(s, t, w, row, p),
+                (_, 6) => block::<S, E, 6, 1>(s, t, w, row, p),
+                (_, 7) => block::<S, E, 7, 1>(s, t, w, row, p),
+                _ => block::<S, E, 8, 1>(s, t, w, row, p),
+            }
+            row += if np == 4 { 1 } else if np == 2 { mr.min(3) } else { mr };
+        }
+        p += np;
+    }
+}
+
+/// One `MR x (NP panels)` output block: the micro-kernel and its epilogue.
+#[inline(always)]
+fn block<S: Simd, E: Elem, const MR: usize, const NP: usize>(
+    s: S,
+    t: &Task<'_, '_>,
+    w: &[E],
+    row: usize,
+    panel: usize,
+) {
+    let a = t.a;
+    let (n, k) = (a.w.n, a.w.k);
+    debug_assert!(row + MR <= a.m && panel + NP <= a.w.panels);
+    let mut acc = [[s.zero(); NP]; MR];
+    let x = a.x.as_ptr();
+    let wp = w.as_ptr();
+    for kk in 0..k {
+        let mut wv = [s.zero(); NP];
+        for (j, v) in wv.iter_mut().enumerate() {
+            // SAFETY: panel + j < panels and kk < k, so the 32 elements at
+            // ((panel + j) * k + kk) * NR lie inside the packed data (panels * k * NR).
+            *v = unsafe { E::load(s, wp.add(((panel + j) * k + kk) * NR)) };
+        }
+        for (r, acc_r) in acc.iter_mut().enumerate() {
+            // SAFETY: row + r < m and kk < k, inside x (m * k values, checked by `gemm`).
+            let xv = s.splat(unsafe { *x.add((row + r) * k + kk) });
+            for j in 0..NP {
+                acc_r[j] = s.fma(xv, wv[j], acc_r[j]);
+            }
+        }
+    }
+    for (r, acc_r) in acc.iter().enumerate() {
+        for (j, &v) in acc_r.iter().enumerate() {
+            let c0 = (panel + j) * NR;
+            let valid = n.saturating_sub(c0).min(NR);
+            if valid == 0 {
+                continue;
+            }
+            let mut v = v;
+            if let Some(b) = a.bias {
+                // SAFETY: c0 + valid <= n <= bias length (checked by `gemm`).
+                let bv = unsafe { s.load_partial(b.as_ptr().add(c0), valid) };
+                v = s.add(v, bv);
+            }
+            if a.act == Act::Gelu {
+                v = s.gelu(v);
+            }
+            // SAFETY: row + r < m and c0 + valid <= n, inside out (m * n values); this
+            // task owns columns of panels p0..p1, so no other thread writes here.
+            unsafe {
+                let o = t.out.0.add((row + r) * n + c0);
+                if valid == NR {
+                    s.store(o, v);
+                } else {
+                    s.store_partial(o, v, valid);
+                }
+            }
+        }
+    }
+}
+
+/// Plain reference: `out = act(x W^T + b)` with f64 accumulation, for tests.
+pub fn gemm_reference(a: &GemmArgs<'_>, out: &mut [f32]) {
+    let (n, k) = (a.w.n, a.w.k);
+    for r in 0..a.m {
+        for c in 0..n {
+            let mut acc = 0.0f64;
+            for kk in 0..k {
+                acc += f64::from(a.x[r * k + kk]) * f64::from(a.w.get(c, kk));
+            }
+            let mut v = acc as f32 + a.bias.map_or(0.0, |b| b[c]);
+            if a.act == Act::Gelu {
+                v = gelu_scalar(v);
+            }
+            out[r * n + c] = v;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lcg(seed: &mut u64) -> f32 {
+        *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((*seed >> 40) as f32 / (1u64 << 24) as f32) - 0.5
+    }
+
+    #[test]
+    fn every_isa_matches_the_reference_on_odd_shapes() {
+        let pool = ThreadPool::new(2);
+        let mut seed = 7;
+        for &(m, n, k) in &[(1, 1, 1), (1, 132, 64), (3, 70, 33), (5, 256, 96), (24, 96, 256), (17, 40, 7)] {
+            let x: Vec<f32> = (0..m * k).map(|_| lcg(&mut seed)).collect();
+            let wf: Vec<f32> = (0..n * k).map(|_| lcg(&mut seed)).collect();
+            let wb: Vec<u16> = wf.iter().map(|v| (v.to_bits() >> 16) as u16).collect();
+            let bias: Vec<f32> = (0..n).map(|_| lcg(&mut seed)).collect();
+            for w in [PackedMatrix::from_f32(&wf, n, k), PackedMatrix::from_bf16(&wb, n, k)] {
+                for act in [Act::Identity, Act::Gelu] {
+                    let args = GemmArgs {
+                        x: &x,
+                        m,
+                        w: &w,
+                        bias: Some(&bias),
+                        act,
+                    };
+                    let mut want = vec![0.0; m * n];
+                    gemm_reference(&args, &mut want);
+                    for isa in Isa::available() {
+                        let mut got = vec![f32::NAN; m * n];
+                        gemm(isa, &pool, &args, &mut got);
+                        for (g, w) in got.iter().zip(&want) {
+                            assert!((g - w).abs() < 1e-4, "{} m{m} n{n} k{k}: {g} vs {w}", isa.name());
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_row_does_not_depend_on_its_batch() {
+        let pool = ThreadPool::new(2);
+        let (n, k) = (200, 256);
+        let mut seed = 3;
+        let x: Vec<f32> = (0..24 * k).map(|_| lcg(&mut seed)).collect();
+        let wf: Vec<f32> = (0..n * k).map(|_| lcg(&mut seed)).collect();
+        let w = PackedMatrix::from_f32(&wf, n, k);
+        let isa = Isa::detect();
+        let run = |m: usize| {
+            let mut out = vec![0.0; m * n];
+            gemm(isa, &pool, &GemmArgs { x: &x, m, w: &w, bias: None, act: Act::Identity }, &mut out);
+            out
+        };
+        let full = run(24);
+        for m in [1, 2, 3, 5, 8, 13] {
+            let part = run(m);
+            assert_eq!(&full[..m * n], &part[..], "m = {m}");
+        }
+    }
+}

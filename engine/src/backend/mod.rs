@@ -1,0 +1,133 @@
+//! The seam between the model graphs and the hardware.
+//!
+//! A [`Backend`] owns three kinds of objects: weight matrices in whatever layout its kernels
+//! want ([`Backend::Matrix`]), f32 tensors of `[rows, cols]` for activations and small
+//! parameters ([`Backend::Tensor`]), and KV caches ([`Backend::KvCache`]). The model code in
+//! [`crate::models`] is written once against the operations below, which are the fused units
+//! the kernels implement (a GEMM with its bias and activation, a residual add with the next
+//! LayerNorm, attention over the cache including the cache update). A backend keeps tensors
+//! where its kernels run; the host only writes inputs and reads logits, both through caller
+//! buffers, so a device backend (Vulkan next) implements the same trait with buffer uploads and
+//! downloads and no other change to the graphs.
+//!
+//! Tensors carry a row capacity fixed at creation; [`Backend::set_rows`] changes the logical row
+//! count within it without allocating, which is what keeps the decode loop allocation-free.
+
+pub mod cpu;
+
+use std::fmt;
+
+pub use cpu::attention::AttnSeq;
+pub use cpu::gemm::Act;
+
+use crate::weights::TensorData;
+
+/// Operations the model graphs run; see the module docs.
+///
+/// Sizes passed in are checked by the model code (they follow from the config); a backend may
+/// panic on inconsistent sizes, which would be a bug in the engine, not bad input.
+pub trait Backend: Send + Sync + fmt::Debug + 'static {
+    /// A weight matrix `[out, in]`.
+    type Matrix: Send + Sync + fmt::Debug;
+    /// An f32 tensor `[rows, cols]`.
+    type Tensor: Send + Sync + fmt::Debug;
+    /// Keys and values of a set of sequences ("slots").
+    type KvCache: Send + Sync + fmt::Debug;
+
+    /// Short description for reports (`cpu-avx512 x2`).
+    fn name(&self) -> String;
+
+    /// Uploads a row-major weight matrix `[rows, cols]`.
+    fn matrix(&self, rows: usize, cols: usize, data: &TensorData) -> Self::Matrix;
+    /// A zeroed tensor with room for `rows` rows.
+    fn tensor(&self, rows: usize, cols: usize) -> Self::Tensor;
+    /// A tensor holding `data` (`rows * cols` values).
+    fn tensor_from(&self, rows: usize, cols: usize, data: &[f32]) -> Self::Tensor;
+    /// Logical row count.
+    fn rows(&self, t: &Self::Tensor) -> usize;
+    /// Sets the logical row count; grows the capacity (allocating) only if needed.
+    fn set_rows(&self, t: &mut Self::Tensor, rows: usize);
+    /// Writes `data` into rows starting at `row0`.
+    fn write(&self, t: &mut Self::Tensor, row0: usize, data: &[f32]);
+    /// Copies rows `row0 .. row0 + out.len() / cols` into `out`.
+    fn read(&self, t: &Self::Tensor, row0: usize, out: &mut [f32]);
+
+    /// Copies `rows` rows of `src` from `src_row0` to `dst` at `dst_row0`.
+    fn copy_rows(
+        &self,
+        src: &Self::Tensor,
+        src_row0: usize,
+        rows: usize,
+        dst: &mut Self::Tensor,
+        dst_row0: usize,
+    );
+    /// `out[r] = sum_j tables[j][ids[r * tables.len() + j]]`.
+    fn embed(&self, tables: &[&Self::Tensor], ids: &[u32], out: &mut Self::Tensor);
+    /// `x += y`, same shape.
+    fn add(&self, x: &mut Self::Tensor, y: &Self::Tensor);
+    /// `out = act(x W^T + bias)`.
+    fn linear(
+        &self,
+        x: &Self::Tensor,
+        w: &Self::Matrix,
+        bias: Option<&Self::Tensor>,
+        act: Act,
+        out: &mut Self::Tensor,
+    );
+    /// `out = LN(x)`.
+    fn layer_norm(
+        &self,
+        x: &Self::Tensor,
+        w: &Self::Tensor,
+        b: &Self::Tensor,
+        eps: f32,
+        out: &mut Self::Tensor,
+    );
+    /// `x += delta; out = LN(x)`.
+    fn add_layer_norm(
+        &self,
+        x: &mut Self::Tensor,
+        delta: &Self::Tensor,
+        w: &Self::Tensor,
+        b: &Self::Tensor,
+        eps: f32,
+        out: &mut Self::Tensor,
+    );
+    /// The speculator step: `out = GELU(RMSLN(x + alpha * table[ids[r]]) * w + b)`.
+    #[allow(clippy::too_many_arguments)]
+    fn spec_mix(
+        &self,
+        x: &Self::Tensor,
+        table: &Self::Tensor,
+        ids: &[u32],
+        alpha: f32,
+        w: &Self::Tensor,
+        b: &Self::Tensor,
+        eps: f32,
+        out: &mut Self::Tensor,
+    );
+    /// `out[i] = concat(x[starts[i]], ..., x[starts[i] + width - 1])`.
+    fn gather_rows(&self, x: &Self::Tensor, starts: &[usize], width: usize, out: &mut Self::Tensor);
+
+    /// A cache for `slots` sequences of up to `capacity` positions.
+    fn kv_cache(
+        &self,
+        layers: usize,
+        heads: usize,
+        head_dim: usize,
+        capacity: usize,
+        slots: usize,
+    ) -> Self::KvCache;
+    /// Grows a cache to at least `slots` slots.
+    fn kv_ensure_slots(&self, cache: &mut Self::KvCache, slots: usize);
+    /// Stores the keys and values of `qkv` (`[rows, 3d]`) at each sequence's positions, then
+    /// `out = softmax(q k^T / sqrt(dh) + mask) v` per head (mask from [`AttnSeq::prefix`]).
+    fn attention(
+        &self,
+        qkv: &Self::Tensor,
+        cache: &mut Self::KvCache,
+        layer: usize,
+        seqs: &[AttnSeq],
+        out: &mut Self::Tensor,
+    );
+}

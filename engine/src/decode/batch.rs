@@ -1,0 +1,339 @@
+//! Step-level continuous batching (text-generation-inference style): sequences join with
+//! [`DecodeBatch::add`] (their prefix, sketch + kept mesh, prefilled in one pass into a cache
+//! slot), every [`DecodeBatch::step`] advances all live sequences by one vertex (speculator)
+//! or one token, and finished ones leave at the end of the step; [`DecodeBatch::remove`]
+//! cancels one between steps.
+//!
+//! One step is one pass of the decoder over the pending rows of all sequences (1 row for a
+//! token, `&` or `bos`, 3 rows for a vertex), so the weights are read once per step whatever
+//! the batch size. Scratch tensors and host buffers are sized at creation for
+//! `max_batch` sequences; a step allocates nothing unless the batch grows beyond that.
+
+use std::sync::Arc;
+
+use crate::backend::{Act, AttnSeq, Backend};
+use crate::decode::grammar::{Face, FinishReason, Grammar};
+use crate::decode::sampling::{Sampler, SamplingParams};
+use crate::error::DecodeError;
+use crate::layout::{is_coordinate, vertex_occurrences, RunTracker, TokenIds, BOS, COORD_OFFSET, EOS};
+use crate::models::addition::AdditionModel;
+use crate::models::block::Scratch;
+use crate::models::sketch_encoder::SketchEncoder;
+
+/// Identifies a sequence within its batch.
+pub type SeqId = u64;
+
+/// One addition request.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AdditionRequest {
+    /// `[2, S, S]` bitmap: channel 0 kept strokes, channel 1 new strokes.
+    pub sketch: Vec<f32>,
+    /// `tokenize(M_k)`: coordinate and `&` tokens of the kept mesh (may be empty).
+    pub kept: Vec<u16>,
+    /// Sampling.
+    pub sampling: SamplingParams,
+    /// One vertex per step with the speculator, or one token per step without.
+    pub use_speculator: bool,
+    /// Most faces to generate.
+    pub max_faces: usize,
+    /// `eos` is masked until this many tokens were generated, where anything else is allowed.
+    pub min_new_tokens: usize,
+}
+
+/// What one step did to one sequence.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SeqEvent {
+    /// The sequence.
+    pub id: SeqId,
+    tokens: [u16; 3],
+    n_tokens: u8,
+    /// The face the step completed, if any.
+    pub face: Option<Face>,
+    /// Set when the sequence finished in this step (it has left the batch).
+    pub finished: Option<FinishReason>,
+}
+
+impl SeqEvent {
+    /// Tokens generated in this step (no `eos`).
+    pub fn tokens(&self) -> &[u16] {
+        &self.tokens[..usize::from(self.n_tokens)]
+    }
+}
+
+#[derive(Debug)]
+struct Seq {
+    id: SeqId,
+    slot: usize,
+    sampler: Sampler,
+    grammar: Grammar,
+    run: RunTracker,
+    use_spec: bool,
+    /// Tokens after the prefix already in the cache.
+    len: usize,
+    pending: [u16; 3],
+    n_pending: usize,
+}
+
+/// A batch of addition sequences decoding together on one model.
+#[derive(Debug)]
+pub struct DecodeBatch<B: Backend> {
+    model: Arc<AdditionModel<B>>,
+    cache: B::KvCache,
+    slots: usize,
+    free: Vec<usize>,
+    seqs: Vec<Seq>,
+    next_id: SeqId,
+    x: B::Tensor,
+    h: B::Tensor,
+    scratch: Scratch<B>,
+    last: B::Tensor,
+    logits: B::Tensor,
+    s0: B::Tensor,
+    tmp: B::Tensor,
+    s1: B::Tensor,
+    s2: B::Tensor,
+    host: Vec<f32>,
+    ids: Vec<TokenIds>,
+    flat: Vec<u32>,
+    attn: Vec<AttnSeq>,
+    last_rows: Vec<usize>,
+    spec_rows: Vec<usize>,
+    spec_ids: Vec<u32>,
+    events: Vec<SeqEvent>,
+}
+
+impl<B: Backend> DecodeBatch<B> {
+    /// An empty batch with scratch for `max_batch` sequences.
+    pub fn new(model: Arc<AdditionModel<B>>, max_batch: usize) -> Self {
+        let be = &**model.backend();
+        let cfg = model.config();
+        let nb = max_batch.max(1);
+        let (d, v) = (cfg.d_model, cfg.vocab);
+        let rows = 3 * nb;
+        let capacity = cfg.prefix_len() + cfg.max_seq_len;
+        let cache = be.kv_cache(model.decoder.layers(), cfg.n_heads, cfg.head_dim(), capacity, 0);
+        Self {
+            cache,
+            slots: 0,
+            free: Vec::with_capacity(nb),
+            seqs: Vec::with_capacity(nb),
+            next_id: 0,
+            x: be.tensor(rows, d),
+            h: be.tensor(rows, d),
+            scratch: Scratch::new(be, cfg, rows),
+            last: be.tensor(nb, d),
+            logits: be.tensor(nb, v),
+            s0: be.tensor(nb, d),
+            tmp: be.tensor(nb, d),
+            s1: be.tensor(nb, d),
+            s2: be.tensor(nb, d),
+            host: vec![0.0; nb * v],
+            ids: Vec::with_capacity(rows),
+            flat: Vec::with_capacity(rows * 4),
+            attn: Vec::with_capacity(nb),
+            last_rows: Vec::with_capacity(nb),
+            spec_rows: Vec::with_capacity(nb),
+            spec_ids: Vec::with_capacity(nb),
+            events: Vec::with_capacity(nb),
+            model,
+        }
+    }
+
+    /// Live sequences.
+    pub fn len(&self) -> usize {
+        self.seqs.len()
+    }
+
+    /// True when no sequence is live.
+    pub fn is_empty(&self) -> bool {
+        self.seqs.is_empty()
+    }
+
+    /// The model.
+    pub fn model(&self) -> &Arc<AdditionModel<B>> {
+        &self.model
+    }
+
+    /// Validates `req`, prefills its sketch and kept tokens into a cache slot, and adds it;
+    /// its first step feeds `bos`.
+    pub fn add(&mut self, req: &AdditionRequest) -> Result<SeqId, DecodeError> {
+        let cfg = self.model.config().clone();
+        req.sampling.validate()?;
+        SketchEncoder::<B>::check_sketch(&cfg, &req.sketch)?;
+        vertex_occurrences(&req.kept)?;
+        // kept + bos + eos must fit.
+        if req.kept.len() + 2 > cfg.max_seq_len {
+            return Err(DecodeError::SequenceTooLong {
+                tokens: req.kept.len() + 2,
+                max: cfg.max_seq_len,
+            });
+        }
+        let slot = match self.free.pop() {
+            Some(s) => s,
+            None => {
+                self.slots += 1;
+                self.model.backend().kv_ensure_slots(&mut self.cache, self.slots);
+                self.slots - 1
+            }
+        };
+        let ids = AdditionModel::<B>::token_ids(&req.kept, &[]);
+        self.model.prefill(&mut self.cache, slot, &req.sketch, &ids);
+        let id = self.next_id;
+        self.next_id += 1;
+        self.seqs.push(Seq {
+            id,
+            slot,
+            sampler: Sampler::new(req.sampling, cfg.vocab),
+            grammar: Grammar::new(req.kept.len(), cfg.max_seq_len, req.max_faces, req.min_new_tokens),
+            run: RunTracker::default(),
+            use_spec: req.use_speculator,
+            len: req.kept.len(),
+            pending: [BOS, 0, 0],
+            n_pending: 1,
+        });
+        Ok(id)
+    }
+
+    /// Removes (cancels) a sequence between steps.
+    pub fn remove(&mut self, id: SeqId) -> Result<(), DecodeError> {
+        let i = self
+            .seqs
+            .iter()
+            .position(|s| s.id == id)
+            .ok_or(DecodeError::UnknownSequence(id))?;
+        let s = self.seqs.swap_remove(i);
+        self.free.push(s.slot);
+        Ok(())
+    }
+
+    /// Advances every live sequence by one step; returns one event per sequence.
+    pub fn step(&mut self) -> &[SeqEvent] {
+        self.events.clear();
+        if self.seqs.is_empty() {
+            return &self.events;
+        }
+        let model = Arc::clone(&self.model);
+        let be = &**model.backend();
+        let cfg = model.config();
+        let (p, d, v) = (cfg.prefix_len(), cfg.d_model, cfg.vocab);
+        let _ = d;
+
+        // 1. The pending rows of every sequence, in one decoder pass.
+        self.ids.clear();
+        self.attn.clear();
+        self.last_rows.clear();
+        let mut row = 0;
+        for s in self.seqs.iter_mut() {
+            for i in 0..s.n_pending {
+                let t = s.pending[i];
+                self.ids.push([u32::from(t), u32::from(s.run.next(t)), 1, (s.len + i) as u32]);
+            }
+            self.attn.push(AttnSeq {
+                slot: s.slot,
+                row0: row,
+                rows: s.n_pending,
+                pos0: p + s.len,
+                prefix: p,
+            });
+            row += s.n_pending;
+            self.last_rows.push(row - 1);
+            s.len += s.n_pending;
+        }
+        model.decoder.embed(be, &self.ids, &mut self.flat, &mut self.x);
+        be.set_rows(&mut self.h, row);
+        model.decoder.forward(be, &mut self.scratch, &mut self.x, &mut self.h, cfg.ln_eps, &mut self.cache, &self.attn);
+
+        // 2. Head logits at each sequence's last row.
+        let n = self.seqs.len();
+        be.gather_rows(&self.h, &self.last_rows, 1, &mut self.last);
+        be.linear(&self.last, &model.head.w, None, Act::Identity, &mut self.logits);
+        if self.host.len() < n * v {
+            self.host.resize(n * v, 0.0);
+        }
+        be.read(&self.logits, 0, &mut self.host[..n * v]);
+
+        // 3. Sample; queue x coordinates for the speculator.
+        self.spec_rows.clear();
+        self.spec_ids.clear();
+        for (i, s) in self.seqs.iter_mut().enumerate() {
+            let logits = &mut self.host[i * v..(i + 1) * v];
+            let mut ev = SeqEvent {
+                id: s.id,
+                tokens: [0; 3],
+                n_tokens: 0,
+                face: None,
+                finished: None,
+            };
+            s.grammar.mask(logits);
+            match s.sampler.sample(logits) {
+                Err(_) => ev.finished = Some(FinishReason::NonFiniteLogits),
+                Ok(EOS) => ev.finished = Some(s.grammar.finish_reason()),
+                Ok(t) => {
+                    ev.face = s.grammar.push(t);
+                    ev.tokens[0] = t;
+                    ev.n_tokens = 1;
+                    s.pending[0] = t;
+                    s.n_pending = 1;
+                    if s.use_spec && is_coordinate(t) {
+                        self.spec_rows.push(i);
+                        self.spec_ids.push(u32::from(t));
+                    }
+                }
+            }
+            self.events.push(ev);
+        }
+
+        // 4. The speculator: y from (h, x), then z from (s1, y), for all queued rows at once.
+        if !self.spec_rows.is_empty() {
+            let ns = self.spec_rows.len();
+            be.gather_rows(&self.last, &self.spec_rows, 1, &mut self.s0);
+            for stage in 0..2 {
+                let (input, output) = if stage == 0 { (&self.s0, &mut self.s1) } else { (&self.s1, &mut self.s2) };
+                model.spec.stage(be, stage, input, &self.spec_ids, &mut self.tmp, output, &mut self.logits);
+                be.read(&self.logits, 0, &mut self.host[..ns * v]);
+                for (k, &i) in self.spec_rows.iter().enumerate() {
+                    let s = &mut self.seqs[i];
+                    let ev = &mut self.events[i];
+                    let logits = &mut self.host[k * v..(k + 1) * v];
+                    if ev.finished.is_some() {
+                        // Keeps the row's input valid; the result is discarded.
+                        self.spec_ids[k] = u32::from(COORD_OFFSET);
+                        continue;
+                    }
+                    s.grammar.mask(logits);
+                    match s.sampler.sample(logits) {
+                        Ok(t) if is_coordinate(t) => {
+                            ev.face = s.grammar.push(t);
+                            ev.tokens[usize::from(ev.n_tokens)] = t;
+                            ev.n_tokens += 1;
+                            s.pending[stage + 1] = t;
+                            s.n_pending = stage + 2;
+                            self.spec_ids[k] = u32::from(t);
+                        }
+                        // The half-sampled vertex is dropped from the event.
+                        _ => {
+                            ev.finished = Some(FinishReason::NonFiniteLogits);
+                            ev.n_tokens = 0;
+                            ev.face = None;
+                            self.spec_ids[k] = u32::from(COORD_OFFSET);
+                        }
+                    }
+                }
+            }
+        }
+
+        // 5. Finished sequences leave the batch.
+        let mut i = 0;
+        while i < self.seqs.len() {
+            let id = self.seqs[i].id;
+            let done = self.events.iter().any(|e| e.id == id && e.finished.is_some());
+            if done {
+                let s = self.seqs.swap_remove(i);
+                self.free.push(s.slot);
+            } else {
+                i += 1;
+            }
+        }
+        &self.events
+    }
+}

@@ -1,0 +1,137 @@
+//! Error types, one enum per layer: loading a model ([`LoadError`]) and running it
+//! ([`DecodeError`]).
+
+use std::path::PathBuf;
+
+/// Why a model directory could not be loaded.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum LoadError {
+    /// A file of the model directory could not be read or mapped.
+    #[error("cannot read {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// `config.json` is not valid JSON or lacks a field.
+    #[error("invalid config.json: {0}")]
+    ConfigSyntax(#[from] serde_json::Error),
+    /// `config.json` parsed but one of its values is not supported.
+    #[error("invalid config.json: {field}: {reason}")]
+    Config {
+        /// The offending field.
+        field: &'static str,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// `model.safetensors` is not a valid safetensors file.
+    #[error("invalid model.safetensors: {0}")]
+    Safetensors(String),
+    /// The config names a model type other than the one being loaded.
+    #[error("model type is {found:?}, expected {expected:?}")]
+    WrongModelType {
+        /// The type the loader expects.
+        expected: String,
+        /// The type in `config.json`.
+        found: String,
+    },
+    /// A tensor the spec requires is not in the file.
+    #[error("missing tensor {name}")]
+    MissingTensor {
+        /// The tensor name.
+        name: String,
+    },
+    /// The file holds a tensor the spec does not name.
+    #[error("unexpected tensor {name}")]
+    UnexpectedTensor {
+        /// The tensor name.
+        name: String,
+    },
+    /// A tensor has the wrong shape.
+    #[error("tensor {name} has shape {found:?}, expected {expected:?}")]
+    TensorShape {
+        /// The tensor name.
+        name: String,
+        /// The shape the spec gives.
+        expected: Vec<usize>,
+        /// The shape in the file.
+        found: Vec<usize>,
+    },
+    /// A tensor is stored in a dtype other than F32, BF16 or F16, or differs from the file's
+    /// other tensors.
+    #[error("tensor {name} has dtype {found}, expected {expected}")]
+    TensorDtype {
+        /// The tensor name.
+        name: String,
+        /// The accepted dtype(s).
+        expected: String,
+        /// The dtype in the file.
+        found: String,
+    },
+    /// A weight holds a NaN or infinite value.
+    #[error("tensor {name} holds a non-finite value")]
+    NonFinite {
+        /// The tensor name.
+        name: String,
+    },
+}
+
+/// Why a request could not be decoded.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum DecodeError {
+    /// The sketch bitmap does not have `2 * S * S` values.
+    #[error("sketch has {found} values, expected {expected} (2 x {size} x {size})")]
+    SketchSize {
+        /// Expected number of values.
+        expected: usize,
+        /// Number given.
+        found: usize,
+        /// The image side `S`.
+        size: usize,
+    },
+    /// The sketch holds a NaN or infinite value.
+    #[error("sketch holds a non-finite value")]
+    SketchNotFinite,
+    /// A token of the input sequence is not a coordinate or `&`.
+    #[error("token {token} at position {position} is not a coordinate or split token")]
+    InvalidToken {
+        /// Index in the given sequence.
+        position: usize,
+        /// The token id.
+        token: u32,
+    },
+    /// The input sequence does not decode to whole vertices in runs of at least three.
+    #[error("input sequence is malformed: {0}")]
+    MalformedSequence(&'static str),
+    /// The input sequence leaves no room to generate under `max_seq_len`.
+    #[error("input has {tokens} tokens, the model allows at most {max} in total")]
+    SequenceTooLong {
+        /// Tokens the request needs.
+        tokens: usize,
+        /// The model's limit.
+        max: usize,
+    },
+    /// A sampling parameter is out of range.
+    #[error("invalid sampling parameter {name}: {reason}")]
+    Sampling {
+        /// The parameter.
+        name: &'static str,
+        /// What is wrong with it.
+        reason: &'static str,
+    },
+    /// The speculator was requested from a model that has none.
+    #[error("the model has no speculator")]
+    NoSpeculator,
+    /// No sequence with this id is in the batch.
+    #[error("no sequence {0} in the batch")]
+    UnknownSequence(u64),
+    /// The model produced a non-finite logit.
+    #[error("the model produced non-finite logits")]
+    NonFiniteLogits,
+    /// The request was cancelled.
+    #[error("cancelled")]
+    Cancelled,
+}

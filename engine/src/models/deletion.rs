@@ -1,0 +1,211 @@
+//! The deletion model (MODEL_SPEC.md sections 2-3; MeshPad Sec. 3.2, eq. 1): a bidirectional
+//! encoder over `[sketch prefix][bos][S][eos]` scoring every vertex occurrence from its three
+//! coordinate states. Mirrors `DeletionModel` in `training/meshpad_model.py`.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use meshpad_mesh::tokenizer::Tokens;
+use meshpad_mesh::QuantizedMesh;
+
+use crate::backend::{Act, AttnSeq, Backend};
+use crate::config::{Config, ModelType};
+use crate::error::{DecodeError, LoadError};
+use crate::layout::{segment_ids, vertex_occurrences, BOS, EOS};
+use crate::models::addition::open_dir;
+use crate::models::block::Scratch;
+use crate::models::decoder::Decoder;
+use crate::models::sketch_encoder::SketchEncoder;
+use crate::models::Linear;
+
+/// A deletion model on backend `B`.
+#[derive(Debug)]
+pub struct DeletionModel<B: Backend> {
+    be: Arc<B>,
+    cfg: Config,
+    sketch: SketchEncoder<B>,
+    decoder: Decoder<B>,
+    fc1: Linear<B>,
+    fc2: Linear<B>,
+}
+
+impl<B: Backend> DeletionModel<B> {
+    /// Loads `config.json` and `model.safetensors` from `dir`.
+    pub fn load(dir: &Path, be: Arc<B>) -> Result<Self, LoadError> {
+        let (cfg, weights) = open_dir(dir, ModelType::Deletion)?;
+        let root = weights.root();
+        let b = &*be;
+        let d = cfg.d_model;
+        let head = root.pp("del_head");
+        let model = Self {
+            sketch: SketchEncoder::load(b, &root.pp("sketch"), &cfg)?,
+            decoder: Decoder::load(b, &root, &cfg)?,
+            fc1: Linear::load(b, &head.pp("fc1"), d, 3 * d, true)?,
+            fc2: Linear::load(b, &head.pp("fc2"), 1, d, true)?,
+            cfg,
+            be,
+        };
+        weights.finish()?;
+        Ok(model)
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &Config {
+        &self.cfg
+    }
+
+    /// Deletion logits, one per vertex occurrence of `body` (coordinate and `&` tokens, as
+    /// `tokenize` writes them) in sequence order.
+    pub fn predict_logits(&self, sketch: &[f32], body: &[u16]) -> Result<Vec<f32>, DecodeError> {
+        SketchEncoder::<B>::check_sketch(&self.cfg, sketch)?;
+        let starts = vertex_occurrences(body)?;
+        let cfg = &self.cfg;
+        let t = body.len() + 2;
+        if t > cfg.max_seq_len {
+            return Err(DecodeError::SequenceTooLong {
+                tokens: t,
+                max: cfg.max_seq_len,
+            });
+        }
+        let be = &*self.be;
+        let (p, d) = (cfg.prefix_len(), cfg.d_model);
+        let mut seq = Vec::with_capacity(t);
+        seq.push(BOS);
+        seq.extend_from_slice(body);
+        seq.push(EOS);
+        let mut ids = Vec::with_capacity(t);
+        segment_ids(&seq, 0, 0, &mut ids);
+        let rows = p + t;
+        let prefix = self.sketch.forward(be, sketch);
+        let mut x = be.tensor(rows, d);
+        be.copy_rows(&prefix, 0, p, &mut x, 0);
+        let mut emb = be.tensor(t, d);
+        let mut flat = Vec::new();
+        self.decoder.embed(be, &ids, &mut flat, &mut emb);
+        be.copy_rows(&emb, 0, t, &mut x, p);
+        let mut h = be.tensor(rows, d);
+        let mut scratch = Scratch::new(be, cfg, rows);
+        let mut cache = be.kv_cache(self.decoder.layers(), cfg.n_heads, cfg.head_dim(), rows, 1);
+        // Full bidirectional attention: every position is "prefix".
+        let all = AttnSeq {
+            slot: 0,
+            row0: 0,
+            rows,
+            pos0: 0,
+            prefix: rows,
+        };
+        self.decoder
+            .forward(be, &mut scratch, &mut x, &mut h, cfg.ln_eps, &mut cache, &[all]);
+        if starts.is_empty() {
+            return Ok(Vec::new());
+        }
+        // Body index i is row p + 1 + i (after the prefix and bos).
+        let rows_at: Vec<usize> = starts.iter().map(|&s| p + 1 + s).collect();
+        let mut cat = be.tensor(starts.len(), 3 * d);
+        be.gather_rows(&h, &rows_at, 3, &mut cat);
+        let mut hid = be.tensor(starts.len(), d);
+        be.linear(&cat, &self.fc1.w, self.fc1.b.as_ref(), Act::Gelu, &mut hid);
+        let mut logit = be.tensor(starts.len(), 1);
+        be.linear(&hid, &self.fc2.w, self.fc2.b.as_ref(), Act::Identity, &mut logit);
+        let mut out = vec![0.0; starts.len()];
+        be.read(&logit, 0, &mut out);
+        Ok(out)
+    }
+
+    /// `p_delete = sigmoid(logit)` per vertex occurrence of `body`.
+    pub fn predict(&self, sketch: &[f32], body: &[u16]) -> Result<Vec<f32>, DecodeError> {
+        Ok(self
+            .predict_logits(sketch, body)?
+            .into_iter()
+            .map(|l| 1.0 / (1.0 + (-l).exp()))
+            .collect())
+    }
+
+    /// Runs [`Self::predict`] on `tokens = tokenize(mesh)` and applies [`deletion_mask`] with
+    /// the config's threshold.
+    pub fn faces_to_delete(&self, sketch: &[f32], mesh: &QuantizedMesh, tokens: &Tokens) -> Result<DeletionMask, DecodeError> {
+        let probs = self.predict(sketch, &tokens.tokens)?;
+        deletion_mask(mesh, tokens, &probs, self.cfg.delete_threshold)
+    }
+}
+
+/// Per-vertex deletion probabilities and the faces to remove.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DeletionMask {
+    /// Mean probability over each mesh vertex's occurrences (0 for a vertex that never occurs).
+    pub vertex_prob: Vec<f32>,
+    /// Whether each vertex is deleted (`vertex_prob > threshold`).
+    pub vertex_deleted: Vec<bool>,
+    /// Whether each face of the mesh is deleted (any of its vertices is): paper eq. 1.
+    pub face_deleted: Vec<bool>,
+}
+
+/// Aggregates per-occurrence probabilities (`probs`, in sequence order) per vertex of `mesh`
+/// through `tokens.vertex_of_token`, thresholds them and marks the faces to delete.
+pub fn deletion_mask(mesh: &QuantizedMesh, tokens: &Tokens, probs: &[f32], threshold: f32) -> Result<DeletionMask, DecodeError> {
+    let starts = vertex_occurrences(&tokens.tokens)?;
+    if starts.len() != probs.len() || tokens.vertex_of_token.len() != tokens.tokens.len() {
+        return Err(DecodeError::MalformedSequence(
+            "probabilities, tokens and vertex map differ in length",
+        ));
+    }
+    let n = mesh.vertices().len();
+    let mut sum = vec![0.0f64; n];
+    let mut count = vec![0u32; n];
+    for (&s, &p) in starts.iter().zip(probs) {
+        let v = tokens.vertex_of_token[s]
+            .map(|v| v as usize)
+            .filter(|&v| v < n)
+            .ok_or(DecodeError::MalformedSequence("a vertex occurrence maps to no mesh vertex"))?;
+        sum[v] += f64::from(p);
+        count[v] += 1;
+    }
+    let vertex_prob: Vec<f32> = sum
+        .iter()
+        .zip(&count)
+        .map(|(&s, &c)| if c == 0 { 0.0 } else { (s / f64::from(c)) as f32 })
+        .collect();
+    let vertex_deleted: Vec<bool> = vertex_prob.iter().map(|&p| p > threshold).collect();
+    let face_deleted = mesh
+        .faces()
+        .iter()
+        .map(|f| f.iter().any(|&v| vertex_deleted.get(v as usize).copied().unwrap_or(false)))
+        .collect();
+    Ok(DeletionMask {
+        vertex_prob,
+        vertex_deleted,
+        face_deleted,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use meshpad_mesh::tokenizer::tokenize;
+
+    #[test]
+    fn mask_averages_occurrences_and_removes_touching_faces() {
+        let mesh = QuantizedMesh::from_grid(
+            vec![[0, 0, 0], [10, 0, 0], [0, 10, 0], [10, 10, 0], [50, 50, 50], [60, 50, 50], [50, 60, 50]],
+            vec![[0, 1, 2], [1, 3, 2], [4, 5, 6]],
+        )
+        .unwrap();
+        let tokens = tokenize(&mesh);
+        let n_occ = vertex_occurrences(&tokens.tokens).unwrap().len();
+        // Only the occurrence(s) of the first vertex of the second run are "deleted".
+        let starts = vertex_occurrences(&tokens.tokens).unwrap();
+        let target = tokens.vertex_of_token[starts[4]].unwrap() as usize;
+        let probs: Vec<f32> = starts
+            .iter()
+            .map(|&s| if tokens.vertex_of_token[s] == Some(target as u32) { 0.9 } else { 0.1 })
+            .collect();
+        assert_eq!(probs.len(), n_occ);
+        let m = deletion_mask(&mesh, &tokens, &probs, 0.5).unwrap();
+        assert!(m.vertex_deleted[target]);
+        assert_eq!(m.vertex_deleted.iter().filter(|&&d| d).count(), 1);
+        for (f, &del) in mesh.faces().iter().zip(&m.face_deleted) {
+            assert_eq!(del, f.contains(&(target as u32)));
+        }
+        assert!(deletion_mask(&mesh, &tokens, &probs[1..], 0.5).is_err());
+    }
+}

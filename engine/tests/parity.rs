@@ -1,0 +1,113 @@
+//! Parity of the CPU backend (every ISA of this CPU) with the PyTorch reference on the
+//! committed fixtures of `tests/data/parity/` (MODEL_SPEC.md section 6): head logits,
+//! speculator logits and deletion logits within 1e-4 max abs error, and the KV-cache decode
+//! path equal to the full forward pass.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use meshpad_engine::backend::cpu::dispatch::Isa;
+use meshpad_engine::{AdditionModel, CpuBackend, DeletionModel};
+use safetensors::{Dtype, SafeTensors};
+
+const TOL: f32 = 1e-4;
+
+fn dir(model: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/parity").join(model)
+}
+
+/// The fixture file's bytes, or a clear failure naming the generator.
+fn fixture(model: &str) -> Vec<u8> {
+    let path = dir(model).join("fixture.safetensors");
+    std::fs::read(&path).unwrap_or_else(|e| {
+        panic!(
+            "parity fixture {} is missing ({e}); generate it with `python3 training/make_fixtures.py`",
+            path.display()
+        )
+    })
+}
+
+fn f32s(st: &SafeTensors<'_>, name: &str) -> Vec<f32> {
+    let t = st.tensor(name).unwrap_or_else(|_| panic!("fixture lacks {name}"));
+    assert_eq!(t.dtype(), Dtype::F32, "{name}");
+    t.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()
+}
+
+fn tokens(st: &SafeTensors<'_>, name: &str) -> Vec<u16> {
+    let t = st.tensor(name).unwrap_or_else(|_| panic!("fixture lacks {name}"));
+    assert_eq!(t.dtype(), Dtype::I64, "{name}");
+    t.data()
+        .chunks_exact(8)
+        .map(|c| {
+            let v = i64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]);
+            u16::try_from(v).expect("token id fits u16")
+        })
+        .collect()
+}
+
+fn max_err(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len(), "lengths differ");
+    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+}
+
+fn backends() -> Vec<Arc<CpuBackend>> {
+    Isa::available().into_iter().map(|isa| Arc::new(CpuBackend::with_isa(isa, 2))).collect()
+}
+
+#[test]
+fn addition_logits_speculator_and_kv_cache_match_the_reference() {
+    let bytes = fixture("addition");
+    let st = SafeTensors::deserialize(&bytes).expect("fixture is safetensors");
+    let sketch = f32s(&st, "sketch");
+    let kept = tokens(&st, "kept");
+    let gen = tokens(&st, "gen");
+    let want = f32s(&st, "logits");
+    let spec_pos = tokens(&st, "spec_pos");
+    let spec_x = tokens(&st, "spec_x");
+    let spec_y = tokens(&st, "spec_y");
+    let want_y = f32s(&st, "spec_logits_y");
+    let want_z = f32s(&st, "spec_logits_z");
+    for be in backends() {
+        let name = meshpad_engine::Backend::name(&*be);
+        let model = AdditionModel::load(&dir("addition"), be).expect("fixture model loads");
+        let d = model.config().d_model;
+        let full = model.forward_full(&sketch, &kept, &gen).expect("forward");
+        let e = max_err(&full.logits, &want);
+        assert!(e < TOL, "{name}: head logits max abs error {e}");
+
+        let mut s0 = Vec::new();
+        for &p in &spec_pos {
+            let p = usize::from(p);
+            s0.extend_from_slice(&full.hidden[p * d..(p + 1) * d]);
+        }
+        let (ly, lz) = model.speculator_logits(&s0, &spec_x, &spec_y).expect("speculator");
+        let (ey, ez) = (max_err(&ly, &want_y), max_err(&lz, &want_z));
+        assert!(ey < TOL && ez < TOL, "{name}: speculator max abs errors {ey}, {ez}");
+
+        for rows in [1, 3] {
+            let inc = model.forward_incremental(&sketch, &kept, &gen, rows).expect("incremental");
+            let e = max_err(&inc, &full.logits);
+            assert!(e < TOL, "{name}: KV-cache decode ({rows} rows/step) differs from full forward by {e}");
+        }
+    }
+}
+
+#[test]
+fn deletion_logits_match_the_reference() {
+    let bytes = fixture("deletion");
+    let st = SafeTensors::deserialize(&bytes).expect("fixture is safetensors");
+    let sketch = f32s(&st, "sketch");
+    let seq = tokens(&st, "tokens");
+    let want = f32s(&st, "vertex_logits");
+    assert!(seq.len() >= 2 && seq[0] == 0 && seq[seq.len() - 1] == 1, "tokens are bos .. eos");
+    let body = &seq[1..seq.len() - 1];
+    for be in backends() {
+        let name = meshpad_engine::Backend::name(&*be);
+        let model = DeletionModel::load(&dir("deletion"), be).expect("fixture model loads");
+        let got = model.predict_logits(&sketch, body).expect("predict");
+        let e = max_err(&got, &want);
+        assert!(e < TOL, "{name}: deletion logits max abs error {e}");
+        let probs = model.predict(&sketch, body).expect("predict");
+        assert!(probs.iter().all(|p| (0.0..=1.0).contains(p)));
+    }
+}

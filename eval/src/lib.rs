@@ -1,0 +1,52 @@
+//! `meshpad-eval`: the evaluation harness of MeshPad and the generation recipe it measures.
+//!
+//! Owns the shipped generation settings ([`GenerationSettings::shipped_default`], the one
+//! place candidates, temperature and top-k are set), generation with sampled candidates
+//! reranked by sketch alignment ([`candidates::generate_jobs`], batched through the engine's
+//! `DecodeBatch` by [`decode::decode_all`]), the metric functions ([`metrics`]: 2D sketch
+//! Chamfer, in-frame 3D Chamfer, precision/recall/F1, kept-face preservation), the
+//! nearest-neighbour [`retrieval`] baseline, the held-out [`testset`], the evaluation run
+//! ([`suite::evaluate`]) and its [`report`] (JSON, markdown, PNG gallery), plus finding,
+//! loading and faking model directories ([`models`]).
+//!
+//! It does not own the networks or decoding (`meshpad-engine`), meshes, the tokenizer or the
+//! unit-cube Chamfer distance (`meshpad-mesh`), rendering and edge maps (`meshpad-sketch`),
+//! the corpus (`meshpad-data`), or the command line (`meshpad-cli`'s `eval` and `generate`).
+//!
+//! ```
+//! use meshpad_eval::metrics::{sketch_chamfer_1e3, Confusion};
+//! use meshpad_eval::GenerationSettings;
+//! use meshpad_sketch::Bitmap;
+//!
+//! let settings = GenerationSettings::shipped_default();
+//! assert!(settings.validate().is_ok());
+//!
+//! let (mut a, mut b) = (Bitmap::new(128, 128), Bitmap::new(128, 128));
+//! a.set(10, 10, true);
+//! b.set(10, 14, true);
+//! // 4 px apart on a 128 px sketch: 4 / 128 x 1000.
+//! assert!((sketch_chamfer_1e3(&a, &b) - 31.25).abs() < 1e-9);
+//!
+//! let c = Confusion::from_labels(&[true, false, true], &[true, true, true]);
+//! assert!((c.recall() - 2.0 / 3.0).abs() < 1e-12 && c.precision() == 1.0);
+//! ```
+
+#![deny(missing_docs)]
+#![forbid(unsafe_code)]
+
+pub mod candidates;
+pub mod decode;
+pub mod error;
+pub mod metrics;
+pub mod models;
+pub mod render;
+pub mod report;
+pub mod retrieval;
+pub mod settings;
+pub mod suite;
+pub mod testset;
+
+pub use candidates::{generate_jobs, Job, Outcome};
+pub use error::EvalError;
+pub use settings::GenerationSettings;
+pub use suite::{evaluate, EvalConfig, Evaluation};

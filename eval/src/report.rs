@@ -1,0 +1,404 @@
+//! The evaluation report: its JSON shape ([`Report`]), the markdown summary and the PNG
+//! gallery, and writing all three (plus the output meshes) to a directory.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use image::{Rgb, RgbImage};
+use meshpad_mesh::metrics::TopologyStats;
+use serde::Serialize;
+
+use crate::error::EvalError;
+use crate::settings::GenerationSettings;
+
+/// Mean topology statistics of a set of meshes (the paper's appendix table).
+#[derive(Debug, Clone, PartialEq, Serialize, Default)]
+pub struct TopologySummary {
+    /// Meshes summarised.
+    pub meshes: usize,
+    /// Mean face count.
+    pub faces: f64,
+    /// Mean distinct vertex count.
+    pub vertices: f64,
+    /// Mean connected components.
+    pub components: f64,
+    /// Mean percentage of non-manifold edges.
+    pub non_manifold_edges_pct: f64,
+    /// Mean self-intersecting face pairs.
+    pub self_intersections: f64,
+    /// Share of meshes with at least one self-intersection.
+    pub self_intersecting_fraction: f64,
+}
+
+impl TopologySummary {
+    /// Means over `stats`.
+    pub fn of(stats: &[TopologyStats]) -> TopologySummary {
+        let n = stats.len();
+        if n == 0 {
+            return TopologySummary::default();
+        }
+        let mean = |f: &dyn Fn(&TopologyStats) -> f64| stats.iter().map(f).sum::<f64>() / n as f64;
+        TopologySummary {
+            meshes: n,
+            faces: mean(&|s| s.faces as f64),
+            vertices: mean(&|s| s.vertices as f64),
+            components: mean(&|s| s.components as f64),
+            non_manifold_edges_pct: mean(&|s| s.non_manifold_edges_pct),
+            self_intersections: mean(&|s| s.self_intersections as f64),
+            self_intersecting_fraction: mean(&|s| f64::from(u8::from(s.self_intersections > 0))),
+        }
+    }
+}
+
+/// Topology of the outputs beside the test data's own.
+#[derive(Debug, Clone, PartialEq, Serialize, Default)]
+pub struct TopologyTable {
+    /// The ground-truth test meshes `M_c`.
+    pub test_data: TopologySummary,
+    /// Outputs of the shipped settings (valid ones).
+    pub outputs: TopologySummary,
+    /// Outputs without the speculator.
+    pub outputs_no_spec: TopologySummary,
+    /// Meshes retrieved by the baseline.
+    pub retrieval: TopologySummary,
+}
+
+/// One generation-from-scratch sample.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SampleRecord {
+    /// Test sample index.
+    pub index: u64,
+    /// Category.
+    pub category: String,
+    /// Evaluation view name.
+    pub view: String,
+    /// Ground-truth faces.
+    pub target_faces: usize,
+    /// Whether the shipped settings gave a valid mesh.
+    pub valid: bool,
+    /// Faces of the chosen output (0 when invalid).
+    pub faces: usize,
+    /// Valid candidates out of those sampled.
+    pub valid_candidates: usize,
+    /// Index of the chosen candidate.
+    pub chosen: Option<usize>,
+    /// CD of the chosen output.
+    pub cd_1e3: Option<f64>,
+    /// CD of candidate 0.
+    pub cd_1e3_single: Option<f64>,
+    /// CD without the speculator.
+    pub cd_1e3_no_spec: Option<f64>,
+    /// CD of the retrieved training shape.
+    pub retrieval_cd_1e3: Option<f64>,
+    /// Sketch alignment of the chosen output.
+    pub sketch_cd_1e3: Option<f64>,
+    /// The chosen output's file, relative to the report directory.
+    pub mesh_file: Option<String>,
+}
+
+/// One editing sample (addition and deletion).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EditRecord {
+    /// Test sample index.
+    pub index: u64,
+    /// Category.
+    pub category: String,
+    /// Faces of `M_k`, `M_r`.
+    pub kept_faces: usize,
+    /// Faces of `M_r`.
+    pub target_faces: usize,
+    /// Whether the addition gave a valid mesh.
+    pub valid: bool,
+    /// Faces added.
+    pub added_faces: usize,
+    /// CD (x1e-3, in the sample's frame) of the added part against `M_r`.
+    pub addition_cd_1e3: Option<f64>,
+    /// Kept faces found in the merged mesh, out of `kept_faces`.
+    pub kept_faces_preserved: usize,
+    /// Deletion vertex F1 on this sample.
+    pub deletion_vertex_f1: f64,
+    /// Deletion face F1 on this sample.
+    pub deletion_face_f1: f64,
+    /// The merged output's file, relative to the report directory.
+    pub mesh_file: Option<String>,
+}
+
+/// Wall times of the phases, seconds.
+#[derive(Debug, Clone, PartialEq, Serialize, Default)]
+pub struct Timings {
+    /// Building the test set.
+    pub test_set_s: f64,
+    /// Generation with the shipped settings (decode + rerank).
+    pub generation_s: f64,
+    /// Generation without the speculator.
+    pub generation_no_spec_s: f64,
+    /// Building the retrieval index and querying it.
+    pub retrieval_s: f64,
+    /// Editing: addition.
+    pub addition_s: f64,
+    /// Editing: deletion.
+    pub deletion_s: f64,
+    /// Metrics, topology, report files.
+    pub metrics_s: f64,
+    /// Everything.
+    pub total_s: f64,
+}
+
+/// How the run was set up.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RunInfo {
+    /// Split evaluated (always `test`).
+    pub split: String,
+    /// Models directory.
+    pub models: String,
+    /// Addition model: width, decoder blocks, max sequence length.
+    pub addition_model: String,
+    /// Deletion model: width, blocks, threshold.
+    pub deletion_model: String,
+    /// `--limit`.
+    pub limit: usize,
+    /// Test dataset seed.
+    pub test_seed: u64,
+    /// Training dataset seed of the retrieval index.
+    pub train_seed: u64,
+    /// Kernel threads.
+    pub threads: usize,
+    /// Sequences decoded together.
+    pub max_batch: usize,
+    /// Sketch side in pixels.
+    pub image_size: usize,
+    /// Points per surface for 3D Chamfer.
+    pub cd_samples: usize,
+    /// Seed of the 3D Chamfer sampling.
+    pub cd_seed: u64,
+}
+
+/// The whole report (report.json). The headline keys come first; `null` means the metric had
+/// no valid sample to average.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Report {
+    /// Generation-from-scratch samples evaluated.
+    pub samples: usize,
+    /// CD x1e-3 of the shipped settings (valid outputs; see `valid_fraction`).
+    pub cd_1e3: Option<f64>,
+    /// CD x1e-3 of one sample, no reranking (candidate 0 of the same run).
+    pub cd_1e3_single: Option<f64>,
+    /// CD x1e-3 of the retrieval baseline.
+    pub retrieval_cd_1e3: Option<f64>,
+    /// CD x1e-3 of the shipped settings decoded one token per step.
+    pub cd_1e3_no_spec: Option<f64>,
+    /// Share of samples whose shipped-settings output is a valid, non-empty mesh.
+    pub valid_fraction: f64,
+    /// Same for candidate 0.
+    pub valid_fraction_single: f64,
+    /// Same without the speculator.
+    pub valid_fraction_no_spec: f64,
+    /// Sketch alignment (2D Chamfer x1e-3) of the shipped outputs.
+    pub sketch_cd_1e3: Option<f64>,
+    /// Sketch alignment of candidate 0.
+    pub sketch_cd_1e3_single: Option<f64>,
+    /// Sketch alignment without the speculator.
+    pub sketch_cd_1e3_no_spec: Option<f64>,
+    /// Sketch alignment of the retrieved shapes.
+    pub retrieval_sketch_cd_1e3: Option<f64>,
+    /// `1 - cd_1e3 / retrieval_cd_1e3` (the done criterion wants >= 0.22).
+    pub cd_reduction_vs_retrieval: Option<f64>,
+    /// `cd_1e3 / cd_1e3_no_spec - 1` (the done criterion wants <= 0.10).
+    pub speculator_cd_cost: Option<f64>,
+    /// Editing samples evaluated (addition and deletion).
+    pub addition_samples: usize,
+    /// CD x1e-3 of the added part against `M_r`, in the sample's frame.
+    pub addition_cd_1e3: Option<f64>,
+    /// Share of editing samples with a valid addition.
+    pub addition_valid_fraction: f64,
+    /// Kept faces found exactly in the merged mesh, over all kept faces.
+    pub kept_faces_preserved_fraction: Option<f64>,
+    /// Deleted-vertex precision, pooled over samples.
+    pub deletion_vertex_precision: f64,
+    /// Deleted-vertex recall.
+    pub deletion_vertex_recall: f64,
+    /// Deleted-vertex F1.
+    pub deletion_vertex_f1: f64,
+    /// Deleted-face precision.
+    pub deletion_face_precision: f64,
+    /// Deleted-face recall.
+    pub deletion_face_recall: f64,
+    /// Deleted-face F1.
+    pub deletion_face_f1: f64,
+    /// Generated tokens per second with the shipped settings (all candidates, batched).
+    pub tokens_per_s: f64,
+    /// Same, one token per step.
+    pub tokens_per_s_no_spec: f64,
+    /// Same, for the editing additions.
+    pub tokens_per_s_addition: f64,
+    /// Training shapes in the retrieval index.
+    pub retrieval_size: usize,
+    /// Milliseconds per retrieval query (renders of the index amortised over the queries).
+    pub retrieval_ms_per_query: f64,
+    /// The settings `cd_1e3` measures.
+    pub settings: GenerationSettings,
+    /// Topology of outputs and test data.
+    pub topology: TopologyTable,
+    /// Phase timings.
+    pub timings: Timings,
+    /// Run setup.
+    pub run: RunInfo,
+    /// How each metric is computed.
+    pub method: Vec<String>,
+    /// Per generation sample.
+    pub per_sample: Vec<SampleRecord>,
+    /// Per editing sample.
+    pub editing: Vec<EditRecord>,
+}
+
+/// One gallery row: sketch, ground truth, output, retrieval (same size).
+#[derive(Debug, Clone, PartialEq)]
+pub struct GalleryRow {
+    /// The tiles, left to right.
+    pub tiles: Vec<RgbImage>,
+}
+
+/// Lays rows of equal-size tiles out on white with 4 px gutters.
+pub fn gallery(rows: &[GalleryRow]) -> RgbImage {
+    const GAP: u32 = 4;
+    let tile = rows.first().and_then(|r| r.tiles.first()).map_or(1, |t| t.width().max(t.height()));
+    let cols = rows.iter().map(|r| r.tiles.len()).max().unwrap_or(0) as u32;
+    let w = cols * (tile + GAP) + GAP;
+    let h = rows.len() as u32 * (tile + GAP) + GAP;
+    let mut img = RgbImage::from_pixel(w.max(1), h.max(1), Rgb([255, 255, 255]));
+    for (r, row) in rows.iter().enumerate() {
+        for (c, t) in row.tiles.iter().enumerate() {
+            let (x0, y0) = (GAP + c as u32 * (tile + GAP), GAP + r as u32 * (tile + GAP));
+            image::imageops::overlay(&mut img, t, i64::from(x0), i64::from(y0));
+            // A thin grey frame so white-on-white tiles stay legible.
+            for i in 0..t.width().min(tile) {
+                for (x, y) in [(x0 + i, y0), (x0 + i, y0 + tile - 1), (x0, y0 + i), (x0 + tile - 1, y0 + i)] {
+                    if x < img.width() && y < img.height() {
+                        img.put_pixel(x, y, Rgb([200, 200, 200]));
+                    }
+                }
+            }
+        }
+    }
+    img
+}
+
+fn pct(v: Option<f64>) -> String {
+    v.map_or("n/a".to_owned(), |v| format!("{:.1}%", 100.0 * v))
+}
+
+fn opt(v: Option<f64>, digits: usize) -> String {
+    v.map_or("n/a".to_owned(), |v| format!("{v:.digits$}"))
+}
+
+/// The markdown summary (report.md).
+pub fn markdown(r: &Report) -> String {
+    let mut s = String::new();
+    let s_ = &r.settings;
+    let _ = writeln!(s, "# MeshPad evaluation: {} split\n", r.run.split);
+    let _ = writeln!(
+        s,
+        "{} generation samples, {} editing samples; models `{}` (addition: {}; deletion: {}).\n",
+        r.samples, r.addition_samples, r.run.models, r.run.addition_model, r.run.deletion_model
+    );
+    let _ = writeln!(
+        s,
+        "Shipped settings: {} candidate(s), temperature {}, top-k {}, top-p {}, speculator {}, at most {} faces.\n",
+        s_.candidates, s_.temperature, s_.top_k, s_.top_p, if s_.use_speculator { "on" } else { "off" }, s_.max_faces
+    );
+    let _ = writeln!(s, "## Generation from scratch (five evaluation views)\n");
+    let _ = writeln!(s, "| method | CD x1e-3 | valid | sketch CD x1e-3 | tokens/s |");
+    let _ = writeln!(s, "| --- | ---: | ---: | ---: | ---: |");
+    let _ = writeln!(
+        s,
+        "| MeshPad, shipped settings | {} | {:.1}% | {} | {:.0} |",
+        opt(r.cd_1e3, 2), 100.0 * r.valid_fraction, opt(r.sketch_cd_1e3, 2), r.tokens_per_s
+    );
+    let _ = writeln!(
+        s,
+        "| single sample, no reranking | {} | {:.1}% | {} | (same run) |",
+        opt(r.cd_1e3_single, 2), 100.0 * r.valid_fraction_single, opt(r.sketch_cd_1e3_single, 2)
+    );
+    let _ = writeln!(
+        s,
+        "| without speculator (one token per step) | {} | {:.1}% | {} | {:.0} |",
+        opt(r.cd_1e3_no_spec, 2), 100.0 * r.valid_fraction_no_spec, opt(r.sketch_cd_1e3_no_spec, 2), r.tokens_per_s_no_spec
+    );
+    let _ = writeln!(
+        s,
+        "| retrieval from {} training shapes | {} | 100.0% | {} | {:.1} ms/query |\n",
+        r.retrieval_size, opt(r.retrieval_cd_1e3, 2), opt(r.retrieval_sketch_cd_1e3, 2), r.retrieval_ms_per_query
+    );
+    let _ = writeln!(
+        s,
+        "CD reduction against retrieval: {} (target >= 22%). Speculator CD cost: {} (target <= 10%).\n",
+        pct(r.cd_reduction_vs_retrieval),
+        pct(r.speculator_cd_cost)
+    );
+    let _ = writeln!(s, "## Editing\n");
+    let _ = writeln!(s, "| metric | value |");
+    let _ = writeln!(s, "| --- | ---: |");
+    let _ = writeln!(s, "| addition: CD x1e-3 of the added part vs M_r | {} |", opt(r.addition_cd_1e3, 2));
+    let _ = writeln!(s, "| addition: valid | {:.1}% |", 100.0 * r.addition_valid_fraction);
+    let _ = writeln!(
+        s,
+        "| addition: kept faces preserved | {} |",
+        pct(r.kept_faces_preserved_fraction)
+    );
+    let _ = writeln!(s, "| addition: tokens/s | {:.0} |", r.tokens_per_s_addition);
+    let _ = writeln!(
+        s,
+        "| deletion: vertex precision / recall / F1 | {:.3} / {:.3} / {:.3} |",
+        r.deletion_vertex_precision, r.deletion_vertex_recall, r.deletion_vertex_f1
+    );
+    let _ = writeln!(
+        s,
+        "| deletion: face precision / recall / F1 | {:.3} / {:.3} / {:.3} |\n",
+        r.deletion_face_precision, r.deletion_face_recall, r.deletion_face_f1
+    );
+    let _ = writeln!(s, "## Topology (means)\n");
+    let _ = writeln!(s, "| meshes | n | faces | vertices | components | non-manifold edges % | self-intersections | self-intersecting share |");
+    let _ = writeln!(s, "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |");
+    for (name, t) in [
+        ("test data", &r.topology.test_data),
+        ("outputs (shipped)", &r.topology.outputs),
+        ("outputs (no speculator)", &r.topology.outputs_no_spec),
+        ("retrieval", &r.topology.retrieval),
+    ] {
+        let _ = writeln!(
+            s,
+            "| {name} | {} | {:.1} | {:.1} | {:.2} | {:.2} | {:.2} | {:.1}% |",
+            t.meshes, t.faces, t.vertices, t.components, t.non_manifold_edges_pct, t.self_intersections,
+            100.0 * t.self_intersecting_fraction
+        );
+    }
+    let _ = writeln!(s, "\n## Method\n");
+    for m in &r.method {
+        let _ = writeln!(s, "- {m}");
+    }
+    let t = &r.timings;
+    let _ = writeln!(
+        s,
+        "\n## Timings\n\nTotal {:.1} s on {} thread(s): test set {:.1} s, generation {:.1} s, without speculator {:.1} s, retrieval {:.1} s, addition {:.1} s, deletion {:.1} s, metrics and files {:.1} s.\n",
+        t.total_s, r.run.threads, t.test_set_s, t.generation_s, t.generation_no_spec_s, t.retrieval_s, t.addition_s, t.deletion_s, t.metrics_s
+    );
+    let _ = writeln!(s, "Gallery (`gallery.png`), per row: input sketch, ground truth, output, retrieval; meshes shaded by normal in the sketch's view.");
+    s
+}
+
+fn write(path: PathBuf, bytes: &[u8]) -> Result<(), EvalError> {
+    std::fs::write(&path, bytes).map_err(|source| EvalError::Io { path, source })
+}
+
+/// Writes report.json, report.md and gallery.png into `dir` (created if needed).
+pub fn write_report(dir: &Path, report: &Report, gallery_img: &RgbImage) -> Result<(), EvalError> {
+    std::fs::create_dir_all(dir).map_err(|source| EvalError::Io {
+        path: dir.to_owned(),
+        source,
+    })?;
+    write(dir.join("report.json"), serde_json::to_string_pretty(report)?.as_bytes())?;
+    write(dir.join("report.md"), markdown(report).as_bytes())?;
+    let path = dir.join("gallery.png");
+    gallery_img.save_with_format(&path, image::ImageFormat::Png)?;
+    Ok(())
+}

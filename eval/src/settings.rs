@@ -1,0 +1,119 @@
+//! The shipped generation settings: one place that `meshpad generate`, the services and the
+//! `cd_1e3` metric of `meshpad eval` all read, so what is measured is what is shipped.
+
+use meshpad_engine::SamplingParams;
+use serde::Serialize;
+
+use crate::error::EvalError;
+
+/// How a mesh is generated from a sketch: sampling, candidates and reranking.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct GenerationSettings {
+    /// Candidates sampled per request; the one whose render matches the input sketch best
+    /// (2D Chamfer of edge maps, see [`crate::metrics::SketchDistance`]) is returned. 1
+    /// disables reranking.
+    pub candidates: usize,
+    /// Sampling temperature (0: greedy, every candidate identical).
+    pub temperature: f32,
+    /// Top-k filter (0: off).
+    pub top_k: usize,
+    /// Nucleus filter (1: off).
+    pub top_p: f32,
+    /// Decode with the vertex-aligned speculator (one vertex per step) or one token per step.
+    pub use_speculator: bool,
+    /// Most faces per generated part.
+    pub max_faces: usize,
+}
+
+impl GenerationSettings {
+    /// The settings shipped with the models. The lead tunes these after training; everything
+    /// else reads them from here.
+    ///
+    /// Starting point from the pilot (shared/reference/prior-art.md section 5): 8 candidates
+    /// at temperature 0.8, top-k 8, reranked against the sketch, were 17% better in CD than a
+    /// single sample at no loss of validity.
+    pub const fn shipped_default() -> Self {
+        Self {
+            candidates: 8,
+            temperature: 0.8,
+            top_k: 8,
+            top_p: 1.0,
+            use_speculator: true,
+            max_faces: 768,
+        }
+    }
+
+    /// The same settings with `candidates` candidates.
+    pub fn with_candidates(self, candidates: usize) -> Self {
+        Self { candidates, ..self }
+    }
+
+    /// The same settings decoded one token per step (the no-speculator ablation).
+    pub fn without_speculator(self) -> Self {
+        Self {
+            use_speculator: false,
+            ..self
+        }
+    }
+
+    /// The engine's sampling parameters for candidate `index` of a request seeded `seed`.
+    pub fn sampling(&self, seed: u64, index: usize) -> SamplingParams {
+        SamplingParams {
+            temperature: self.temperature,
+            top_k: self.top_k,
+            top_p: self.top_p,
+            seed: candidate_seed(seed, index),
+        }
+    }
+
+    /// Checks the ranges (the engine checks the sampling parameters again per request).
+    pub fn validate(&self) -> Result<(), EvalError> {
+        let bad = |name, reason: &str| EvalError::InvalidSetting {
+            name,
+            reason: reason.to_owned(),
+        };
+        if self.candidates == 0 || self.candidates > 256 {
+            return Err(bad("candidates", "must lie in 1..=256"));
+        }
+        if !(self.temperature.is_finite() && self.temperature >= 0.0) {
+            return Err(bad("temperature", "must be a finite number >= 0"));
+        }
+        if !(self.top_p > 0.0 && self.top_p <= 1.0) {
+            return Err(bad("top_p", "must lie in (0, 1]"));
+        }
+        if self.max_faces == 0 {
+            return Err(bad("max_faces", "must be positive"));
+        }
+        Ok(())
+    }
+}
+
+/// The RNG seed of candidate `index` of a request seeded `seed`: candidate 0 uses the request
+/// seed itself, so a one-candidate request and the first of N candidates sample the same
+/// tokens (the single-sample ablation is candidate 0 of the reranked run). Others are spread
+/// by a SplitMix64 step so neighbouring request seeds do not share candidates.
+pub fn candidate_seed(seed: u64, index: usize) -> u64 {
+    if index == 0 {
+        return seed;
+    }
+    let mut z = seed.wrapping_add((index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_default_is_valid_and_first_candidate_keeps_the_seed() {
+        let s = GenerationSettings::shipped_default();
+        s.validate().unwrap();
+        assert_eq!(s.sampling(42, 0).seed, 42);
+        let seeds: std::collections::HashSet<u64> = (0..8).map(|i| s.sampling(42, i).seed).collect();
+        assert_eq!(seeds.len(), 8);
+        assert!(!s.without_speculator().use_speculator);
+        assert!(s.with_candidates(0).validate().is_err());
+    }
+}

@@ -1,0 +1,448 @@
+//! The evaluation run behind `meshpad eval`: builds the test set, runs the shipped settings
+//! and every ablation and baseline in the same process, and assembles the [`Report`].
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use image::RgbImage;
+use meshpad_data::shard::LABEL_DELETE;
+use meshpad_engine::CpuBackend;
+use meshpad_mesh::metrics::{chamfer_1e3, topology, TopologyStats};
+use meshpad_mesh::{io, tokenizer, QuantizedMesh};
+use meshpad_sketch::Camera;
+use rayon::prelude::*;
+
+use crate::candidates::{generate_jobs, Job, Outcome, DEFAULT_MAX_BATCH};
+use crate::error::EvalError;
+use crate::metrics::{chamfer_in_frame_1e3, kept_faces_preserved, Confusion, Mean, CD_SAMPLES, CD_SEED};
+use crate::models::{load_addition, load_deletion};
+use crate::render::shaded;
+use crate::report::{
+    gallery, write_report, EditRecord, GalleryRow, Report, RunInfo, SampleRecord, Timings, TopologySummary,
+    TopologyTable,
+};
+use crate::retrieval::{RetrievalIndex, Retrieved};
+use crate::settings::GenerationSettings;
+use crate::testset::{clean_config, editing_samples, scratch_items};
+
+/// What to evaluate and how.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EvalConfig {
+    /// Directory holding `addition/` and `deletion/`.
+    pub models: PathBuf,
+    /// Generation samples, and at most this many editing samples.
+    pub limit: usize,
+    /// The settings `cd_1e3` measures (normally [`GenerationSettings::shipped_default`]).
+    pub settings: GenerationSettings,
+    /// Training shapes in the retrieval index.
+    pub retrieval_size: usize,
+    /// Kernel and worker threads (0: one per core).
+    pub threads: usize,
+    /// Seed of the test dataset.
+    pub test_seed: u64,
+    /// Seed of the training dataset the retrieval index is drawn from.
+    pub train_seed: u64,
+    /// Sequences decoded together.
+    pub max_batch: usize,
+    /// Rows of the gallery.
+    pub gallery_rows: usize,
+}
+
+impl EvalConfig {
+    /// The defaults of `meshpad eval` for `models`.
+    pub fn new(models: PathBuf) -> EvalConfig {
+        EvalConfig {
+            models,
+            limit: 100,
+            settings: GenerationSettings::shipped_default(),
+            retrieval_size: 3000,
+            threads: 0,
+            test_seed: 0,
+            train_seed: 1,
+            max_batch: DEFAULT_MAX_BATCH,
+            gallery_rows: 6,
+        }
+    }
+}
+
+/// A finished evaluation: the report, the gallery and the output meshes.
+#[derive(Debug, Clone)]
+pub struct Evaluation {
+    /// report.json's content.
+    pub report: Report,
+    /// gallery.png's content.
+    pub gallery: RgbImage,
+    /// Output meshes by file name relative to the report directory.
+    pub meshes: Vec<(String, QuantizedMesh)>,
+}
+
+impl Evaluation {
+    /// Writes report.json, report.md, gallery.png and `meshes/*.obj` into `dir`.
+    pub fn write(&self, dir: &Path) -> Result<(), EvalError> {
+        write_report(dir, &self.report, &self.gallery)?;
+        let meshes = dir.join("meshes");
+        std::fs::create_dir_all(&meshes).map_err(|source| EvalError::Io { path: meshes, source })?;
+        for (name, mesh) in &self.meshes {
+            io::export_path(&mesh.to_mesh(), &dir.join(name))?;
+        }
+        Ok(())
+    }
+}
+
+fn cd(a: Option<&QuantizedMesh>, target: &QuantizedMesh) -> Option<f64> {
+    chamfer_1e3(&a?.to_mesh(), &target.to_mesh(), CD_SAMPLES, CD_SEED).ok()
+}
+
+fn topo(meshes: impl Iterator<Item = Option<QuantizedMesh>>) -> TopologySummary {
+    let meshes: Vec<QuantizedMesh> = meshes.flatten().collect();
+    let stats: Vec<TopologyStats> = meshes.par_iter().map(|m| topology(&m.to_mesh())).collect();
+    TopologySummary::of(&stats)
+}
+
+fn best_added(o: &Outcome) -> Option<&QuantizedMesh> {
+    o.best().and_then(|c| c.added.as_ref())
+}
+
+fn first_added(o: &Outcome) -> Option<&QuantizedMesh> {
+    o.first().and_then(|c| c.added.as_ref())
+}
+
+/// What each metric means, for the report.
+fn method_notes(cfg: &EvalConfig) -> Vec<String> {
+    vec![
+        format!(
+            "Generation from scratch: test samples 0..{} (test seed {}), complete shape M_c, clean edge-map sketch (no augmentation) from evaluation view View::ALL[i % 5], all strokes in the new-stroke channel.",
+            cfg.limit, cfg.test_seed
+        ),
+        format!(
+            "CD x1e-3: meshpad_mesh::metrics::chamfer_1e3 (both meshes normalised to the unit cube, {CD_SAMPLES} area-uniform points each, seed {CD_SEED}, mean L2 both ways, averaged)."
+        ),
+        "Invalid outputs (no candidate decodes to a non-empty mesh) are excluded from every CD and sketch-CD mean and counted in valid_fraction; they get no penalty value.".to_owned(),
+        "Shipped settings: GenerationSettings::shipped_default(); the candidates of all samples decode together in the engine's DecodeBatch, each valid candidate is rendered in the input's view (CPU renderer, Canny edge map) and the one with the lowest sketch CD is kept.".to_owned(),
+        "Single sample: candidate 0 of the same run (seeded with the request seed, which is exactly what a one-candidate request samples).".to_owned(),
+        "No speculator: the shipped settings (same candidates and seeds, same reranking) decoded one token per step.".to_owned(),
+        "Sketch CD x1e-3: symmetric mean distance between the input stroke pixels and the output's edge-map pixels in the same view (exact Euclidean distance transforms), divided by the image side, x1000 (7.8 = one pixel at 128 px); an empty edge map against a non-empty sketch scores sqrt(2) x1000.".to_owned(),
+        format!(
+            "Retrieval: complete shapes of training samples 0..{} (training seed {}), rendered from each query's view; a 16x16 pooled L2 prefilter keeps 64, the lowest exact sketch CD wins; its M_c is scored like an output.",
+            cfg.retrieval_size, cfg.train_seed
+        ),
+        "tokens/s: generated tokens of all candidates over the wall time of decoding (prefill included), batched.".to_owned(),
+        "Editing: the first test samples with a non-empty M_k, clean strokes in their own view. Addition: the shipped settings with M_k as the kept prefix, reranked against all strokes; CD of the added part against M_r in the sample's own frame (no renormalisation, so misplacement counts), same sample count and seed; kept faces preserved = kept faces found with identical grid positions after ops::merge, over valid additions.".to_owned(),
+        "Deletion: the deletion model on (M, strokes) with the config's threshold; a vertex is truly deleted when its tokens carry label 1 (a vertex of an M_r face); a face is truly deleted when any of its vertices is (paper eq. 1, so a perfect vertex predictor scores face F1 = 1). Precision/recall/F1 pooled over samples.".to_owned(),
+        "Topology: meshpad_mesh::metrics::topology of valid outputs, retrieved shapes and the test meshes M_c, averaged.".to_owned(),
+    ]
+}
+
+/// Runs the evaluation; `progress` receives one line per phase.
+pub fn evaluate(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Evaluation, EvalError> {
+    cfg.settings.validate()?;
+    let mut builder = rayon::ThreadPoolBuilder::new();
+    if cfg.threads > 0 {
+        builder = builder.num_threads(cfg.threads);
+    }
+    let pool = builder.build().map_err(|e| EvalError::InvalidSetting {
+        name: "threads",
+        reason: e.to_string(),
+    })?;
+    pool.install(|| run(cfg, progress))
+}
+
+fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Evaluation, EvalError> {
+    let start = Instant::now();
+    let mut timings = Timings::default();
+    let backend = Arc::new(CpuBackend::new(cfg.threads));
+    let addition = load_addition(&cfg.models, Arc::clone(&backend))?;
+    let deletion = load_deletion(&cfg.models, Arc::clone(&backend))?;
+    let acfg = addition.config().clone();
+    let dcfg = deletion.config().clone();
+    let size = acfg.image_size as u32;
+    let sample_config = clean_config(size, acfg.max_seq_len.min(dcfg.max_seq_len));
+
+    // Test set.
+    let t = Instant::now();
+    let items = scratch_items(cfg.test_seed, cfg.limit, &sample_config)?;
+    let edits = editing_samples(cfg.test_seed, cfg.limit, &sample_config)?;
+    timings.test_set_s = t.elapsed().as_secs_f64();
+    progress(&format!(
+        "test set: {} generation samples, {} editing samples ({:.1} s)",
+        items.len(),
+        edits.len(),
+        timings.test_set_s
+    ));
+
+    // Generation: shipped settings, then without the speculator.
+    let jobs: Vec<Job> = items
+        .iter()
+        .map(|it| Job::scratch(&it.strokes, Camera::view(it.view), it.index))
+        .collect();
+    let t = Instant::now();
+    let (gen, gen_stats) = generate_jobs(&addition, &jobs, &cfg.settings, cfg.max_batch)?;
+    timings.generation_s = t.elapsed().as_secs_f64();
+    progress(&format!(
+        "generation: {} sequences, {:.0} tokens/s ({:.1} s)",
+        jobs.len() * cfg.settings.candidates,
+        gen_stats.tokens_per_s(),
+        timings.generation_s
+    ));
+    let t = Instant::now();
+    let (nospec, nospec_stats) = generate_jobs(&addition, &jobs, &cfg.settings.without_speculator(), cfg.max_batch)?;
+    timings.generation_no_spec_s = t.elapsed().as_secs_f64();
+    progress(&format!(
+        "without speculator: {:.0} tokens/s ({:.1} s)",
+        nospec_stats.tokens_per_s(),
+        timings.generation_no_spec_s
+    ));
+
+    // Retrieval baseline.
+    let t = Instant::now();
+    let mut index = RetrievalIndex::build(cfg.retrieval_size, cfg.train_seed, size)?;
+    let retrieved: Vec<Option<Retrieved>> = items
+        .iter()
+        .map(|it| index.query(&it.strokes.all(), &Camera::view(it.view)))
+        .collect::<Result<_, _>>()?;
+    timings.retrieval_s = t.elapsed().as_secs_f64();
+    progress(&format!(
+        "retrieval: {} training shapes ({:.1} s)",
+        index.len(),
+        timings.retrieval_s
+    ));
+
+    // Editing: addition.
+    let t = Instant::now();
+    let edit_jobs: Vec<Job> = edits
+        .iter()
+        .map(|s| {
+            Ok(Job {
+                strokes: s.strokes.clone(),
+                camera: Camera::new(s.azimuth_deg, s.elevation_deg)?,
+                kept: s.kept.clone(),
+                seed: s.index,
+            })
+        })
+        .collect::<Result<_, EvalError>>()?;
+    let (added, add_stats) = generate_jobs(&addition, &edit_jobs, &cfg.settings, cfg.max_batch)?;
+    timings.addition_s = t.elapsed().as_secs_f64();
+    progress(&format!("addition: {} samples ({:.1} s)", edits.len(), timings.addition_s));
+
+    // Editing: deletion.
+    let t = Instant::now();
+    let mut del_vertex = Confusion::default();
+    let mut del_face = Confusion::default();
+    let mut del_per_sample = Vec::with_capacity(edits.len());
+    for s in &edits {
+        let tokens = tokenizer::tokenize(&s.mesh);
+        let mask = deletion.faces_to_delete(&s.strokes.to_model_input(), &s.mesh, &tokens)?;
+        let mut truth = vec![false; s.mesh.vertices().len()];
+        for (v, &label) in tokens.vertex_of_token.iter().zip(&s.del_labels) {
+            if let Some(slot) = v.and_then(|v| truth.get_mut(v as usize)) {
+                *slot |= label == LABEL_DELETE;
+            }
+        }
+        let truth_faces: Vec<bool> = s
+            .mesh
+            .faces()
+            .iter()
+            .map(|f| f.iter().any(|&v| truth.get(v as usize).copied().unwrap_or(false)))
+            .collect();
+        let cv = Confusion::from_labels(&mask.vertex_deleted, &truth);
+        let cf = Confusion::from_labels(&mask.face_deleted, &truth_faces);
+        del_vertex.merge(&cv);
+        del_face.merge(&cf);
+        del_per_sample.push((cv.f1(), cf.f1()));
+    }
+    timings.deletion_s = t.elapsed().as_secs_f64();
+    progress(&format!("deletion: {} samples ({:.1} s)", edits.len(), timings.deletion_s));
+
+    // Metrics.
+    let t = Instant::now();
+    let per_item: Vec<[Option<f64>; 4]> = items
+        .par_iter()
+        .enumerate()
+        .map(|(i, it)| {
+            [
+                cd(best_added(&gen[i]), &it.target),
+                cd(first_added(&gen[i]), &it.target),
+                cd(best_added(&nospec[i]), &it.target),
+                cd(retrieved[i].as_ref().map(|r| &r.mesh), &it.target),
+            ]
+        })
+        .collect();
+    let (mut m_cd, mut m_single, mut m_nospec, mut m_ret) =
+        (Mean::default(), Mean::default(), Mean::default(), Mean::default());
+    let (mut s_cd, mut s_single, mut s_nospec, mut s_ret) =
+        (Mean::default(), Mean::default(), Mean::default(), Mean::default());
+    let mut meshes = Vec::new();
+    let mut per_sample = Vec::with_capacity(items.len());
+    for (i, it) in items.iter().enumerate() {
+        let [c, c1, cn, cr] = per_item[i];
+        m_cd.push(c);
+        m_single.push(c1);
+        m_nospec.push(cn);
+        m_ret.push(cr);
+        let best = gen[i].best();
+        s_cd.push(best.and_then(|b| b.sketch_cd_1e3));
+        s_single.push(gen[i].first().and_then(|b| b.sketch_cd_1e3));
+        s_nospec.push(nospec[i].best().and_then(|b| b.sketch_cd_1e3));
+        s_ret.push(retrieved[i].as_ref().map(|r| r.sketch_cd_1e3));
+        let mesh_file = best_added(&gen[i]).map(|m| {
+            let name = format!("meshes/gen-{:04}.obj", it.index);
+            meshes.push((name.clone(), m.clone()));
+            name
+        });
+        per_sample.push(SampleRecord {
+            index: it.index,
+            category: it.category.to_owned(),
+            view: it.view.name().to_owned(),
+            target_faces: it.target.faces().len(),
+            valid: best.is_some(),
+            faces: best_added(&gen[i]).map_or(0, |m| m.faces().len()),
+            valid_candidates: gen[i].candidates.iter().filter(|c| c.is_valid()).count(),
+            chosen: gen[i].chosen,
+            cd_1e3: c,
+            cd_1e3_single: c1,
+            cd_1e3_no_spec: cn,
+            retrieval_cd_1e3: cr,
+            sketch_cd_1e3: best.and_then(|b| b.sketch_cd_1e3),
+            mesh_file,
+        });
+    }
+
+    let edit_cd: Vec<Option<f64>> = edits
+        .par_iter()
+        .zip(&added)
+        .map(|(s, o)| {
+            let a = best_added(o)?;
+            chamfer_in_frame_1e3(&a.to_mesh(), &s.edited.to_mesh(), CD_SAMPLES, CD_SEED)
+        })
+        .collect();
+    let mut m_add = Mean::default();
+    let (mut kept_ok, mut kept_all) = (0usize, 0usize);
+    let mut editing = Vec::with_capacity(edits.len());
+    for (i, s) in edits.iter().enumerate() {
+        m_add.push(edit_cd[i]);
+        let best = added[i].best();
+        let merged = best.and_then(|b| b.merged.as_ref());
+        let preserved = merged.map_or(0, |m| {
+            let (ok, all) = kept_faces_preserved(&s.kept, m);
+            kept_ok += ok;
+            kept_all += all;
+            ok
+        });
+        let mesh_file = merged.map(|m| {
+            let name = format!("meshes/edit-{:04}.obj", s.index);
+            meshes.push((name.clone(), m.clone()));
+            name
+        });
+        let (vf1, ff1) = del_per_sample.get(i).copied().unwrap_or((0.0, 0.0));
+        editing.push(EditRecord {
+            index: s.index,
+            category: s.category.name().to_owned(),
+            kept_faces: s.kept.faces().len(),
+            target_faces: s.edited.faces().len(),
+            valid: best.is_some(),
+            added_faces: best_added(&added[i]).map_or(0, |m| m.faces().len()),
+            addition_cd_1e3: edit_cd[i],
+            kept_faces_preserved: preserved,
+            deletion_vertex_f1: vf1,
+            deletion_face_f1: ff1,
+            mesh_file,
+        });
+    }
+
+    let topology = TopologyTable {
+        test_data: topo(items.iter().map(|it| Some(it.target.clone()))),
+        outputs: topo(gen.iter().map(|o| best_added(o).cloned())),
+        outputs_no_spec: topo(nospec.iter().map(|o| best_added(o).cloned())),
+        retrieval: topo(retrieved.iter().map(|r| r.as_ref().map(|r| r.mesh.clone()))),
+    };
+
+    let rows = items
+        .iter()
+        .zip(&gen)
+        .zip(&retrieved)
+        .take(cfg.gallery_rows)
+        .map(|((it, o), r)| {
+            let cam = Camera::view(it.view);
+            let empty = QuantizedMesh::empty();
+            Ok(GalleryRow {
+                tiles: vec![
+                    it.strokes.to_rgb(),
+                    shaded(&it.target, &cam, size)?,
+                    shaded(best_added(o).unwrap_or(&empty), &cam, size)?,
+                    shaded(r.as_ref().map_or(&empty, |r| &r.mesh), &cam, size)?,
+                ],
+            })
+        })
+        .collect::<Result<Vec<_>, EvalError>>()?;
+    let gallery_img = gallery(&rows);
+    timings.metrics_s = t.elapsed().as_secs_f64();
+    timings.total_s = start.elapsed().as_secs_f64();
+
+    let cd_1e3 = m_cd.mean();
+    let retrieval_cd_1e3 = m_ret.mean();
+    let cd_1e3_no_spec = m_nospec.mean();
+    let queries = items.len().max(1) as f64;
+    let report = Report {
+        samples: items.len(),
+        cd_1e3,
+        cd_1e3_single: m_single.mean(),
+        retrieval_cd_1e3,
+        cd_1e3_no_spec,
+        valid_fraction: m_cd.valid_fraction(),
+        valid_fraction_single: m_single.valid_fraction(),
+        valid_fraction_no_spec: m_nospec.valid_fraction(),
+        sketch_cd_1e3: s_cd.mean(),
+        sketch_cd_1e3_single: s_single.mean(),
+        sketch_cd_1e3_no_spec: s_nospec.mean(),
+        retrieval_sketch_cd_1e3: s_ret.mean(),
+        cd_reduction_vs_retrieval: cd_1e3.zip(retrieval_cd_1e3).filter(|(_, r)| *r > 0.0).map(|(c, r)| 1.0 - c / r),
+        speculator_cd_cost: cd_1e3.zip(cd_1e3_no_spec).filter(|(_, n)| *n > 0.0).map(|(c, n)| c / n - 1.0),
+        addition_samples: edits.len(),
+        addition_cd_1e3: m_add.mean(),
+        addition_valid_fraction: m_add.valid_fraction(),
+        kept_faces_preserved_fraction: (kept_all > 0).then(|| kept_ok as f64 / kept_all as f64),
+        deletion_vertex_precision: del_vertex.precision(),
+        deletion_vertex_recall: del_vertex.recall(),
+        deletion_vertex_f1: del_vertex.f1(),
+        deletion_face_precision: del_face.precision(),
+        deletion_face_recall: del_face.recall(),
+        deletion_face_f1: del_face.f1(),
+        tokens_per_s: gen_stats.tokens_per_s(),
+        tokens_per_s_no_spec: nospec_stats.tokens_per_s(),
+        tokens_per_s_addition: add_stats.tokens_per_s(),
+        retrieval_size: index.len(),
+        retrieval_ms_per_query: 1000.0 * timings.retrieval_s / queries,
+        settings: cfg.settings,
+        topology,
+        timings,
+        run: RunInfo {
+            split: "test".to_owned(),
+            models: cfg.models.display().to_string(),
+            addition_model: format!(
+                "d_model {}, {} decoder + {} sketch blocks, max {} tokens",
+                acfg.d_model, acfg.layers, acfg.sketch_layers, acfg.max_seq_len
+            ),
+            deletion_model: format!(
+                "d_model {}, {} blocks, threshold {}",
+                dcfg.d_model, dcfg.layers, dcfg.delete_threshold
+            ),
+            limit: cfg.limit,
+            test_seed: cfg.test_seed,
+            train_seed: cfg.train_seed,
+            threads: backend.threads(),
+            max_batch: cfg.max_batch,
+            image_size: acfg.image_size,
+            cd_samples: CD_SAMPLES,
+            cd_seed: CD_SEED,
+        },
+        method: method_notes(cfg),
+        per_sample,
+        editing,
+    };
+    Ok(Evaluation {
+        report,
+        gallery: gallery_img,
+        meshes,
+    })
+}

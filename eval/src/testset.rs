@@ -1,0 +1,89 @@
+//! The held-out test set of the evaluation, built in memory from the data crate.
+//!
+//! - Generation from scratch: test sample `i`'s complete shape `M_c`, sketched clean (no
+//!   augmentation) from evaluation view `View::ALL[i % 5]` with every stroke a new stroke.
+//! - Editing: the first test samples whose `M_k` is non-empty, with their own view and clean
+//!   strokes; the same samples evaluate addition (generate `M_r` given `M_k`) and deletion
+//!   (label the vertices of `M_r` in `M`).
+
+use meshpad_data::sample::{build_sample, EditSample, SampleConfig};
+use meshpad_data::shapes::Split;
+use meshpad_mesh::QuantizedMesh;
+use meshpad_sketch::{Bitmap, Camera, StrokeSet, View};
+use rayon::prelude::*;
+
+use crate::error::EvalError;
+use crate::render::edge_sketch;
+
+/// One generation-from-scratch item.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScratchItem {
+    /// Test sample index.
+    pub index: u64,
+    /// Category name.
+    pub category: &'static str,
+    /// The evaluation view.
+    pub view: View,
+    /// The ground truth `M_c`.
+    pub target: QuantizedMesh,
+    /// Its clean sketch in `view` (all strokes in the new-stroke channel).
+    pub strokes: StrokeSet,
+}
+
+/// The sample configuration of the evaluation: training's, without augmentation.
+pub fn clean_config(image_size: u32, max_seq_len: usize) -> SampleConfig {
+    SampleConfig {
+        image_size,
+        max_seq_len,
+        augment: false,
+        ..SampleConfig::default()
+    }
+}
+
+/// Test samples `start..start + count`, built in parallel.
+pub fn samples(seed: u64, start: u64, count: u64, config: &SampleConfig) -> Result<Vec<EditSample>, EvalError> {
+    (start..start + count)
+        .into_par_iter()
+        .map(|i| build_sample(Split::Test, seed, i, config).map_err(EvalError::from))
+        .collect()
+}
+
+/// The first `limit` generation-from-scratch items.
+pub fn scratch_items(seed: u64, limit: usize, config: &SampleConfig) -> Result<Vec<ScratchItem>, EvalError> {
+    let size = config.image_size;
+    samples(seed, 0, limit as u64, config)?
+        .into_par_iter()
+        .map(|s| {
+            let view = View::ALL[(s.index % View::ALL.len() as u64) as usize];
+            let edges = edge_sketch(&s.complete, &Camera::view(view), size)?;
+            Ok(ScratchItem {
+                index: s.index,
+                category: s.category.name(),
+                view,
+                strokes: StrokeSet {
+                    keep: Bitmap::new(size, size),
+                    edit: edges,
+                },
+                target: s.complete,
+            })
+        })
+        .collect()
+}
+
+/// The first `limit` editing samples (`M_k` non-empty) of the test split, probing at most
+/// `8 * limit + 16` indices.
+pub fn editing_samples(seed: u64, limit: usize, config: &SampleConfig) -> Result<Vec<EditSample>, EvalError> {
+    let mut out = Vec::with_capacity(limit);
+    let max_probe = 8 * limit as u64 + 16;
+    let mut next = 0u64;
+    while out.len() < limit && next < max_probe {
+        let chunk = (limit - out.len()).max(4) as u64;
+        for s in samples(seed, next, chunk, config)? {
+            if !s.is_scratch() && out.len() < limit {
+                out.push(s);
+            }
+        }
+        next += chunk;
+    }
+    Ok(out)
+}
