@@ -100,8 +100,19 @@ fn import_tokenize_detokenize_chamfer_round_trip() {
     ]);
     let c: serde_json::Value = serde_json::from_str(&c).unwrap();
     let d = c["chamfer_1e3"].as_f64().unwrap();
-    // Quantization to 128 bins moves points by at most half a bin (~4e-3).
-    assert!((0.0..10.0).contains(&d), "{d}");
+    // A unit cube survives quantization exactly (after renormalisation): distance ~0.
+    assert!((0.0..0.5).contains(&d), "{d}");
+    let p = ok(&[
+        "chamfer",
+        s(&input),
+        s(&back),
+        "--points",
+        "--samples",
+        "2000",
+    ]);
+    let p: f64 = p.trim().parse().unwrap();
+    // The sample-to-sample estimator has a floor of about 0.5 / sqrt(2000 / 6) * 1000.
+    assert!(p > d, "{p} vs {d}");
 }
 
 #[test]

@@ -25,11 +25,18 @@ fn main() -> Result<(), Box<dyn Error>> {
     let mut args = std::env::args().skip(1);
     let out = PathBuf::from(args.next().unwrap_or_else(|| "target/shapes".into()));
     let per: u64 = args.next().map(|a| a.parse()).transpose()?.unwrap_or(8);
-    let split: Split = args.next().map(|a| a.parse()).transpose()?.unwrap_or(Split::Train);
+    let split: Split = args
+        .next()
+        .map(|a| a.parse())
+        .transpose()?
+        .unwrap_or(Split::Train);
     std::fs::create_dir_all(&out)?;
     let start = seed_range(split).start;
 
-    println!("{:<10} {:>5} {:>5} {:>6} {:>5} {:>5} {:>8} {:>9}", "category", "min", "p10", "median", "p90", "max", "q/raw", "variants");
+    println!(
+        "{:<10} {:>5} {:>5} {:>6} {:>5} {:>5} {:>8} {:>9}",
+        "category", "min", "p10", "median", "p90", "max", "q/raw", "variants"
+    );
     let mut all = Vec::new();
     let t0 = Instant::now();
     let mut generated = 0u64;
@@ -90,7 +97,11 @@ fn main() -> Result<(), Box<dyn Error>> {
             for (i, (n, id)) in buffers.normal().iter().zip(buffers.face_id()).enumerate() {
                 if id.is_some() {
                     let shade = (60.0 + 180.0 * n.dot(light).abs()) as u8;
-                    sheet.put_pixel(x0 + i as u32 % TILE, y0 + i as u32 / TILE, Rgb([shade, shade, (shade as f32 * 0.9) as u8]));
+                    sheet.put_pixel(
+                        x0 + i as u32 % TILE,
+                        y0 + i as u32 / TILE,
+                        Rgb([shade, shade, (shade as f32 * 0.9) as u8]),
+                    );
                 }
             }
             let sketch = StrokeSet::keep_only(edge_map(&buffers)).to_rgb();
@@ -101,6 +112,10 @@ fn main() -> Result<(), Box<dyn Error>> {
     }
     let sheet_path = out.join(format!("contact_sheet_{}.png", split.name()));
     sheet.save(&sheet_path)?;
-    println!("wrote {} OBJ files and {}", per * rows as u64, sheet_path.display());
+    println!(
+        "wrote {} OBJ files and {}",
+        per * rows as u64,
+        sheet_path.display()
+    );
     Ok(())
 }

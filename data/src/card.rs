@@ -17,6 +17,7 @@ use crate::dataset::build_samples;
 use crate::error::DataError;
 use crate::sample::{EditSample, SampleConfig};
 use crate::shapes::{Category, Split};
+use crate::volume::VolumePair;
 
 /// File name of the card's markdown.
 pub const CARD_FILE: &str = "CARD.md";
@@ -50,8 +51,10 @@ pub struct SplitStats {
     pub per_category: BTreeMap<&'static str, usize>,
     /// Number of samples.
     pub count: usize,
-    /// Samples with `M_k` empty.
+    /// Samples with `M_k` empty (drawn from scratch, or an `L_a` that held no vertex).
     pub scratch: usize,
+    /// Samples drawn as generation from scratch (`M = M_c`).
+    pub drawn_scratch: usize,
     /// Face count of each sample's complete mesh `M_c`.
     pub complete_faces: Vec<usize>,
     /// Addition sequence length (kept + generated + bos + eos) of each sample.
@@ -73,6 +76,7 @@ impl SplitStats {
             *s.per_category.entry(x.category.name()).or_default() += 1;
             s.count += 1;
             s.scratch += usize::from(x.is_scratch());
+            s.drawn_scratch += usize::from(x.volumes == VolumePair::SCRATCH);
             s.complete_faces.push(x.complete.faces().len());
             s.addition_tokens.push(x.addition_len());
             s.deletion_tokens.push(x.deletion_len());
@@ -332,7 +336,11 @@ fn card_markdown(
     for (_, s) in stats {
         let _ = write!(md, " **{}** |", s.count);
     }
-    md.push_str("\n| from scratch |");
+    md.push_str("\n| drawn from scratch (`M = M_c`) |");
+    for (_, s) in stats {
+        let _ = write!(md, " {} |", s.drawn_scratch);
+    }
+    md.push_str("\n| `M_k` empty (`scratch` = 1) |");
     for (_, s) in stats {
         let _ = write!(md, " {} |", s.scratch);
     }

@@ -26,7 +26,7 @@ use std::collections::HashSet;
 use glam::Vec3;
 use meshpad_mesh::{ops, tokenizer, Mesh, QuantizedMesh};
 use meshpad_sketch::camera::{TRAIN_AZIMUTH_DEG, TRAIN_ELEVATION_DEG};
-use meshpad_sketch::{edge_map, split_strokes, Camera, CpuRenderer, Renderer, StrokeSet};
+use meshpad_sketch::{augment, edge_map, split_strokes, Camera, CpuRenderer, Renderer, StrokeSet};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -237,18 +237,31 @@ pub fn build_sample(
         let Some(crop) = crop else {
             continue;
         };
-        return Ok(finish(
+        let strokes = if config.augment {
+            augment::Augmentation::default().apply(&crop.strokes, augment_seed)
+        } else {
+            crop.strokes
+        };
+        let del_labels = deletion_labels(&crop.mesh, &crop.mesh_tokens, &crop.edited);
+        return Ok(EditSample {
             split,
             index,
             category,
             shape_seed,
             scale,
             complete,
-            (azimuth_deg, elevation_deg),
-            crop,
-            augment_seed,
-            config,
-        ));
+            mesh: crop.mesh,
+            kept: crop.kept,
+            edited: crop.edited,
+            volumes: crop.volumes,
+            azimuth_deg,
+            elevation_deg,
+            strokes,
+            kept_tokens: crop.kept_tokens,
+            target_tokens: crop.target_tokens,
+            del_tokens: crop.mesh_tokens.tokens,
+            del_labels,
+        });
     }
     Err(DataError::Exhausted {
         split: split.name(),
@@ -499,41 +512,102 @@ pub fn deletion_labels(
         .collect()
 }
 
-/// Augments the sketch and assembles the sample.
-#[allow(clippy::too_many_arguments)]
-fn finish(
-    split: Split,
-    index: u64,
-    category: Category,
-    shape_seed: u64,
-    scale: Vec3,
-    complete: QuantizedMesh,
-    (azimuth_deg, elevation_deg): (f32, f32),
-    crop: Crop,
-    augment_seed: u64,
-    config: &SampleConfig,
-) -> EditSample {
-    // PENDING(sketch augment): wire meshpad_sketch::augment here once it lands.
-    let _ = (config.augment, augment_seed);
-    let strokes = crop.strokes;
-    let del_labels = deletion_labels(&crop.mesh, &crop.mesh_tokens, &crop.edited);
-    EditSample {
-        split,
-        index,
-        category,
-        shape_seed,
-        scale,
-        complete,
-        mesh: crop.mesh,
-        kept: crop.kept,
-        edited: crop.edited,
-        volumes: crop.volumes,
-        azimuth_deg,
-        elevation_deg,
-        strokes,
-        kept_tokens: crop.kept_tokens,
-        target_tokens: crop.target_tokens,
-        del_tokens: crop.mesh_tokens.tokens,
-        del_labels,
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::Rng;
+
+    /// Two triangles sharing the edge (1, 2): a 4-vertex strip.
+    fn strip() -> QuantizedMesh {
+        QuantizedMesh::from_grid(
+            vec![[0, 0, 0], [10, 0, 0], [0, 10, 0], [10, 10, 0]],
+            vec![[0, 1, 2], [1, 2, 3]],
+        )
+        .expect("valid strip")
+    }
+
+    #[test]
+    fn labels_mark_shared_vertices_of_edited_faces_as_deleted() {
+        let mesh = strip();
+        // M_r = the face holding [10,10,0]; it shares two vertices with the kept face.
+        let far = mesh
+            .vertices()
+            .iter()
+            .position(|&v| v == [10, 10, 0])
+            .expect("vertex") as u32;
+        let keep: Vec<bool> = mesh.faces().iter().map(|f| f.contains(&far)).collect();
+        let edited = mesh.select_faces(&keep);
+        let tokens = tokenizer::tokenize(&mesh);
+        let labels = deletion_labels(&mesh, &tokens, &edited);
+        assert_eq!(labels.len(), tokens.tokens.len());
+        for (t, l) in tokens.vertex_of_token.iter().zip(&labels) {
+            let v = mesh.vertices()[t.expect("a strip has no split") as usize];
+            let want = if v == [0, 0, 0] {
+                LABEL_KEEP
+            } else {
+                LABEL_DELETE
+            };
+            assert_eq!(*l, want, "vertex {v:?}");
+        }
+    }
+
+    #[test]
+    fn split_tokens_are_labelled_two() {
+        // Two separate triangles tokenize into two runs joined by `&`.
+        let mesh = QuantizedMesh::from_grid(
+            vec![
+                [0, 0, 0],
+                [5, 0, 0],
+                [0, 5, 0],
+                [50, 50, 50],
+                [60, 50, 50],
+                [50, 60, 50],
+            ],
+            vec![[0, 1, 2], [3, 4, 5]],
+        )
+        .expect("valid");
+        let tokens = tokenizer::tokenize(&mesh);
+        let labels = deletion_labels(&mesh, &tokens, &QuantizedMesh::empty());
+        assert_eq!(labels.iter().filter(|&&l| l == LABEL_SPLIT).count(), 1);
+        assert!(labels.iter().all(|&l| l != LABEL_DELETE));
+        for (t, l) in tokens.tokens.iter().zip(&labels) {
+            assert_eq!(*t == tokenizer::SPLIT, *l == LABEL_SPLIT);
+        }
+    }
+
+    #[test]
+    fn sample_streams_differ_by_split_seed_and_index() {
+        let first = |split, seed, index| sample_rng(split, seed, index).next_u64();
+        let base = first(Split::Train, 1, 2);
+        assert_eq!(base, first(Split::Train, 1, 2));
+        assert_ne!(base, first(Split::Val, 1, 2));
+        assert_ne!(base, first(Split::Train, 2, 2));
+        assert_ne!(base, first(Split::Train, 1, 3));
+        // Seed and index are not interchangeable.
+        assert_ne!(first(Split::Train, 1, 2), first(Split::Train, 2, 1));
+    }
+
+    #[test]
+    fn categories_are_round_robin() {
+        let n = Category::ALL.len() as u64;
+        for i in 0..3 * n {
+            assert_eq!(category_of(i), Category::ALL[(i % n) as usize]);
+        }
+    }
+
+    #[test]
+    fn config_validation_names_the_field() {
+        let bad = SampleConfig {
+            max_seq_len: 3,
+            ..SampleConfig::default()
+        };
+        assert!(matches!(
+            bad.validate(),
+            Err(DataError::InvalidConfig {
+                field: "max_seq_len",
+                ..
+            })
+        ));
+        assert!(SampleConfig::default().validate().is_ok());
     }
 }

@@ -25,7 +25,10 @@ fn unmatched_edge_fraction(mesh: &Mesh) -> f64 {
             directed.insert((f[k], f[(k + 1) % 3]));
         }
     }
-    let unmatched = directed.iter().filter(|&&(a, b)| !directed.contains(&(b, a))).count();
+    let unmatched = directed
+        .iter()
+        .filter(|&&(a, b)| !directed.contains(&(b, a)))
+        .count();
     unmatched as f64 / directed.len().max(1) as f64
 }
 
@@ -48,16 +51,25 @@ fn every_category_gives_valid_meshes_under_the_face_limit() {
                 let mesh = generate(category, seed, split)
                     .unwrap_or_else(|e| panic!("{category} {split} {seed}: {e}"));
                 let faces = mesh.faces().len();
-                assert!(faces > 0 && faces < MAX_FACES, "{category} {seed}: {faces} faces");
+                assert!(
+                    faces > 0 && faces < MAX_FACES,
+                    "{category} {seed}: {faces} faces"
+                );
                 // Closed parts with outward winding: no open edges and a positive volume.
                 let open = unmatched_edge_fraction(&mesh);
                 assert!(open == 0.0, "{category} {seed}: {open} of edges unmatched");
-                assert!(signed_volume(&mesh) > 0.0, "{category} {seed}: inward winding");
+                assert!(
+                    signed_volume(&mesh) > 0.0,
+                    "{category} {seed}: inward winding"
+                );
                 let q = QuantizedMesh::from_mesh(&mesh);
                 assert!(!q.is_empty(), "{category} {seed}: empty after quantization");
                 // Parts are sized for the 128-bin grid: quantization keeps most faces.
                 let kept = q.faces().len() as f64 / faces as f64;
-                assert!(kept > 0.75, "{category} {seed}: quantization kept only {kept:.2}");
+                assert!(
+                    kept > 0.75,
+                    "{category} {seed}: quantization kept only {kept:.2}"
+                );
             }
         }
     }
@@ -90,9 +102,21 @@ fn every_category_has_structural_variety() {
             tags.extend(shape.tags.iter().copied());
             variants.insert(shape.tags.join("+"));
         }
-        assert!(face_counts.len() >= 15, "{category}: only {} face counts", face_counts.len());
-        assert!(tags.len() >= 6, "{category}: only {} structural tags: {tags:?}", tags.len());
-        assert!(variants.len() >= 20, "{category}: only {} variant combinations", variants.len());
+        assert!(
+            face_counts.len() >= 15,
+            "{category}: only {} face counts",
+            face_counts.len()
+        );
+        assert!(
+            tags.len() >= 6,
+            "{category}: only {} structural tags: {tags:?}",
+            tags.len()
+        );
+        assert!(
+            variants.len() >= 20,
+            "{category}: only {} variant combinations",
+            variants.len()
+        );
     }
 }
 
@@ -103,15 +127,27 @@ fn face_counts_suit_training() {
     let mut all = Vec::new();
     for &category in Category::ALL {
         let mut faces: Vec<usize> = seeds(Split::Train)
-            .map(|seed| generate(category, seed, Split::Train).unwrap().faces().len())
+            .map(|seed| {
+                generate(category, seed, Split::Train)
+                    .unwrap()
+                    .faces()
+                    .len()
+            })
             .collect();
         faces.sort_unstable();
         let median = faces[faces.len() / 2];
-        assert!((40..=320).contains(&median), "{category}: median {median} faces");
+        assert!(
+            (40..=320).contains(&median),
+            "{category}: median {median} faces"
+        );
         all.extend(faces);
     }
     let in_range = all.iter().filter(|&&f| (40..=400).contains(&f)).count();
-    assert!(in_range * 10 >= all.len() * 9, "only {in_range} of {} in 40..=400", all.len());
+    assert!(
+        in_range * 10 >= all.len() * 9,
+        "only {in_range} of {} in 40..=400",
+        all.len()
+    );
 }
 
 #[test]
@@ -129,10 +165,17 @@ fn splits_never_share_a_shape() {
         for &split in Split::ALL {
             for seed in seeds(split).take(100) {
                 let shape = generate_shape(category, seed, split).unwrap();
-                assert_eq!(split_of_key_unit(shape.key_unit), split, "{category} {seed}");
+                assert_eq!(
+                    split_of_key_unit(shape.key_unit),
+                    split,
+                    "{category} {seed}"
+                );
                 let q = QuantizedMesh::from_mesh(&shape.mesh);
                 if let Some(&other) = owner.get(q.vertices()) {
-                    assert_eq!(other, split, "{category} {seed}: same shape in {other} and {split}");
+                    assert_eq!(
+                        other, split,
+                        "{category} {seed}: same shape in {other} and {split}"
+                    );
                 }
                 owner.insert(q.vertices().to_vec(), split);
             }
@@ -160,6 +203,10 @@ fn seeds_give_distinct_shapes() {
                     .to_vec()
             })
             .collect();
-        assert!(distinct.len() >= 95, "{category}: only {} distinct of 100", distinct.len());
+        assert!(
+            distinct.len() >= 95,
+            "{category}: only {} distinct of 100",
+            distinct.len()
+        );
     }
 }

@@ -16,7 +16,9 @@ fn values(n: usize, seed: u64) -> Vec<f32> {
     let mut s = seed;
     (0..n)
         .map(|_| {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             ((s >> 40) as f32 / (1u64 << 24) as f32) - 0.5
         })
         .collect()
@@ -29,14 +31,23 @@ fn bench_gemm(c: &mut Criterion) {
     for &(n, k) in &[(768usize, 256usize), (1024, 256), (256, 1024)] {
         let wf = values(n * k, 1);
         let wb: Vec<u16> = wf.iter().map(|v| (v.to_bits() >> 16) as u16).collect();
-        for (dt, w) in [("bf16", PackedMatrix::from_bf16(&wb, n, k)), ("f32", PackedMatrix::from_f32(&wf, n, k))] {
+        for (dt, w) in [
+            ("bf16", PackedMatrix::from_bf16(&wb, n, k)),
+            ("f32", PackedMatrix::from_f32(&wf, n, k)),
+        ] {
             for &m in &[1usize, 3, 24, 366] {
                 let x = values(m * k, 2);
                 let mut out = vec![0.0; m * n];
                 g.throughput(Throughput::Elements((2 * m * n * k) as u64));
                 g.bench_function(BenchmarkId::new(format!("{dt}-{n}x{k}"), m), |b| {
                     b.iter(|| {
-                        let args = GemmArgs { x: &x, m, w: &w, bias: None, act: Act::Identity };
+                        let args = GemmArgs {
+                            x: &x,
+                            m,
+                            w: &w,
+                            bias: None,
+                            act: Act::Identity,
+                        };
                         gemm(isa, &pool, &args, &mut out);
                     })
                 });
@@ -57,7 +68,13 @@ fn bench_attention(c: &mut Criterion) {
         // Fill the caches up to ctx positions.
         let fill = values(ctx * 3 * d, 3);
         for slot in 0..8 {
-            let seq = AttnSeq { slot, row0: 0, rows: ctx, pos0: 0, prefix: 64 };
+            let seq = AttnSeq {
+                slot,
+                row0: 0,
+                rows: ctx,
+                pos0: 0,
+                prefix: 64,
+            };
             let mut o = vec![0.0; ctx * d];
             attention(isa, &pool, &mut kv, 0, &fill, &[seq], &mut o);
         }
@@ -65,7 +82,13 @@ fn bench_attention(c: &mut Criterion) {
         let nseq = rows / per;
         let qkv = values(rows * 3 * d, 4);
         let seqs: Vec<AttnSeq> = (0..nseq)
-            .map(|s| AttnSeq { slot: s, row0: s * per, rows: per, pos0: ctx, prefix: 64 })
+            .map(|s| AttnSeq {
+                slot: s,
+                row0: s * per,
+                rows: per,
+                pos0: ctx,
+                prefix: 64,
+            })
             .collect();
         let mut out = vec![0.0; rows * d];
         // Scores and weighted sum: 2 * 2 * ctx * d FLOPs per row.
@@ -92,8 +115,22 @@ fn bench_norm(c: &mut Criterion) {
         g.throughput(Throughput::Bytes((4 * 4 * rows * d) as u64));
         g.bench_function(BenchmarkId::new("add_layer_norm", rows), |b| {
             b.iter(|| {
-                let a = NormArgs { d, weight: &w, bias: &bias, eps: 1e-5 };
-                row_norm(isa, rows, &a, NormOp::AddLayerNorm { x: &mut xs, delta: &delta }, &mut out);
+                let a = NormArgs {
+                    d,
+                    weight: &w,
+                    bias: &bias,
+                    eps: 1e-5,
+                };
+                row_norm(
+                    isa,
+                    rows,
+                    &a,
+                    NormOp::AddLayerNorm {
+                        x: &mut xs,
+                        delta: &delta,
+                    },
+                    &mut out,
+                );
             })
         });
     }

@@ -144,7 +144,10 @@ impl Config {
         if raw.schema_version != SCHEMA_VERSION {
             return Err(bad(
                 "schema_version",
-                format!("is {}, this engine reads {SCHEMA_VERSION}", raw.schema_version),
+                format!(
+                    "is {}, this engine reads {SCHEMA_VERSION}",
+                    raw.schema_version
+                ),
             ));
         }
         if raw.sequence_layout != LAYOUT_VERSION {
@@ -189,11 +192,20 @@ impl Config {
                 return Err(bad(field, format!("is {v}, at most {max} is supported")));
             }
         }
-        if raw.image_size % raw.patch_size != 0 {
+        if !raw.image_size.is_multiple_of(raw.patch_size) {
             return Err(bad("patch_size", "must divide image_size"));
         }
-        if raw.d_model % raw.n_heads != 0 {
+        if !raw.d_model.is_multiple_of(raw.n_heads) {
             return Err(bad("n_heads", "must divide d_model"));
+        }
+        if raw.d_model / raw.n_heads > crate::backend::cpu::attention::MAX_HEAD_DIM {
+            return Err(bad(
+                "n_heads",
+                format!(
+                    "head size d_model / n_heads must be at most {}",
+                    crate::backend::cpu::attention::MAX_HEAD_DIM
+                ),
+            ));
         }
         if !(raw.ln_eps.is_finite() && raw.ln_eps > 0.0) {
             return Err(bad("ln_eps", "must be a positive number"));
@@ -312,19 +324,28 @@ mod tests {
         raw.sequence_layout = "amt-v0".into();
         assert!(matches!(
             Config::from_raw(&raw),
-            Err(LoadError::Config { field: "sequence_layout", .. })
+            Err(LoadError::Config {
+                field: "sequence_layout",
+                ..
+            })
         ));
         let mut raw = Config::default_raw(ModelType::Deletion);
         raw.schema_version = 2;
         assert!(matches!(
             Config::from_raw(&raw),
-            Err(LoadError::Config { field: "schema_version", .. })
+            Err(LoadError::Config {
+                field: "schema_version",
+                ..
+            })
         ));
         let mut raw = Config::default_raw(ModelType::Deletion);
         raw.vocab_size = 131;
         assert!(matches!(
             Config::from_raw(&raw),
-            Err(LoadError::Config { field: "vocab_size", .. })
+            Err(LoadError::Config {
+                field: "vocab_size",
+                ..
+            })
         ));
         let mut raw = Config::default_raw(ModelType::Addition);
         raw.n_heads = 7;

@@ -62,7 +62,7 @@ pub fn vertex_occurrences(body: &[u16]) -> Result<Vec<usize>, DecodeError> {
             close_run(coords_in_run)?;
             coords_in_run = 0;
         } else if is_coordinate(t) {
-            if coords_in_run % 3 == 0 {
+            if coords_in_run.is_multiple_of(3) {
                 starts.push(position);
             }
             coords_in_run += 1;
@@ -80,7 +80,7 @@ pub fn vertex_occurrences(body: &[u16]) -> Result<Vec<usize>, DecodeError> {
 }
 
 fn close_run(coords_in_run: usize) -> Result<(), DecodeError> {
-    if coords_in_run % 3 != 0 {
+    if !coords_in_run.is_multiple_of(3) {
         return Err(DecodeError::MalformedSequence("a run ends inside a vertex"));
     }
     if coords_in_run < 9 {

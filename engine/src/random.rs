@@ -94,7 +94,12 @@ impl View for &Raw {
 /// Writes `config.json` and a seeded random `model.safetensors` for `cfg` into `dir`
 /// (created if needed). Weights and embeddings ~ uniform with std 0.02 (GPT-style), biases
 /// small, LayerNorm weights 1 and biases 0.
-pub fn write_random_model(dir: &Path, cfg: &RawConfig, seed: u64, dtype: WeightDtype) -> Result<(), LoadError> {
+pub fn write_random_model(
+    dir: &Path,
+    cfg: &RawConfig,
+    seed: u64,
+    dtype: WeightDtype,
+) -> Result<(), LoadError> {
     let io = |path: &Path| {
         let path = path.to_owned();
         move |source| LoadError::Io { path, source }
@@ -126,7 +131,10 @@ pub fn write_random_model(dir: &Path, cfg: &RawConfig, seed: u64, dtype: WeightD
             })
             .collect();
         let (dt, bytes) = match dtype {
-            WeightDtype::F32 => (Dtype::F32, values.iter().flat_map(|v| v.to_le_bytes()).collect()),
+            WeightDtype::F32 => (
+                Dtype::F32,
+                values.iter().flat_map(|v| v.to_le_bytes()).collect(),
+            ),
             WeightDtype::Bf16 => (
                 Dtype::BF16,
                 values
@@ -142,7 +150,14 @@ pub fn write_random_model(dir: &Path, cfg: &RawConfig, seed: u64, dtype: WeightD
                     .collect(),
             ),
         };
-        tensors.push((name, Raw { dtype: dt, shape, bytes }));
+        tensors.push((
+            name,
+            Raw {
+                dtype: dt,
+                shape,
+                bytes,
+            },
+        ));
     }
     let path = dir.join("model.safetensors");
     safetensors::serialize_to_file(tensors.iter().map(|(n, r)| (n.as_str(), r)), None, &path)

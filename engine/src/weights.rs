@@ -95,8 +95,8 @@ impl Weights {
         // same kind as replacing a binary while it runs.
         #[allow(unsafe_code)]
         let mmap = unsafe { Mmap::map(&file) }.map_err(io)?;
-        let st = SafeTensors::deserialize(&mmap)
-            .map_err(|e| LoadError::Safetensors(e.to_string()))?;
+        let st =
+            SafeTensors::deserialize(&mmap).map_err(|e| LoadError::Safetensors(e.to_string()))?;
         let mut dtype = None;
         let mut names: Vec<_> = st.names().into_iter().map(str::to_owned).collect();
         names.sort();

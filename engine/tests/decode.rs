@@ -41,7 +41,8 @@ fn addition(dir: &Path) -> Arc<AdditionModel<CpuBackend>> {
 fn request(seed: u64, spec: bool) -> AdditionRequest {
     let mut sketch = vec![0.0; 2 * 32 * 32];
     for i in 0..32 {
-        sketch[(seed as usize * 5 + i * 33) % sketch.len()] = 1.0;
+        let n = sketch.len();
+        sketch[(seed as usize * 5 + i * 33) % n] = 1.0;
     }
     AdditionRequest {
         sketch,
@@ -71,7 +72,10 @@ fn generations_decode_to_valid_meshes_within_limits() {
             let mesh = detokenize(&out.tokens).expect("generated tokens decode");
             assert!(out.faces <= req.max_faces && mesh.faces().len() <= out.faces);
             assert!(out.tokens.len() + 2 <= 256);
-            assert!(matches!(out.finish, FinishReason::Eos | FinishReason::FaceLimit | FinishReason::MaxLength));
+            assert!(matches!(
+                out.finish,
+                FinishReason::Eos | FinishReason::FaceLimit | FinishReason::MaxLength
+            ));
         }
     }
 }
@@ -81,18 +85,29 @@ fn kept_mesh_prefix_is_accepted_and_bad_input_rejected() {
     let dir = model_dir(ModelType::Addition, WeightDtype::F32);
     let model = addition(dir.path());
     let mut req = request(1, true);
-    req.kept = (0..4u16).flat_map(|i| [3 + i, 10 + 2 * i, 20 + i * i]).collect();
+    req.kept = (0..4u16)
+        .flat_map(|i| [3 + i, 10 + 2 * i, 20 + i * i])
+        .collect();
     let out = generate(&model, &req, &CancelToken::new(), |_| {}).unwrap();
     assert!(detokenize(&out.tokens).is_ok());
     let mut bad = req.clone();
     bad.kept.pop();
-    assert!(matches!(generate(&model, &bad, &CancelToken::new(), |_| {}), Err(DecodeError::MalformedSequence(_))));
+    assert!(matches!(
+        generate(&model, &bad, &CancelToken::new(), |_| {}),
+        Err(DecodeError::MalformedSequence(_))
+    ));
     let mut bad = req.clone();
     bad.sketch.pop();
-    assert!(matches!(generate(&model, &bad, &CancelToken::new(), |_| {}), Err(DecodeError::SketchSize { .. })));
+    assert!(matches!(
+        generate(&model, &bad, &CancelToken::new(), |_| {}),
+        Err(DecodeError::SketchSize { .. })
+    ));
     let mut bad = req;
     bad.sampling.top_p = 2.0;
-    assert!(matches!(generate(&model, &bad, &CancelToken::new(), |_| {}), Err(DecodeError::Sampling { .. })));
+    assert!(matches!(
+        generate(&model, &bad, &CancelToken::new(), |_| {}),
+        Err(DecodeError::Sampling { .. })
+    ));
 }
 
 #[test]
@@ -100,20 +115,31 @@ fn same_request_and_seed_give_the_same_tokens_in_any_batch() {
     let dir = model_dir(ModelType::Addition, WeightDtype::Bf16);
     let model = addition(dir.path());
     for spec in [true, false] {
-        let alone = generate(&model, &request(9, spec), &CancelToken::new(), |_| {}).unwrap().tokens;
+        let alone = generate(&model, &request(9, spec), &CancelToken::new(), |_| {})
+            .unwrap()
+            .tokens;
         let mut batch = DecodeBatch::new(Arc::clone(&model), 2);
         let mut tokens: HashMap<u64, Vec<u16>> = HashMap::new();
-        let others = [batch.add(&request(1, !spec)).unwrap(), batch.add(&request(2, spec)).unwrap()];
+        let others = [
+            batch.add(&request(1, !spec)).unwrap(),
+            batch.add(&request(2, spec)).unwrap(),
+        ];
         let target = batch.add(&request(9, spec)).unwrap();
         let mut steps = 0;
         while !batch.is_empty() {
             for ev in batch.step() {
-                tokens.entry(ev.id).or_default().extend_from_slice(ev.tokens());
+                tokens
+                    .entry(ev.id)
+                    .or_default()
+                    .extend_from_slice(ev.tokens());
             }
             steps += 1;
             if steps == 5 {
                 batch.remove(others[0]).unwrap();
-                assert!(matches!(batch.remove(others[0]), Err(DecodeError::UnknownSequence(_))));
+                assert!(matches!(
+                    batch.remove(others[0]),
+                    Err(DecodeError::UnknownSequence(_))
+                ));
             }
         }
         assert_eq!(tokens[&target], alone, "speculator {spec}");
@@ -142,15 +168,23 @@ fn cancellation_stops_between_steps() {
 fn deletion_scores_every_vertex_occurrence() {
     let dir = model_dir(ModelType::Deletion, WeightDtype::F16);
     let model = DeletionModel::load(dir.path(), Arc::new(CpuBackend::new(1))).unwrap();
-    let body: Vec<u16> = (0..5u16).flat_map(|i| [3 + i, 30 + i, 60 + 2 * i]).collect();
+    let body: Vec<u16> = (0..5u16)
+        .flat_map(|i| [3 + i, 30 + i, 60 + 2 * i])
+        .collect();
     let p = model.predict(&request(0, false).sketch, &body).unwrap();
     assert_eq!(p.len(), 5);
     assert!(p.iter().all(|x| (0.0..=1.0).contains(x)));
-    assert!(AdditionModel::load(dir.path(), Arc::new(CpuBackend::new(1))).is_err_and(|e| matches!(e, LoadError::WrongModelType { .. })));
+    assert!(
+        AdditionModel::load(dir.path(), Arc::new(CpuBackend::new(1)))
+            .is_err_and(|e| matches!(e, LoadError::WrongModelType { .. }))
+    );
 }
 
 /// Rewrites `model.safetensors` of `dir` through `edit` (name -> (dtype, shape, bytes)).
-fn rewrite(dir: &Path, edit: impl FnOnce(&mut Vec<(String, safetensors::Dtype, Vec<usize>, Vec<u8>)>)) {
+fn rewrite(
+    dir: &Path,
+    edit: impl FnOnce(&mut Vec<(String, safetensors::Dtype, Vec<usize>, Vec<u8>)>),
+) {
     let path = dir.join("model.safetensors");
     let bytes = std::fs::read(&path).unwrap();
     let st = SafeTensors::deserialize(&bytes).unwrap();
@@ -162,7 +196,12 @@ fn rewrite(dir: &Path, edit: impl FnOnce(&mut Vec<(String, safetensors::Dtype, V
     edit(&mut t);
     let views: Vec<_> = t
         .iter()
-        .map(|(n, d, s, b)| (n.clone(), safetensors::tensor::TensorView::new(*d, s.clone(), b).unwrap()))
+        .map(|(n, d, s, b)| {
+            (
+                n.clone(),
+                safetensors::tensor::TensorView::new(*d, s.clone(), b).unwrap(),
+            )
+        })
         .collect();
     safetensors::serialize_to_file(views, None, &path).unwrap();
 }
@@ -171,7 +210,9 @@ fn rewrite(dir: &Path, edit: impl FnOnce(&mut Vec<(String, safetensors::Dtype, V
 fn weight_file_mismatches_are_typed_errors_naming_the_tensor() {
     let load = |dir: &Path| AdditionModel::load(dir, Arc::new(CpuBackend::new(1))).map(|_| ());
     let dir = model_dir(ModelType::Addition, WeightDtype::F32);
-    rewrite(dir.path(), |t| t.retain(|x| x.0 != "layers.1.attn.k.weight"));
+    rewrite(dir.path(), |t| {
+        t.retain(|x| x.0 != "layers.1.attn.k.weight")
+    });
     match load(dir.path()) {
         Err(LoadError::MissingTensor { name }) => assert_eq!(name, "layers.1.attn.k.weight"),
         other => panic!("{other:?}"),

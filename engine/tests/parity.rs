@@ -13,7 +13,9 @@ use safetensors::{Dtype, SafeTensors};
 const TOL: f32 = 1e-4;
 
 fn dir(model: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/parity").join(model)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data/parity")
+        .join(model)
 }
 
 /// The fixture file's bytes, or a clear failure naming the generator.
@@ -28,13 +30,20 @@ fn fixture(model: &str) -> Vec<u8> {
 }
 
 fn f32s(st: &SafeTensors<'_>, name: &str) -> Vec<f32> {
-    let t = st.tensor(name).unwrap_or_else(|_| panic!("fixture lacks {name}"));
+    let t = st
+        .tensor(name)
+        .unwrap_or_else(|_| panic!("fixture lacks {name}"));
     assert_eq!(t.dtype(), Dtype::F32, "{name}");
-    t.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()
+    t.data()
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect()
 }
 
 fn tokens(st: &SafeTensors<'_>, name: &str) -> Vec<u16> {
-    let t = st.tensor(name).unwrap_or_else(|_| panic!("fixture lacks {name}"));
+    let t = st
+        .tensor(name)
+        .unwrap_or_else(|_| panic!("fixture lacks {name}"));
     assert_eq!(t.dtype(), Dtype::I64, "{name}");
     t.data()
         .chunks_exact(8)
@@ -47,11 +56,17 @@ fn tokens(st: &SafeTensors<'_>, name: &str) -> Vec<u16> {
 
 fn max_err(a: &[f32], b: &[f32]) -> f32 {
     assert_eq!(a.len(), b.len(), "lengths differ");
-    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
 }
 
 fn backends() -> Vec<Arc<CpuBackend>> {
-    Isa::available().into_iter().map(|isa| Arc::new(CpuBackend::with_isa(isa, 2))).collect()
+    Isa::available()
+        .into_iter()
+        .map(|isa| Arc::new(CpuBackend::with_isa(isa, 2)))
+        .collect()
 }
 
 #[test]
@@ -80,14 +95,24 @@ fn addition_logits_speculator_and_kv_cache_match_the_reference() {
             let p = usize::from(p);
             s0.extend_from_slice(&full.hidden[p * d..(p + 1) * d]);
         }
-        let (ly, lz) = model.speculator_logits(&s0, &spec_x, &spec_y).expect("speculator");
+        let (ly, lz) = model
+            .speculator_logits(&s0, &spec_x, &spec_y)
+            .expect("speculator");
         let (ey, ez) = (max_err(&ly, &want_y), max_err(&lz, &want_z));
-        assert!(ey < TOL && ez < TOL, "{name}: speculator max abs errors {ey}, {ez}");
+        assert!(
+            ey < TOL && ez < TOL,
+            "{name}: speculator max abs errors {ey}, {ez}"
+        );
 
         for rows in [1, 3] {
-            let inc = model.forward_incremental(&sketch, &kept, &gen, rows).expect("incremental");
+            let inc = model
+                .forward_incremental(&sketch, &kept, &gen, rows)
+                .expect("incremental");
             let e = max_err(&inc, &full.logits);
-            assert!(e < TOL, "{name}: KV-cache decode ({rows} rows/step) differs from full forward by {e}");
+            assert!(
+                e < TOL,
+                "{name}: KV-cache decode ({rows} rows/step) differs from full forward by {e}"
+            );
         }
     }
 }
@@ -99,7 +124,10 @@ fn deletion_logits_match_the_reference() {
     let sketch = f32s(&st, "sketch");
     let seq = tokens(&st, "tokens");
     let want = f32s(&st, "vertex_logits");
-    assert!(seq.len() >= 2 && seq[0] == 0 && seq[seq.len() - 1] == 1, "tokens are bos .. eos");
+    assert!(
+        seq.len() >= 2 && seq[0] == 0 && seq[seq.len() - 1] == 1,
+        "tokens are bos .. eos"
+    );
     let body = &seq[1..seq.len() - 1];
     for be in backends() {
         let name = meshpad_engine::Backend::name(&*be);

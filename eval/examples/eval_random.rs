@@ -10,7 +10,10 @@ use meshpad_eval::{evaluate, EvalConfig, GenerationSettings};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let arg = |i: usize, default: usize| -> usize {
-        std::env::args().nth(i).and_then(|a| a.parse().ok()).unwrap_or(default)
+        std::env::args()
+            .nth(i)
+            .and_then(|a| a.parse().ok())
+            .unwrap_or(default)
     };
     let dir = std::env::temp_dir().join("meshpad-eval-random-models");
     write_random_models(&dir, 1, false)?;

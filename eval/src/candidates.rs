@@ -109,7 +109,7 @@ pub fn generate_jobs<B: Backend>(
     settings.validate()?;
     let size = model.config().image_size;
     let n = settings.candidates;
-    let mut requests = Vec::with_capacity(jobs.len() * n);
+    let mut prepared = Vec::with_capacity(jobs.len());
     for job in jobs {
         let (w, h) = job.strokes.dimensions();
         if w as usize != size || h as usize != size {
@@ -118,20 +118,28 @@ pub fn generate_jobs<B: Backend>(
                 reason: format!("is {w}x{h}, the model reads {size}x{size}"),
             });
         }
-        let sketch = job.strokes.to_model_input();
-        let kept = tokenizer::tokenize(&job.kept).tokens;
-        for c in 0..n {
-            requests.push(AdditionRequest {
+        prepared.push((
+            job.strokes.to_model_input(),
+            tokenizer::tokenize(&job.kept).tokens,
+        ));
+    }
+    let (decoded, stats) = decode_all(
+        model,
+        jobs.len() * n,
+        |i| {
+            let (j, c) = (i / n, i % n);
+            let (sketch, kept) = &prepared[j];
+            AdditionRequest {
                 sketch: sketch.clone(),
                 kept: kept.clone(),
-                sampling: settings.sampling(job.seed, c),
+                sampling: settings.sampling(jobs[j].seed, c),
                 use_speculator: settings.use_speculator,
                 max_faces: settings.max_faces,
                 min_new_tokens: 0,
-            });
-        }
-    }
-    let (decoded, stats) = decode_all(model, &requests, max_batch);
+            }
+        },
+        max_batch,
+    );
     // Scoring renders every candidate: independent work, spread over the cores.
     let outcomes = jobs
         .par_iter()
@@ -141,7 +149,9 @@ pub fn generate_jobs<B: Backend>(
             let candidates = decoded[j * n..(j + 1) * n]
                 .iter()
                 .map(|d| {
-                    let added = tokenizer::detokenize(&d.tokens).ok().filter(|m| !m.is_empty());
+                    let added = tokenizer::detokenize(&d.tokens)
+                        .ok()
+                        .filter(|m| !m.is_empty());
                     let merged = added.as_ref().map(|a| ops::merge(&job.kept, a));
                     let sketch_cd_1e3 = match &merged {
                         Some(m) => {

@@ -6,7 +6,9 @@ use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::Instant;
 
-use meshpad_engine::{AdditionModel, AdditionRequest, Backend, DecodeBatch, DecodeError, FinishReason, SeqId};
+use meshpad_engine::{
+    AdditionModel, AdditionRequest, Backend, DecodeBatch, DecodeError, FinishReason, SeqId,
+};
 
 /// What decoding one request gave.
 #[derive(Debug, Clone, PartialEq)]
@@ -50,18 +52,19 @@ impl DecodeStats {
     }
 }
 
-/// Decodes every request, `max_batch` at a time, in order of submission; results come back
-/// in the order of `requests`. A request the engine refuses is reported in its [`Decoded`]
-/// and does not stop the others.
+/// Decodes requests `0..count`, `max_batch` at a time, in order; `request(i)` builds request
+/// `i` when it joins the batch (so thousands of queued requests do not each hold a sketch).
+/// Results come back in request order. A request the engine refuses is reported in its
+/// [`Decoded`] and does not stop the others.
 pub fn decode_all<B: Backend>(
     model: &Arc<AdditionModel<B>>,
-    requests: &[AdditionRequest],
+    count: usize,
+    mut request: impl FnMut(usize) -> AdditionRequest,
     max_batch: usize,
 ) -> (Vec<Decoded>, DecodeStats) {
     let start = Instant::now();
     let max_batch = max_batch.max(1);
-    let mut out: Vec<Decoded> = requests
-        .iter()
+    let mut out: Vec<Decoded> = (0..count)
         .map(|_| Decoded {
             tokens: Vec::new(),
             faces: 0,
@@ -69,13 +72,13 @@ pub fn decode_all<B: Backend>(
             error: None,
         })
         .collect();
-    let mut batch = DecodeBatch::new(Arc::clone(model), max_batch.min(requests.len()).max(1));
+    let mut batch = DecodeBatch::new(Arc::clone(model), max_batch.min(count).max(1));
     let mut live: HashMap<SeqId, usize> = HashMap::new();
     let mut next = 0;
     let mut stats = DecodeStats::default();
     loop {
-        while live.len() < max_batch && next < requests.len() {
-            match batch.add(&requests[next]) {
+        while live.len() < max_batch && next < count {
+            match batch.add(&request(next)) {
                 Ok(id) => {
                     live.insert(id, next);
                 }

@@ -4,6 +4,9 @@ use std::path::PathBuf;
 
 /// Why an evaluation, a generation or a report could not be produced.
 ///
+/// Wrapped errors are exposed as [`std::error::Error::source`], not repeated in the message,
+/// so a caller printing the chain (anyhow's `{:#}`) shows each cause once.
+///
 /// Per-sample failures of the model (a candidate that does not decode, an empty output) are
 /// not errors: they are counted as invalid outputs in the report. These variants are for
 /// what stops the whole run.
@@ -17,7 +20,7 @@ pub enum EvalError {
         dir: PathBuf,
     },
     /// A model directory exists but could not be loaded.
-    #[error("cannot load the model in {dir}: {source}")]
+    #[error("cannot load the model in {dir}")]
     Load {
         /// The directory.
         dir: PathBuf,
@@ -25,22 +28,22 @@ pub enum EvalError {
         source: meshpad_engine::LoadError,
     },
     /// The engine refused a request (bad sketch size, sequence too long, ...).
-    #[error("decoding failed: {0}")]
+    #[error("decoding failed")]
     Decode(#[from] meshpad_engine::DecodeError),
     /// A test or training sample could not be built.
-    #[error("cannot build a sample: {0}")]
+    #[error("cannot build a sample")]
     Data(#[from] meshpad_data::DataError),
     /// Rendering, edge extraction or reading a sketch failed.
-    #[error("sketch: {0}")]
+    #[error("rendering or reading a sketch failed")]
     Sketch(#[from] meshpad_sketch::SketchError),
     /// A mesh could not be built or exported.
-    #[error("mesh: {0}")]
+    #[error("invalid mesh")]
     Mesh(#[from] meshpad_mesh::MeshError),
     /// A mesh could not be written.
-    #[error("cannot write a mesh: {0}")]
+    #[error("cannot write a mesh")]
     Export(#[from] meshpad_mesh::ExportError),
     /// A report file could not be written.
-    #[error("cannot write {path}: {source}")]
+    #[error("cannot write {path}")]
     Io {
         /// The file.
         path: PathBuf,
@@ -48,10 +51,10 @@ pub enum EvalError {
         source: std::io::Error,
     },
     /// The report could not be serialised.
-    #[error("cannot serialise the report: {0}")]
+    #[error("cannot serialise the report")]
     Json(#[from] serde_json::Error),
     /// The gallery image could not be encoded.
-    #[error("cannot encode the gallery: {0}")]
+    #[error("cannot encode the gallery")]
     Image(#[from] image::ImageError),
     /// A setting is out of range.
     #[error("invalid setting {name}: {reason}")]

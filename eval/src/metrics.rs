@@ -35,7 +35,11 @@ impl DistanceField {
         }
         let (w, h) = (bitmap.width(), bitmap.height());
         let img = GrayImage::from_fn(w, h, |x, y| {
-            Luma([if bitmap.get(i64::from(x), i64::from(y)) { 255 } else { 0 }])
+            Luma([if bitmap.get(i64::from(x), i64::from(y)) {
+                255
+            } else {
+                0
+            }])
         });
         let sq = imageproc::distance_transform::euclidean_squared_distance_transform(&img);
         Some(DistanceField {
@@ -123,7 +127,11 @@ impl SketchDistance {
         if self.pixels.is_empty() {
             return None;
         }
-        let sum: f64 = self.pixels.iter().map(|&[x, y]| f64::from(field.at(x, y))).sum();
+        let sum: f64 = self
+            .pixels
+            .iter()
+            .map(|&[x, y]| f64::from(field.at(x, y)))
+            .sum();
         Some(1000.0 * sum / self.pixels.len() as f64 / f64::from(self.size))
     }
 
@@ -137,11 +145,15 @@ impl SketchDistance {
         }
         let ab = match self.one_sided_1e3(other) {
             Some(d) => d,
-            None => self.one_sided_1e3(&other.clone().with_field()).unwrap_or(EMPTY_SKETCH_CD_1E3),
+            None => self
+                .one_sided_1e3(&other.clone().with_field())
+                .unwrap_or(EMPTY_SKETCH_CD_1E3),
         };
         let ba = match other.one_sided_1e3(self) {
             Some(d) => d,
-            None => other.one_sided_1e3(&self.clone().with_field()).unwrap_or(EMPTY_SKETCH_CD_1E3),
+            None => other
+                .one_sided_1e3(&self.clone().with_field())
+                .unwrap_or(EMPTY_SKETCH_CD_1E3),
         };
         0.5 * (ab + ba)
     }
@@ -232,12 +244,21 @@ fn ratio(num: u64, den: u64, perfect_if_empty: bool) -> f64 {
 /// merging re-indexes.
 pub fn kept_faces_preserved(kept: &QuantizedMesh, merged: &QuantizedMesh) -> (usize, usize) {
     let key = |m: &QuantizedMesh, f: &[u32; 3]| {
-        let mut k = f.map(|i| m.vertices().get(i as usize).copied().unwrap_or([u8::MAX; 3]));
+        let mut k = f.map(|i| {
+            m.vertices()
+                .get(i as usize)
+                .copied()
+                .unwrap_or([u8::MAX; 3])
+        });
         k.sort_unstable();
         k
     };
     let present: HashSet<[[u8; 3]; 3]> = merged.faces().iter().map(|f| key(merged, f)).collect();
-    let preserved = kept.faces().iter().filter(|f| present.contains(&key(kept, f))).count();
+    let preserved = kept
+        .faces()
+        .iter()
+        .filter(|f| present.contains(&key(kept, f)))
+        .count();
     (preserved, kept.faces().len())
 }
 
@@ -288,7 +309,13 @@ fn sample_surface(mesh: &Mesh, n: usize, rng: &mut SplitMix64) -> Option<Vec<[f3
     let tris: Vec<[meshpad_mesh::Vec3; 3]> = mesh
         .faces()
         .iter()
-        .filter_map(|f| Some([*v.get(f[0] as usize)?, *v.get(f[1] as usize)?, *v.get(f[2] as usize)?]))
+        .filter_map(|f| {
+            Some([
+                *v.get(f[0] as usize)?,
+                *v.get(f[1] as usize)?,
+                *v.get(f[2] as usize)?,
+            ])
+        })
         .collect();
     let mut cumulative = Vec::with_capacity(tris.len());
     let mut total = 0.0f64;
@@ -399,7 +426,10 @@ mod tests {
         let perfect = Confusion::from_labels(&truth, &truth);
         assert_eq!(perfect.f1(), 1.0);
         let none = Confusion::from_labels(&[false, false], &[true, false]);
-        assert_eq!((none.precision(), none.recall(), none.f1()), (0.0, 0.0, 0.0));
+        assert_eq!(
+            (none.precision(), none.recall(), none.f1()),
+            (0.0, 0.0, 0.0)
+        );
         let nothing = Confusion::from_labels(&[false], &[false]);
         assert_eq!(nothing.f1(), 1.0);
         let mut pooled = c;
@@ -409,8 +439,12 @@ mod tests {
 
     #[test]
     fn kept_faces_are_found_after_merge() {
-        let kept = QuantizedMesh::from_grid(vec![[0, 0, 0], [10, 0, 0], [0, 10, 0]], vec![[0, 1, 2]]).unwrap();
-        let added = QuantizedMesh::from_grid(vec![[10, 0, 0], [0, 10, 0], [10, 10, 5]], vec![[0, 1, 2]]).unwrap();
+        let kept =
+            QuantizedMesh::from_grid(vec![[0, 0, 0], [10, 0, 0], [0, 10, 0]], vec![[0, 1, 2]])
+                .unwrap();
+        let added =
+            QuantizedMesh::from_grid(vec![[10, 0, 0], [0, 10, 0], [10, 10, 5]], vec![[0, 1, 2]])
+                .unwrap();
         let merged = meshpad_mesh::ops::merge(&kept, &added);
         assert_eq!(kept_faces_preserved(&kept, &merged), (1, 1));
         assert_eq!(kept_faces_preserved(&kept, &added), (0, 1));

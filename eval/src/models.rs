@@ -23,7 +23,9 @@ pub fn default_models_dir() -> PathBuf {
     if local.join(ADDITION_DIR).join("config.json").is_file() {
         return local;
     }
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join("models")
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .join("models")
 }
 
 /// Whether `models` holds both shipped models (a `config.json` in each sub-directory).
@@ -37,12 +39,17 @@ fn check_dir(dir: &Path) -> Result<(), EvalError> {
     if dir.join("config.json").is_file() {
         Ok(())
     } else {
-        Err(EvalError::MissingModel { dir: dir.to_owned() })
+        Err(EvalError::MissingModel {
+            dir: dir.to_owned(),
+        })
     }
 }
 
 /// Loads `models/addition`.
-pub fn load_addition(models: &Path, backend: Arc<CpuBackend>) -> Result<Arc<AdditionModel<CpuBackend>>, EvalError> {
+pub fn load_addition(
+    models: &Path,
+    backend: Arc<CpuBackend>,
+) -> Result<Arc<AdditionModel<CpuBackend>>, EvalError> {
     let dir = models.join(ADDITION_DIR);
     check_dir(&dir)?;
     AdditionModel::load(&dir, backend)
@@ -51,7 +58,10 @@ pub fn load_addition(models: &Path, backend: Arc<CpuBackend>) -> Result<Arc<Addi
 }
 
 /// Loads `models/deletion`.
-pub fn load_deletion(models: &Path, backend: Arc<CpuBackend>) -> Result<DeletionModel<CpuBackend>, EvalError> {
+pub fn load_deletion(
+    models: &Path,
+    backend: Arc<CpuBackend>,
+) -> Result<DeletionModel<CpuBackend>, EvalError> {
     let dir = models.join(DELETION_DIR);
     check_dir(&dir)?;
     DeletionModel::load(&dir, backend).map_err(|source| EvalError::Load { dir, source })
@@ -63,9 +73,12 @@ pub fn load_deletion(models: &Path, backend: Arc<CpuBackend>) -> Result<Deletion
 /// quick; otherwise they have MODEL_SPEC.md's default size. Random weights generate noise:
 /// these are for checking plumbing and report structure, never quality.
 pub fn write_random_models(models: &Path, seed: u64, small: bool) -> Result<(), EvalError> {
-    for (i, (sub, ty)) in [(ADDITION_DIR, ModelType::Addition), (DELETION_DIR, ModelType::Deletion)]
-        .into_iter()
-        .enumerate()
+    for (i, (sub, ty)) in [
+        (ADDITION_DIR, ModelType::Addition),
+        (DELETION_DIR, ModelType::Deletion),
+    ]
+    .into_iter()
+    .enumerate()
     {
         let mut raw = Config::default_raw(ty);
         if small {
@@ -91,7 +104,10 @@ mod tests {
     fn random_models_load_and_missing_ones_are_named() {
         let dir = std::env::temp_dir().join(format!("meshpad-eval-models-{}", std::process::id()));
         let be = Arc::new(CpuBackend::new(1));
-        assert!(matches!(load_addition(&dir, Arc::clone(&be)), Err(EvalError::MissingModel { .. })));
+        assert!(matches!(
+            load_addition(&dir, Arc::clone(&be)),
+            Err(EvalError::MissingModel { .. })
+        ));
         write_random_models(&dir, 3, true).unwrap();
         assert!(models_present(&dir));
         let add = load_addition(&dir, Arc::clone(&be)).unwrap();

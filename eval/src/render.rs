@@ -11,7 +11,9 @@ use crate::error::EvalError;
 /// Dequantized vertex positions: the frame the data crate renders sketches in (the complete
 /// mesh's unit cube), so an output rendered here lines up with its input sketch.
 pub fn positions(mesh: &QuantizedMesh) -> Vec<Vec3> {
-    (0..mesh.vertices().len() as u32).map(|i| mesh.vertex_position(i)).collect()
+    (0..mesh.vertices().len() as u32)
+        .map(|i| mesh.vertex_position(i))
+        .collect()
 }
 
 /// The edge map (Canny on depth and normals) of `mesh` seen by `camera`, `size x size`: the
@@ -32,7 +34,11 @@ pub fn shaded(mesh: &QuantizedMesh, camera: &Camera, size: u32) -> Result<RgbIma
         return Ok(img);
     }
     let buffers = CpuRenderer.render(&positions(mesh), mesh.faces(), camera, size)?;
-    for ((p, n), f) in img.pixels_mut().zip(buffers.normal()).zip(buffers.face_id()) {
+    for ((p, n), f) in img
+        .pixels_mut()
+        .zip(buffers.normal())
+        .zip(buffers.face_id())
+    {
         if f.is_some() {
             let c = |v: f32| ((v + 1.0) * 0.5 * 255.0).round().clamp(0.0, 255.0) as u8;
             *p = Rgb([c(n.x), c(n.y), c(n.z)]);
@@ -59,7 +65,9 @@ mod tests {
         let cam = Camera::view(View::TopFront);
         let edges = edge_sketch(&cube_corner(), &cam, 64).unwrap();
         assert!(edges.count() > 0);
-        assert!(edge_sketch(&QuantizedMesh::empty(), &cam, 64).unwrap().is_empty());
+        assert!(edge_sketch(&QuantizedMesh::empty(), &cam, 64)
+            .unwrap()
+            .is_empty());
         let img = shaded(&cube_corner(), &cam, 64).unwrap();
         assert!(img.pixels().any(|p| p.0 != [255, 255, 255]));
     }

@@ -261,7 +261,10 @@ pub struct GalleryRow {
 /// Lays rows of equal-size tiles out on white with 4 px gutters.
 pub fn gallery(rows: &[GalleryRow]) -> RgbImage {
     const GAP: u32 = 4;
-    let tile = rows.first().and_then(|r| r.tiles.first()).map_or(1, |t| t.width().max(t.height()));
+    let tile = rows
+        .first()
+        .and_then(|r| r.tiles.first())
+        .map_or(1, |t| t.width().max(t.height()));
     let cols = rows.iter().map(|r| r.tiles.len()).max().unwrap_or(0) as u32;
     let w = cols * (tile + GAP) + GAP;
     let h = rows.len() as u32 * (tile + GAP) + GAP;
@@ -272,7 +275,12 @@ pub fn gallery(rows: &[GalleryRow]) -> RgbImage {
             image::imageops::overlay(&mut img, t, i64::from(x0), i64::from(y0));
             // A thin grey frame so white-on-white tiles stay legible.
             for i in 0..t.width().min(tile) {
-                for (x, y) in [(x0 + i, y0), (x0 + i, y0 + tile - 1), (x0, y0 + i), (x0 + tile - 1, y0 + i)] {
+                for (x, y) in [
+                    (x0 + i, y0),
+                    (x0 + i, y0 + tile - 1),
+                    (x0, y0 + i),
+                    (x0 + tile - 1, y0 + i),
+                ] {
                     if x < img.width() && y < img.height() {
                         img.put_pixel(x, y, Rgb([200, 200, 200]));
                     }
@@ -307,27 +315,41 @@ pub fn markdown(r: &Report) -> String {
         s_.candidates, s_.temperature, s_.top_k, s_.top_p, if s_.use_speculator { "on" } else { "off" }, s_.max_faces
     );
     let _ = writeln!(s, "## Generation from scratch (five evaluation views)\n");
-    let _ = writeln!(s, "| method | CD x1e-3 | valid | sketch CD x1e-3 | tokens/s |");
+    let _ = writeln!(
+        s,
+        "| method | CD x1e-3 | valid | sketch CD x1e-3 | tokens/s |"
+    );
     let _ = writeln!(s, "| --- | ---: | ---: | ---: | ---: |");
     let _ = writeln!(
         s,
         "| MeshPad, shipped settings | {} | {:.1}% | {} | {:.0} |",
-        opt(r.cd_1e3, 2), 100.0 * r.valid_fraction, opt(r.sketch_cd_1e3, 2), r.tokens_per_s
+        opt(r.cd_1e3, 2),
+        100.0 * r.valid_fraction,
+        opt(r.sketch_cd_1e3, 2),
+        r.tokens_per_s
     );
     let _ = writeln!(
         s,
         "| single sample, no reranking | {} | {:.1}% | {} | (same run) |",
-        opt(r.cd_1e3_single, 2), 100.0 * r.valid_fraction_single, opt(r.sketch_cd_1e3_single, 2)
+        opt(r.cd_1e3_single, 2),
+        100.0 * r.valid_fraction_single,
+        opt(r.sketch_cd_1e3_single, 2)
     );
     let _ = writeln!(
         s,
         "| without speculator (one token per step) | {} | {:.1}% | {} | {:.0} |",
-        opt(r.cd_1e3_no_spec, 2), 100.0 * r.valid_fraction_no_spec, opt(r.sketch_cd_1e3_no_spec, 2), r.tokens_per_s_no_spec
+        opt(r.cd_1e3_no_spec, 2),
+        100.0 * r.valid_fraction_no_spec,
+        opt(r.sketch_cd_1e3_no_spec, 2),
+        r.tokens_per_s_no_spec
     );
     let _ = writeln!(
         s,
         "| retrieval from {} training shapes | {} | 100.0% | {} | {:.1} ms/query |\n",
-        r.retrieval_size, opt(r.retrieval_cd_1e3, 2), opt(r.retrieval_sketch_cd_1e3, 2), r.retrieval_ms_per_query
+        r.retrieval_size,
+        opt(r.retrieval_cd_1e3, 2),
+        opt(r.retrieval_sketch_cd_1e3, 2),
+        r.retrieval_ms_per_query
     );
     let _ = writeln!(
         s,
@@ -338,8 +360,16 @@ pub fn markdown(r: &Report) -> String {
     let _ = writeln!(s, "## Editing\n");
     let _ = writeln!(s, "| metric | value |");
     let _ = writeln!(s, "| --- | ---: |");
-    let _ = writeln!(s, "| addition: CD x1e-3 of the added part vs M_r | {} |", opt(r.addition_cd_1e3, 2));
-    let _ = writeln!(s, "| addition: valid | {:.1}% |", 100.0 * r.addition_valid_fraction);
+    let _ = writeln!(
+        s,
+        "| addition: CD x1e-3 of the added part vs M_r | {} |",
+        opt(r.addition_cd_1e3, 2)
+    );
+    let _ = writeln!(
+        s,
+        "| addition: valid | {:.1}% |",
+        100.0 * r.addition_valid_fraction
+    );
     let _ = writeln!(
         s,
         "| addition: kept faces preserved | {} |",
@@ -358,7 +388,10 @@ pub fn markdown(r: &Report) -> String {
     );
     let _ = writeln!(s, "## Topology (means)\n");
     let _ = writeln!(s, "| meshes | n | faces | vertices | components | non-manifold edges % | self-intersections | self-intersecting share |");
-    let _ = writeln!(s, "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |");
+    let _ = writeln!(
+        s,
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"
+    );
     for (name, t) in [
         ("test data", &r.topology.test_data),
         ("outputs (shipped)", &r.topology.outputs),
@@ -368,7 +401,12 @@ pub fn markdown(r: &Report) -> String {
         let _ = writeln!(
             s,
             "| {name} | {} | {:.1} | {:.1} | {:.2} | {:.2} | {:.2} | {:.1}% |",
-            t.meshes, t.faces, t.vertices, t.components, t.non_manifold_edges_pct, t.self_intersections,
+            t.meshes,
+            t.faces,
+            t.vertices,
+            t.components,
+            t.non_manifold_edges_pct,
+            t.self_intersections,
             100.0 * t.self_intersecting_fraction
         );
     }
@@ -396,7 +434,10 @@ pub fn write_report(dir: &Path, report: &Report, gallery_img: &RgbImage) -> Resu
         path: dir.to_owned(),
         source,
     })?;
-    write(dir.join("report.json"), serde_json::to_string_pretty(report)?.as_bytes())?;
+    write(
+        dir.join("report.json"),
+        serde_json::to_string_pretty(report)?.as_bytes(),
+    )?;
     write(dir.join("report.md"), markdown(report).as_bytes())?;
     let path = dir.join("gallery.png");
     gallery_img.save_with_format(&path, image::ImageFormat::Png)?;

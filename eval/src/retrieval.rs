@@ -13,6 +13,7 @@ use std::collections::HashMap;
 
 use meshpad_data::sample::{build_sample, SampleConfig};
 use meshpad_data::shapes::Split;
+use meshpad_data::DataError;
 use meshpad_mesh::QuantizedMesh;
 use meshpad_sketch::{Bitmap, Camera};
 use rayon::prelude::*;
@@ -62,10 +63,18 @@ impl RetrievalIndex {
             augment: false,
             ..SampleConfig::default()
         };
-        let shapes = (0..count as u64)
+        let shapes: Vec<Option<QuantizedMesh>> = (0..count as u64)
             .into_par_iter()
-            .map(|i| build_sample(Split::Train, train_seed, i, &config).map(|s| s.complete))
-            .collect::<Result<Vec<_>, _>>()?;
+            .map(
+                |i| match build_sample(Split::Train, train_seed, i, &config) {
+                    Ok(s) => Ok(Some(s.complete)),
+                    // Only possible with a short max_seq_len; such an index has no training shape.
+                    Err(DataError::Exhausted { .. }) => Ok(None),
+                    Err(e) => Err(e),
+                },
+            )
+            .collect::<Result<_, _>>()?;
+        let shapes = shapes.into_iter().flatten().collect();
         Ok(RetrievalIndex {
             shapes,
             size,
@@ -84,7 +93,10 @@ impl RetrievalIndex {
     }
 
     fn entries(&mut self, camera: &Camera) -> Result<&[Entry], EvalError> {
-        let key = (camera.azimuth_deg().to_bits(), camera.elevation_deg().to_bits());
+        let key = (
+            camera.azimuth_deg().to_bits(),
+            camera.elevation_deg().to_bits(),
+        );
         if !self.views.contains_key(&key) {
             let size = self.size;
             let entries = self
@@ -105,7 +117,11 @@ impl RetrievalIndex {
 
     /// The training shape whose sketch from `camera` is closest to `sketch` (`None` for an
     /// empty index).
-    pub fn query(&mut self, sketch: &Bitmap, camera: &Camera) -> Result<Option<Retrieved>, EvalError> {
+    pub fn query(
+        &mut self,
+        sketch: &Bitmap,
+        camera: &Camera,
+    ) -> Result<Option<Retrieved>, EvalError> {
         let q_pooled = pooled(sketch, POOL_CELLS);
         let query = SketchDistance::new(sketch);
         let entries = self.entries(camera)?;

@@ -111,7 +111,8 @@ mod tests {
         let s = GenerationSettings::shipped_default();
         s.validate().unwrap();
         assert_eq!(s.sampling(42, 0).seed, 42);
-        let seeds: std::collections::HashSet<u64> = (0..8).map(|i| s.sampling(42, i).seed).collect();
+        let seeds: std::collections::HashSet<u64> =
+            (0..8).map(|i| s.sampling(42, i).seed).collect();
         assert_eq!(seeds.len(), 8);
         assert!(!s.without_speculator().use_speculator);
         assert!(s.with_candidates(0).validate().is_err());

@@ -15,12 +15,14 @@ use rayon::prelude::*;
 
 use crate::candidates::{generate_jobs, Job, Outcome, DEFAULT_MAX_BATCH};
 use crate::error::EvalError;
-use crate::metrics::{chamfer_in_frame_1e3, kept_faces_preserved, Confusion, Mean, CD_SAMPLES, CD_SEED};
+use crate::metrics::{
+    chamfer_in_frame_1e3, kept_faces_preserved, Confusion, Mean, CD_SAMPLES, CD_SEED,
+};
 use crate::models::{load_addition, load_deletion};
 use crate::render::shaded;
 use crate::report::{
-    gallery, write_report, EditRecord, GalleryRow, Report, RunInfo, SampleRecord, Timings, TopologySummary,
-    TopologyTable,
+    gallery, write_report, EditRecord, GalleryRow, Report, RunInfo, SampleRecord, Timings,
+    TopologySummary, TopologyTable,
 };
 use crate::retrieval::{RetrievalIndex, Retrieved};
 use crate::settings::GenerationSettings;
@@ -82,7 +84,10 @@ impl Evaluation {
     pub fn write(&self, dir: &Path) -> Result<(), EvalError> {
         write_report(dir, &self.report, &self.gallery)?;
         let meshes = dir.join("meshes");
-        std::fs::create_dir_all(&meshes).map_err(|source| EvalError::Io { path: meshes, source })?;
+        std::fs::create_dir_all(&meshes).map_err(|source| EvalError::Io {
+            path: meshes,
+            source,
+        })?;
         for (name, mesh) in &self.meshes {
             io::export_path(&mesh.to_mesh(), &dir.join(name))?;
         }
@@ -135,7 +140,10 @@ fn method_notes(cfg: &EvalConfig) -> Vec<String> {
 }
 
 /// Runs the evaluation; `progress` receives one line per phase.
-pub fn evaluate(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Evaluation, EvalError> {
+pub fn evaluate(
+    cfg: &EvalConfig,
+    progress: &mut (dyn FnMut(&str) + Send),
+) -> Result<Evaluation, EvalError> {
     cfg.settings.validate()?;
     let mut builder = rayon::ThreadPoolBuilder::new();
     if cfg.threads > 0 {
@@ -186,7 +194,12 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
         timings.generation_s
     ));
     let t = Instant::now();
-    let (nospec, nospec_stats) = generate_jobs(&addition, &jobs, &cfg.settings.without_speculator(), cfg.max_batch)?;
+    let (nospec, nospec_stats) = generate_jobs(
+        &addition,
+        &jobs,
+        &cfg.settings.without_speculator(),
+        cfg.max_batch,
+    )?;
     timings.generation_no_spec_s = t.elapsed().as_secs_f64();
     progress(&format!(
         "without speculator: {:.0} tokens/s ({:.1} s)",
@@ -223,7 +236,11 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
         .collect::<Result<_, EvalError>>()?;
     let (added, add_stats) = generate_jobs(&addition, &edit_jobs, &cfg.settings, cfg.max_batch)?;
     timings.addition_s = t.elapsed().as_secs_f64();
-    progress(&format!("addition: {} samples ({:.1} s)", edits.len(), timings.addition_s));
+    progress(&format!(
+        "addition: {} samples ({:.1} s)",
+        edits.len(),
+        timings.addition_s
+    ));
 
     // Editing: deletion.
     let t = Instant::now();
@@ -243,7 +260,10 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
             .mesh
             .faces()
             .iter()
-            .map(|f| f.iter().any(|&v| truth.get(v as usize).copied().unwrap_or(false)))
+            .map(|f| {
+                f.iter()
+                    .any(|&v| truth.get(v as usize).copied().unwrap_or(false))
+            })
             .collect();
         let cv = Confusion::from_labels(&mask.vertex_deleted, &truth);
         let cf = Confusion::from_labels(&mask.face_deleted, &truth_faces);
@@ -252,7 +272,11 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
         del_per_sample.push((cv.f1(), cf.f1()));
     }
     timings.deletion_s = t.elapsed().as_secs_f64();
-    progress(&format!("deletion: {} samples ({:.1} s)", edits.len(), timings.deletion_s));
+    progress(&format!(
+        "deletion: {} samples ({:.1} s)",
+        edits.len(),
+        timings.deletion_s
+    ));
 
     // Metrics.
     let t = Instant::now();
@@ -268,10 +292,18 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
             ]
         })
         .collect();
-    let (mut m_cd, mut m_single, mut m_nospec, mut m_ret) =
-        (Mean::default(), Mean::default(), Mean::default(), Mean::default());
-    let (mut s_cd, mut s_single, mut s_nospec, mut s_ret) =
-        (Mean::default(), Mean::default(), Mean::default(), Mean::default());
+    let (mut m_cd, mut m_single, mut m_nospec, mut m_ret) = (
+        Mean::default(),
+        Mean::default(),
+        Mean::default(),
+        Mean::default(),
+    );
+    let (mut s_cd, mut s_single, mut s_nospec, mut s_ret) = (
+        Mean::default(),
+        Mean::default(),
+        Mean::default(),
+        Mean::default(),
+    );
     let mut meshes = Vec::new();
     let mut per_sample = Vec::with_capacity(items.len());
     for (i, it) in items.iter().enumerate() {
@@ -396,8 +428,14 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
         sketch_cd_1e3_single: s_single.mean(),
         sketch_cd_1e3_no_spec: s_nospec.mean(),
         retrieval_sketch_cd_1e3: s_ret.mean(),
-        cd_reduction_vs_retrieval: cd_1e3.zip(retrieval_cd_1e3).filter(|(_, r)| *r > 0.0).map(|(c, r)| 1.0 - c / r),
-        speculator_cd_cost: cd_1e3.zip(cd_1e3_no_spec).filter(|(_, n)| *n > 0.0).map(|(c, n)| c / n - 1.0),
+        cd_reduction_vs_retrieval: cd_1e3
+            .zip(retrieval_cd_1e3)
+            .filter(|(_, r)| *r > 0.0)
+            .map(|(c, r)| 1.0 - c / r),
+        speculator_cd_cost: cd_1e3
+            .zip(cd_1e3_no_spec)
+            .filter(|(_, n)| *n > 0.0)
+            .map(|(c, n)| c / n - 1.0),
         addition_samples: edits.len(),
         addition_cd_1e3: m_add.mean(),
         addition_valid_fraction: m_add.valid_fraction(),

@@ -8,6 +8,7 @@
 
 use meshpad_data::sample::{build_sample, EditSample, SampleConfig};
 use meshpad_data::shapes::Split;
+use meshpad_data::DataError;
 use meshpad_mesh::QuantizedMesh;
 use meshpad_sketch::{Bitmap, Camera, StrokeSet, View};
 use rayon::prelude::*;
@@ -40,18 +41,58 @@ pub fn clean_config(image_size: u32, max_seq_len: usize) -> SampleConfig {
     }
 }
 
-/// Test samples `start..start + count`, built in parallel.
-pub fn samples(seed: u64, start: u64, count: u64, config: &SampleConfig) -> Result<Vec<EditSample>, EvalError> {
-    (start..start + count)
+/// Test samples `start..start + count`, built in parallel. An index for which the data crate
+/// finds no sample within the configuration's limits (possible with a short `max_seq_len`)
+/// is skipped, not an error: the evaluation then probes further indices.
+pub fn samples(
+    seed: u64,
+    start: u64,
+    count: u64,
+    config: &SampleConfig,
+) -> Result<Vec<EditSample>, EvalError> {
+    let built: Vec<Option<EditSample>> = (start..start + count)
         .into_par_iter()
-        .map(|i| build_sample(Split::Test, seed, i, config).map_err(EvalError::from))
-        .collect()
+        .map(|i| match build_sample(Split::Test, seed, i, config) {
+            Ok(s) => Ok(Some(s)),
+            Err(DataError::Exhausted { .. }) => Ok(None),
+            Err(e) => Err(EvalError::from(e)),
+        })
+        .collect::<Result<_, _>>()?;
+    Ok(built.into_iter().flatten().collect())
 }
 
-/// The first `limit` generation-from-scratch items.
-pub fn scratch_items(seed: u64, limit: usize, config: &SampleConfig) -> Result<Vec<ScratchItem>, EvalError> {
+/// The first `limit` test samples that `accept` takes, probing at most `8 * limit + 16`
+/// indices in parallel chunks.
+pub fn first_samples(
+    seed: u64,
+    limit: usize,
+    config: &SampleConfig,
+    accept: impl Fn(&EditSample) -> bool,
+) -> Result<Vec<EditSample>, EvalError> {
+    let mut out = Vec::with_capacity(limit);
+    let max_probe = 8 * limit as u64 + 16;
+    let mut next = 0u64;
+    while out.len() < limit && next < max_probe {
+        let chunk = (limit - out.len()).max(4) as u64;
+        for s in samples(seed, next, chunk, config)? {
+            if accept(&s) && out.len() < limit {
+                out.push(s);
+            }
+        }
+        next += chunk;
+    }
+    Ok(out)
+}
+
+/// The first `limit` generation-from-scratch items (sample indices `0..`, skipping any the
+/// data crate cannot build).
+pub fn scratch_items(
+    seed: u64,
+    limit: usize,
+    config: &SampleConfig,
+) -> Result<Vec<ScratchItem>, EvalError> {
     let size = config.image_size;
-    samples(seed, 0, limit as u64, config)?
+    first_samples(seed, limit, config, |_| true)?
         .into_par_iter()
         .map(|s| {
             let view = View::ALL[(s.index % View::ALL.len() as u64) as usize];
@@ -70,20 +111,11 @@ pub fn scratch_items(seed: u64, limit: usize, config: &SampleConfig) -> Result<V
         .collect()
 }
 
-/// The first `limit` editing samples (`M_k` non-empty) of the test split, probing at most
-/// `8 * limit + 16` indices.
-pub fn editing_samples(seed: u64, limit: usize, config: &SampleConfig) -> Result<Vec<EditSample>, EvalError> {
-    let mut out = Vec::with_capacity(limit);
-    let max_probe = 8 * limit as u64 + 16;
-    let mut next = 0u64;
-    while out.len() < limit && next < max_probe {
-        let chunk = (limit - out.len()).max(4) as u64;
-        for s in samples(seed, next, chunk, config)? {
-            if !s.is_scratch() && out.len() < limit {
-                out.push(s);
-            }
-        }
-        next += chunk;
-    }
-    Ok(out)
+/// The first `limit` editing samples (`M_k` non-empty) of the test split.
+pub fn editing_samples(
+    seed: u64,
+    limit: usize,
+    config: &SampleConfig,
+) -> Result<Vec<EditSample>, EvalError> {
+    first_samples(seed, limit, config, |s| !s.is_scratch())
 }

@@ -6,7 +6,7 @@
 use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use meshpad_mesh::metrics::chamfer_1e3;
+use meshpad_mesh::metrics::{chamfer_1e3, chamfer_points_1e3};
 use meshpad_mesh::tokenizer::{detokenize, tokenize};
 use meshpad_mesh::{Mesh, QuantizedMesh, Vec3};
 
@@ -48,6 +48,14 @@ fn bench(c: &mut Criterion) {
     c.bench_function("chamfer 800 vs 800 faces, 10k samples", |b| {
         b.iter(|| chamfer_1e3(black_box(&a), black_box(&m), 10_000, 0).expect("surfaces"))
     });
+    c.bench_function(
+        "chamfer (sample-to-sample) 800 vs 800 faces, 10k samples",
+        |b| {
+            b.iter(|| {
+                chamfer_points_1e3(black_box(&a), black_box(&m), 10_000, 0).expect("surfaces")
+            })
+        },
+    );
 }
 
 criterion_group!(benches, bench);

@@ -1,13 +1,19 @@
 //! `meshpad-mesh`: the mesh core of MeshPad.
 //!
-//! Owns the float mesh type [`Mesh`] and the quantized mesh type [`QuantizedMesh`] (128-bin
-//! grid, cleaned and canonically ordered as MeshAnything V2 does), the Adjacent Mesh
-//! Tokenization [`tokenizer`] (sequence layout `amt-v1`), the mesh operations the editing loop
-//! needs ([`ops`]: crop, merge, re-orientation), file import and export ([`io`]) and geometry
-//! metrics ([`metrics`]: Chamfer distance, topology statistics).
+//! Owns:
+//! - the float mesh type [`Mesh`] (finite coordinates, indices in range) and the distinct
+//!   quantized type [`QuantizedMesh`] (128-bin grid, cleaned and canonically ordered exactly as
+//!   MeshAnything V2 does: normalise, quantize, merge, drop degenerate/duplicate faces and
+//!   unreferenced vertices, z-y-x vertex sort, face sort);
+//! - the Adjacent Mesh Tokenization [`tokenizer`] with its versioned sequence layout `amt-v1`;
+//! - the editing operations in [`ops`]: crop by a volume, merge on the grid, re-orientation;
+//! - file import and export in [`io`] (OBJ, PLY, STL, OFF, glTF/GLB in; GLB, OBJ, PLY, STL out),
+//!   with size [`io::Limits`] enforced before allocation;
+//! - geometry [`metrics`]: Chamfer distance (x1e-3) and the paper's topology statistics.
 //!
 //! It does not own rendering or sketches (`meshpad-sketch`), the procedural corpus
-//! (`meshpad-data`) or any model (`meshpad-engine`).
+//! (`meshpad-data`) or any model (`meshpad-engine`). Errors are typed, one enum per layer:
+//! [`MeshError`], [`TokenError`], [`ImportError`], [`ExportError`], [`MetricError`].
 //!
 //! ```
 //! use meshpad_mesh::{tokenizer, Mesh, QuantizedMesh, Vec3};

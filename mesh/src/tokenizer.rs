@@ -26,8 +26,6 @@
 //!
 //! The layout's name, [`LAYOUT_VERSION`], changes whenever any of the above does.
 
-use std::collections::HashMap;
-
 use crate::{QuantizedMesh, TokenError};
 
 /// Beginning of sequence.
@@ -66,18 +64,14 @@ pub fn is_coordinate(token: u16) -> bool {
 pub fn tokenize(mesh: &QuantizedMesh) -> Tokens {
     let faces = mesh.faces();
     let vertices = mesh.vertices();
-    // Unvisited faces by their edge: (lo, hi) -> third vertices, ascending. Faces are sorted,
-    // and each face is pushed under its three edges in face order; the lists are sorted
-    // afterwards so that "first common neighbour in ascending order" is the list head.
-    let mut by_edge: HashMap<(u32, u32), Vec<(u32, usize)>> = HashMap::new();
+    // Faces by edge: one sorted table of (edge lo, edge hi, third vertex, face). The faces on
+    // an edge are a contiguous range, in ascending third vertex, so "the first common
+    // neighbour in ascending order that closes an unvisited face" is the first unvisited entry.
+    let mut by_edge: Vec<(u32, u32, u32, usize)> = Vec::with_capacity(faces.len() * 3);
     for (fi, &[a, b, c]) in faces.iter().enumerate() {
-        by_edge.entry((a, b)).or_default().push((c, fi));
-        by_edge.entry((a, c)).or_default().push((b, fi));
-        by_edge.entry((b, c)).or_default().push((a, fi));
+        by_edge.extend([(a, b, c, fi), (a, c, b, fi), (b, c, a, fi)]);
     }
-    for list in by_edge.values_mut() {
-        list.sort_unstable();
-    }
+    by_edge.sort_unstable();
     let mut visited = vec![false; faces.len()];
     let mut out = Tokens::default();
     let emit = |out: &mut Tokens, v: u32| {
@@ -105,11 +99,13 @@ pub fn tokenize(mesh: &QuantizedMesh) -> Tokens {
         }
         let (mut u, mut v) = (b, c);
         loop {
-            let key = (u.min(v), u.max(v));
-            let next = by_edge
-                .get(&key)
-                .and_then(|list| list.iter().find(|&&(_, fi)| !visited[fi]))
-                .copied();
+            let (lo, hi) = (u.min(v), u.max(v));
+            let start = by_edge.partition_point(|e| (e.0, e.1) < (lo, hi));
+            let next = by_edge[start..]
+                .iter()
+                .take_while(|e| (e.0, e.1) == (lo, hi))
+                .find(|e| !visited[e.3])
+                .map(|e| (e.2, e.3));
             let Some((w, fi)) = next else {
                 break;
             };
@@ -153,7 +149,7 @@ pub fn detokenize(tokens: &[u16]) -> Result<QuantizedMesh, TokenError> {
     let mut faces: Vec<[u32; 3]> = Vec::with_capacity(body.len() / 3);
     let mut run: Vec<u8> = Vec::new();
     let mut finish_run = |run: &mut Vec<u8>, position: usize| -> Result<(), TokenError> {
-        if run.len() % 3 != 0 {
+        if !run.len().is_multiple_of(3) {
             return Err(TokenError::TruncatedVertex { position });
         }
         let count = run.len() / 3;
@@ -273,6 +269,47 @@ mod tests {
         framed.extend(&t.tokens);
         framed.extend([EOS, PAD, PAD]);
         assert_eq!(detokenize(&framed).unwrap(), q);
+    }
+
+    #[test]
+    fn smallest_third_vertex_wins_on_a_shared_edge() {
+        // Edge (1, 2) is shared by faces with third vertices 0, 3 and 4. The run starts at
+        // [0, 1, 2], continues with 3 (smaller than 4), then splits and starts [1, 2, 4].
+        // Vertices are given in z-y-x order already, so grid indices equal these indices.
+        let q = QuantizedMesh::from_grid(
+            vec![[0, 0, 0], [5, 0, 0], [0, 5, 0], [5, 5, 0], [2, 2, 9]],
+            vec![[0, 1, 2], [1, 2, 3], [1, 2, 4]],
+        )
+        .unwrap();
+        assert_eq!(q.faces(), &[[0, 1, 2], [1, 2, 3], [1, 2, 4]]);
+        let t = tokenize(&q);
+        let order: Vec<Option<u32>> = t
+            .vertex_of_token
+            .chunks(1)
+            .map(|c| c[0])
+            .collect::<Vec<_>>()
+            .split(|v| v.is_none())
+            .flat_map(|run| {
+                let mut vs: Vec<Option<u32>> = run.iter().step_by(3).copied().collect();
+                vs.push(None);
+                vs
+            })
+            .collect();
+        assert_eq!(
+            order,
+            vec![
+                Some(0),
+                Some(1),
+                Some(2),
+                Some(3),
+                None,
+                Some(1),
+                Some(2),
+                Some(4),
+                None
+            ]
+        );
+        assert_eq!(detokenize(&t.tokens).unwrap(), q);
     }
 
     #[test]

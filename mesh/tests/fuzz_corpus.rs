@@ -70,7 +70,11 @@ fn import_corpus() {
             continue;
         };
         let r = import_bytes(bytes, FORMATS[pick as usize % FORMATS.len()], &limits);
-        // The seeds are all valid files.
-        assert!(r.is_ok(), "{name}: {r:?}");
+        // Seeds are valid files; `regress-*` are fixed crashes, which must fail cleanly.
+        if name.starts_with("regress-") {
+            assert!(r.is_err(), "{name}");
+        } else {
+            assert!(r.is_ok(), "{name}: {r:?}");
+        }
     }
 }

@@ -100,13 +100,34 @@ fn check_round_trip(q: &QuantizedMesh) {
 
 #[test]
 fn procedural_shapes_round_trip() {
-    for m in shapes() {
+    // Sphere, cylinder (open), torus, wavy grid (open), box.
+    let closed_shapes = [true, false, true, false, true];
+    for (m, closed) in shapes().into_iter().zip(closed_shapes) {
         let q = QuantizedMesh::from_mesh(&m);
         assert!(!q.is_empty());
         check_round_trip(&q);
-        // Orientation after decoding makes closed shapes outward (positive volume).
+        // After decoding (winding discarded), orientation is consistent: on these manifold
+        // shapes no directed edge appears twice, and the enclosed volume is positive (outward).
         let back = ops::orient_faces(&detokenize(&tokenize(&q).tokens).unwrap().to_mesh());
         assert_eq!(back.faces().len(), q.faces().len());
+        let mut directed = std::collections::HashSet::new();
+        for f in back.faces() {
+            for k in 0..3 {
+                assert!(
+                    directed.insert((f[k], f[(k + 1) % 3])),
+                    "inconsistent winding"
+                );
+            }
+        }
+        if closed {
+            let v = back.vertices();
+            let volume: f32 = back
+                .faces()
+                .iter()
+                .map(|f| v[f[0] as usize].dot(v[f[1] as usize].cross(v[f[2] as usize])))
+                .sum();
+            assert!(volume > 0.0, "{volume}");
+        }
     }
 }
 

@@ -23,7 +23,9 @@ fn bench(c: &mut Criterion) {
         b.iter(|| black_box(CpuRenderer.render(black_box(&v), &f, &cam, 256).unwrap()))
     });
     let buffers = CpuRenderer.render(&v, &f, &cam, 256).unwrap();
-    c.bench_function("edges only 256px", |b| b.iter(|| black_box(edge_map(black_box(&buffers)))));
+    c.bench_function("edges only 256px", |b| {
+        b.iter(|| black_box(edge_map(black_box(&buffers))))
+    });
     match WgpuRenderer::new() {
         Ok(gpu) => {
             eprintln!("wgpu adapter: {}", gpu.adapter());

@@ -11,14 +11,20 @@ const SIZE: u32 = 256;
 const GAP: u32 = 6;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let out = std::env::args().nth(1).unwrap_or_else(|| "docs/sketch-pipeline.png".into());
+    let out = std::env::args()
+        .nth(1)
+        .unwrap_or_else(|| "docs/sketch-pipeline.png".into());
     let chair = shapes::chair();
     let table = shapes::table();
     let house = shapes::house();
     // (mesh, view, edited faces M_r): the chair's backrest, the table's top, the house's roof
     // and chimney.
     let rows = [
-        (&chair, Camera::view(View::TopFrontLeft), (60..72).collect::<Vec<usize>>()),
+        (
+            &chair,
+            Camera::view(View::TopFrontLeft),
+            (60..72).collect::<Vec<usize>>(),
+        ),
         (&table, Camera::view(View::TopFrontRight), (0..12).collect()),
         (&house, Camera::new(30.0, 20.0)?, (12..32).collect()),
     ];

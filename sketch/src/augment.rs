@@ -80,15 +80,29 @@ impl Augmentation {
         let side = w.max(h) as f32;
         let centre = Vec2::new(w as f32, h as f32) * 0.5;
         let rot = symmetric(&mut rng, self.max_rotation_deg).to_radians();
-        let (lo, hi) = (self.scale.0.min(self.scale.1), self.scale.0.max(self.scale.1));
-        let scale = if hi > lo { rng.random_range(lo..=hi) } else { lo };
+        let (lo, hi) = (
+            self.scale.0.min(self.scale.1),
+            self.scale.0.max(self.scale.1),
+        );
+        let scale = if hi > lo {
+            rng.random_range(lo..=hi)
+        } else {
+            lo
+        };
         let shear = symmetric(&mut rng, self.max_shear_deg).to_radians().tan();
         let shift = Vec2::new(
             symmetric(&mut rng, self.max_translate),
             symmetric(&mut rng, self.max_translate),
         ) * side;
-        let linear = Mat2::from_angle(rot) * Mat2::from_cols(Vec2::X, Vec2::new(shear, 1.0)) * scale;
-        let elastic = Field::random(&mut rng, self.elastic_cells, self.elastic_amplitude * side, w, h);
+        let linear =
+            Mat2::from_angle(rot) * Mat2::from_cols(Vec2::X, Vec2::new(shear, 1.0)) * scale;
+        let elastic = Field::random(
+            &mut rng,
+            self.elastic_cells,
+            self.elastic_amplitude * side,
+            w,
+            h,
+        );
         let jitter = Field::random(&mut rng, self.jitter_cells, self.jitter_px, w, h);
         let thicken = rng.random::<f32>() < self.thicken_probability;
         let warp = |x: i64, y: i64| -> (i64, i64) {
@@ -139,7 +153,10 @@ impl Field {
 
     fn at(&self, p: Vec2) -> Vec2 {
         let g = (p / self.cell_size).clamp(Vec2::ZERO, Vec2::splat(self.cells as f32));
-        let (i, j) = ((g.x as usize).min(self.cells - 1), (g.y as usize).min(self.cells - 1));
+        let (i, j) = (
+            (g.x as usize).min(self.cells - 1),
+            (g.y as usize).min(self.cells - 1),
+        );
         let (fx, fy) = (g.x - i as f32, g.y - j as f32);
         let n = self.cells + 1;
         let v = |a: usize, b: usize| self.grid[b * n + a];
@@ -246,7 +263,10 @@ mod tests {
             assert_eq!(t.keep.and(&t.edit).unwrap().count(), 0);
             // Roughly the same amount of ink (no broken or exploded strokes).
             let (before, after) = (s.all().count() as f64, t.all().count() as f64);
-            assert!(after > 0.7 * before && after < 3.5 * before, "seed {seed}: {before} -> {after}");
+            assert!(
+                after > 0.7 * before && after < 3.5 * before,
+                "seed {seed}: {before} -> {after}"
+            );
             assert!(t.edit.count() > 0 && t.keep.count() > 0);
             // The warp is small: the edit strokes stay near where they were.
             assert!(t.edit.fraction_near(&s.edit, 16).unwrap() > 0.9);
@@ -266,7 +286,9 @@ mod tests {
         };
         let t = stretch.apply(&s, 1);
         // 44 px become about 62, with no gaps: every column in the span is inked.
-        let cols: Vec<i64> = (0..64).filter(|&x| (0..64).any(|y| t.keep.get(x, y))).collect();
+        let cols: Vec<i64> = (0..64)
+            .filter(|&x| (0..64).any(|y| t.keep.get(x, y)))
+            .collect();
         let (first, last) = (cols[0], cols[cols.len() - 1]);
         assert!(last - first >= 58, "{first}..{last}");
         assert_eq!(cols.len() as i64, last - first + 1);

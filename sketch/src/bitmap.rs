@@ -180,7 +180,9 @@ impl Bitmap {
                 actual: bytes.len(),
             });
         }
-        let pixels = (0..n).map(|i| bytes[i / 8] & (0x80 >> (i % 8)) != 0).collect();
+        let pixels = (0..n)
+            .map(|i| bytes[i / 8] & (0x80 >> (i % 8)) != 0)
+            .collect();
         Ok(Bitmap {
             width,
             height,

@@ -191,7 +191,7 @@ impl Camera {
     pub fn project(&self, p: Vec3, size: u32) -> Option<(Vec2, f32)> {
         let v = self.view.transform_point3(p);
         let depth = -v.z;
-        if !(depth >= NEAR) {
+        if depth.is_nan() || depth < NEAR {
             return None;
         }
         let s = size as f32;
@@ -240,7 +240,9 @@ mod tests {
     #[test]
     fn front_constant_matches_constructor() {
         let c = Camera::new(0.0, 0.0).unwrap();
-        assert!(c.view_matrix().abs_diff_eq(Camera::FRONT.view_matrix(), 1e-6));
+        assert!(c
+            .view_matrix()
+            .abs_diff_eq(Camera::FRONT.view_matrix(), 1e-6));
     }
 
     #[test]

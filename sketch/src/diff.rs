@@ -173,7 +173,12 @@ mod tests {
             }
         }
         let d = diff(&s, &redrawn.dilate(1), 2);
-        assert!(d.is_empty(), "{} erased, {} added", d.erased.count(), d.added.count());
+        assert!(
+            d.is_empty(),
+            "{} erased, {} added",
+            d.erased.count(),
+            d.added.count()
+        );
         assert_eq!(d.kept, s);
     }
 
@@ -182,7 +187,11 @@ mod tests {
         let (full, without) = chair_parts();
         let (old, new) = (sketch(&full.0, &full.1), sketch(&without.0, &without.1));
         let d = diff(&old, &new, 2);
-        assert!(d.added.count() * 10 < d.erased.count().max(1), "added {}", d.added.count());
+        assert!(
+            d.added.count() * 10 < d.erased.count().max(1),
+            "added {}",
+            d.added.count()
+        );
         // The erased strokes are the backrest's: they lie on backrest pixels (within 1 px).
         let b = CpuRenderer
             .render(&full.0, &full.1, &Camera::view(View::TopFrontLeft), 128)
@@ -219,7 +228,11 @@ mod tests {
         let d = diff(&old, &new, 2);
         // The vertical line is gone except within the tolerance of a new stroke (the redrawn
         // horizontal one and the diagonal crossing it); the diagonal is added except near old strokes.
-        assert!((38..=46).contains(&d.erased.count()), "{}", d.erased.count());
+        assert!(
+            (38..=46).contains(&d.erased.count()),
+            "{}",
+            d.erased.count()
+        );
         assert!(!d.erased.get(40, 11) && d.erased.get(40, 30));
         assert!(d.added.get(30, 33) && !d.added.get(20, 10));
         assert!((38..=46).contains(&d.added.count()), "{}", d.added.count());

@@ -3,7 +3,7 @@
 //! The paper runs Canny separately on the depth and the normal image and merges the two maps.
 //! Here the two are merged one step earlier, which gives the same strokes without the doubled
 //! lines an OR of two maps leaves where a crease and an occlusion lie one pixel apart: the
-//! four channels (depth, normal x/y/z) are each Sobel-filtered and weighted by their own
+//! four channels (depth, normal x/y/z) are each differentiated and weighted by their own
 //! threshold, and their gradients combined into one (Di Zenzo's multi-channel gradient, the
 //! largest eigenvalue of the summed structure tensor). Then the usual Canny steps follow on
 //! that one magnitude: non-maximum suppression along the gradient, hysteresis between a low
@@ -11,7 +11,8 @@
 //! one pixel wide.
 //!
 //! The images are exact renders, so no Gaussian pre-blur is applied (it would only round
-//! corners); NMS breaks the exact ties of a step edge toward one side, keeping strokes 1 px.
+//! corners), and the derivative is a 2x2 difference rather than Sobel's 3x3 (see
+//! `gradient_accumulate`); NMS breaks remaining exact ties toward one side.
 //! This module is a hot path (training data renders three views per sample) and is written
 //! by hand over flat `f32` planes; `imageproc`'s Canny serves photographs ([`crate::photo`]).
 
@@ -20,7 +21,7 @@ use crate::{Bitmap, RenderBuffers};
 
 /// Thresholds of the edge extractor.
 ///
-/// A Sobel response is scaled so a step of height `h` between two pixels reads `h / 2`.
+/// Gradients are scaled so a step of height `h` between two pixels reads `h`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EdgeParams {
     /// Depth step (unit-cube units) that makes a strong edge on its own: occlusions and
@@ -79,22 +80,26 @@ const DIR_ANTI: u8 = 3; // gradient along (+1, -1)
 fn gradient(buffers: &RenderBuffers, params: &EdgeParams) -> Gradient {
     let n = buffers.size() as usize;
     let len = n * n;
-    // Channel weights: a threshold-sized response maps to 1.0. A step h reads h / 2, and a
+    // Channel weights: a threshold-sized response maps to 1.0. A step h reads h, and a
     // crease of angle t changes the unit normal by 2 sin(t / 2).
-    let depth_w = 2.0 / params.depth_step.max(1e-6);
-    let crease = (params.crease_deg.clamp(0.1, 180.0).to_radians() * 0.5).sin();
+    let depth_w = 1.0 / params.depth_step.max(1e-6);
+    let crease = 2.0 * (params.crease_deg.clamp(0.1, 180.0).to_radians() * 0.5).sin();
     let normal_w = 1.0 / crease;
     let mut plane = vec![0.0f32; len];
     let (mut gxx, mut gxy, mut gyy) = (vec![0.0f32; len], vec![0.0f32; len], vec![0.0f32; len]);
     for (p, &d) in plane.iter_mut().zip(buffers.depth()) {
-        *p = if d.is_finite() { d.min(BACKGROUND_DEPTH) } else { BACKGROUND_DEPTH };
+        *p = if d.is_finite() {
+            d.min(BACKGROUND_DEPTH)
+        } else {
+            BACKGROUND_DEPTH
+        };
     }
-    sobel_accumulate(&plane, n, depth_w, &mut gxx, &mut gxy, &mut gyy);
+    gradient_accumulate(&plane, n, depth_w, &mut gxx, &mut gxy, &mut gyy);
     for axis in 0..3 {
         for (p, nrm) in plane.iter_mut().zip(buffers.normal()) {
             *p = nrm[axis];
         }
-        sobel_accumulate(&plane, n, normal_w, &mut gxx, &mut gxy, &mut gyy);
+        gradient_accumulate(&plane, n, normal_w, &mut gxx, &mut gxy, &mut gyy);
     }
     let mut magnitude2 = vec![0.0f32; len];
     let mut direction = vec![0u8; len];
@@ -123,9 +128,12 @@ fn gradient(buffers: &RenderBuffers, params: &EdgeParams) -> Gradient {
     }
 }
 
-/// Adds the weighted Sobel structure tensor of one channel (`gx^2`, `gx gy`, `gy^2`), with
-/// the border replicated.
-fn sobel_accumulate(
+/// Adds the weighted structure tensor (`gx^2`, `gx gy`, `gy^2`) of one channel. The gradient
+/// of pixel `(x, y)` is taken at its lower-right corner from the 2x2 block it starts (the
+/// border replicated): a step between two pixels then responds in exactly one of them, and
+/// strokes of features two pixels apart stay apart, where Sobel's 3x3 support would merge
+/// them into a wobbly line (renders are exact images: no smoothing is needed).
+fn gradient_accumulate(
     plane: &[f32],
     n: usize,
     weight: f32,
@@ -133,19 +141,18 @@ fn sobel_accumulate(
     gxy: &mut [f32],
     gyy: &mut [f32],
 ) {
-    let k = weight / 8.0;
+    let k = 0.5 * weight;
     for y in 0..n {
-        let top = &plane[y.saturating_sub(1) * n..][..n];
-        let mid = &plane[y * n..][..n];
+        let top = &plane[y * n..][..n];
         let bot = &plane[(y + 1).min(n - 1) * n..][..n];
         let row = y * n;
         let gxx = &mut gxx[row..row + n];
         let gxy = &mut gxy[row..row + n];
         let gyy = &mut gyy[row..row + n];
         for x in 0..n {
-            let (l, r) = (x.saturating_sub(1), (x + 1).min(n - 1));
-            let gx = (top[r] + 2.0 * mid[r] + bot[r]) - (top[l] + 2.0 * mid[l] + bot[l]);
-            let gy = (bot[l] + 2.0 * bot[x] + bot[r]) - (top[l] + 2.0 * top[x] + top[r]);
+            let r = (x + 1).min(n - 1);
+            let gx = (top[r] - top[x]) + (bot[r] - bot[x]);
+            let gy = (bot[x] - top[x]) + (bot[r] - top[r]);
             let (gx, gy) = (gx * k, gy * k);
             gxx[x] += gx * gx;
             gxy[x] += gx * gy;
@@ -220,7 +227,11 @@ fn hysteresis(candidates: &[bool], m: &[f32], n: usize, high2: f32) -> Vec<bool>
 pub(crate) fn thin(img: &mut [bool], n: usize) {
     let get = |img: &[bool], x: usize, y: usize, dx: isize, dy: isize| -> bool {
         let (xx, yy) = (x as isize + dx, y as isize + dy);
-        xx >= 0 && yy >= 0 && (xx as usize) < n && (yy as usize) < n && img[yy as usize * n + xx as usize]
+        xx >= 0
+            && yy >= 0
+            && (xx as usize) < n
+            && (yy as usize) < n
+            && img[yy as usize * n + xx as usize]
     };
     let mut removal = Vec::new();
     // A stroke pixel is removed in at most one sweep per step; the bound is only a guard.
@@ -254,9 +265,11 @@ pub(crate) fn thin(img: &mut [bool], n: usize) {
                     }
                     let (n2, e4, s6, w8) = (p[0], p[2], p[4], p[6]);
                     let ok = if step == 0 {
-                        !(n2 && e4 && s6) && !(e4 && s6 && w8)
+                        // p2 p4 p6 = 0 and p4 p6 p8 = 0
+                        !(e4 && s6 && (n2 || w8))
                     } else {
-                        !(n2 && e4 && w8) && !(n2 && s6 && w8)
+                        // p2 p4 p8 = 0 and p2 p6 p8 = 0
+                        !(n2 && w8 && (e4 || s6))
                     };
                     if ok {
                         removal.push(y * n + x);
@@ -288,9 +301,14 @@ mod tests {
         let b = CpuRenderer.render(&s.0, &s.1, &Camera::FRONT, 128).unwrap();
         let e = edge_map(&b);
         // The front face is a square; its perimeter is about 4 * side pixels.
-        let side = (0..128).filter(|&x| b.face_id()[64 * 128 + x].is_some()).count();
+        let side = (0..128)
+            .filter(|&x| b.face_id()[64 * 128 + x].is_some())
+            .count();
         let count = e.count();
-        assert!(count >= 4 * side - 8 && count <= 4 * side + 8, "{count} vs side {side}");
+        assert!(
+            count >= 4 * side - 8 && count <= 4 * side + 8,
+            "{count} vs side {side}"
+        );
         // No stroke in the interior (the triangulation diagonal is not a crease).
         for y in 50..78 {
             for x in 50..78 {
@@ -332,13 +350,16 @@ mod tests {
     fn strokes_are_thin() {
         let (v, f) = shapes::chair();
         for view in View::ALL {
-            let b = CpuRenderer.render(&v, &f, &Camera::view(view), 128).unwrap();
+            let b = CpuRenderer
+                .render(&v, &f, &Camera::view(view), 128)
+                .unwrap();
             let e = edge_map(&b);
             assert!(e.count() > 100);
             // No 2x2 block of stroke pixels anywhere.
             for y in 0..127 {
                 for x in 0..127 {
-                    let block = e.get(x, y) && e.get(x + 1, y) && e.get(x, y + 1) && e.get(x + 1, y + 1);
+                    let block =
+                        e.get(x, y) && e.get(x + 1, y) && e.get(x, y + 1) && e.get(x + 1, y + 1);
                     assert!(!block, "2x2 block at {x},{y} in {view}");
                 }
             }

@@ -75,9 +75,11 @@ pub struct WgpuRenderer {
 impl WgpuRenderer {
     /// Finds an adapter and builds the pipeline; [`SketchError::NoGpu`] when none is usable.
     pub fn new() -> Result<WgpuRenderer, SketchError> {
-        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle().with_env());
-        let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
-            .map_err(|e| SketchError::NoGpu(e.to_string()))?;
+        let instance =
+            wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle().with_env());
+        let adapter =
+            pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
+                .map_err(|e| SketchError::NoGpu(e.to_string()))?;
         let info = adapter.get_info();
         let adapter_name = format!("{} ({:?}, {:?})", info.name, info.backend, info.device_type);
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
@@ -131,12 +133,16 @@ impl WgpuRenderer {
         let copy = wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC;
         let face_tex = target(wgpu::TextureFormat::R32Uint, copy);
         let depth_tex = target(wgpu::TextureFormat::R32Float, copy);
-        let zbuf = target(wgpu::TextureFormat::Depth32Float, wgpu::TextureUsages::RENDER_ATTACHMENT);
+        let zbuf = target(
+            wgpu::TextureFormat::Depth32Float,
+            wgpu::TextureUsages::RENDER_ATTACHMENT,
+        );
         let face_view = face_tex.create_view(&Default::default());
         let depth_view = depth_tex.create_view(&Default::default());
         let zbuf_view = zbuf.create_view(&Default::default());
         // Rows padded to the copy alignment; 4 bytes per texel in both targets.
-        let row = (size * 4).div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT) * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
+        let row = (size * 4).div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT)
+            * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
         let readback = |label| {
             device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some(label),
@@ -269,7 +275,10 @@ fn build_pipeline(device: &wgpu::Device) -> wgpu::RenderPipeline {
             module: &module,
             entry_point: Some("fs_main"),
             compilation_options: Default::default(),
-            targets: &[target(wgpu::TextureFormat::R32Uint), target(wgpu::TextureFormat::R32Float)],
+            targets: &[
+                target(wgpu::TextureFormat::R32Uint),
+                target(wgpu::TextureFormat::R32Float),
+            ],
         }),
         multiview_mask: None,
         cache: None,
@@ -323,10 +332,15 @@ impl Renderer for WgpuRenderer {
         check_mesh(vertices, faces)?;
         let view_matrix = camera.view_matrix();
         let projection = Mat4::perspective_rh(FOV_Y_DEG.to_radians(), 1.0, NEAR, FAR);
-        let view: Vec<Vec3> = vertices.iter().map(|&v| view_matrix.transform_point3(v)).collect();
+        let view: Vec<Vec3> = vertices
+            .iter()
+            .map(|&v| view_matrix.transform_point3(v))
+            .collect();
         let mut corners = Vec::with_capacity(faces.len() * 3);
         for (id, f) in faces.iter().enumerate() {
-            let Ok(face) = u32::try_from(id + 1) else { break };
+            let Ok(face) = u32::try_from(id + 1) else {
+                break;
+            };
             // Same rule as the CPU renderer: faces reaching nearer than NEAR are skipped
             // whole rather than clipped, so both renderers see the same faces.
             if f.iter().any(|&i| -view[i as usize].z < NEAR) {
@@ -348,7 +362,12 @@ impl Renderer for WgpuRenderer {
             .zip(depths)
             .map(|(f, d)| if f.is_some() { d } else { f32::INFINITY })
             .collect();
-        Ok(RenderBuffers::from_faces(size, depth, face_id, &view_face_normals(&view, faces)))
+        Ok(RenderBuffers::from_faces(
+            size,
+            depth,
+            face_id,
+            &view_face_normals(&view, faces),
+        ))
     }
 }
 

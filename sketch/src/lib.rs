@@ -32,8 +32,8 @@
 pub mod augment;
 mod bitmap;
 mod buffers;
-pub mod diff;
 pub mod camera;
+pub mod diff;
 mod edges;
 mod error;
 mod gpu;
@@ -51,5 +51,7 @@ pub use error::SketchError;
 pub use gpu::{AutoRenderer, WgpuRenderer};
 pub use photo::photo_to_sketch;
 pub use raster::CpuRenderer;
-pub use strokes::{split_strokes, visibility_mask, StrokeSet, EDIT_RGB, KEEP_RGB, MASK_DILATION_PX};
+pub use strokes::{
+    split_strokes, visibility_mask, StrokeSet, EDIT_RGB, KEEP_RGB, MASK_DILATION_PX,
+};
 pub use user::{png_dimensions, ImageLimits};

@@ -311,6 +311,29 @@ mod tests {
     }
 
     #[test]
+    fn wild_geometry_does_not_panic() {
+        // Vertices far outside the unit cube, behind and right at the camera: no panic, and
+        // whatever is drawn has finite depth.
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0
+        };
+        let v: Vec<Vec3> = (0..300)
+            .map(|i| Vec3::new(next(), next(), next()) * if i % 3 == 0 { 1e4 } else { 3.0 })
+            .collect();
+        let f: Vec<[u32; 3]> = (0..100).map(|i| [i * 3, i * 3 + 1, i * 3 + 2]).collect();
+        for cam in [Camera::FRONT, Camera::new(-80.0, 55.0).unwrap()] {
+            let b = CpuRenderer.render(&v, &f, &cam, 64).unwrap();
+            for (d, id) in b.depth().iter().zip(b.face_id()) {
+                assert_eq!(d.is_finite(), id.is_some());
+            }
+        }
+    }
+
+    #[test]
     fn bad_inputs_are_errors() {
         let (v, f) = quad(0.0, 0.3);
         let cam = Camera::FRONT;
@@ -320,7 +343,11 @@ mod tests {
         ));
         assert!(matches!(
             CpuRenderer.render(&v, &[[0, 1, 9]], &cam, 8),
-            Err(SketchError::FaceOutOfRange { face: 0, index: 9, .. })
+            Err(SketchError::FaceOutOfRange {
+                face: 0,
+                index: 9,
+                ..
+            })
         ));
         let mut bad = v.clone();
         bad[2].x = f32::NAN;
@@ -334,7 +361,9 @@ mod tests {
             Vec3::new(1.0, 0.0, 5.0),
             Vec3::new(0.0, 1.0, 5.0),
         ];
-        let b = CpuRenderer.render(&behind, &[[0, 1, 2], [0, 0, 0]], &cam, 8).unwrap();
+        let b = CpuRenderer
+            .render(&behind, &[[0, 1, 2], [0, 0, 0]], &cam, 8)
+            .unwrap();
         assert_eq!(b.coverage(), 0);
     }
 }

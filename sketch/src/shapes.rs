@@ -34,20 +34,40 @@ pub fn push_box(shape: &mut Shape, min: Vec3, max: Vec3) {
 /// A box chair: seat, four legs, backrest (72 faces).
 pub fn chair() -> Shape {
     let mut s = (Vec::new(), Vec::new());
-    push_box(&mut s, Vec3::new(-0.3, -0.05, -0.3), Vec3::new(0.3, 0.03, 0.3));
+    push_box(
+        &mut s,
+        Vec3::new(-0.3, -0.05, -0.3),
+        Vec3::new(0.3, 0.03, 0.3),
+    );
     for (x, z) in [(-0.3, -0.3), (0.24, -0.3), (-0.3, 0.24), (0.24, 0.24)] {
-        push_box(&mut s, Vec3::new(x, -0.5, z), Vec3::new(x + 0.06, -0.05, z + 0.06));
+        push_box(
+            &mut s,
+            Vec3::new(x, -0.5, z),
+            Vec3::new(x + 0.06, -0.05, z + 0.06),
+        );
     }
-    push_box(&mut s, Vec3::new(-0.3, 0.03, -0.3), Vec3::new(0.3, 0.5, -0.24));
+    push_box(
+        &mut s,
+        Vec3::new(-0.3, 0.03, -0.3),
+        Vec3::new(0.3, 0.5, -0.24),
+    );
     s
 }
 
 /// A table: top and four legs (60 faces).
 pub fn table() -> Shape {
     let mut s = (Vec::new(), Vec::new());
-    push_box(&mut s, Vec3::new(-0.5, 0.0, -0.3), Vec3::new(0.5, 0.08, 0.3));
+    push_box(
+        &mut s,
+        Vec3::new(-0.5, 0.0, -0.3),
+        Vec3::new(0.5, 0.08, 0.3),
+    );
     for (x, z) in [(-0.45, -0.25), (0.38, -0.25), (-0.45, 0.18), (0.38, 0.18)] {
-        push_box(&mut s, Vec3::new(x, -0.4, z), Vec3::new(x + 0.07, 0.0, z + 0.07));
+        push_box(
+            &mut s,
+            Vec3::new(x, -0.4, z),
+            Vec3::new(x + 0.07, 0.0, z + 0.07),
+        );
     }
     s
 }
@@ -55,7 +75,11 @@ pub fn table() -> Shape {
 /// A house: walls, a gabled roof, a chimney and a door (44 faces).
 pub fn house() -> Shape {
     let mut s = (Vec::new(), Vec::new());
-    push_box(&mut s, Vec3::new(-0.4, -0.5, -0.3), Vec3::new(0.4, 0.1, 0.3));
+    push_box(
+        &mut s,
+        Vec3::new(-0.4, -0.5, -0.3),
+        Vec3::new(0.4, 0.1, 0.3),
+    );
     // Roof: a prism over the walls with a small overhang, ridge along x.
     let base = s.0.len() as u32;
     s.0.extend([
@@ -78,8 +102,16 @@ pub fn house() -> Shape {
     ] {
         s.1.push([base + a, base + b, base + c]);
     }
-    push_box(&mut s, Vec3::new(0.15, 0.2, -0.2), Vec3::new(0.27, 0.5, -0.08));
-    push_box(&mut s, Vec3::new(-0.08, -0.5, 0.3), Vec3::new(0.08, -0.22, 0.36));
+    push_box(
+        &mut s,
+        Vec3::new(0.15, 0.2, -0.2),
+        Vec3::new(0.27, 0.5, -0.08),
+    );
+    push_box(
+        &mut s,
+        Vec3::new(-0.08, -0.5, 0.3),
+        Vec3::new(0.08, -0.22, 0.36),
+    );
     s
 }
 
@@ -105,7 +137,12 @@ pub fn uv_sphere(slices: u32, stacks: u32) -> Shape {
     }
     for i in 1..stacks - 1 {
         for j in 0..slices {
-            let (a, b, c, d) = (ring(i, j), ring(i, j + 1), ring(i + 1, j + 1), ring(i + 1, j));
+            let (a, b, c, d) = (
+                ring(i, j),
+                ring(i, j + 1),
+                ring(i + 1, j + 1),
+                ring(i + 1, j),
+            );
             f.push([a, b, c]);
             f.push([a, c, d]);
         }
@@ -119,7 +156,10 @@ pub fn bench_mesh() -> Shape {
     let mut s = chair();
     let (sv, sf) = uv_sphere(26, 15);
     let base = s.0.len() as u32;
-    s.0.extend(sv.iter().map(|&p| p * Vec3::new(0.5, 0.12, 0.5) + Vec3::new(0.0, 0.08, 0.0)));
+    s.0.extend(
+        sv.iter()
+            .map(|&p| p * Vec3::new(0.5, 0.12, 0.5) + Vec3::new(0.0, 0.08, 0.0)),
+    );
     s.1.extend(sf.iter().map(|t| t.map(|i| i + base)));
     s
 }

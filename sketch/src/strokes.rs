@@ -106,7 +106,12 @@ impl StrokeSet {
 pub(crate) fn encode_png(img: &image::RgbImage) -> Vec<u8> {
     let mut out = Vec::new();
     let encoder = image::codecs::png::PngEncoder::new(&mut out);
-    match encoder.write_image(img.as_raw(), img.width(), img.height(), image::ExtendedColorType::Rgb8) {
+    match encoder.write_image(
+        img.as_raw(),
+        img.width(),
+        img.height(),
+        image::ExtendedColorType::Rgb8,
+    ) {
         Ok(()) => out,
         Err(_) => Vec::new(),
     }
@@ -123,7 +128,9 @@ mod tests {
         // M_r = the backrest, the last box (12 faces).
         let edited: Vec<bool> = (0..f.len()).map(|i| i >= f.len() - 12).collect();
         for view in View::ALL {
-            let b = CpuRenderer.render(&v, &f, &Camera::view(view), 128).unwrap();
+            let b = CpuRenderer
+                .render(&v, &f, &Camera::view(view), 128)
+                .unwrap();
             let e = edge_map(&b);
             let s = split_strokes(&e, &b, &edited);
             // Disjoint and complete.
@@ -146,7 +153,9 @@ mod tests {
     #[test]
     fn nothing_edited_keeps_everything() {
         let (v, f) = shapes::table();
-        let b = CpuRenderer.render(&v, &f, &Camera::view(View::TopFront), 64).unwrap();
+        let b = CpuRenderer
+            .render(&v, &f, &Camera::view(View::TopFront), 64)
+            .unwrap();
         let e = edge_map(&b);
         let s = split_strokes(&e, &b, &[]);
         assert_eq!(s.keep, e);

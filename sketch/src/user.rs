@@ -67,7 +67,10 @@ pub fn png_dimensions(bytes: &[u8], limits: &ImageLimits) -> Result<(u32, u32), 
         limit,
     };
     if bytes.len() > limits.max_file_bytes {
-        return Err(too_large(format!("{} bytes per file", limits.max_file_bytes)));
+        return Err(too_large(format!(
+            "{} bytes per file",
+            limits.max_file_bytes
+        )));
     }
     if width > limits.max_side || height > limits.max_side {
         return Err(too_large(format!("{} px per side", limits.max_side)));
@@ -81,7 +84,11 @@ pub fn png_dimensions(bytes: &[u8], limits: &ImageLimits) -> Result<(u32, u32), 
 impl StrokeSet {
     /// Reads a user sketch PNG (any colour type, bit depth, alpha, size, antialiasing) into a
     /// `size x size` stroke set: black (and any non-red ink) to `keep`, red to `edit`.
-    pub fn from_png(bytes: &[u8], size: u32, limits: &ImageLimits) -> Result<StrokeSet, SketchError> {
+    pub fn from_png(
+        bytes: &[u8],
+        size: u32,
+        limits: &ImageLimits,
+    ) -> Result<StrokeSet, SketchError> {
         check_size(size)?;
         let (width, height) = png_dimensions(bytes, limits)?;
         let mut reader = ImageReader::with_format(Cursor::new(bytes), image::ImageFormat::Png);
@@ -100,6 +107,9 @@ impl StrokeSet {
         let size = size.clamp(1, crate::MAX_SIZE);
         let rgba = img.to_rgba8();
         let (w, h) = rgba.dimensions();
+        if w == 0 || h == 0 {
+            return StrokeSet::keep_only(Bitmap::new(size, size));
+        }
         let mut ink = Vec::with_capacity(w as usize * h as usize);
         let mut red = Vec::with_capacity(ink.capacity());
         let mut dark = 0usize;
@@ -146,7 +156,9 @@ fn resample(ink: &[f32], red: &[bool], w: usize, h: usize, size: u32) -> StrokeS
     let mut stroke = vec![false; n * n];
     let mut is_red = vec![false; n * n];
     for y in 0..n {
-        let Some((y0, y1)) = span(y, off_y, h) else { continue };
+        let Some((y0, y1)) = span(y, off_y, h) else {
+            continue;
+        };
         for (x, col) in cols.iter().enumerate() {
             let Some((x0, x1)) = *col else { continue };
             let (mut peak, mut red_ink, mut black_ink) = (0.0f32, 0.0f32, 0.0f32);
@@ -249,7 +261,13 @@ mod tests {
     fn small_grey_and_alpha_images_upscale() {
         // 32x32 grey with antialiased (mid-grey) strokes.
         let g = GrayImage::from_fn(32, 32, |x, y| {
-            image::Luma([if x == 10 { 0 } else if x == 11 || y == 20 { 110 } else { 255 }])
+            image::Luma([if x == 10 {
+                0
+            } else if x == 11 || y == 20 {
+                110
+            } else {
+                255
+            }])
         });
         let s = StrokeSet::from_png(&png(g.into()), 128, &limits()).unwrap();
         assert!(s.edit.is_empty());
@@ -285,7 +303,11 @@ mod tests {
     #[test]
     fn sixteen_bit_and_dark_canvas() {
         let img = image::ImageBuffer::<image::Rgb<u16>, _>::from_fn(64, 64, |_, y| {
-            if y == 30 { image::Rgb([0, 0, 0]) } else { image::Rgb([65535, 65535, 65535]) }
+            if y == 30 {
+                image::Rgb([0, 0, 0])
+            } else {
+                image::Rgb([65535, 65535, 65535])
+            }
         });
         let s = StrokeSet::from_png(&png(DynamicImage::ImageRgb16(img)), 64, &limits()).unwrap();
         assert_eq!(s.keep.count(), 64);
@@ -294,6 +316,13 @@ mod tests {
         let s = StrokeSet::from_png(&png(dark.into()), 64, &limits()).unwrap();
         assert_eq!(s.keep.count(), 64);
         assert!((0..64).all(|y| s.keep.get(7, y)));
+    }
+
+    #[test]
+    fn zero_sized_decoded_image_is_blank() {
+        let s = StrokeSet::from_image(&DynamicImage::new_rgb8(0, 5), 32);
+        assert_eq!(s.dimensions(), (32, 32));
+        assert!(s.all().is_empty());
     }
 
     #[test]
@@ -313,8 +342,14 @@ mod tests {
     #[test]
     fn bad_images_are_typed_errors() {
         let l = limits();
-        assert!(matches!(StrokeSet::from_png(b"GIF89a....", 128, &l), Err(SketchError::NotPng)));
-        assert!(matches!(StrokeSet::from_png(&[], 128, &l), Err(SketchError::NotPng)));
+        assert!(matches!(
+            StrokeSet::from_png(b"GIF89a....", 128, &l),
+            Err(SketchError::NotPng)
+        ));
+        assert!(matches!(
+            StrokeSet::from_png(&[], 128, &l),
+            Err(SketchError::NotPng)
+        ));
         let jpeg = {
             let mut out = Vec::new();
             DynamicImage::from(canvas(16, 16, 1))
@@ -322,7 +357,10 @@ mod tests {
                 .unwrap();
             out
         };
-        assert!(matches!(StrokeSet::from_png(&jpeg, 128, &l), Err(SketchError::NotPng)));
+        assert!(matches!(
+            StrokeSet::from_png(&jpeg, 128, &l),
+            Err(SketchError::NotPng)
+        ));
         // A valid PNG whose IHDR is patched to declare zero width.
         let mut zero = png(canvas(8, 8, 1).into());
         zero[16..20].copy_from_slice(&0u32.to_be_bytes());
@@ -333,7 +371,10 @@ mod tests {
         // Over the pixel limit, and a decompression bomb: a header declaring 100000^2 pixels
         // in a 70-byte file. Both refused from the header alone.
         let big = png(canvas(300, 300, 1).into());
-        let tight = ImageLimits { max_pixels: 10_000, ..l };
+        let tight = ImageLimits {
+            max_pixels: 10_000,
+            ..l
+        };
         assert!(matches!(
             StrokeSet::from_png(&big, 128, &tight),
             Err(SketchError::ImageTooLarge { width: 300, .. })
@@ -345,7 +386,10 @@ mod tests {
             StrokeSet::from_png(&bomb, 128, &l),
             Err(SketchError::ImageTooLarge { width: 100_000, .. })
         ));
-        let small_file = ImageLimits { max_file_bytes: 10, ..l };
+        let small_file = ImageLimits {
+            max_file_bytes: 10,
+            ..l
+        };
         assert!(matches!(
             StrokeSet::from_png(&big, 128, &small_file),
             Err(SketchError::ImageTooLarge { .. })
@@ -353,7 +397,10 @@ mod tests {
         // Truncated pixel data: header fine, decoding fails.
         let mut cut = png(canvas(64, 64, 1).into());
         cut.truncate(cut.len() / 2);
-        assert!(matches!(StrokeSet::from_png(&cut, 128, &l), Err(SketchError::Decode(_))));
+        assert!(matches!(
+            StrokeSet::from_png(&cut, 128, &l),
+            Err(SketchError::Decode(_))
+        ));
         // A bad target size.
         assert!(matches!(
             StrokeSet::from_png(&big, 0, &l),

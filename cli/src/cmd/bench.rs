@@ -57,7 +57,12 @@ struct ModelDir {
     random: bool,
 }
 
-fn resolve(given: Option<&Path>, shipped: &str, kind: ModelType, tmp: &Path) -> anyhow::Result<ModelDir> {
+fn resolve(
+    given: Option<&Path>,
+    shipped: &str,
+    kind: ModelType,
+    tmp: &Path,
+) -> anyhow::Result<ModelDir> {
     if let Some(p) = given {
         return Ok(ModelDir {
             path: p.to_owned(),
@@ -82,7 +87,9 @@ fn sketch(size: usize, seed: u64) -> Vec<f32> {
     let mut s = vec![0.0f32; 2 * size * size];
     let mut state = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(1);
     let mut next = |n: usize| {
-        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         ((state >> 33) as usize) % n.max(1)
     };
     for _ in 0..24 {
@@ -90,7 +97,11 @@ fn sketch(size: usize, seed: u64) -> Vec<f32> {
         let (a, b, len) = (next(size), next(size), next(size / 2) + 4);
         let vertical = next(2) == 1;
         for i in 0..len {
-            let (y, x) = if vertical { ((a + i) % size, b) } else { (a, (b + i) % size) };
+            let (y, x) = if vertical {
+                ((a + i) % size, b)
+            } else {
+                (a, (b + i) % size)
+            };
             s[ch * size * size + y * size + x] = 1.0;
         }
     }
@@ -113,7 +124,12 @@ fn request(cfg: &Config, seed: u64, use_speculator: bool, tokens: usize) -> Addi
 
 /// Decodes `n` requests in one batch until each has `tokens` tokens; returns aggregate
 /// tokens/s over the decode steps.
-fn decode_rate(model: &Arc<AdditionModel<CpuBackend>>, n: usize, spec: bool, tokens: usize) -> anyhow::Result<f64> {
+fn decode_rate(
+    model: &Arc<AdditionModel<CpuBackend>>,
+    n: usize,
+    spec: bool,
+    tokens: usize,
+) -> anyhow::Result<f64> {
     let cfg = model.config().clone();
     let mut batch = DecodeBatch::new(Arc::clone(model), n);
     let mut counts = Vec::with_capacity(n);
@@ -163,7 +179,13 @@ fn median_ms(runs: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::
 /// A valid token body of `vertices` distinct vertices in one run.
 fn strip_body(vertices: usize) -> Vec<u16> {
     (0..vertices)
-        .flat_map(|i| [(i % 128) as u16 + 3, ((i * 7 + i / 128) % 128) as u16 + 3, (i / 128) as u16 + 3])
+        .flat_map(|i| {
+            [
+                (i % 128) as u16 + 3,
+                ((i * 7 + i / 128) % 128) as u16 + 3,
+                (i / 128) as u16 + 3,
+            ]
+        })
         .collect()
 }
 
@@ -171,17 +193,29 @@ fn reference(model: &Path, threads: usize, tokens: usize) -> anyhow::Result<Valu
     let out = Command::new("python3")
         .arg("training/bench_reference.py")
         .arg(model)
-        .args(["--threads", &threads.to_string(), "--tokens", &tokens.to_string()])
+        .args([
+            "--threads",
+            &threads.to_string(),
+            "--tokens",
+            &tokens.to_string(),
+        ])
         .output()
         .context("running python3 training/bench_reference.py (run from the repository root)")?;
     if !out.status.success() {
         bail!(
             "training/bench_reference.py failed: {}",
-            String::from_utf8_lossy(&out.stderr).lines().last().unwrap_or("")
+            String::from_utf8_lossy(&out.stderr)
+                .lines()
+                .last()
+                .unwrap_or("")
         );
     }
     let text = String::from_utf8_lossy(&out.stdout);
-    let line = text.lines().rev().find(|l| l.trim_start().starts_with('{')).context("no JSON line from the reference")?;
+    let line = text
+        .lines()
+        .rev()
+        .find(|l| l.trim_start().starts_with('{'))
+        .context("no JSON line from the reference")?;
     serde_json::from_str(line).context("parsing the reference's JSON")
 }
 
@@ -195,15 +229,29 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let threads = backend.threads();
     let tmp = std::env::temp_dir().join(format!("meshpad-bench-{}", std::process::id()));
     let result = (|| -> anyhow::Result<Value> {
-        let add_dir = resolve(args.model.as_deref(), "models/addition", ModelType::Addition, &tmp)?;
-        let del_dir = resolve(args.deletion_model.as_deref(), "models/deletion", ModelType::Deletion, &tmp)?;
+        let add_dir = resolve(
+            args.model.as_deref(),
+            "models/addition",
+            ModelType::Addition,
+            &tmp,
+        )?;
+        let del_dir = resolve(
+            args.deletion_model.as_deref(),
+            "models/deletion",
+            ModelType::Deletion,
+            &tmp,
+        )?;
         let model = Arc::new(
             AdditionModel::load(&add_dir.path, Arc::clone(&backend))
                 .with_context(|| format!("loading {}", add_dir.path.display()))?,
         );
         let cfg = model.config().clone();
         if args.tokens + 2 > cfg.max_seq_len {
-            bail!("--tokens {} does not fit max_seq_len {}", args.tokens, cfg.max_seq_len);
+            bail!(
+                "--tokens {} does not fit max_seq_len {}",
+                args.tokens,
+                cfg.max_seq_len
+            );
         }
         // Warm-up: page in the weights, spin up the pool.
         decode_rate(&model, 1, true, args.tokens.min(30))?;
@@ -243,7 +291,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         });
         if args.with_reference {
             let r = reference(&add_dir.path, threads, args.tokens)?;
-            let rt = r.get("reference_tokens_per_s").and_then(Value::as_f64).context("reference JSON lacks reference_tokens_per_s")?;
+            let rt = r
+                .get("reference_tokens_per_s")
+                .and_then(Value::as_f64)
+                .context("reference JSON lacks reference_tokens_per_s")?;
             out["reference_tokens_per_s"] = json!(rt);
             out["ratio_no_spec_vs_reference"] = json!(round(no_spec / rt));
             out["ratio_spec_vs_reference"] = json!(round(spec / rt));

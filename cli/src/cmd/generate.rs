@@ -47,8 +47,14 @@ pub fn parse_view(text: &str) -> anyhow::Result<Camera> {
     let Some((az, el)) = text.split_once(',') else {
         bail!("--view {text:?} is neither a view name nor AZIMUTH,ELEVATION");
     };
-    let az: f32 = az.trim().parse().with_context(|| format!("--view azimuth {az:?}"))?;
-    let el: f32 = el.trim().parse().with_context(|| format!("--view elevation {el:?}"))?;
+    let az: f32 = az
+        .trim()
+        .parse()
+        .with_context(|| format!("--view azimuth {az:?}"))?;
+    let el: f32 = el
+        .trim()
+        .parse()
+        .with_context(|| format!("--view elevation {el:?}"))?;
     Ok(Camera::new(az, el)?)
 }
 
@@ -63,7 +69,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .map(str::to_ascii_lowercase)
         .unwrap_or_default();
     if !["glb", "obj", "ply", "stl"].contains(&ext.as_str()) {
-        bail!("output {} must end in .glb, .obj, .ply or .stl", args.output.display());
+        bail!(
+            "output {} must end in .glb, .obj, .ply or .stl",
+            args.output.display()
+        );
     }
     let mut settings = GenerationSettings::shipped_default();
     if let Some(n) = args.candidates {
@@ -71,7 +80,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let models = args.models.unwrap_or_else(default_models_dir);
     let model = load_addition(&models, Arc::new(CpuBackend::new(args.threads)))?;
-    let bytes = std::fs::read(&args.sketch).with_context(|| format!("reading {}", args.sketch.display()))?;
+    let bytes = std::fs::read(&args.sketch)
+        .with_context(|| format!("reading {}", args.sketch.display()))?;
     let size = model.config().image_size as u32;
     let strokes = StrokeSet::from_png(&bytes, size, &ImageLimits::default())
         .with_context(|| format!("reading the sketch {}", args.sketch.display()))?;
@@ -79,7 +89,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         bail!("the sketch {} has no strokes", args.sketch.display());
     }
     let job = Job::scratch(&strokes, camera, args.seed);
-    let (outcomes, stats) = generate_jobs(&model, std::slice::from_ref(&job), &settings, settings.candidates)?;
+    let (outcomes, stats) = generate_jobs(
+        &model,
+        std::slice::from_ref(&job),
+        &settings,
+        settings.candidates,
+    )?;
     let outcome = outcomes.first().context("no outcome")?;
     let Some(best) = outcome.best() else {
         return Err(EvalError::NoValidCandidate {

@@ -25,7 +25,12 @@ pub struct Args {
     /// Input mesh (OBJ, PLY, STL, OFF, glTF or GLB); it is unit-cube normalised first.
     pub mesh: PathBuf,
     /// Camera azimuth in degrees: 0 = front (+z), 90 = right (+x), -90 = left.
-    #[arg(long, allow_hyphen_values = true, requires = "elevation", conflicts_with = "view")]
+    #[arg(
+        long,
+        allow_hyphen_values = true,
+        requires = "elevation",
+        conflicts_with = "view"
+    )]
     pub azimuth: Option<f32>,
     /// Camera elevation in degrees above the horizon, [0, 89].
     #[arg(long, requires = "azimuth", conflicts_with = "view")]
@@ -63,7 +68,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         None => Vec::new(),
     };
     let (buffers, renderer) = match args.renderer {
-        RendererChoice::Cpu => (CpuRenderer.render_mesh(&mesh, &camera, args.size)?, "cpu".to_owned()),
+        RendererChoice::Cpu => (
+            CpuRenderer.render_mesh(&mesh, &camera, args.size)?,
+            "cpu".to_owned(),
+        ),
         RendererChoice::Gpu => {
             let gpu = WgpuRenderer::new()?;
             let name = format!("gpu: {}", gpu.adapter());

@@ -89,7 +89,14 @@ fn panel_outline(s: &mut Sampler, w: f32, h: f32) -> Vec<Vec2> {
         1 => {
             s.tag("panel_chamfer");
             let c = x * s.f(0.2, 0.45);
-            vec![v2(-x, 0.0), v2(x, 0.0), v2(x, h - c), v2(x - c, h), v2(-x + c, h), v2(-x, h - c)]
+            vec![
+                v2(-x, 0.0),
+                v2(x, 0.0),
+                v2(x, h - c),
+                v2(x - c, h),
+                v2(-x + c, h),
+                v2(-x, h - c),
+            ]
         }
         _ => {
             s.tag("panel_arch");
@@ -113,7 +120,11 @@ fn slab(s: &mut Sampler, b: &mut MeshBuilder, min: Vec3, max: Vec3) {
         1 => b.bevel_block(min, max, s.f(0.2, 0.4) * size.min_element()),
         _ => {
             let plan = chamfered_rect(size.x, size.z, s.f(0.05, 0.2) * size.x.min(size.z));
-            b.prism(super::primitives::plan_frame((min.y + max.y) * 0.5), &offset(&plan, v2((min.x + max.x) * 0.5, (min.z + max.z) * 0.5)), size.y);
+            b.prism(
+                super::primitives::plan_frame((min.y + max.y) * 0.5),
+                &offset(&plan, v2((min.x + max.x) * 0.5, (min.z + max.z) * 0.5)),
+                size.y,
+            );
         }
     }
 }
@@ -157,7 +168,11 @@ pub(crate) fn chair(s: &mut Sampler, b: &mut MeshBuilder) {
             s.tag("welded_seat_back");
             let mut poly = vec![v2(hz, sh - st), v2(hz, sh)];
             if s.flag(0.4, "waterfall_front") {
-                poly = vec![v2(hz - st * 0.5, sh - st), v2(hz + st * 0.3, sh - st * 0.4), v2(hz, sh)];
+                poly = vec![
+                    v2(hz - st * 0.5, sh - st),
+                    v2(hz + st * 0.3, sh - st * 0.4),
+                    v2(hz, sh),
+                ];
             }
             poly.extend([
                 v2(-hz + bt, sh),
@@ -185,7 +200,10 @@ pub(crate) fn chair(s: &mut Sampler, b: &mut MeshBuilder) {
                     // Posts: the rear legs continue up to the top rail.
                     let rail_h = s.f(0.04, 0.08);
                     let top = sh + bh;
-                    b.block(v3(-hx + lw, top - rail_h, -hz), v3(hx - lw, top, -hz + bt.min(lw)));
+                    b.block(
+                        v3(-hx + lw, top - rail_h, -hz),
+                        v3(hx - lw, top, -hz + bt.min(lw)),
+                    );
                     let inner = sw - 2.0 * lw;
                     match back {
                         2 => {
@@ -194,7 +212,10 @@ pub(crate) fn chair(s: &mut Sampler, b: &mut MeshBuilder) {
                             let slat_w = inner / (n as f32 * 2.0 + 1.0);
                             for i in 0..n {
                                 let x0 = -hx + lw + slat_w * (1.0 + 2.0 * i as f32);
-                                b.block(v3(x0, sh, -hz + 0.005), v3(x0 + slat_w, top - rail_h, -hz + 0.005 + lw * 0.5));
+                                b.block(
+                                    v3(x0, sh, -hz + 0.005),
+                                    v3(x0 + slat_w, top - rail_h, -hz + 0.005 + lw * 0.5),
+                                );
                             }
                         }
                         3 => {
@@ -203,7 +224,10 @@ pub(crate) fn chair(s: &mut Sampler, b: &mut MeshBuilder) {
                             let gap = (bh - rail_h) / (n as f32 + 1.0);
                             for i in 1..=n {
                                 let y = sh + gap * i as f32;
-                                b.block(v3(-hx + lw, y - rail_h * 0.4, -hz), v3(hx - lw, y + rail_h * 0.4, -hz + lw * 0.6));
+                                b.block(
+                                    v3(-hx + lw, y - rail_h * 0.4, -hz),
+                                    v3(hx - lw, y + rail_h * 0.4, -hz + lw * 0.6),
+                                );
                             }
                         }
                         _ => {
@@ -212,7 +236,12 @@ pub(crate) fn chair(s: &mut Sampler, b: &mut MeshBuilder) {
                             let sides = s.pick([5, 6]);
                             for i in 1..=n {
                                 let x = -hx + lw + inner * i as f32 / (n as f32 + 1.0);
-                                b.rod(v3(x, sh, -hz + lw * 0.5), v3(x, top - rail_h, -hz + lw * 0.5), lw * 0.25, sides);
+                                b.rod(
+                                    v3(x, sh, -hz + lw * 0.5),
+                                    v3(x, top - rail_h, -hz + lw * 0.5),
+                                    lw * 0.25,
+                                    sides,
+                                );
                             }
                         }
                     }
@@ -229,22 +258,41 @@ pub(crate) fn chair(s: &mut Sampler, b: &mut MeshBuilder) {
             let posts = back >= 2;
             for (sx, sz) in [(-1.0f32, -1.0f32), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)] {
                 let top = if posts && sz < 0.0 { sh + bh } else { under };
-                let style = if posts && sz < 0.0 { Leg::Square } else { style };
-                leg(b, style, v3(sx * (hx - inset), top, sz * (hz - inset)), lw, v2(sx, sz));
+                let style = if posts && sz < 0.0 {
+                    Leg::Square
+                } else {
+                    style
+                };
+                leg(
+                    b,
+                    style,
+                    v3(sx * (hx - inset), top, sz * (hz - inset)),
+                    lw,
+                    v2(sx, sz),
+                );
             }
             if s.flag(0.35, "stretchers") {
                 let y = s.f(0.1, 0.2);
                 let t = lw * 0.6;
                 for sx in [-1.0f32, 1.0] {
                     let x = sx * (hx - lw * 0.5);
-                    b.block(v3(x - t * 0.5, y - t * 0.5, -hz + lw), v3(x + t * 0.5, y + t * 0.5, hz - lw));
+                    b.block(
+                        v3(x - t * 0.5, y - t * 0.5, -hz + lw),
+                        v3(x + t * 0.5, y + t * 0.5, hz - lw),
+                    );
                 }
                 if s.chance(0.5) {
-                    b.block(v3(-hx + lw, y - t * 0.5, -t * 0.5), v3(hx - lw, y + t * 0.5, t * 0.5));
+                    b.block(
+                        v3(-hx + lw, y - t * 0.5, -t * 0.5),
+                        v3(hx - lw, y + t * 0.5, t * 0.5),
+                    );
                 } else {
                     for sz in [-1.0f32, 1.0] {
                         let z = sz * (hz - lw * 0.5);
-                        b.block(v3(-hx + lw, y + t, z - t * 0.5), v3(hx - lw, y + 2.0 * t, z + t * 0.5));
+                        b.block(
+                            v3(-hx + lw, y + t, z - t * 0.5),
+                            v3(hx - lw, y + 2.0 * t, z + t * 0.5),
+                        );
                     }
                 }
             }
@@ -252,14 +300,30 @@ pub(crate) fn chair(s: &mut Sampler, b: &mut MeshBuilder) {
         Base::Pedestal => {
             s.tag("pedestal");
             let sides = s.pick([6, 8, 10]);
-            b.cylinder(at(v3(0.0, 0.03, 0.0)), s.f(0.025, 0.045), under - 0.03, sides);
-            b.frustum(at(Vec3::ZERO), s.f(0.18, 0.25), s.f(0.08, 0.14), s.f(0.03, 0.06), sides);
+            b.cylinder(
+                at(v3(0.0, 0.03, 0.0)),
+                s.f(0.025, 0.045),
+                under - 0.03,
+                sides,
+            );
+            b.frustum(
+                at(Vec3::ZERO),
+                s.f(0.18, 0.25),
+                s.f(0.08, 0.14),
+                s.f(0.03, 0.06),
+                sides,
+            );
         }
         Base::Star => {
             s.tag("star_base");
             let sides = s.pick([6, 8]);
             let foot_y = s.f(0.05, 0.09);
-            b.cylinder(at(v3(0.0, foot_y, 0.0)), s.f(0.022, 0.035), under - foot_y, sides);
+            b.cylinder(
+                at(v3(0.0, foot_y, 0.0)),
+                s.f(0.022, 0.035),
+                under - foot_y,
+                sides,
+            );
             let n = s.pick([4, 5, 5]);
             let reach = s.f(0.24, 0.3);
             let casters = s.flag(0.5, "casters");
@@ -268,7 +332,10 @@ pub(crate) fn chair(s: &mut Sampler, b: &mut MeshBuilder) {
                 let tip = v3(reach * a.cos(), foot_y * 0.6, reach * a.sin());
                 b.beam(v3(0.0, foot_y, 0.0), tip, 0.035);
                 if casters {
-                    b.block(tip - v3(0.02, foot_y * 0.6, 0.02), tip + v3(0.02, -0.01, 0.02));
+                    b.block(
+                        tip - v3(0.02, foot_y * 0.6, 0.02),
+                        tip + v3(0.02, -0.01, 0.02),
+                    );
                 }
             }
             if back == 0 {
@@ -298,16 +365,29 @@ pub(crate) fn chair(s: &mut Sampler, b: &mut MeshBuilder) {
         let panels = s.flag(0.35, "arm_panels");
         for sx in [-1.0f32, 1.0] {
             let x = sx * (hx + aw * 0.5);
-            b.block(v3(x - aw * 0.5, ah - 0.03, -hz), v3(x + aw * 0.5, ah, hz + 0.02));
+            b.block(
+                v3(x - aw * 0.5, ah - 0.03, -hz),
+                v3(x + aw * 0.5, ah, hz + 0.02),
+            );
             if panels {
-                b.block(v3(x - aw * 0.25, sh - st, -hz + 0.02), v3(x + aw * 0.25, ah - 0.03, hz - 0.02));
+                b.block(
+                    v3(x - aw * 0.25, sh - st, -hz + 0.02),
+                    v3(x + aw * 0.25, ah - 0.03, hz - 0.02),
+                );
             } else {
-                b.block(v3(x - aw * 0.3, sh - st, hz - aw), v3(x + aw * 0.3, ah - 0.03, hz - aw * 0.4));
+                b.block(
+                    v3(x - aw * 0.3, sh - st, hz - aw),
+                    v3(x + aw * 0.3, ah - 0.03, hz - aw * 0.4),
+                );
             }
         }
     }
     if back != 0 && s.flag(0.25, "cushion") {
-        b.bevel_block(v3(-hx + 0.02, sh, -hz + bt + 0.01), v3(hx - 0.02, sh + 0.05, hz - 0.02), 0.015);
+        b.bevel_block(
+            v3(-hx + 0.02, sh, -hz + bt + 0.01),
+            v3(hx - 0.02, sh + 0.05, hz - 0.02),
+            0.015,
+        );
     }
 }
 
@@ -358,7 +438,11 @@ pub(crate) fn table(s: &mut Sampler, b: &mut MeshBuilder) {
         slab(s, b, v3(-w * 0.5, under, -d * 0.5), v3(w * 0.5, h, d * 0.5));
     }
     let lw = s.f(0.04, 0.07);
-    let support = if round { s.int(0, 3) } else { [0, 0, 4, 5, 2][s.int(0, 4) as usize] };
+    let support = if round {
+        s.int(0, 3)
+    } else {
+        [0, 0, 4, 5, 2][s.int(0, 4) as usize]
+    };
     match support {
         0 | 1 => {
             // Legs: four under a rectangle, four or three under a round top.
@@ -391,8 +475,19 @@ pub(crate) fn table(s: &mut Sampler, b: &mut MeshBuilder) {
                     b.block(v3(x - t, under - ah, -z), v3(x, under, z));
                     if !round && s.flag(0.3, "drawer") {
                         let ft = w * 0.015;
-                        b.block(v3(-x * 0.4, under - ah * 0.9, z), v3(x * 0.4, under - ah * 0.1, z + ft));
-                        b.cylinder(Affine3A::from_rotation_translation(Quat::from_rotation_x(std::f32::consts::FRAC_PI_2), v3(0.0, under - ah * 0.5, z + ft * 0.8)), w * 0.012, w * 0.02, 6);
+                        b.block(
+                            v3(-x * 0.4, under - ah * 0.9, z),
+                            v3(x * 0.4, under - ah * 0.1, z + ft),
+                        );
+                        b.cylinder(
+                            Affine3A::from_rotation_translation(
+                                Quat::from_rotation_x(std::f32::consts::FRAC_PI_2),
+                                v3(0.0, under - ah * 0.5, z + ft * 0.8),
+                            ),
+                            w * 0.012,
+                            w * 0.02,
+                            6,
+                        );
                     }
                 }
                 if s.flag(0.25, "lower_shelf") {
@@ -419,14 +514,24 @@ pub(crate) fn table(s: &mut Sampler, b: &mut MeshBuilder) {
             }
             if support == 2 {
                 s.tag("disc_base");
-                b.frustum(at(Vec3::ZERO), w.min(d) * s.f(0.25, 0.35), r * 1.5, s.f(0.03, 0.06), sides);
+                b.frustum(
+                    at(Vec3::ZERO),
+                    w.min(d) * s.f(0.25, 0.35),
+                    r * 1.5,
+                    s.f(0.03, 0.06),
+                    sides,
+                );
             } else {
                 s.tag("feet_base");
                 let n = s.pick([3, 4]);
                 let reach = w.min(d) * s.f(0.28, 0.38);
                 for i in 0..n {
                     let a = std::f32::consts::TAU * i as f32 / n as f32;
-                    b.beam(v3(0.0, 0.04, 0.0), v3(reach * a.cos(), 0.025, reach * a.sin()), lw);
+                    b.beam(
+                        v3(0.0, 0.04, 0.0),
+                        v3(reach * a.cos(), 0.025, reach * a.sin()),
+                        lw,
+                    );
                 }
             }
         }
@@ -438,12 +543,18 @@ pub(crate) fn table(s: &mut Sampler, b: &mut MeshBuilder) {
             for sx in [-1.0f32, 1.0] {
                 let cx = sx * x;
                 b.block(v3(cx - pt, 0.0, -d * 0.4), v3(cx + pt, 0.05, d * 0.4));
-                b.block(v3(cx - pt, under - 0.04, -d * 0.4), v3(cx + pt, under, d * 0.4));
+                b.block(
+                    v3(cx - pt, under - 0.04, -d * 0.4),
+                    v3(cx + pt, under, d * 0.4),
+                );
                 if crossed {
                     b.beam(v3(cx, 0.05, -d * 0.35), v3(cx, under - 0.04, d * 0.35), pt);
                     b.beam(v3(cx, 0.05, d * 0.35), v3(cx, under - 0.04, -d * 0.35), pt);
                 } else {
-                    b.block(v3(cx - pt * 0.5, 0.05, -d * 0.12), v3(cx + pt * 0.5, under - 0.04, d * 0.12));
+                    b.block(
+                        v3(cx - pt * 0.5, 0.05, -d * 0.12),
+                        v3(cx + pt * 0.5, under - 0.04, d * 0.12),
+                    );
                 }
             }
             let y = under * s.f(0.2, 0.5);
@@ -454,7 +565,10 @@ pub(crate) fn table(s: &mut Sampler, b: &mut MeshBuilder) {
             let t = s.f(0.03, 0.06);
             let x = w * 0.5 - s.f(0.0, 0.1);
             for sx in [-1.0f32, 1.0] {
-                b.block(v3(sx * x - t * 0.5, 0.0, -d * 0.45), v3(sx * x + t * 0.5, under, d * 0.45));
+                b.block(
+                    v3(sx * x - t * 0.5, 0.0, -d * 0.45),
+                    v3(sx * x + t * 0.5, under, d * 0.45),
+                );
             }
             if s.flag(0.5, "modesty_panel") {
                 b.block(v3(-x, under * 0.4, -d * 0.3), v3(x, under, -d * 0.3 + 0.02));
@@ -474,24 +588,47 @@ pub(crate) fn stool(s: &mut Sampler, b: &mut MeshBuilder) {
     if round {
         s.tag("round_seat");
         if s.flag(0.4, "dished_seat") {
-            b.lathe(at(v3(0.0, under, 0.0)), &[v2(r * 0.8, 0.0), v2(r, st * 0.6), v2(r * 0.95, st), v2(0.0, st * 0.7)], sides, 0.0);
+            b.lathe(
+                at(v3(0.0, under, 0.0)),
+                &[
+                    v2(r * 0.8, 0.0),
+                    v2(r, st * 0.6),
+                    v2(r * 0.95, st),
+                    v2(0.0, st * 0.7),
+                ],
+                sides,
+                0.0,
+            );
         } else {
             b.cylinder(at(v3(0.0, under, 0.0)), r, st, sides);
         }
     } else {
         s.tag("square_seat");
-        slab(s, b, v3(-r * 0.85, under, -r * 0.85), v3(r * 0.85, h, r * 0.85));
+        slab(
+            s,
+            b,
+            v3(-r * 0.85, under, -r * 0.85),
+            v3(r * 0.85, h, r * 0.85),
+        );
     }
     let lw = s.f(0.025, 0.045);
     match s.int(0, 4) {
         0..=2 => {
             let n = if s.chance(0.4) { 3 } else { 4 };
             s.tag(if n == 3 { "three_legs" } else { "four_legs" });
-            let splay = if s.flag(0.5, "splayed") { s.f(0.03, 0.09) } else { 0.0 };
+            let splay = if s.flag(0.5, "splayed") {
+                s.f(0.03, 0.09)
+            } else {
+                0.0
+            };
             let round_legs = s.chance(0.5);
             let leg_sides = s.pick([5, 6]);
             let ri = r * 0.65;
-            let phase = if round { 0.0 } else { std::f32::consts::FRAC_PI_4 };
+            let phase = if round {
+                0.0
+            } else {
+                std::f32::consts::FRAC_PI_4
+            };
             let mut tops = Vec::new();
             let mut feet = Vec::new();
             for i in 0..n {
@@ -544,19 +681,32 @@ pub(crate) fn stool(s: &mut Sampler, b: &mut MeshBuilder) {
                     .collect();
                 b.sweep(&pts, &chamfered_rect(0.018, 0.018, 0.0), Vec3::Y, true);
                 for a in [0.0f32, std::f32::consts::PI] {
-                    b.beam(v3(0.0, under * 0.35, 0.0), v3(ring_r * a.cos(), under * 0.35, ring_r * a.sin()), 0.015);
+                    b.beam(
+                        v3(0.0, under * 0.35, 0.0),
+                        v3(ring_r * a.cos(), under * 0.35, ring_r * a.sin()),
+                        0.015,
+                    );
                 }
             }
         }
         _ => {
             s.tag("drum");
             let r0 = r * s.f(0.7, 1.0);
-            let profile = [v2(r0, 0.0), v2(r * s.f(0.85, 1.0), under * 0.5), v2(r * 0.95, under)];
+            let profile = [
+                v2(r0, 0.0),
+                v2(r * s.f(0.85, 1.0), under * 0.5),
+                v2(r * 0.95, under),
+            ];
             b.lathe(at(Vec3::ZERO), &profile, sides, 0.0);
         }
     }
     if s.flag(0.2, "cushion") {
-        b.lathe(at(v3(0.0, h, 0.0)), &[v2(r * 0.9, 0.0), v2(r * 0.85, 0.03), v2(0.0, 0.04)], sides, 0.0);
+        b.lathe(
+            at(v3(0.0, h, 0.0)),
+            &[v2(r * 0.9, 0.0), v2(r * 0.85, 0.03), v2(0.0, 0.04)],
+            sides,
+            0.0,
+        );
     }
 }
 
@@ -590,13 +740,23 @@ pub(crate) fn bench(s: &mut Sampler, b: &mut MeshBuilder) {
                 let f = d * 0.25;
                 let fh = under * 0.25;
                 vec![
-                    v2(-hz * 0.9, 0.0), v2(-hz * 0.9 + f, 0.0), v2(-hz * 0.9 + f, fh),
-                    v2(hz * 0.9 - f, fh), v2(hz * 0.9 - f, 0.0), v2(hz * 0.9, 0.0),
-                    v2(hz * 0.9, under), v2(-hz * 0.9, under),
+                    v2(-hz * 0.9, 0.0),
+                    v2(-hz * 0.9 + f, 0.0),
+                    v2(-hz * 0.9 + f, fh),
+                    v2(hz * 0.9 - f, fh),
+                    v2(hz * 0.9 - f, 0.0),
+                    v2(hz * 0.9, 0.0),
+                    v2(hz * 0.9, under),
+                    v2(-hz * 0.9, under),
                 ]
             } else {
                 let taper = s.f(0.0, 0.1);
-                vec![v2(-hz * 0.9 - taper, 0.0), v2(hz * 0.9 + taper, 0.0), v2(hz * 0.85, under), v2(-hz * 0.85, under)]
+                vec![
+                    v2(-hz * 0.9 - taper, 0.0),
+                    v2(hz * 0.9 + taper, 0.0),
+                    v2(hz * 0.85, under),
+                    v2(-hz * 0.85, under),
+                ]
             };
             for sx in [-1.0f32, 1.0] {
                 b.prism(side_frame(sx * lx), &poly, pt);
@@ -611,7 +771,10 @@ pub(crate) fn bench(s: &mut Sampler, b: &mut MeshBuilder) {
                 }
             }
             if s.flag(0.4, "stretcher") {
-                b.block(v3(-lx, under * 0.3, -0.02), v3(lx, under * 0.3 + 0.04, 0.02));
+                b.block(
+                    v3(-lx, under * 0.3, -0.02),
+                    v3(lx, under * 0.3 + 0.04, 0.02),
+                );
             }
         }
         _ => {
@@ -620,9 +783,15 @@ pub(crate) fn bench(s: &mut Sampler, b: &mut MeshBuilder) {
                 let x = sx * lx;
                 b.beam(v3(x, 0.0, -hz * 0.9), v3(x, under, -hz * 0.2), lw);
                 b.beam(v3(x, 0.0, hz * 0.9), v3(x, under, hz * 0.2), lw);
-                b.block(v3(x - lw * 0.5, under - 0.04, -hz), v3(x + lw * 0.5, under, hz));
+                b.block(
+                    v3(x - lw * 0.5, under - 0.04, -hz),
+                    v3(x + lw * 0.5, under, hz),
+                );
             }
-            b.block(v3(-lx, under * 0.35, -0.02), v3(lx, under * 0.35 + 0.04, 0.02));
+            b.block(
+                v3(-lx, under * 0.35, -0.02),
+                v3(lx, under * 0.35 + 0.04, 0.02),
+            );
         }
     }
     if s.flag(0.35, "backrest") {
@@ -630,7 +799,11 @@ pub(crate) fn bench(s: &mut Sampler, b: &mut MeshBuilder) {
         let lean = s.f(0.0, 0.1);
         let pw = lw.min(0.05);
         for sx in [-1.0f32, 1.0] {
-            b.beam(v3(sx * lx, h, -hz + pw * 0.5), v3(sx * lx, h + bh, -hz + pw * 0.5 - lean), pw);
+            b.beam(
+                v3(sx * lx, h, -hz + pw * 0.5),
+                v3(sx * lx, h + bh, -hz + pw * 0.5 - lean),
+                pw,
+            );
         }
         let n = s.int(1, 3);
         for i in 0..n {
@@ -713,8 +886,16 @@ pub(crate) fn shelf(s: &mut Sampler, b: &mut MeshBuilder) {
                 shelf_tops.push((y + t, -hx + p, hx - p));
             }
             if s.flag(0.35, "cross_brace") {
-                b.beam(v3(-hx + p, 0.08, -hz + 0.01), v3(hx - p, hgt, -hz + 0.01), 0.015);
-                b.beam(v3(hx - p, 0.08, -hz + 0.01), v3(-hx + p, hgt, -hz + 0.01), 0.015);
+                b.beam(
+                    v3(-hx + p, 0.08, -hz + 0.01),
+                    v3(hx - p, hgt, -hz + 0.01),
+                    0.015,
+                );
+                b.beam(
+                    v3(hx - p, 0.08, -hz + 0.01),
+                    v3(-hx + p, hgt, -hz + 0.01),
+                    0.015,
+                );
             }
         }
         3 => {
@@ -723,14 +904,21 @@ pub(crate) fn shelf(s: &mut Sampler, b: &mut MeshBuilder) {
             let rail = s.f(0.03, 0.05);
             let z_at = |y: f32| foot * 0.5 - (foot - 0.05) * (y / hgt);
             for sx in [-1.0f32, 1.0] {
-                b.beam(v3(sx * hx, 0.0, z_at(0.0)), v3(sx * hx, hgt, z_at(hgt)), rail);
+                b.beam(
+                    v3(sx * hx, 0.0, z_at(0.0)),
+                    v3(sx * hx, hgt, z_at(hgt)),
+                    rail,
+                );
             }
             let boards = n + 1;
             for i in 0..boards {
                 let y = 0.1 + (hgt - 0.25) * i as f32 / boards as f32;
                 let zf = z_at(y);
                 let depth = (foot - 0.05) * (1.0 - y / hgt) + 0.08;
-                b.block(v3(-hx + rail * 0.5, y, zf - depth), v3(hx - rail * 0.5, y + t, zf));
+                b.block(
+                    v3(-hx + rail * 0.5, y, zf - depth),
+                    v3(hx - rail * 0.5, y + t, zf),
+                );
                 shelf_tops.push((y + t, -hx + rail, hx - rail));
             }
         }
@@ -767,7 +955,10 @@ pub(crate) fn shelf(s: &mut Sampler, b: &mut MeshBuilder) {
                 if x + bw > x1 {
                     break;
                 }
-                b.block(v3(x, y, -hz + 0.02), v3(x + bw, y + bh, -hz + 0.02 + d * s.f(0.6, 0.85)));
+                b.block(
+                    v3(x, y, -hz + 0.02),
+                    v3(x + bw, y + bh, -hz + 0.02 + d * s.f(0.6, 0.85)),
+                );
                 x += bw + 0.003;
             }
         }
@@ -777,7 +968,11 @@ pub(crate) fn shelf(s: &mut Sampler, b: &mut MeshBuilder) {
 /// Cabinets, dressers, wardrobes, nightstands.
 pub(crate) fn cabinet(s: &mut Sampler, b: &mut MeshBuilder) {
     let hgt = s.key(0.45, 2.0);
-    let w = if hgt > 1.3 { s.f(0.8, 1.4) } else { s.f(0.4, 1.6) };
+    let w = if hgt > 1.3 {
+        s.f(0.8, 1.4)
+    } else {
+        s.f(0.4, 1.6)
+    };
     let d = s.f(0.35, 0.6);
     let (hx, hz) = (w * 0.5, d * 0.5);
     let base = match s.int(0, 3) {
@@ -822,7 +1017,15 @@ pub(crate) fn cabinet(s: &mut Sampler, b: &mut MeshBuilder) {
     let knobs = s.chance(0.5);
     let handle = |b: &mut MeshBuilder, c: Vec3, vertical: bool| {
         if knobs {
-            b.cylinder(Affine3A::from_rotation_translation(Quat::from_rotation_x(std::f32::consts::FRAC_PI_2), c), 0.012, 0.025, 6);
+            b.cylinder(
+                Affine3A::from_rotation_translation(
+                    Quat::from_rotation_x(std::f32::consts::FRAC_PI_2),
+                    c,
+                ),
+                0.012,
+                0.025,
+                6,
+            );
         } else if vertical {
             b.block(c + v3(-0.008, -0.06, 0.0), c + v3(0.008, 0.06, 0.02));
         } else {
@@ -836,7 +1039,11 @@ pub(crate) fn cabinet(s: &mut Sampler, b: &mut MeshBuilder) {
     let doors = |b: &mut MeshBuilder, y0: f32, y1: f32, two: bool| {
         if two {
             for sx in [-1.0f32, 1.0] {
-                let (x0, x1) = if sx < 0.0 { (-hx + m, -m * 0.5) } else { (m * 0.5, hx - m) };
+                let (x0, x1) = if sx < 0.0 {
+                    (-hx + m, -m * 0.5)
+                } else {
+                    (m * 0.5, hx - m)
+                };
                 b.block(v3(x0, y0 + m, zf), v3(x1, y1 - m, zf + ft));
                 handle(b, v3(sx * m * 2.5, (y0 + y1) * 0.5, zf + ft), true);
             }
@@ -849,7 +1056,10 @@ pub(crate) fn cabinet(s: &mut Sampler, b: &mut MeshBuilder) {
         let dh = (y1 - y0) / count as f32;
         for i in 0..count {
             let a = y0 + dh * i as f32;
-            b.block(v3(x0 + m, a + m * 0.5, zf), v3(x1 - m, a + dh - m * 0.5, zf + ft));
+            b.block(
+                v3(x0 + m, a + m * 0.5, zf),
+                v3(x1 - m, a + dh - m * 0.5, zf + ft),
+            );
             handle(b, v3((x0 + x1) * 0.5, a + dh * 0.5, zf + ft), false);
         }
     };
@@ -895,7 +1105,10 @@ pub(crate) fn bed(s: &mut Sampler, b: &mut MeshBuilder) {
         }
         1 => {
             s.tag("plinth");
-            b.block(v3(-hx + 0.08, 0.0, -hz + 0.08), v3(hx - 0.08, 0.08, hz - 0.08));
+            b.block(
+                v3(-hx + 0.08, 0.0, -hz + 0.08),
+                v3(hx - 0.08, 0.08, hz - 0.08),
+            );
             0.08
         }
         _ => {
@@ -911,42 +1124,67 @@ pub(crate) fn bed(s: &mut Sampler, b: &mut MeshBuilder) {
     let mh = s.f(0.14, 0.25);
     let mi = s.f(0.0, 0.04);
     let mattress_top = frame_top + mh;
-    b.bevel_block(v3(-hx + mi, frame_top, -hz + mi), v3(hx - mi, mattress_top, hz - mi), s.f(0.03, 0.06));
+    b.bevel_block(
+        v3(-hx + mi, frame_top, -hz + mi),
+        v3(hx - mi, mattress_top, hz - mi),
+        s.f(0.03, 0.06),
+    );
     // Headboard at the back (-z).
     let hb_top = mattress_top + s.f(0.3, 0.75);
     let ht = s.f(0.04, 0.08);
-    let board = |s: &mut Sampler, b: &mut MeshBuilder, z: f32, top: f32, foot: bool| match s.int(0, 3) {
-        0 => {
-            s.tag(if foot { "foot_panel" } else { "head_panel" });
-            let outline = panel_outline(s, w, top);
-            b.prism(at(v3(0.0, 0.0, z)), &outline, ht);
-        }
-        1 => {
-            s.tag(if foot { "foot_slats" } else { "head_slats" });
-            let p = ht * 1.2;
-            for sx in [-1.0f32, 1.0] {
-                b.block(v3(sx * hx - p * 0.5, 0.0, z - p * 0.5), v3(sx * hx + p * 0.5, top, z + p * 0.5));
+    let board =
+        |s: &mut Sampler, b: &mut MeshBuilder, z: f32, top: f32, foot: bool| match s.int(0, 3) {
+            0 => {
+                s.tag(if foot { "foot_panel" } else { "head_panel" });
+                let outline = panel_outline(s, w, top);
+                b.prism(at(v3(0.0, 0.0, z)), &outline, ht);
             }
-            b.block(v3(-hx, top - 0.07, z - ht * 0.4), v3(hx, top - 0.01, z + ht * 0.4));
-            let n = s.int(3, 6);
-            for i in 1..=n {
-                let x = -hx + w * i as f32 / (n as f32 + 1.0);
-                b.block(v3(x - 0.02, frame_top, z - ht * 0.25), v3(x + 0.02, top - 0.07, z + ht * 0.25));
+            1 => {
+                s.tag(if foot { "foot_slats" } else { "head_slats" });
+                let p = ht * 1.2;
+                for sx in [-1.0f32, 1.0] {
+                    b.block(
+                        v3(sx * hx - p * 0.5, 0.0, z - p * 0.5),
+                        v3(sx * hx + p * 0.5, top, z + p * 0.5),
+                    );
+                }
+                b.block(
+                    v3(-hx, top - 0.07, z - ht * 0.4),
+                    v3(hx, top - 0.01, z + ht * 0.4),
+                );
+                let n = s.int(3, 6);
+                for i in 1..=n {
+                    let x = -hx + w * i as f32 / (n as f32 + 1.0);
+                    b.block(
+                        v3(x - 0.02, frame_top, z - ht * 0.25),
+                        v3(x + 0.02, top - 0.07, z + ht * 0.25),
+                    );
+                }
             }
-        }
-        2 => {
-            s.tag(if foot { "foot_posts" } else { "head_posts" });
-            let sides = s.pick([6, 8]);
-            for sx in [-1.0f32, 1.0] {
-                b.cylinder(at(v3(sx * hx, 0.0, z)), 0.04, top + 0.06, sides);
+            2 => {
+                s.tag(if foot { "foot_posts" } else { "head_posts" });
+                let sides = s.pick([6, 8]);
+                for sx in [-1.0f32, 1.0] {
+                    b.cylinder(at(v3(sx * hx, 0.0, z)), 0.04, top + 0.06, sides);
+                }
+                b.block(
+                    v3(-hx + 0.03, frame_top, z - ht * 0.3),
+                    v3(hx - 0.03, top, z + ht * 0.3),
+                );
             }
-            b.block(v3(-hx + 0.03, frame_top, z - ht * 0.3), v3(hx - 0.03, top, z + ht * 0.3));
-        }
-        _ => {
-            s.tag(if foot { "foot_upholstered" } else { "head_upholstered" });
-            b.bevel_block(v3(-hx - 0.02, frame_bottom, z - ht), v3(hx + 0.02, top, z + ht), 0.03);
-        }
-    };
+            _ => {
+                s.tag(if foot {
+                    "foot_upholstered"
+                } else {
+                    "head_upholstered"
+                });
+                b.bevel_block(
+                    v3(-hx - 0.02, frame_bottom, z - ht),
+                    v3(hx + 0.02, top, z + ht),
+                    0.03,
+                );
+            }
+        };
     board(s, b, -hz - ht * 0.5, hb_top, false);
     if s.chance(0.5) {
         let ft = mattress_top + s.f(-0.1, 0.2);
@@ -958,17 +1196,28 @@ pub(crate) fn bed(s: &mut Sampler, b: &mut MeshBuilder) {
         let x0 = -hx + 0.1 + pw * i as f32;
         let ph = s.f(0.08, 0.14);
         let min = v3(x0 + 0.03, mattress_top - 0.01, -hz + 0.06);
-        let max = v3(x0 + pw - 0.03, mattress_top + ph, -hz + 0.06 + s.f(0.3, 0.45));
+        let max = v3(
+            x0 + pw - 0.03,
+            mattress_top + ph,
+            -hz + 0.06 + s.f(0.3, 0.45),
+        );
         if s.chance(0.5) {
             b.bevel_block(min, max, ph * 0.35);
         } else {
             let profile = chamfered_rect(max.z - min.z, max.y - min.y, ph * 0.35);
-            b.prism(side_frame((min.x + max.x) * 0.5), &offset(&profile, v2((min.z + max.z) * 0.5, (min.y + max.y) * 0.5)), max.x - min.x);
+            b.prism(
+                side_frame((min.x + max.x) * 0.5),
+                &offset(&profile, v2((min.z + max.z) * 0.5, (min.y + max.y) * 0.5)),
+                max.x - min.x,
+            );
         }
     }
     if s.flag(0.4, "blanket") {
         let z0 = -hz + l * s.f(0.3, 0.45);
-        b.block(v3(-hx + mi - 0.02, mattress_top - 0.1, z0), v3(hx - mi + 0.02, mattress_top + 0.025, hz - mi + 0.02));
+        b.block(
+            v3(-hx + mi - 0.02, mattress_top - 0.1, z0),
+            v3(hx - mi + 0.02, mattress_top + 0.025, hz - mi + 0.02),
+        );
     }
     if s.flag(0.12, "canopy") {
         let top = hb_top.max(1.8);
@@ -988,14 +1237,26 @@ pub(crate) fn sofa(s: &mut Sampler, b: &mut MeshBuilder) {
     let d = s.f(0.8, 1.0);
     let seat_h = s.f(0.4, 0.47);
     let back_h = s.f(0.72, 0.95);
-    let seats = if l < 1.5 { 1 } else if l < 2.0 { 2 } else { 3 };
+    let seats = if l < 1.5 {
+        1
+    } else if l < 2.0 {
+        2
+    } else {
+        3
+    };
     let (hx, hz) = (l * 0.5, d * 0.5);
     let leg_h = match s.int(0, 3) {
         0 => {
             s.tag("legs_round");
             let lh = s.f(0.06, 0.15);
             for (sx, sz) in [(-1.0f32, -1.0f32), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)] {
-                b.frustum(at(v3(sx * (hx - 0.06), 0.0, sz * (hz - 0.06))), 0.018, 0.028, lh, 6);
+                b.frustum(
+                    at(v3(sx * (hx - 0.06), 0.0, sz * (hz - 0.06))),
+                    0.018,
+                    0.028,
+                    lh,
+                    6,
+                );
             }
             lh
         }
@@ -1046,15 +1307,29 @@ pub(crate) fn sofa(s: &mut Sampler, b: &mut MeshBuilder) {
         }
     }
     // Seat cushions, each a chamfered prism across its seat width.
-    let cushion = |b: &mut MeshBuilder, x0: f32, x1: f32, z0: f32, z1: f32, y0: f32, y1: f32, c: f32| {
-        let profile = chamfered_rect(z1 - z0, y1 - y0, c);
-        b.prism(side_frame((x0 + x1) * 0.5), &offset(&profile, v2((z0 + z1) * 0.5, (y0 + y1) * 0.5)), x1 - x0 - 0.01);
-    };
+    let cushion =
+        |b: &mut MeshBuilder, x0: f32, x1: f32, z0: f32, z1: f32, y0: f32, y1: f32, c: f32| {
+            let profile = chamfered_rect(z1 - z0, y1 - y0, c);
+            b.prism(
+                side_frame((x0 + x1) * 0.5),
+                &offset(&profile, v2((z0 + z1) * 0.5, (y0 + y1) * 0.5)),
+                x1 - x0 - 0.01,
+            );
+        };
     let cw = 2.0 * ix / seats as f32;
     let round = s.f(0.02, 0.05);
     for i in 0..seats {
         let x0 = -ix + cw * i as f32;
-        cushion(b, x0, x0 + cw, -hz + back_t, hz + 0.01, base_top, seat_h, round);
+        cushion(
+            b,
+            x0,
+            x0 + cw,
+            -hz + back_t,
+            hz + 0.01,
+            base_top,
+            seat_h,
+            round,
+        );
     }
     if s.flag(0.5, "back_cushions") {
         for i in 0..seats {
@@ -1078,7 +1353,11 @@ pub(crate) fn sofa(s: &mut Sampler, b: &mut MeshBuilder) {
             for sx in [-1.0f32, 1.0] {
                 let (x0, x1) = if sx < 0.0 { (-hx, -ix) } else { (ix, hx) };
                 let profile = chamfered_rect(d, ah - leg_h, 0.04);
-                b.prism(side_frame((x0 + x1) * 0.5), &offset(&profile, v2(0.0, (ah + leg_h) * 0.5)), x1 - x0);
+                b.prism(
+                    side_frame((x0 + x1) * 0.5),
+                    &offset(&profile, v2(0.0, (ah + leg_h) * 0.5)),
+                    x1 - x0,
+                );
             }
         }
         2 => {
@@ -1106,7 +1385,11 @@ pub(crate) fn sofa(s: &mut Sampler, b: &mut MeshBuilder) {
     }
     if seats >= 2 && s.flag(0.15, "chaise") {
         let side = if s.chance(0.5) { -1.0 } else { 1.0 };
-        let (x0, x1) = if side < 0.0 { (-ix, -ix + cw) } else { (ix - cw, ix) };
+        let (x0, x1) = if side < 0.0 {
+            (-ix, -ix + cw)
+        } else {
+            (ix - cw, ix)
+        };
         let ext = s.f(0.5, 0.7);
         b.bevel_block(v3(x0, leg_h, hz), v3(x1, base_top, hz + ext), 0.02);
         cushion(b, x0, x1, hz + 0.01, hz + ext, base_top, seat_h, round);
@@ -1115,7 +1398,10 @@ pub(crate) fn sofa(s: &mut Sampler, b: &mut MeshBuilder) {
         for sx in [-1.0f32, 1.0] {
             let x = sx * (ix - 0.15);
             let c = v3(x, seat_h + 0.18, -hz + back_t + 0.08);
-            let xf = Affine3A::from_rotation_translation(Quat::from_rotation_x(-0.3) * Quat::from_rotation_z(sx * 0.2), c);
+            let xf = Affine3A::from_rotation_translation(
+                Quat::from_rotation_x(-0.3) * Quat::from_rotation_z(sx * 0.2),
+                c,
+            );
             b.cuboid(xf, v3(0.36, 0.36, 0.1));
         }
     }

@@ -13,7 +13,11 @@ pub(crate) fn lamp(s: &mut Sampler, b: &mut MeshBuilder) {
     let sides = s.pick([6, 8, 10, 12]);
     let desk = h < 0.8 && s.chance(0.35);
     // Base.
-    let base_r = if h > 1.0 { s.f(0.14, 0.22) } else { s.f(0.07, 0.13) };
+    let base_r = if h > 1.0 {
+        s.f(0.14, 0.22)
+    } else {
+        s.f(0.07, 0.13)
+    };
     let base_h = match s.int(0, 3) {
         0 => {
             s.tag("disc_base");
@@ -24,7 +28,16 @@ pub(crate) fn lamp(s: &mut Sampler, b: &mut MeshBuilder) {
         1 => {
             s.tag("dome_base");
             let t = s.f(0.03, 0.06);
-            b.lathe(at(Vec3::ZERO), &[v2(base_r, 0.0), v2(base_r * 0.8, t * 0.6), v2(base_r * 0.3, t)], sides, 0.0);
+            b.lathe(
+                at(Vec3::ZERO),
+                &[
+                    v2(base_r, 0.0),
+                    v2(base_r * 0.8, t * 0.6),
+                    v2(base_r * 0.3, t),
+                ],
+                sides,
+                0.0,
+            );
             t
         }
         2 => {
@@ -38,7 +51,11 @@ pub(crate) fn lamp(s: &mut Sampler, b: &mut MeshBuilder) {
             let top = h * 0.3;
             for i in 0..3 {
                 let a = std::f32::consts::TAU * i as f32 / 3.0;
-                b.beam(v3(base_r * 1.3 * a.cos(), 0.0, base_r * 1.3 * a.sin()), v3(0.0, top, 0.0), 0.025);
+                b.beam(
+                    v3(base_r * 1.3 * a.cos(), 0.0, base_r * 1.3 * a.sin()),
+                    v3(0.0, top, 0.0),
+                    0.025,
+                );
             }
             top
         }
@@ -48,7 +65,12 @@ pub(crate) fn lamp(s: &mut Sampler, b: &mut MeshBuilder) {
             let bulge = base_r * s.f(0.9, 1.3);
             b.lathe(
                 at(Vec3::ZERO),
-                &[v2(base_r * 0.7, 0.0), v2(bulge, bh * 0.35), v2(bulge * 0.85, bh * 0.7), v2(base_r * 0.3, bh)],
+                &[
+                    v2(base_r * 0.7, 0.0),
+                    v2(bulge, bh * 0.35),
+                    v2(bulge * 0.85, bh * 0.7),
+                    v2(base_r * 0.3, bh),
+                ],
                 sides,
                 0.0,
             );
@@ -71,7 +93,11 @@ pub(crate) fn lamp(s: &mut Sampler, b: &mut MeshBuilder) {
         let r = shade_h * s.f(0.6, 0.9);
         b.lathe(
             Affine3A::from_rotation_translation(rot, head),
-            &[v2(stem_r * 2.0, 0.0), v2(r * 0.5, shade_h * 0.3), v2(r, shade_h)],
+            &[
+                v2(stem_r * 2.0, 0.0),
+                v2(r * 0.5, shade_h * 0.3),
+                v2(r, shade_h),
+            ],
             sides,
             0.0,
         );
@@ -86,28 +112,65 @@ pub(crate) fn lamp(s: &mut Sampler, b: &mut MeshBuilder) {
             let y0 = base_h + seg * i as f32;
             b.cylinder(at(v3(0.0, y0, 0.0)), stem_r, seg, 6);
             if i > 0 {
-                b.lathe(at(v3(0.0, y0 - 0.015, 0.0)), &[v2(stem_r * 1.8, 0.0), v2(stem_r * 1.8, 0.03)], 6, 0.0);
+                b.lathe(
+                    at(v3(0.0, y0 - 0.015, 0.0)),
+                    &[v2(stem_r * 1.8, 0.0), v2(stem_r * 1.8, 0.03)],
+                    6,
+                    0.0,
+                );
             }
         }
     } else {
-        b.cylinder(at(v3(0.0, base_h, 0.0)), stem_r, stem_top - base_h, s.pick([5, 6, 8]));
+        b.cylinder(
+            at(v3(0.0, base_h, 0.0)),
+            stem_r,
+            stem_top - base_h,
+            s.pick([5, 6, 8]),
+        );
     }
-    let r_bot = if h > 1.0 { s.f(0.15, 0.25) } else { s.f(0.09, 0.17) };
+    let r_bot = if h > 1.0 {
+        s.f(0.15, 0.25)
+    } else {
+        s.f(0.09, 0.17)
+    };
     let xf = at(v3(0.0, shade_bottom, 0.0));
     let shade_sides = s.pick([sides, sides, 4, 6]);
-    let phase = if shade_sides == 4 { std::f32::consts::FRAC_PI_4 } else { 0.0 };
+    let phase = if shade_sides == 4 {
+        std::f32::consts::FRAC_PI_4
+    } else {
+        0.0
+    };
     match s.int(0, 3) {
         0 => {
             s.tag("drum_shade");
-            b.lathe(xf, &[v2(r_bot, 0.0), v2(r_bot, shade_h)], shade_sides, phase);
+            b.lathe(
+                xf,
+                &[v2(r_bot, 0.0), v2(r_bot, shade_h)],
+                shade_sides,
+                phase,
+            );
         }
         1 => {
             s.tag("tapered_shade");
-            b.lathe(xf, &[v2(r_bot, 0.0), v2(r_bot * s.f(0.45, 0.7), shade_h)], shade_sides, phase);
+            b.lathe(
+                xf,
+                &[v2(r_bot, 0.0), v2(r_bot * s.f(0.45, 0.7), shade_h)],
+                shade_sides,
+                phase,
+            );
         }
         2 => {
             s.tag("cone_shade");
-            b.lathe(xf, &[v2(r_bot, 0.0), v2(r_bot * 0.35, shade_h * 0.8), v2(0.0, shade_h)], shade_sides, phase);
+            b.lathe(
+                xf,
+                &[
+                    v2(r_bot, 0.0),
+                    v2(r_bot * 0.35, shade_h * 0.8),
+                    v2(0.0, shade_h),
+                ],
+                shade_sides,
+                phase,
+            );
         }
         _ => {
             s.tag("dome_shade");
@@ -169,7 +232,11 @@ pub(crate) fn mug(s: &mut Sampler, b: &mut MeshBuilder) {
 
     // Handle on +X, its ends sunk into the wall so it reads as attached.
     let ht = s.f(0.008, 0.014);
-    let sec = if s.chance(0.5) { chamfered_rect(ht, ht * 1.6, 0.0) } else { regular_polygon(6, ht * 0.8, 0.0) };
+    let sec = if s.chance(0.5) {
+        chamfered_rect(ht, ht * 1.6, 0.0)
+    } else {
+        regular_polygon(6, ht * 0.8, 0.0)
+    };
     let y0 = h * s.f(0.15, 0.3);
     let y1 = h * s.f(0.7, 0.85);
     let x_wall = (r_bot + r_top) * 0.5 - wall * 0.5;
@@ -181,7 +248,8 @@ pub(crate) fn mug(s: &mut Sampler, b: &mut MeshBuilder) {
             let (cy, ry) = ((y0 + y1) * 0.5, (y1 - y0) * 0.5);
             (0..=n)
                 .map(|i| {
-                    let t = -std::f32::consts::FRAC_PI_2 + std::f32::consts::PI * i as f32 / n as f32;
+                    let t =
+                        -std::f32::consts::FRAC_PI_2 + std::f32::consts::PI * i as f32 / n as f32;
                     v3(x_wall + (reach + wall) * t.cos(), cy + ry * t.sin(), 0.0)
                 })
                 .collect()
@@ -208,7 +276,17 @@ pub(crate) fn mug(s: &mut Sampler, b: &mut MeshBuilder) {
     b.sweep(&path, &sec, Vec3::Z, false);
     if s.flag(0.2, "saucer") {
         let sr = r * s.f(1.6, 2.0);
-        b.lathe(at(v3(0.0, -0.008, 0.0)), &[v2(sr * 0.6, 0.0), v2(sr, 0.01), v2(sr * 0.9, 0.012), v2(0.0, 0.008)], sides, 0.0);
+        b.lathe(
+            at(v3(0.0, -0.008, 0.0)),
+            &[
+                v2(sr * 0.6, 0.0),
+                v2(sr, 0.01),
+                v2(sr * 0.9, 0.012),
+                v2(0.0, 0.008),
+            ],
+            sides,
+            0.0,
+        );
     }
 }
 
@@ -268,7 +346,11 @@ pub(crate) fn bottle(s: &mut Sampler, b: &mut MeshBuilder) {
         }
     }
     let neck_base = profile.last().map_or(body_top, |p| p.y);
-    let neck_len = if style == 2 { (h - body_top) * 0.5 } else { h - body_top };
+    let neck_len = if style == 2 {
+        (h - body_top) * 0.5
+    } else {
+        h - body_top
+    };
     let top = neck_base.max(body_top) + neck_len;
     let lip = s.flag(0.5, "lip_ring");
     if lip {
@@ -288,11 +370,22 @@ pub(crate) fn bottle(s: &mut Sampler, b: &mut MeshBuilder) {
     match s.int(0, 2) {
         0 => {
             s.tag("screw_cap");
-            b.cylinder(at(v3(0.0, top - 0.005, 0.0)), neck_r * 1.35, s.f(0.012, 0.025), sides.min(8));
+            b.cylinder(
+                at(v3(0.0, top - 0.005, 0.0)),
+                neck_r * 1.35,
+                s.f(0.012, 0.025),
+                sides.min(8),
+            );
         }
         1 => {
             s.tag("cork");
-            b.frustum(at(v3(0.0, top - 0.01, 0.0)), neck_r * 0.8, neck_r * 1.05, s.f(0.015, 0.03), 6);
+            b.frustum(
+                at(v3(0.0, top - 0.01, 0.0)),
+                neck_r * 0.8,
+                neck_r * 1.05,
+                s.f(0.015, 0.03),
+                6,
+            );
         }
         _ => {}
     }

@@ -50,18 +50,18 @@
 //! # Ok::<(), meshpad_data::shapes::ShapeError>(())
 //! ```
 
-mod scenery;
 mod furniture;
 mod household;
 mod primitives;
 mod sampler;
+mod scenery;
 mod vehicles;
 
 use std::fmt;
 use std::ops::Range;
 use std::str::FromStr;
 
-use meshpad_mesh::{Mesh, MeshError};
+use meshpad_mesh::{Mesh, MeshError, QuantizedMesh};
 
 use primitives::MeshBuilder;
 use sampler::Sampler;
@@ -340,8 +340,53 @@ pub fn generate_shape(
     if !range.contains(&seed) {
         return Err(ShapeError::SeedOutsideSplit { seed, split, range });
     }
+    // Two passes: the first measures the shape's size, the second builds it with features of at
+    // least two grid bins, so nothing collapses on the tokenizer's 128-bin grid. Both passes
+    // draw the same stream, so the choices are the same.
+    let (first, _) = build(category, seed, split, MeshBuilder::new());
+    let min_feature = first.extent() * MIN_FEATURE_BINS / QuantizedMesh::BINS as f32;
+    let (b, s) = build(
+        category,
+        seed,
+        split,
+        MeshBuilder::with_min_feature(min_feature),
+    );
+    let faces = b.face_count();
+    if faces == 0 {
+        return Err(ShapeError::Empty { category, seed });
+    }
+    if faces >= MAX_FACES {
+        return Err(ShapeError::TooManyFaces {
+            category,
+            seed,
+            faces,
+        });
+    }
+    // Every generator draws its key parameter; a missing one would be a generator bug, and the
+    // split's band centre keeps the reported value inside the split regardless.
+    let key_unit = s
+        .key_unit()
+        .unwrap_or_else(|| sampler::split_unit(split, 0.5));
+    let tags = s.into_tags();
+    let mesh = Mesh::new(b.positions, b.faces)?;
+    Ok(GeneratedShape {
+        mesh,
+        tags,
+        key_unit,
+    })
+}
+
+/// Thinnest feature, in bins of the normalised 128-bin grid.
+const MIN_FEATURE_BINS: f32 = 2.0;
+
+/// Runs the category's generator into `b`.
+fn build(
+    category: Category,
+    seed: u64,
+    split: Split,
+    mut b: MeshBuilder,
+) -> (MeshBuilder, Sampler) {
     let mut s = Sampler::new(category, seed, split);
-    let mut b = MeshBuilder::new();
     match category {
         Category::Chair => furniture::chair(&mut s, &mut b),
         Category::Table => furniture::table(&mut s, &mut b),
@@ -361,19 +406,7 @@ pub fn generate_shape(
         Category::Tower => scenery::tower(&mut s, &mut b),
         Category::Tree => scenery::tree(&mut s, &mut b),
     }
-    let faces = b.face_count();
-    if faces == 0 {
-        return Err(ShapeError::Empty { category, seed });
-    }
-    if faces >= MAX_FACES {
-        return Err(ShapeError::TooManyFaces { category, seed, faces });
-    }
-    // Every generator draws its key parameter; a missing one would be a generator bug, and the
-    // split's band centre keeps the reported value inside the split regardless.
-    let key_unit = s.key_unit().unwrap_or_else(|| sampler::split_unit(split, 0.5));
-    let tags = s.into_tags();
-    let mesh = Mesh::new(b.positions, b.faces)?;
-    Ok(GeneratedShape { mesh, tags, key_unit })
+    (b, s)
 }
 
 #[cfg(test)]
@@ -390,8 +423,14 @@ mod tests {
         for &s in Split::ALL {
             assert_eq!(s.name().parse::<Split>(), Ok(s));
         }
-        assert!(matches!("sofa-bed".parse::<Category>(), Err(ShapeError::UnknownCategory { .. })));
-        assert!(matches!("dev".parse::<Split>(), Err(ShapeError::UnknownSplit { .. })));
+        assert!(matches!(
+            "sofa-bed".parse::<Category>(),
+            Err(ShapeError::UnknownCategory { .. })
+        ));
+        assert!(matches!(
+            "dev".parse::<Split>(),
+            Err(ShapeError::UnknownSplit { .. })
+        ));
     }
 
     #[test]
@@ -408,7 +447,10 @@ mod tests {
         for (i, &a) in Split::ALL.iter().enumerate() {
             for &b in &Split::ALL[i + 1..] {
                 let (ra, rb) = (seed_range(a), seed_range(b));
-                assert!(ra.end <= rb.start || rb.end <= ra.start, "{a} and {b} overlap");
+                assert!(
+                    ra.end <= rb.start || rb.end <= ra.start,
+                    "{a} and {b} overlap"
+                );
             }
         }
     }

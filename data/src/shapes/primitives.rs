@@ -25,6 +25,10 @@ pub(crate) struct MeshBuilder {
     pub(crate) positions: Vec<Vec3>,
     /// Triangles as indices into `positions`, counter-clockwise seen from outside.
     pub(crate) faces: Vec<[u32; 3]>,
+    /// Smallest thickness, bevel or radius worth building, in world units: about two bins of
+    /// the 128-bin grid once the shape is normalised. Thinner features would collapse on the
+    /// grid and leave degenerate faces, so primitives thicken them or drop the bevel.
+    min_feature: f32,
 }
 
 /// Start of a component in a [`MeshBuilder`], returned by [`MeshBuilder::begin`].
@@ -52,13 +56,23 @@ pub(crate) fn along(a: Vec3, b: Vec3) -> Affine3A {
 /// A placement for a profile drawn in the `(z, y)` side plane and extruded along world X,
 /// centred at `x`. The frame is a mirror; [`MeshBuilder::end`] keeps the winding outward.
 pub(crate) fn side_frame(x: f32) -> Affine3A {
-    Affine3A::from_cols(Vec3::Z.into(), Vec3::Y.into(), Vec3::X.into(), Vec3::new(x, 0.0, 0.0).into())
+    Affine3A::from_cols(
+        Vec3::Z.into(),
+        Vec3::Y.into(),
+        Vec3::X.into(),
+        Vec3::new(x, 0.0, 0.0).into(),
+    )
 }
 
 /// A placement for a plan drawn in the `(x, z)` ground plane and extruded along world Y,
 /// centred at height `y`.
 pub(crate) fn plan_frame(y: f32) -> Affine3A {
-    Affine3A::from_cols(Vec3::X.into(), Vec3::Z.into(), Vec3::Y.into(), Vec3::new(0.0, y, 0.0).into())
+    Affine3A::from_cols(
+        Vec3::X.into(),
+        Vec3::Z.into(),
+        Vec3::Y.into(),
+        Vec3::new(0.0, y, 0.0).into(),
+    )
 }
 
 /// Shorthand for `Vec2::new`.
@@ -74,7 +88,44 @@ pub(crate) fn v3(x: f32, y: f32, z: f32) -> Vec3 {
 impl MeshBuilder {
     /// An empty builder.
     pub(crate) fn new() -> Self {
-        Self { positions: Vec::with_capacity(512), faces: Vec::with_capacity(512) }
+        Self {
+            positions: Vec::with_capacity(512),
+            faces: Vec::with_capacity(512),
+            min_feature: 0.0,
+        }
+    }
+
+    /// An empty builder whose features are at least `min_feature` thick.
+    pub(crate) fn with_min_feature(min_feature: f32) -> Self {
+        Self {
+            min_feature: min_feature.max(0.0),
+            ..Self::new()
+        }
+    }
+
+    /// The largest bounding-box side of what was built so far (0 when empty).
+    pub(crate) fn extent(&self) -> f32 {
+        let Some(&first) = self.positions.first() else {
+            return 0.0;
+        };
+        let (lo, hi) = self
+            .positions
+            .iter()
+            .fold((first, first), |(lo, hi), &p| (lo.min(p), hi.max(p)));
+        (hi - lo).max_element()
+    }
+
+    /// `bevel` if it is at least the minimum feature, the minimum feature if that still fits
+    /// under `limit`, otherwise zero (no bevel).
+    fn usable_bevel(&self, bevel: f32, limit: f32) -> f32 {
+        let b = bevel.clamp(0.0, limit);
+        if b <= 0.0 || b >= self.min_feature {
+            b
+        } else if self.min_feature <= limit {
+            self.min_feature
+        } else {
+            0.0
+        }
     }
 
     /// Number of triangles so far.
@@ -84,7 +135,9 @@ impl MeshBuilder {
 
     /// Marks the start of a component.
     pub(crate) fn begin(&self) -> PartStart {
-        PartStart { first_face: self.faces.len() }
+        PartStart {
+            first_face: self.faces.len(),
+        }
     }
 
     /// Closes a component: flips its triangles if its signed volume is negative, so that the
@@ -129,8 +182,7 @@ impl MeshBuilder {
     fn tri_away(&mut self, a: u32, b: u32, c: u32, inside: Vec3) {
         let pa = self.positions[a as usize];
         let n = (self.positions[b as usize] - pa).cross(self.positions[c as usize] - pa);
-        let centroid =
-            (pa + self.positions[b as usize] + self.positions[c as usize]) / 3.0;
+        let centroid = (pa + self.positions[b as usize] + self.positions[c as usize]) / 3.0;
         if n.dot(centroid - inside) >= 0.0 {
             self.tri(a, b, c);
         } else {
@@ -147,7 +199,7 @@ impl MeshBuilder {
 
     /// An axis-aligned box of `size`, centred at the local origin: 12 triangles.
     pub(crate) fn cuboid(&mut self, xf: Affine3A, size: Vec3) {
-        let h = size * 0.5;
+        let h = size.abs().max(Vec3::splat(self.min_feature)) * 0.5;
         let corners: Vec<Vec3> = (0..8)
             .map(|i| {
                 Vec3::new(
@@ -200,8 +252,11 @@ impl MeshBuilder {
         let centre = xf.transform_point3(centre / points.len() as f32);
         let n = points.len();
         for face in faces {
-            let ids: Vec<u32> =
-                face.iter().filter(|&&i| i < n).map(|&i| base + i as u32).collect();
+            let ids: Vec<u32> = face
+                .iter()
+                .filter(|&&i| i < n)
+                .map(|&i| base + i as u32)
+                .collect();
             self.convex_face_away(&ids, centre);
         }
         self.end(start);
@@ -210,8 +265,12 @@ impl MeshBuilder {
     /// A box of `size` with every edge chamfered by `bevel`: 24 vertices, 44 triangles.
     /// The chamfer ring is welded into the box, as an artist's bevel is.
     pub(crate) fn bevel_box(&mut self, xf: Affine3A, size: Vec3, bevel: f32) {
-        let h = size * 0.5;
-        let b = bevel.clamp(0.0, 0.45 * h.min_element());
+        let h = size.abs().max(Vec3::splat(self.min_feature)) * 0.5;
+        let b = self.usable_bevel(bevel, 0.45 * h.min_element());
+        if b <= 0.0 {
+            self.cuboid(xf, size);
+            return;
+        }
         let start = self.begin();
         let base = self.positions.len() as u32;
         let corner = |i: usize| {
@@ -235,15 +294,30 @@ impl MeshBuilder {
         for s in 0..2 {
             // Main faces: X, Y, Z.
             self.convex_face_away(
-                &[v(idx(s, 0, 0), 0), v(idx(s, 1, 0), 0), v(idx(s, 1, 1), 0), v(idx(s, 0, 1), 0)],
+                &[
+                    v(idx(s, 0, 0), 0),
+                    v(idx(s, 1, 0), 0),
+                    v(idx(s, 1, 1), 0),
+                    v(idx(s, 0, 1), 0),
+                ],
                 centre,
             );
             self.convex_face_away(
-                &[v(idx(0, s, 0), 1), v(idx(1, s, 0), 1), v(idx(1, s, 1), 1), v(idx(0, s, 1), 1)],
+                &[
+                    v(idx(0, s, 0), 1),
+                    v(idx(1, s, 0), 1),
+                    v(idx(1, s, 1), 1),
+                    v(idx(0, s, 1), 1),
+                ],
                 centre,
             );
             self.convex_face_away(
-                &[v(idx(0, 0, s), 2), v(idx(1, 0, s), 2), v(idx(1, 1, s), 2), v(idx(0, 1, s), 2)],
+                &[
+                    v(idx(0, 0, s), 2),
+                    v(idx(1, 0, s), 2),
+                    v(idx(1, 1, s), 2),
+                    v(idx(0, 1, s), 2),
+                ],
                 centre,
             );
         }
@@ -251,17 +325,32 @@ impl MeshBuilder {
             for c in 0..2 {
                 // Edge along Z at (x=a, y=c): between X- and Y-face vertices.
                 self.convex_face_away(
-                    &[v(idx(a, c, 0), 0), v(idx(a, c, 1), 0), v(idx(a, c, 1), 1), v(idx(a, c, 0), 1)],
+                    &[
+                        v(idx(a, c, 0), 0),
+                        v(idx(a, c, 1), 0),
+                        v(idx(a, c, 1), 1),
+                        v(idx(a, c, 0), 1),
+                    ],
                     centre,
                 );
                 // Edge along X at (y=a, z=c): between Y- and Z-face vertices.
                 self.convex_face_away(
-                    &[v(idx(0, a, c), 1), v(idx(1, a, c), 1), v(idx(1, a, c), 2), v(idx(0, a, c), 2)],
+                    &[
+                        v(idx(0, a, c), 1),
+                        v(idx(1, a, c), 1),
+                        v(idx(1, a, c), 2),
+                        v(idx(0, a, c), 2),
+                    ],
                     centre,
                 );
                 // Edge along Y at (x=a, z=c): between X- and Z-face vertices.
                 self.convex_face_away(
-                    &[v(idx(a, 0, c), 0), v(idx(a, 1, c), 0), v(idx(a, 1, c), 2), v(idx(a, 0, c), 2)],
+                    &[
+                        v(idx(a, 0, c), 0),
+                        v(idx(a, 1, c), 0),
+                        v(idx(a, 1, c), 2),
+                        v(idx(a, 0, c), 2),
+                    ],
                     centre,
                 );
             }
@@ -295,7 +384,11 @@ impl MeshBuilder {
         let start = self.begin();
         let base = self.positions.len() as u32;
         for &(z, inset) in slices {
-            let ring = if inset.abs() > 0.0 { offset_polygon(&poly, inset) } else { poly.clone() };
+            let ring = if inset.abs() > 0.0 {
+                offset_polygon(&poly, inset)
+            } else {
+                poly.clone()
+            };
             for p in ring {
                 self.vertex(&xf, p.extend(z));
             }
@@ -320,14 +413,15 @@ impl MeshBuilder {
 
     /// A prism: `polygon` in local XY extruded over `depth` along local Z, centred.
     pub(crate) fn prism(&mut self, xf: Affine3A, polygon: &[Vec2], depth: f32) {
-        let h = depth * 0.5;
+        let h = depth.abs().max(self.min_feature) * 0.5;
         self.loft_polygon(xf, polygon, &[(-h, 0.0), (h, 0.0)]);
     }
 
     /// A prism whose two cap rims are chamfered by `bevel`.
     pub(crate) fn bevel_prism(&mut self, xf: Affine3A, polygon: &[Vec2], depth: f32, bevel: f32) {
+        let depth = depth.abs().max(self.min_feature);
         let h = depth * 0.5;
-        let b = bevel.clamp(0.0, 0.45 * depth);
+        let b = self.usable_bevel(bevel, 0.45 * depth);
         if b <= 0.0 {
             self.prism(xf, polygon, depth);
         } else {
@@ -344,6 +438,8 @@ impl MeshBuilder {
             return;
         }
         let sides = sides.clamp(3, 32);
+        // Thin rings are thickened to the minimum feature rather than left to collapse.
+        let min_r = self.min_feature * 0.5;
         let start = self.begin();
         // Per profile point: either a pole (one vertex) or a ring (`sides` vertices).
         let mut rings: Vec<(u32, bool)> = Vec::with_capacity(profile.len());
@@ -353,9 +449,10 @@ impl MeshBuilder {
                 self.vertex(&xf, Vec3::new(0.0, p.y, 0.0));
                 rings.push((first, true));
             } else {
+                let r = p.x.abs().max(min_r);
                 for j in 0..sides {
                     let t = phase + std::f32::consts::TAU * j as f32 / sides as f32;
-                    self.vertex(&xf, Vec3::new(p.x * t.cos(), p.y, -p.x * t.sin()));
+                    self.vertex(&xf, Vec3::new(r * t.cos(), p.y, -r * t.sin()));
                 }
                 rings.push((first, false));
             }
@@ -395,6 +492,7 @@ impl MeshBuilder {
     /// A frustum along local Y from radius `r0` at 0 to `r1` at `height`; a zero radius makes a
     /// cone.
     pub(crate) fn frustum(&mut self, xf: Affine3A, r0: f32, r1: f32, height: f32, sides: u32) {
+        let height = height.abs().max(self.min_feature);
         self.lathe(xf, &[Vec2::new(r0, 0.0), Vec2::new(r1, height)], sides, 0.0);
     }
 
@@ -406,9 +504,13 @@ impl MeshBuilder {
     /// A square-section beam of width `w` from world point `a` to `b` (a slanted leg, a strut).
     /// The beam's sides face world X/Z as far as its direction allows.
     pub(crate) fn beam(&mut self, a: Vec3, b: Vec3, w: f32) {
+        let w = w.max(self.min_feature);
         self.lathe(
             along(a, b),
-            &[Vec2::new(w * std::f32::consts::FRAC_1_SQRT_2, 0.0), Vec2::new(w * std::f32::consts::FRAC_1_SQRT_2, a.distance(b))],
+            &[
+                Vec2::new(w * std::f32::consts::FRAC_1_SQRT_2, 0.0),
+                Vec2::new(w * std::f32::consts::FRAC_1_SQRT_2, a.distance(b)),
+            ],
             4,
             std::f32::consts::FRAC_PI_4,
         );
@@ -421,7 +523,11 @@ impl MeshBuilder {
         let profile: Vec<Vec2> = (0..=rings)
             .map(|i| {
                 let t = std::f32::consts::PI * i as f32 / rings as f32;
-                let r = if i == 0 || i == rings { 0.0 } else { radius * t.sin() };
+                let r = if i == 0 || i == rings {
+                    0.0
+                } else {
+                    radius * t.sin()
+                };
                 Vec2::new(r, -radius * t.cos())
             })
             .collect();
@@ -447,10 +553,26 @@ impl MeshBuilder {
             Vec3::new(-phi, 0.0, 1.0),
         ];
         let mut tris: Vec<[usize; 3]> = vec![
-            [0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11],
-            [1, 5, 9], [5, 11, 4], [11, 10, 2], [10, 7, 6], [7, 1, 8],
-            [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9],
-            [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1],
+            [0, 11, 5],
+            [0, 5, 1],
+            [0, 1, 7],
+            [0, 7, 10],
+            [0, 10, 11],
+            [1, 5, 9],
+            [5, 11, 4],
+            [11, 10, 2],
+            [10, 7, 6],
+            [7, 1, 8],
+            [3, 9, 4],
+            [3, 4, 2],
+            [3, 2, 6],
+            [3, 6, 8],
+            [3, 8, 9],
+            [4, 9, 5],
+            [2, 4, 11],
+            [6, 2, 10],
+            [8, 6, 7],
+            [9, 8, 1],
         ];
         if level >= 1 {
             let mut mids: Vec<((usize, usize), usize)> = Vec::with_capacity(30);
@@ -470,6 +592,7 @@ impl MeshBuilder {
             }
             tris = next;
         }
+        let radius = radius.max(self.min_feature);
         let pts: Vec<Vec3> = pts.iter().map(|p| p.normalize() * radius).collect();
         self.convex_polytope_dyn(xf, &pts, tris.iter().map(|t| t.as_slice()));
     }
@@ -486,6 +609,26 @@ impl MeshBuilder {
         }
         if signed_area(&sec) < 0.0 {
             sec.reverse();
+        }
+        // Stretch a section thinner than the minimum feature along its thin axis.
+        let (lo, hi) = sec
+            .iter()
+            .fold((sec[0], sec[0]), |(lo, hi), &p| (lo.min(p), hi.max(p)));
+        let ext = hi - lo;
+        let stretch = Vec2::new(
+            if ext.x > 0.0 {
+                (self.min_feature / ext.x).max(1.0)
+            } else {
+                1.0
+            },
+            if ext.y > 0.0 {
+                (self.min_feature / ext.y).max(1.0)
+            } else {
+                1.0
+            },
+        );
+        for p in &mut sec {
+            *p *= stretch;
         }
         let n = sec.len() as u32;
         let start = self.begin();
@@ -504,7 +647,7 @@ impl MeshBuilder {
             let nrm = nrm.normalize();
             let bin = t.cross(nrm);
             // Mitre: widen the section at bends so the tube keeps its thickness.
-            let mitre = if i == 0 && !closed || i == m - 1 && !closed {
+            let mitre = if !closed && (i == 0 || i == m - 1) {
                 1.0
             } else {
                 let d0 = (path[i] - prev).normalize_or(t);
@@ -551,7 +694,12 @@ pub(crate) fn chamfered_rect(w: f32, h: f32, chamfer: f32) -> Vec<Vec2> {
     let (x, y) = (w * 0.5, h * 0.5);
     let c = chamfer.clamp(0.0, 0.45 * x.min(y));
     if c <= 0.0 {
-        return vec![Vec2::new(-x, -y), Vec2::new(x, -y), Vec2::new(x, y), Vec2::new(-x, y)];
+        return vec![
+            Vec2::new(-x, -y),
+            Vec2::new(x, -y),
+            Vec2::new(x, y),
+            Vec2::new(-x, y),
+        ];
     }
     vec![
         Vec2::new(-x + c, -y),
@@ -615,9 +763,9 @@ fn ear_clip(poly: &[Vec2]) -> Vec<[u32; 3]> {
             if (pb - pa).perp_dot(pc - pb) <= 1e-12 {
                 continue; // reflex or flat corner: not an ear
             }
-            let blocked = idx.iter().any(|&o| {
-                o != a && o != b && o != c && point_in_triangle(poly[o], pa, pb, pc)
-            });
+            let blocked = idx
+                .iter()
+                .any(|&o| o != a && o != b && o != c && point_in_triangle(poly[o], pa, pb, pc));
             if blocked {
                 continue;
             }
@@ -681,13 +829,20 @@ mod tests {
         let v = volume(&b);
         assert!(v > 0.0, "volume {v} must be positive (outward winding)");
         if let Some(e) = expected_volume {
-            assert!((v - e).abs() < 1e-3 * e.max(1.0), "volume {v}, expected {e}");
+            assert!(
+                (v - e).abs() < 1e-3 * e.max(1.0),
+                "volume {v}, expected {e}"
+            );
         }
     }
 
     #[test]
     fn cuboid_is_closed_outward() {
-        check(|b| b.cuboid(at(Vec3::ONE), Vec3::new(1.0, 2.0, 3.0)), 12, Some(6.0));
+        check(
+            |b| b.cuboid(at(Vec3::ONE), Vec3::new(1.0, 2.0, 3.0)),
+            12,
+            Some(6.0),
+        );
     }
 
     #[test]
@@ -698,7 +853,11 @@ mod tests {
 
     #[test]
     fn bevel_box_has_44_faces() {
-        check(|b| b.bevel_box(at(Vec3::ZERO), Vec3::new(1.0, 0.5, 2.0), 0.1), 44, None);
+        check(
+            |b| b.bevel_box(at(Vec3::ZERO), Vec3::new(1.0, 0.5, 2.0), 0.1),
+            44,
+            None,
+        );
     }
 
     #[test]
@@ -717,14 +876,22 @@ mod tests {
             Vec2::new(0.45, 0.1),
             Vec2::new(0.0, 0.1),
         ];
-        check(|b| b.lathe(at(Vec3::ZERO), &profile, 8, 0.0), 6 + 3 * 16 + 8, None);
+        check(
+            |b| b.lathe(at(Vec3::ZERO), &profile, 8, 0.0),
+            6 + 3 * 16 + 8,
+            None,
+        );
     }
 
     #[test]
     fn spheres_are_closed() {
         check(|b| b.icosphere(at(Vec3::ZERO), 1.0, 0), 20, None);
         check(|b| b.icosphere(at(Vec3::ZERO), 1.0, 1), 80, None);
-        check(|b| b.uv_sphere(at(Vec3::ZERO), 1.0, 8, 4), 8 * 2 + 8 * 2 * 2, None);
+        check(
+            |b| b.uv_sphere(at(Vec3::ZERO), 1.0, 8, 4),
+            8 * 2 + 8 * 2 * 2,
+            None,
+        );
     }
 
     #[test]
@@ -739,12 +906,20 @@ mod tests {
         ];
         // Area 0.36, depth 2.
         check(|b| b.prism(at(Vec3::ZERO), &l, 2.0), 2 * 4 + 12, Some(0.72));
-        check(|b| b.bevel_prism(at(Vec3::ZERO), &l, 2.0, 0.05), 2 * 4 + 36, None);
+        check(
+            |b| b.bevel_prism(at(Vec3::ZERO), &l, 2.0, 0.05),
+            2 * 4 + 36,
+            None,
+        );
     }
 
     #[test]
     fn sweeps_are_closed() {
-        let path = [Vec3::ZERO, Vec3::new(0.5, 0.5, 0.0), Vec3::new(0.0, 1.0, 0.0)];
+        let path = [
+            Vec3::ZERO,
+            Vec3::new(0.5, 0.5, 0.0),
+            Vec3::new(0.0, 1.0, 0.0),
+        ];
         let sec = chamfered_rect(0.1, 0.1, 0.0);
         check(|b| b.sweep(&path, &sec, Vec3::Z, false), 2 * 8 + 4, None);
         let ring = regular_polygon(6, 1.0, 0.0);
@@ -754,8 +929,16 @@ mod tests {
 
     #[test]
     fn beams_and_rods_are_closed() {
-        check(|b| b.beam(Vec3::ZERO, Vec3::new(0.2, 1.0, 0.1), 0.1), 12, None);
-        check(|b| b.rod(Vec3::ZERO, Vec3::new(0.0, 0.0, 1.0), 0.1, 6), 20, None);
+        check(
+            |b| b.beam(Vec3::ZERO, Vec3::new(0.2, 1.0, 0.1), 0.1),
+            12,
+            None,
+        );
+        check(
+            |b| b.rod(Vec3::ZERO, Vec3::new(0.0, 0.0, 1.0), 0.1, 6),
+            20,
+            None,
+        );
     }
 
     #[test]
@@ -774,7 +957,10 @@ mod tests {
         assert_eq!(tris.len(), 6);
         let area: f32 = tris
             .iter()
-            .map(|t| (u[t[1] as usize] - u[t[0] as usize]).perp_dot(u[t[2] as usize] - u[t[0] as usize]) * 0.5)
+            .map(|t| {
+                (u[t[1] as usize] - u[t[0] as usize]).perp_dot(u[t[2] as usize] - u[t[0] as usize])
+                    * 0.5
+            })
             .sum();
         assert!((area - 5.0).abs() < 1e-5, "area {area}");
     }

@@ -39,7 +39,12 @@ impl Sampler {
         key[8] = category.index() as u8;
         // A fixed tag so these streams differ from other uses of ChaCha8 with small seeds.
         key[16..24].copy_from_slice(b"mpshapes");
-        Self { rng: ChaCha8Rng::from_seed(key), split, key_unit: None, tags: Vec::new() }
+        Self {
+            rng: ChaCha8Rng::from_seed(key),
+            split,
+            key_unit: None,
+            tags: Vec::new(),
+        }
     }
 
     /// A uniform draw on `[0, 1)` with 24 bits of resolution.
@@ -164,7 +169,10 @@ mod tests {
                 assert_eq!(split_of_unit(t), split, "u {u} -> t {t}");
                 if split == Split::Train {
                     for (lo, hi) in [VAL_BAND, TEST_BAND] {
-                        assert!(t < lo - GUARD || t >= hi + GUARD, "train t {t} in a guard interval");
+                        assert!(
+                            t < lo - GUARD || t >= hi + GUARD,
+                            "train t {t} in a guard interval"
+                        );
                     }
                 }
             }

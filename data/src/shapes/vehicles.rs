@@ -24,13 +24,22 @@ pub(crate) fn airplane(s: &mut Sampler, b: &mut MeshBuilder) {
     let prop = s.flag(0.25, "propeller");
     let pointed = !prop && s.flag(0.35, "pointed_nose");
     // Fuselage: lathe from the tail (y = 0) to the nose (y = l), along +Z.
-    let mut profile = vec![v2(r * s.f(0.1, 0.3), 0.0), v2(r * 0.65, l * 0.12), v2(r, l * s.f(0.25, 0.35))];
+    let mut profile = vec![
+        v2(r * s.f(0.1, 0.3), 0.0),
+        v2(r * 0.65, l * 0.12),
+        v2(r, l * s.f(0.25, 0.35)),
+    ];
     if pointed {
         profile.extend([v2(r, l * 0.72), v2(r * 0.55, l * 0.9), v2(0.0, l)]);
     } else if prop {
         profile.extend([v2(r, l * 0.85), v2(r * 0.7, l * 0.97)]);
     } else {
-        profile.extend([v2(r, l * 0.8), v2(r * 0.8, l * 0.92), v2(r * 0.35, l * 0.985), v2(0.0, l)]);
+        profile.extend([
+            v2(r, l * 0.8),
+            v2(r * 0.8, l * 0.92),
+            v2(r * 0.35, l * 0.985),
+            v2(0.0, l),
+        ]);
     }
     b.lathe(forward(v3(0.0, 0.0, -l * 0.5)), &profile, sides, 0.0);
     if prop {
@@ -39,8 +48,14 @@ pub(crate) fn airplane(s: &mut Sampler, b: &mut MeshBuilder) {
         let blades = s.int(2, 4);
         for i in 0..blades {
             let a = std::f32::consts::TAU * i as f32 / blades as f32;
-            let xf = Affine3A::from_rotation_translation(Quat::from_rotation_z(a), v3(0.0, 0.0, nz + l * 0.02));
-            b.cuboid(xf * at(v3(0.0, span * 0.08, 0.0)), v3(l * 0.03, span * 0.16, l * 0.008));
+            let xf = Affine3A::from_rotation_translation(
+                Quat::from_rotation_z(a),
+                v3(0.0, 0.0, nz + l * 0.02),
+            );
+            b.cuboid(
+                xf * at(v3(0.0, span * 0.08, 0.0)),
+                v3(l * 0.03, span * 0.16, l * 0.008),
+            );
         }
     }
 
@@ -77,12 +92,21 @@ pub(crate) fn airplane(s: &mut Sampler, b: &mut MeshBuilder) {
             r * 0.7
         }
     };
-    let zle = if wing_style == 2 { -l * 0.05 } else { l * s.f(0.05, 0.18) } + cr * 0.5;
+    let zle = if wing_style == 2 {
+        -l * 0.05
+    } else {
+        l * s.f(0.05, 0.18)
+    } + cr * 0.5;
     let half = span * 0.5;
     // At least about two grid bins once normalised to the longer of length and span.
     let wt = s.f(0.018, 0.028) * l.max(span);
     let dihedral = s.f(-0.03, 0.1);
-    let right = [v2(0.0, zle), v2(half, zle - sweep), v2(half, zle - sweep - ct), v2(0.0, zle - cr)];
+    let right = [
+        v2(0.0, zle),
+        v2(half, zle - sweep),
+        v2(half, zle - sweep - ct),
+        v2(0.0, zle - cr),
+    ];
     if s.flag(0.4, "one_piece_wing") && dihedral.abs() < 0.05 {
         let poly = [
             v2(0.0, zle),
@@ -100,7 +124,12 @@ pub(crate) fn airplane(s: &mut Sampler, b: &mut MeshBuilder) {
     }
     let tip_y = mount + half * dihedral;
     if wing_style != 2 && s.flag(0.2, "winglets") {
-        let wl = [v2(zle - sweep - ct, 0.0), v2(zle - sweep, 0.0), v2(zle - sweep - ct * 0.4, ct * 0.6), v2(zle - sweep - ct, ct * 0.6)];
+        let wl = [
+            v2(zle - sweep - ct, 0.0),
+            v2(zle - sweep, 0.0),
+            v2(zle - sweep - ct * 0.4, ct * 0.6),
+            v2(zle - sweep - ct, ct * 0.6),
+        ];
         for m in [Affine3A::IDENTITY, mirror_x()] {
             b.prism(m * side_frame(half) * at(v3(0.0, tip_y, 0.0)), &wl, wt);
         }
@@ -132,7 +161,11 @@ pub(crate) fn airplane(s: &mut Sampler, b: &mut MeshBuilder) {
         b.prism(mirror_x() * plan_frame(y), &poly, wt * 0.8);
     };
     let stab_half = span * s.f(0.15, 0.22);
-    match if wing_style == 2 { s.int(3, 4) } else { s.int(0, 4) } {
+    match if wing_style == 2 {
+        s.int(3, 4)
+    } else {
+        s.int(0, 4)
+    } {
         0 | 1 => {
             s.tag("conventional_tail");
             fin(b, 0.0, r * 0.4, fin_h, 0.0);
@@ -177,9 +210,16 @@ pub(crate) fn airplane(s: &mut Sampler, b: &mut MeshBuilder) {
                 s.tag("two_wing_engines");
                 let x = half * s.f(0.3, 0.4);
                 for sx in [-1.0f32, 1.0] {
-                    let p = v3(sx * x, mount + x * dihedral - er * 1.4, wing_z(x) + el * 0.25);
+                    let p = v3(
+                        sx * x,
+                        mount + x * dihedral - er * 1.4,
+                        wing_z(x) + el * 0.25,
+                    );
                     nacelle(b, p);
-                    b.block(v3(sx * x - 0.004, p.y, p.z - el * 0.3), v3(sx * x + 0.004, p.y + er * 1.4, p.z + el * 0.1));
+                    b.block(
+                        v3(sx * x - 0.004, p.y, p.z - el * 0.3),
+                        v3(sx * x + 0.004, p.y + er * 1.4, p.z + el * 0.1),
+                    );
                 }
             }
             1 => {
@@ -187,7 +227,14 @@ pub(crate) fn airplane(s: &mut Sampler, b: &mut MeshBuilder) {
                 for f in [0.28f32, 0.55] {
                     let x = half * f;
                     for sx in [-1.0f32, 1.0] {
-                        nacelle(b, v3(sx * x, mount + x * dihedral - er * 1.3, wing_z(x) + el * 0.25));
+                        nacelle(
+                            b,
+                            v3(
+                                sx * x,
+                                mount + x * dihedral - er * 1.3,
+                                wing_z(x) + el * 0.25,
+                            ),
+                        );
                     }
                 }
             }
@@ -202,15 +249,28 @@ pub(crate) fn airplane(s: &mut Sampler, b: &mut MeshBuilder) {
     }
     if s.flag(0.3, "landing_gear") {
         let wr = r * 0.35;
-        for (x, z) in [(0.0, l * 0.35), (-r * 1.2, zle - cr * 0.6), (r * 1.2, zle - cr * 0.6)] {
+        for (x, z) in [
+            (0.0, l * 0.35),
+            (-r * 1.2, zle - cr * 0.6),
+            (r * 1.2, zle - cr * 0.6),
+        ] {
             let top = v3(x, -r * 0.5, z);
             let hub = v3(x, -r - wr * 1.5, z);
             b.beam(top, hub, wr * 0.3);
-            b.rod(hub - v3(wr * 0.4, 0.0, 0.0), hub + v3(wr * 0.4, 0.0, 0.0), wr, 6);
+            b.rod(
+                hub - v3(wr * 0.4, 0.0, 0.0),
+                hub + v3(wr * 0.4, 0.0, 0.0),
+                wr,
+                6,
+            );
         }
     }
     if pointed && s.flag(0.5, "canopy") {
-        let xf = Affine3A::from_scale_rotation_translation(v3(r * 0.6, r * 0.5, l * 0.1), Quat::IDENTITY, v3(0.0, r * 0.7, l * 0.22));
+        let xf = Affine3A::from_scale_rotation_translation(
+            v3(r * 0.6, r * 0.5, l * 0.1),
+            Quat::IDENTITY,
+            v3(0.0, r * 0.7, l * 0.22),
+        );
         b.uv_sphere(xf, 1.0, 6, 3);
     }
 }
@@ -237,41 +297,88 @@ pub(crate) fn car(s: &mut Sampler, b: &mut MeshBuilder) {
     match style {
         0 => {
             s.tag("sedan");
-            p.extend([v2(l * 0.2, y1), v2(l * 0.02, h), v2(-l * 0.22, h), v2(-l * 0.36, y1 + 0.05), v2(rz, y1)]);
+            p.extend([
+                v2(l * 0.2, y1),
+                v2(l * 0.02, h),
+                v2(-l * 0.22, h),
+                v2(-l * 0.36, y1 + 0.05),
+                v2(rz, y1),
+            ]);
         }
         1 => {
             s.tag("hatchback");
-            p.extend([v2(l * 0.22, y1), v2(l * 0.03, h), v2(-l * 0.36, h * 0.98), v2(rz, y1 + (h - y1) * 0.35)]);
+            p.extend([
+                v2(l * 0.22, y1),
+                v2(l * 0.03, h),
+                v2(-l * 0.36, h * 0.98),
+                v2(rz, y1 + (h - y1) * 0.35),
+            ]);
         }
         2 => {
             s.tag("wagon");
-            p.extend([v2(l * 0.2, y1), v2(l * 0.02, h), v2(-l * 0.46, h * 0.99), v2(rz, y1 + (h - y1) * 0.7)]);
+            p.extend([
+                v2(l * 0.2, y1),
+                v2(l * 0.02, h),
+                v2(-l * 0.46, h * 0.99),
+                v2(rz, y1 + (h - y1) * 0.7),
+            ]);
         }
         3 => {
             s.tag("pickup");
-            p.extend([v2(l * 0.18, y1), v2(l * 0.08, h), v2(-l * 0.12, h), v2(-l * 0.14, y1), v2(rz, y1)]);
+            p.extend([
+                v2(l * 0.18, y1),
+                v2(l * 0.08, h),
+                v2(-l * 0.12, h),
+                v2(-l * 0.14, y1),
+                v2(rz, y1),
+            ]);
         }
         4 => {
             s.tag("van");
-            p.extend([v2(l * 0.42, y1 + (h - y1) * 0.2), v2(l * 0.3, h), v2(rz + 0.05, h), v2(rz, h - 0.1)]);
+            p.extend([
+                v2(l * 0.42, y1 + (h - y1) * 0.2),
+                v2(l * 0.3, h),
+                v2(rz + 0.05, h),
+                v2(rz, h - 0.1),
+            ]);
         }
         5 => {
             s.tag("suv");
-            p.extend([v2(l * 0.25, y1), v2(l * 0.1, h), v2(-l * 0.44, h), v2(rz, h - (h - y1) * 0.2)]);
+            p.extend([
+                v2(l * 0.25, y1),
+                v2(l * 0.1, h),
+                v2(-l * 0.44, h),
+                v2(rz, h - (h - y1) * 0.2),
+            ]);
         }
         _ => {
             s.tag("coupe");
-            p.extend([v2(l * 0.12, y1), v2(-l * 0.05, h), v2(-l * 0.2, h), v2(-l * 0.4, y1 + 0.06), v2(rz, y1 + 0.04)]);
+            p.extend([
+                v2(l * 0.12, y1),
+                v2(-l * 0.05, h),
+                v2(-l * 0.2, h),
+                v2(-l * 0.4, y1 + 0.06),
+                v2(rz, y1 + 0.04),
+            ]);
         }
     }
     let bevel = s.f(0.04, 0.12);
     if style != 4 && s.flag(0.35, "two_piece_body") {
         // Lower body and a narrower greenhouse as separate parts.
-        let lower = [v2(rz, c), v2(fz, c), v2(fz, y1 - nose), v2(fz - 0.15, y1), v2(rz, y1)];
+        let lower = [
+            v2(rz, c),
+            v2(fz, c),
+            v2(fz, y1 - nose),
+            v2(fz - 0.15, y1),
+            v2(rz, y1),
+        ];
         b.bevel_prism(side_frame(0.0), &lower, w, bevel);
         // The greenhouse: the profile's points between the windshield base and the rear,
         // closed along the beltline.
-        let mut cabin: Vec<Vec2> = p.get(4..p.len() - 1).map(<[Vec2]>::to_vec).unwrap_or_default();
+        let mut cabin: Vec<Vec2> = p
+            .get(4..p.len() - 1)
+            .map(<[Vec2]>::to_vec)
+            .unwrap_or_default();
         if let (Some(&f), Some(&r)) = (cabin.first(), cabin.last()) {
             cabin.push(v2(r.x, y1 - 0.02));
             cabin.push(v2(f.x, y1 - 0.02));
@@ -304,30 +411,51 @@ pub(crate) fn car(s: &mut Sampler, b: &mut MeshBuilder) {
     if s.flag(0.4, "headlights") {
         for sx in [-1.0f32, 1.0] {
             let x = sx * w * 0.32;
-            b.block(v3(x - 0.15, y1 - nose - 0.14, fz - 0.02), v3(x + 0.15, y1 - nose - 0.02, fz + 0.03));
+            b.block(
+                v3(x - 0.15, y1 - nose - 0.14, fz - 0.02),
+                v3(x + 0.15, y1 - nose - 0.02, fz + 0.03),
+            );
         }
     }
     if s.flag(0.35, "bumpers") {
-        b.block(v3(-w * 0.48, c - 0.02, fz - 0.1), v3(w * 0.48, c + 0.14, fz + 0.08));
-        b.block(v3(-w * 0.48, c - 0.02, rz - 0.08), v3(w * 0.48, c + 0.14, rz + 0.1));
+        b.block(
+            v3(-w * 0.48, c - 0.02, fz - 0.1),
+            v3(w * 0.48, c + 0.14, fz + 0.08),
+        );
+        b.block(
+            v3(-w * 0.48, c - 0.02, rz - 0.08),
+            v3(w * 0.48, c + 0.14, rz + 0.1),
+        );
     }
     if matches!(style, 0 | 1 | 6) && s.flag(0.2, "spoiler") {
         let top = p.last().map_or(y1, |q| q.y) + 0.18;
-        b.block(v3(-w * 0.45, top, rz + 0.05), v3(w * 0.45, top + 0.04, rz + 0.35));
+        b.block(
+            v3(-w * 0.45, top, rz + 0.05),
+            v3(w * 0.45, top + 0.04, rz + 0.35),
+        );
         for sx in [-1.0f32, 1.0] {
-            b.block(v3(sx * w * 0.3 - 0.03, top - 0.2, rz + 0.15), v3(sx * w * 0.3 + 0.03, top, rz + 0.25));
+            b.block(
+                v3(sx * w * 0.3 - 0.03, top - 0.2, rz + 0.15),
+                v3(sx * w * 0.3 + 0.03, top, rz + 0.25),
+            );
         }
     }
     if matches!(style, 2 | 4 | 5) && s.flag(0.25, "roof_rack") {
         for sx in [-1.0f32, 1.0] {
-            b.block(v3(sx * w * 0.38 - 0.03, h, -l * 0.3), v3(sx * w * 0.38 + 0.03, h + 0.07, l * 0.05));
+            b.block(
+                v3(sx * w * 0.38 - 0.03, h, -l * 0.3),
+                v3(sx * w * 0.38 + 0.03, h + 0.07, l * 0.05),
+            );
         }
     }
     if s.flag(0.3, "mirrors") {
         let z = if style == 4 { l * 0.38 } else { l * 0.18 };
         for sx in [-1.0f32, 1.0] {
             let x = sx * (w * 0.5 + 0.08);
-            b.block(v3(x - 0.08, y1 + 0.05, z - 0.05), v3(x + 0.08, y1 + 0.17, z + 0.05));
+            b.block(
+                v3(x - 0.08, y1 + 0.05, z - 0.05),
+                v3(x + 0.08, y1 + 0.17, z + 0.05),
+            );
         }
     }
 }
@@ -397,7 +525,13 @@ pub(crate) fn rocket(s: &mut Sampler, b: &mut MeshBuilder) {
             b.frustum(at(p), r * 0.3, r * 0.18, nh, 6);
         }
     } else {
-        b.frustum(at(v3(0.0, -nh, 0.0)), r * s.f(0.6, 0.9), r * 0.35, nh, sides.min(8));
+        b.frustum(
+            at(v3(0.0, -nh, 0.0)),
+            r * s.f(0.6, 0.9),
+            r * 0.35,
+            nh,
+            sides.min(8),
+        );
     }
 
     // Fins.
@@ -407,15 +541,29 @@ pub(crate) fn rocket(s: &mut Sampler, b: &mut MeshBuilder) {
     let fin_poly: Vec<Vec2> = match s.int(0, 2) {
         0 => {
             s.tag("trapezoid_fins");
-            vec![v2(r * 0.9, 0.0), v2(r + fin_span, -nh * 0.5), v2(r + fin_span, root * 0.3), v2(r * 0.9, root)]
+            vec![
+                v2(r * 0.9, 0.0),
+                v2(r + fin_span, -nh * 0.5),
+                v2(r + fin_span, root * 0.3),
+                v2(r * 0.9, root),
+            ]
         }
         1 => {
             s.tag("delta_fins");
-            vec![v2(r * 0.9, 0.0), v2(r + fin_span, -nh * 0.6), v2(r * 0.9, root * 1.2)]
+            vec![
+                v2(r * 0.9, 0.0),
+                v2(r + fin_span, -nh * 0.6),
+                v2(r * 0.9, root * 1.2),
+            ]
         }
         _ => {
             s.tag("swept_fins");
-            vec![v2(r * 0.9, root * 0.2), v2(r + fin_span, -nh * 0.8), v2(r + fin_span, -nh * 0.8 + root * 0.35), v2(r * 0.9, root)]
+            vec![
+                v2(r * 0.9, root * 0.2),
+                v2(r + fin_span, -nh * 0.8),
+                v2(r + fin_span, -nh * 0.8 + root * 0.35),
+                v2(r * 0.9, root),
+            ]
         }
     };
     // Fins at least about two grid bins thick once normalised to the rocket's length.
@@ -427,10 +575,16 @@ pub(crate) fn rocket(s: &mut Sampler, b: &mut MeshBuilder) {
     }
     if stages >= 2 && s.flag(0.2, "canards") {
         let y = body_len * 0.75;
-        let rr = profile.iter().filter(|p| p.y <= y).last().map_or(r, |p| p.x);
-        let small = [v2(rr * 0.9, y), v2(rr + fin_span * 0.4, y - r * 0.2), v2(rr * 0.9, y + r * 0.8)];
+        let rr = profile.iter().rfind(|p| p.y <= y).map_or(r, |p| p.x);
+        let small = [
+            v2(rr * 0.9, y),
+            v2(rr + fin_span * 0.4, y - r * 0.2),
+            v2(rr * 0.9, y + r * 0.8),
+        ];
         for i in 0..n.min(4) {
-            let a = phase + std::f32::consts::FRAC_PI_4 + std::f32::consts::TAU * i as f32 / n.min(4) as f32;
+            let a = phase
+                + std::f32::consts::FRAC_PI_4
+                + std::f32::consts::TAU * i as f32 / n.min(4) as f32;
             b.prism(at_rot_y(Vec3::ZERO, a), &small, ft * 0.7);
         }
     }
@@ -439,15 +593,29 @@ pub(crate) fn rocket(s: &mut Sampler, b: &mut MeshBuilder) {
         let br = r * s.f(0.3, 0.45);
         let bl = body_len * s.f(0.4, 0.7);
         for i in 0..k {
-            let a = phase + std::f32::consts::FRAC_PI_4 + std::f32::consts::TAU * i as f32 / k as f32;
+            let a =
+                phase + std::f32::consts::FRAC_PI_4 + std::f32::consts::TAU * i as f32 / k as f32;
             let c = v3((r + br) * a.cos(), 0.0, (r + br) * a.sin());
-            b.lathe(at(c), &[v2(br, 0.0), v2(br, bl), v2(0.0, bl + br * 2.5)], 6, 0.0);
-            b.frustum(at(c - v3(0.0, nh * 0.6, 0.0)), br * 0.8, br * 0.4, nh * 0.6, 6);
+            b.lathe(
+                at(c),
+                &[v2(br, 0.0), v2(br, bl), v2(0.0, bl + br * 2.5)],
+                6,
+                0.0,
+            );
+            b.frustum(
+                at(c - v3(0.0, nh * 0.6, 0.0)),
+                br * 0.8,
+                br * 0.4,
+                nh * 0.6,
+                6,
+            );
         }
     } else if s.flag(0.2, "landing_legs") {
         let k = s.pick([3, 4]);
         for i in 0..k {
-            let a = phase + std::f32::consts::PI / k as f32 + std::f32::consts::TAU * i as f32 / k as f32;
+            let a = phase
+                + std::f32::consts::PI / k as f32
+                + std::f32::consts::TAU * i as f32 / k as f32;
             let dir = v3(a.cos(), 0.0, a.sin());
             let foot = dir * r * 2.2 - v3(0.0, nh * 1.2, 0.0);
             b.beam(dir * r * 0.9 + v3(0.0, body_len * 0.2, 0.0), foot, r * 0.12);
@@ -456,10 +624,15 @@ pub(crate) fn rocket(s: &mut Sampler, b: &mut MeshBuilder) {
     }
     if s.flag(0.2, "windows") {
         let y = body_len * s.f(0.75, 0.9);
-        let rr = profile.iter().filter(|p| p.y <= y).last().map_or(r, |p| p.x);
+        let rr = profile.iter().rfind(|p| p.y <= y).map_or(r, |p| p.x);
         for k in 0..s.int(1, 3) {
             let yy = y - k as f32 * r * 0.5;
-            b.rod(v3(0.0, yy, rr * 0.8), v3(0.0, yy, rr + len * 0.02), r * 0.18, 6);
+            b.rod(
+                v3(0.0, yy, rr * 0.8),
+                v3(0.0, yy, rr + len * 0.02),
+                r * 0.18,
+                6,
+            );
         }
     }
 }

@@ -15,7 +15,9 @@ use crate::backend::{Act, AttnSeq, Backend};
 use crate::decode::grammar::{Face, FinishReason, Grammar};
 use crate::decode::sampling::{Sampler, SamplingParams};
 use crate::error::DecodeError;
-use crate::layout::{is_coordinate, vertex_occurrences, RunTracker, TokenIds, BOS, COORD_OFFSET, EOS};
+use crate::layout::{
+    is_coordinate, vertex_occurrences, RunTracker, TokenIds, BOS, COORD_OFFSET, EOS,
+};
 use crate::models::addition::AdditionModel;
 use crate::models::block::Scratch;
 use crate::models::sketch_encoder::SketchEncoder;
@@ -111,7 +113,13 @@ impl<B: Backend> DecodeBatch<B> {
         let (d, v) = (cfg.d_model, cfg.vocab);
         let rows = 3 * nb;
         let capacity = cfg.prefix_len() + cfg.max_seq_len;
-        let cache = be.kv_cache(model.decoder.layers(), cfg.n_heads, cfg.head_dim(), capacity, 0);
+        let cache = be.kv_cache(
+            model.decoder.layers(),
+            cfg.n_heads,
+            cfg.head_dim(),
+            capacity,
+            0,
+        );
         Self {
             cache,
             slots: 0,
@@ -172,7 +180,9 @@ impl<B: Backend> DecodeBatch<B> {
             Some(s) => s,
             None => {
                 self.slots += 1;
-                self.model.backend().kv_ensure_slots(&mut self.cache, self.slots);
+                self.model
+                    .backend()
+                    .kv_ensure_slots(&mut self.cache, self.slots);
                 self.slots - 1
             }
         };
@@ -184,7 +194,12 @@ impl<B: Backend> DecodeBatch<B> {
             id,
             slot,
             sampler: Sampler::new(req.sampling, cfg.vocab),
-            grammar: Grammar::new(req.kept.len(), cfg.max_seq_len, req.max_faces, req.min_new_tokens),
+            grammar: Grammar::new(
+                req.kept.len(),
+                cfg.max_seq_len,
+                req.max_faces,
+                req.min_new_tokens,
+            ),
             run: RunTracker::default(),
             use_spec: req.use_speculator,
             len: req.kept.len(),
@@ -226,7 +241,12 @@ impl<B: Backend> DecodeBatch<B> {
         for s in self.seqs.iter_mut() {
             for i in 0..s.n_pending {
                 let t = s.pending[i];
-                self.ids.push([u32::from(t), u32::from(s.run.next(t)), 1, (s.len + i) as u32]);
+                self.ids.push([
+                    u32::from(t),
+                    u32::from(s.run.next(t)),
+                    1,
+                    (s.len + i) as u32,
+                ]);
             }
             self.attn.push(AttnSeq {
                 slot: s.slot,
@@ -239,14 +259,30 @@ impl<B: Backend> DecodeBatch<B> {
             self.last_rows.push(row - 1);
             s.len += s.n_pending;
         }
-        model.decoder.embed(be, &self.ids, &mut self.flat, &mut self.x);
+        model
+            .decoder
+            .embed(be, &self.ids, &mut self.flat, &mut self.x);
         be.set_rows(&mut self.h, row);
-        model.decoder.forward(be, &mut self.scratch, &mut self.x, &mut self.h, cfg.ln_eps, &mut self.cache, &self.attn);
+        model.decoder.forward(
+            be,
+            &mut self.scratch,
+            &mut self.x,
+            &mut self.h,
+            cfg.ln_eps,
+            &mut self.cache,
+            &self.attn,
+        );
 
         // 2. Head logits at each sequence's last row.
         let n = self.seqs.len();
         be.gather_rows(&self.h, &self.last_rows, 1, &mut self.last);
-        be.linear(&self.last, &model.head.w, None, Act::Identity, &mut self.logits);
+        be.linear(
+            &self.last,
+            &model.head.w,
+            None,
+            Act::Identity,
+            &mut self.logits,
+        );
         if self.host.len() < n * v {
             self.host.resize(n * v, 0.0);
         }
@@ -288,8 +324,20 @@ impl<B: Backend> DecodeBatch<B> {
             let ns = self.spec_rows.len();
             be.gather_rows(&self.last, &self.spec_rows, 1, &mut self.s0);
             for stage in 0..2 {
-                let (input, output) = if stage == 0 { (&self.s0, &mut self.s1) } else { (&self.s1, &mut self.s2) };
-                model.spec.stage(be, stage, input, &self.spec_ids, &mut self.tmp, output, &mut self.logits);
+                let (input, output) = if stage == 0 {
+                    (&self.s0, &mut self.s1)
+                } else {
+                    (&self.s1, &mut self.s2)
+                };
+                model.spec.stage(
+                    be,
+                    stage,
+                    input,
+                    &self.spec_ids,
+                    &mut self.tmp,
+                    output,
+                    &mut self.logits,
+                );
                 be.read(&self.logits, 0, &mut self.host[..ns * v]);
                 for (k, &i) in self.spec_rows.iter().enumerate() {
                     let s = &mut self.seqs[i];
@@ -326,7 +374,10 @@ impl<B: Backend> DecodeBatch<B> {
         let mut i = 0;
         while i < self.seqs.len() {
             let id = self.seqs[i].id;
-            let done = self.events.iter().any(|e| e.id == id && e.finished.is_some());
+            let done = self
+                .events
+                .iter()
+                .any(|e| e.id == id && e.finished.is_some());
             if done {
                 let s = self.seqs.swap_remove(i);
                 self.free.push(s.slot);

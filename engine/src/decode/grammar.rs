@@ -153,7 +153,11 @@ impl Grammar {
         if self.coord == 2 {
             for (k, p) in self.prev.iter().enumerate() {
                 // prev[1] is the last vertex; prev[0] exists once two vertices are in the run.
-                let exists = if k == 1 { self.run_vertices >= 1 } else { self.run_vertices >= 2 };
+                let exists = if k == 1 {
+                    self.run_vertices >= 1
+                } else {
+                    self.run_vertices >= 2
+                };
                 if exists && p[0] == self.cur[0] && p[1] == self.cur[1] {
                     if let Some(l) = logits.get_mut(usize::from(p[2]) + usize::from(COORD_OFFSET)) {
                         *l = f32::NEG_INFINITY;
@@ -211,7 +215,13 @@ mod tests {
     fn runs_need_three_vertices_and_no_end_inside_a_vertex() {
         let mut g = Grammar::new(0, 2048, 100, 0);
         let a = allowed_set(&g);
-        assert!(a.contains(&1) && a.contains(&3) && !a.contains(&131) && !a.contains(&0) && !a.contains(&2));
+        assert!(
+            a.contains(&1)
+                && a.contains(&3)
+                && !a.contains(&131)
+                && !a.contains(&0)
+                && !a.contains(&2)
+        );
         g.push(c(1));
         assert_eq!(allowed_set(&g), (3..131).collect::<Vec<_>>());
         g.push(c(2));
@@ -257,7 +267,10 @@ mod tests {
         assert_eq!(g.finish_reason(), FinishReason::FaceLimit);
         let g = Grammar::new(2040, 2048, 100, 0);
         assert_eq!(allowed_set(&g), vec![1]);
-        assert_eq!(Grammar::new(0, 2048, 0, 0).finish_reason(), FinishReason::FaceLimit);
+        assert_eq!(
+            Grammar::new(0, 2048, 0, 0).finish_reason(),
+            FinishReason::FaceLimit
+        );
         // With min_new_tokens, eos waits.
         let mut g = Grammar::new(0, 2048, 100, 20);
         for b in [1, 2, 3, 4, 5, 6, 7, 8, 9] {
@@ -277,10 +290,16 @@ mod tests {
             loop {
                 let a = allowed_set(&g);
                 assert!(!a.is_empty());
-                seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                seed = seed
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
                 // Coordinates in a tiny range so degenerate picks would happen without the mask.
                 let pick = {
-                    let small: Vec<usize> = a.iter().copied().filter(|&t| !(7..131).contains(&t)).collect();
+                    let small: Vec<usize> = a
+                        .iter()
+                        .copied()
+                        .filter(|&t| !(7..131).contains(&t))
+                        .collect();
                     small[(seed >> 33) as usize % small.len()]
                 };
                 if pick == 1 {

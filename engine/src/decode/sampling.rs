@@ -154,21 +154,33 @@ mod tests {
         let logits = [1.0, 0.9, 0.8, f32::NEG_INFINITY, 0.95];
         let draw = |p| {
             let mut s = Sampler::new(p, 5);
-            (0..50).map(|_| s.sample(&logits).unwrap()).collect::<Vec<_>>()
+            (0..50)
+                .map(|_| s.sample(&logits).unwrap())
+                .collect::<Vec<_>>()
         };
         let a = draw(params);
         assert_eq!(a, draw(params));
         assert!(a.iter().all(|&t| t == 0 || t == 4));
         assert!(a.contains(&0) && a.contains(&4));
-        let nucleus = SamplingParams { top_k: 0, top_p: 0.01, ..params };
+        let nucleus = SamplingParams {
+            top_k: 0,
+            top_p: 0.01,
+            ..params
+        };
         assert!(draw(nucleus).iter().all(|&t| t == 0));
     }
 
     #[test]
     fn rejects_bad_parameters() {
-        let bad = SamplingParams { temperature: -1.0, ..Default::default() };
+        let bad = SamplingParams {
+            temperature: -1.0,
+            ..Default::default()
+        };
         assert!(bad.validate().is_err());
-        let bad = SamplingParams { top_p: 0.0, ..Default::default() };
+        let bad = SamplingParams {
+            top_p: 0.0,
+            ..Default::default()
+        };
         assert!(bad.validate().is_err());
     }
 }

@@ -158,7 +158,12 @@ impl<B: Backend> AdditionModel<B> {
     /// One full forward pass over `[sketch][kept][gen]` (no cache reuse): hidden states and
     /// head logits at every token position. The reference the parity tests compare with, and
     /// the check that incremental decoding matches it.
-    pub fn forward_full(&self, sketch: &[f32], kept: &[u16], gen: &[u16]) -> Result<FullForward, DecodeError> {
+    pub fn forward_full(
+        &self,
+        sketch: &[f32],
+        kept: &[u16],
+        gen: &[u16],
+    ) -> Result<FullForward, DecodeError> {
         SketchEncoder::<B>::check_sketch(&self.cfg, sketch)?;
         self.check_sequence(kept, gen)?;
         let be = &*self.be;
@@ -217,7 +222,8 @@ impl<B: Backend> AdditionModel<B> {
         let mut pos = kept.len();
         while pos < t {
             let rows = step.min(t - pos);
-            self.decoder.embed(be, &ids[pos..pos + rows], &mut flat, &mut x);
+            self.decoder
+                .embed(be, &ids[pos..pos + rows], &mut flat, &mut x);
             be.set_rows(&mut hs, rows);
             let seq = AttnSeq {
                 slot: 0,
@@ -226,8 +232,15 @@ impl<B: Backend> AdditionModel<B> {
                 pos0: p + pos,
                 prefix: p,
             };
-            self.decoder
-                .forward(be, &mut scratch, &mut x, &mut hs, cfg.ln_eps, &mut cache, &[seq]);
+            self.decoder.forward(
+                be,
+                &mut scratch,
+                &mut x,
+                &mut hs,
+                cfg.ln_eps,
+                &mut cache,
+                &[seq],
+            );
             head(&hs, 0, rows, &mut logits[pos * v..(pos + rows) * v]);
             pos += rows;
         }
@@ -236,14 +249,26 @@ impl<B: Backend> AdditionModel<B> {
 
     /// Speculator logits `(logits_y, logits_z)`, each `[n, V]`, from hidden states `s0`
     /// (`[n, d]`) and teacher-forced `x`, `y` tokens.
-    pub fn speculator_logits(&self, s0: &[f32], x: &[u16], y: &[u16]) -> Result<(Vec<f32>, Vec<f32>), DecodeError> {
+    pub fn speculator_logits(
+        &self,
+        s0: &[f32],
+        x: &[u16],
+        y: &[u16],
+    ) -> Result<(Vec<f32>, Vec<f32>), DecodeError> {
         let be = &*self.be;
         let (d, v) = (self.cfg.d_model, self.cfg.vocab);
         let n = x.len();
         if s0.len() != n * d || y.len() != n {
-            return Err(DecodeError::MalformedSequence("speculator inputs differ in length"));
+            return Err(DecodeError::MalformedSequence(
+                "speculator inputs differ in length",
+            ));
         }
-        if let Some((position, &t)) = x.iter().chain(y).enumerate().find(|(_, &t)| usize::from(t) >= v) {
+        if let Some((position, &t)) = x
+            .iter()
+            .chain(y)
+            .enumerate()
+            .find(|(_, &t)| usize::from(t) >= v)
+        {
             return Err(DecodeError::InvalidToken {
                 position,
                 token: u32::from(t),
@@ -254,7 +279,8 @@ impl<B: Backend> AdditionModel<B> {
         let (mut ly, mut lz) = (be.tensor(n, v), be.tensor(n, v));
         let xi: Vec<u32> = x.iter().map(|&t| u32::from(t)).collect();
         let yi: Vec<u32> = y.iter().map(|&t| u32::from(t)).collect();
-        self.spec.stage(be, 0, &s0t, &xi, &mut tmp, &mut s1, &mut ly);
+        self.spec
+            .stage(be, 0, &s0t, &xi, &mut tmp, &mut s1, &mut ly);
         self.spec.stage(be, 1, &s1, &yi, &mut tmp, &mut s2, &mut lz);
         let (mut oy, mut oz) = (vec![0.0; n * v], vec![0.0; n * v]);
         be.read(&ly, 0, &mut oy);

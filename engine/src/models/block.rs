@@ -62,12 +62,36 @@ impl<B: Backend> Block<B> {
         layer: usize,
         seqs: &[AttnSeq],
     ) {
-        be.linear(a, &self.qkv.w, self.qkv.b.as_ref(), Act::Identity, &mut s.qkv);
+        be.linear(
+            a,
+            &self.qkv.w,
+            self.qkv.b.as_ref(),
+            Act::Identity,
+            &mut s.qkv,
+        );
         be.attention(&s.qkv, cache, layer, seqs, &mut s.attn);
-        be.linear(&s.attn, &self.o.w, self.o.b.as_ref(), Act::Identity, &mut s.delta);
+        be.linear(
+            &s.attn,
+            &self.o.w,
+            self.o.b.as_ref(),
+            Act::Identity,
+            &mut s.delta,
+        );
         be.add_layer_norm(x, &s.delta, &self.ln2.w, &self.ln2.b, eps, a);
-        be.linear(a, &self.fc1.w, self.fc1.b.as_ref(), Act::Gelu, &mut s.hidden);
-        be.linear(&s.hidden, &self.fc2.w, self.fc2.b.as_ref(), Act::Identity, &mut s.delta);
+        be.linear(
+            a,
+            &self.fc1.w,
+            self.fc1.b.as_ref(),
+            Act::Gelu,
+            &mut s.hidden,
+        );
+        be.linear(
+            &s.hidden,
+            &self.fc2.w,
+            self.fc2.b.as_ref(),
+            Act::Identity,
+            &mut s.delta,
+        );
         be.add_layer_norm(x, &s.delta, &next.w, &next.b, eps, a);
     }
 }

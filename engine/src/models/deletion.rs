@@ -94,8 +94,15 @@ impl<B: Backend> DeletionModel<B> {
             pos0: 0,
             prefix: rows,
         };
-        self.decoder
-            .forward(be, &mut scratch, &mut x, &mut h, cfg.ln_eps, &mut cache, &[all]);
+        self.decoder.forward(
+            be,
+            &mut scratch,
+            &mut x,
+            &mut h,
+            cfg.ln_eps,
+            &mut cache,
+            &[all],
+        );
         if starts.is_empty() {
             return Ok(Vec::new());
         }
@@ -106,7 +113,13 @@ impl<B: Backend> DeletionModel<B> {
         let mut hid = be.tensor(starts.len(), d);
         be.linear(&cat, &self.fc1.w, self.fc1.b.as_ref(), Act::Gelu, &mut hid);
         let mut logit = be.tensor(starts.len(), 1);
-        be.linear(&hid, &self.fc2.w, self.fc2.b.as_ref(), Act::Identity, &mut logit);
+        be.linear(
+            &hid,
+            &self.fc2.w,
+            self.fc2.b.as_ref(),
+            Act::Identity,
+            &mut logit,
+        );
         let mut out = vec![0.0; starts.len()];
         be.read(&logit, 0, &mut out);
         Ok(out)
@@ -123,7 +136,12 @@ impl<B: Backend> DeletionModel<B> {
 
     /// Runs [`Self::predict`] on `tokens = tokenize(mesh)` and applies [`deletion_mask`] with
     /// the config's threshold.
-    pub fn faces_to_delete(&self, sketch: &[f32], mesh: &QuantizedMesh, tokens: &Tokens) -> Result<DeletionMask, DecodeError> {
+    pub fn faces_to_delete(
+        &self,
+        sketch: &[f32],
+        mesh: &QuantizedMesh,
+        tokens: &Tokens,
+    ) -> Result<DeletionMask, DecodeError> {
         let probs = self.predict(sketch, &tokens.tokens)?;
         deletion_mask(mesh, tokens, &probs, self.cfg.delete_threshold)
     }
@@ -142,7 +160,12 @@ pub struct DeletionMask {
 
 /// Aggregates per-occurrence probabilities (`probs`, in sequence order) per vertex of `mesh`
 /// through `tokens.vertex_of_token`, thresholds them and marks the faces to delete.
-pub fn deletion_mask(mesh: &QuantizedMesh, tokens: &Tokens, probs: &[f32], threshold: f32) -> Result<DeletionMask, DecodeError> {
+pub fn deletion_mask(
+    mesh: &QuantizedMesh,
+    tokens: &Tokens,
+    probs: &[f32],
+    threshold: f32,
+) -> Result<DeletionMask, DecodeError> {
     let starts = vertex_occurrences(&tokens.tokens)?;
     if starts.len() != probs.len() || tokens.vertex_of_token.len() != tokens.tokens.len() {
         return Err(DecodeError::MalformedSequence(
@@ -156,20 +179,31 @@ pub fn deletion_mask(mesh: &QuantizedMesh, tokens: &Tokens, probs: &[f32], thres
         let v = tokens.vertex_of_token[s]
             .map(|v| v as usize)
             .filter(|&v| v < n)
-            .ok_or(DecodeError::MalformedSequence("a vertex occurrence maps to no mesh vertex"))?;
+            .ok_or(DecodeError::MalformedSequence(
+                "a vertex occurrence maps to no mesh vertex",
+            ))?;
         sum[v] += f64::from(p);
         count[v] += 1;
     }
     let vertex_prob: Vec<f32> = sum
         .iter()
         .zip(&count)
-        .map(|(&s, &c)| if c == 0 { 0.0 } else { (s / f64::from(c)) as f32 })
+        .map(|(&s, &c)| {
+            if c == 0 {
+                0.0
+            } else {
+                (s / f64::from(c)) as f32
+            }
+        })
         .collect();
     let vertex_deleted: Vec<bool> = vertex_prob.iter().map(|&p| p > threshold).collect();
     let face_deleted = mesh
         .faces()
         .iter()
-        .map(|f| f.iter().any(|&v| vertex_deleted.get(v as usize).copied().unwrap_or(false)))
+        .map(|f| {
+            f.iter()
+                .any(|&v| vertex_deleted.get(v as usize).copied().unwrap_or(false))
+        })
         .collect();
     Ok(DeletionMask {
         vertex_prob,
@@ -186,7 +220,15 @@ mod tests {
     #[test]
     fn mask_averages_occurrences_and_removes_touching_faces() {
         let mesh = QuantizedMesh::from_grid(
-            vec![[0, 0, 0], [10, 0, 0], [0, 10, 0], [10, 10, 0], [50, 50, 50], [60, 50, 50], [50, 60, 50]],
+            vec![
+                [0, 0, 0],
+                [10, 0, 0],
+                [0, 10, 0],
+                [10, 10, 0],
+                [50, 50, 50],
+                [60, 50, 50],
+                [50, 60, 50],
+            ],
             vec![[0, 1, 2], [1, 3, 2], [4, 5, 6]],
         )
         .unwrap();
@@ -197,7 +239,13 @@ mod tests {
         let target = tokens.vertex_of_token[starts[4]].unwrap() as usize;
         let probs: Vec<f32> = starts
             .iter()
-            .map(|&s| if tokens.vertex_of_token[s] == Some(target as u32) { 0.9 } else { 0.1 })
+            .map(|&s| {
+                if tokens.vertex_of_token[s] == Some(target as u32) {
+                    0.9
+                } else {
+                    0.1
+                }
+            })
             .collect();
         assert_eq!(probs.len(), n_occ);
         let m = deletion_mask(&mesh, &tokens, &probs, 0.5).unwrap();

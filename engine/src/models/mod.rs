@@ -28,7 +28,13 @@ pub struct Linear<B: Backend> {
 
 impl<B: Backend> Linear<B> {
     /// Loads `{vb}.weight` `[out, in]` and, with `bias`, `{vb}.bias` `[out]`.
-    pub fn load(be: &B, vb: &VarBuilder<'_>, out: usize, inp: usize, bias: bool) -> Result<Self, LoadError> {
+    pub fn load(
+        be: &B,
+        vb: &VarBuilder<'_>,
+        out: usize,
+        inp: usize,
+        bias: bool,
+    ) -> Result<Self, LoadError> {
         let w = vb.get("weight", &[out, inp])?;
         let b = if bias {
             Some(vector(be, &vb.get("bias", &[out])?))

@@ -75,7 +75,13 @@ impl<B: Backend> SketchEncoder<B> {
         let patches = Self::patches(cfg, sketch);
         let input = be.tensor_from(p, cfg.patch_values(), &patches);
         let mut x = be.tensor(p, d);
-        be.linear(&input, &self.patch.w, self.patch.b.as_ref(), Act::Identity, &mut x);
+        be.linear(
+            &input,
+            &self.patch.w,
+            self.patch.b.as_ref(),
+            Act::Identity,
+            &mut x,
+        );
         be.add(&mut x, &self.pos);
         let mut a = be.tensor(p, d);
         let mut scratch = Scratch::new(be, cfg, p);
@@ -87,8 +93,15 @@ impl<B: Backend> SketchEncoder<B> {
             pos0: 0,
             prefix: p,
         };
-        self.stack
-            .forward(be, &mut scratch, &mut x, &mut a, cfg.ln_eps, &mut cache, &[seq]);
+        self.stack.forward(
+            be,
+            &mut scratch,
+            &mut x,
+            &mut a,
+            cfg.ln_eps,
+            &mut cache,
+            &[seq],
+        );
         a
     }
 }

@@ -61,7 +61,9 @@ impl<B: Backend> Speculator<B> {
     ) {
         let st = &self.stages[j.min(1)];
         be.linear(state_in, &st.proj.w, None, Act::Identity, tmp);
-        be.spec_mix(tmp, &st.emb, ids, self.alpha, &st.ln.w, &st.ln.b, self.eps, state_out);
+        be.spec_mix(
+            tmp, &st.emb, ids, self.alpha, &st.ln.w, &st.ln.b, self.eps, state_out,
+        );
         be.linear(state_out, &st.head.w, None, Act::Identity, logits);
     }
 }

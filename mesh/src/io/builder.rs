@@ -16,6 +16,10 @@ pub(crate) struct Builder<'a> {
     pub(crate) faces: Vec<[u32; 3]>,
     /// Set when a point or line primitive (or a polygon of fewer than 3 corners) was seen.
     pub(crate) saw_lines: bool,
+    /// Upper bound on any one reservation: a declared count is checked against the limits in
+    /// full, but storage is reserved only up to what the input's size could hold, so a tiny
+    /// file declaring millions of elements allocates nothing large before it fails.
+    reserve_cap: usize,
 }
 
 impl<'a> Builder<'a> {
@@ -25,6 +29,15 @@ impl<'a> Builder<'a> {
             vertices: Vec::new(),
             faces: Vec::new(),
             saw_lines: false,
+            reserve_cap: usize::MAX,
+        }
+    }
+
+    /// Caps reservations at `input_len` elements (every element takes at least one byte).
+    pub(crate) fn for_input(limits: &'a Limits, input_len: usize) -> Self {
+        Builder {
+            reserve_cap: input_len,
+            ..Builder::new(limits)
         }
     }
 
@@ -37,7 +50,7 @@ impl<'a> Builder<'a> {
                 limit: self.limits.max_vertices,
             });
         }
-        self.vertices.reserve(n as usize);
+        self.vertices.reserve((n as usize).min(self.reserve_cap));
         Ok(())
     }
 
@@ -50,7 +63,7 @@ impl<'a> Builder<'a> {
                 limit: self.limits.max_faces,
             });
         }
-        self.faces.reserve(n as usize);
+        self.faces.reserve((n as usize).min(self.reserve_cap));
         Ok(())
     }
 

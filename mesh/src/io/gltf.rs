@@ -34,6 +34,7 @@ pub(crate) fn import(
     base: Option<&Path>,
     limits: &Limits,
 ) -> Result<crate::Mesh, ImportError> {
+    precheck(bytes)?;
     let gltf = ::gltf::Gltf::from_slice(bytes).map_err(|e| {
         if is_gltf1(bytes) {
             malformed("glTF 1.0 is not supported (only glTF 2.0)")
@@ -48,7 +49,10 @@ pub(crate) fn import(
         limits,
         bytes.len(),
     )?;
-    let mut b = Builder::new(limits);
+    let mut b = Builder::for_input(
+        limits,
+        bytes.len() + buffers.iter().map(Vec::len).sum::<usize>(),
+    );
     let doc = &gltf.document;
     match doc.default_scene().or_else(|| doc.scenes().next()) {
         Some(scene) => {
@@ -63,6 +67,41 @@ pub(crate) fn import(
         }
     }
     b.finish()
+}
+
+/// Checks what the `gltf` crate (1.4) would otherwise panic on, both found by fuzzing: a GLB
+/// length under its header size, and (in validation) a POSITION accessor index out of range.
+fn precheck(bytes: &[u8]) -> Result<(), ImportError> {
+    use ::gltf::json::mesh::Semantic as JsonSemantic;
+    use ::gltf::json::validation::Checked;
+    // gltf 1.4 subtracts the 12-byte header from the GLB's declared length unchecked.
+    if let Some(len) = bytes.strip_prefix(b"glTF").and_then(|rest| rest.get(4..8)) {
+        if u32::from_le_bytes([len[0], len[1], len[2], len[3]]) < 12 {
+            return Err(malformed("GLB header declares a length under 12 bytes"));
+        }
+    }
+    let Ok(raw) = ::gltf::Gltf::from_slice_without_validation(bytes) else {
+        // Unparseable: the validating parse below reports the error.
+        return Ok(());
+    };
+    let root = raw.document.as_json();
+    let accessors = root.accessors.len();
+    for (m, mesh) in root.meshes.iter().enumerate() {
+        for (p, prim) in mesh.primitives.iter().enumerate() {
+            if let Some(index) = prim
+                .attributes
+                .get(&Checked::Valid(JsonSemantic::Positions))
+            {
+                if index.value() >= accessors {
+                    return Err(malformed(format!(
+                        "meshes[{m}].primitives[{p}] POSITION refers to missing accessor {}",
+                        index.value()
+                    )));
+                }
+            }
+        }
+    }
+    Ok(())
 }
 
 /// True for a glTF 1.0 asset (GLB container version 1, or JSON `asset.version` "1.x").
@@ -147,7 +186,7 @@ fn percent_decode(s: &str) -> String {
     let mut k = 0;
     while k < bytes.len() {
         let hex = |c: u8| (c as char).to_digit(16);
-        if bytes[k] == b'%' && k + 2 < bytes.len() + 1 {
+        if bytes[k] == b'%' {
             if let (Some(h), Some(l)) = (
                 bytes.get(k + 1).and_then(|&c| hex(c)),
                 bytes.get(k + 2).and_then(|&c| hex(c)),

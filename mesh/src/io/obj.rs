@@ -51,7 +51,7 @@ pub(crate) fn import(bytes: &[u8], limits: &Limits) -> Result<crate::Mesh, Impor
         format: "OBJ",
         message: e.to_string(),
     })?;
-    let mut b = Builder::new(limits);
+    let mut b = Builder::for_input(limits, bytes.len());
     for model in &models {
         let m = &model.mesh;
         let base = b.vertices.len() as u32;

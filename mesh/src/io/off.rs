@@ -49,7 +49,7 @@ pub(crate) fn import(bytes: &[u8], limits: &Limits) -> Result<crate::Mesh, Impor
             .ok_or_else(|| malformed(format!("missing or invalid {what} count")))
     };
     let (nv, nf) = (count(0, "vertex")?, count(1, "face")?);
-    let mut b = Builder::new(limits);
+    let mut b = Builder::for_input(limits, bytes.len());
     b.reserve_vertices(nv)?;
     // Each face is at least one triangle; the exact count is checked as faces are added.
     b.reserve_faces(nf)?;

@@ -239,7 +239,7 @@ fn header(bytes: &[u8]) -> Result<(Encoding, Vec<Element>, usize), ImportError> 
 
 pub(crate) fn import(bytes: &[u8], limits: &Limits) -> Result<crate::Mesh, ImportError> {
     let (encoding, elements, start) = header(bytes)?;
-    let mut b = Builder::new(limits);
+    let mut b = Builder::for_input(limits, bytes.len());
     // All limits are checked against the declared counts before any payload is read.
     for e in &elements {
         match e.name.as_str() {

@@ -55,7 +55,7 @@ fn is_binary(bytes: &[u8]) -> bool {
 
 pub(crate) fn import(bytes: &[u8], limits: &Limits) -> Result<crate::Mesh, ImportError> {
     let mut w = Welder {
-        b: Builder::new(limits),
+        b: Builder::for_input(limits, bytes.len()),
         index: HashMap::new(),
     };
     if is_binary(bytes) {

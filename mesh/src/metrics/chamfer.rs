@@ -4,6 +4,7 @@ use glam::DVec3;
 use rand_core::{RngCore, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 
+use crate::metrics::bvh::{Aabb, Bvh};
 use crate::metrics::kdtree::KdTree;
 use crate::{Mesh, MetricError};
 
@@ -11,27 +12,89 @@ use crate::{Mesh, MetricError};
 ///
 /// Both meshes are first normalised to the unit cube ([`Mesh::normalized`]: centred, longest
 /// side 1). `samples` points are drawn on each surface, uniformly by area, from a PCG stream
-/// seeded with `seed` (so the value is reproducible). The distance is the MeshGPT convention,
-/// mean L2 (not squared) distance both ways, averaged:
+/// seeded with `seed` (so the value is reproducible). The distance is mean L2 (not squared)
+/// distance both ways, averaged (the MeshGPT convention), with each sample measured to the
+/// other mesh's *surface* (exact point-to-triangle distance through a BVH):
 ///
-/// `CD = 1000 * (mean_{p in A} min_{q in B} |p - q| + mean_{q in B} min_{p in A} |p - q|) / 2`
+/// `CD = 1000 * (mean_{p ~ A} d(p, B) + mean_{q ~ B} d(q, A)) / 2`
+///
+/// Measuring to the surface rather than to the other mesh's samples removes the estimator's
+/// sampling floor: two independent sample sets of the *same* surface are about
+/// `0.5 / sqrt(samples / area)` apart (about 27 at 2,000 samples on a cube, 12 at 10,000),
+/// comparable to the differences being measured. Identical meshes give exactly 0 here.
+/// [`chamfer_points_1e3`] gives the sample-to-sample value for comparison with numbers computed
+/// that way.
 ///
 /// Fails when a mesh has no face of positive area or `samples` is zero.
 pub fn chamfer_1e3(a: &Mesh, b: &Mesh, samples: usize, seed: u64) -> Result<f64, MetricError> {
-    if samples == 0 {
-        return Err(MetricError::NoSamples);
-    }
+    let (a, b) = (a.normalized(), b.normalized());
     let mut rng = Pcg64Mcg::seed_from_u64(seed);
-    let pa = sample_surface(&a.normalized(), samples, &mut rng)
-        .ok_or(MetricError::NoSurface { which: "a" })?;
-    let pb = sample_surface(&b.normalized(), samples, &mut rng)
-        .ok_or(MetricError::NoSurface { which: "b" })?;
+    let (pa, pb) = draw(&a, &b, samples, &mut rng)?;
+    let (ta, tb) = (Surface::new(&a), Surface::new(&b));
+    Ok(1000.0 * 0.5 * (tb.mean_distance(&pa) + ta.mean_distance(&pb)))
+}
+
+/// The sample-to-sample Chamfer distance (point clouds of `samples` points per mesh, nearest
+/// sample by a k-d tree), otherwise as [`chamfer_1e3`]; it has the sampling floor described
+/// there.
+pub fn chamfer_points_1e3(
+    a: &Mesh,
+    b: &Mesh,
+    samples: usize,
+    seed: u64,
+) -> Result<f64, MetricError> {
+    let (a, b) = (a.normalized(), b.normalized());
+    let mut rng = Pcg64Mcg::seed_from_u64(seed);
+    let (pa, pb) = draw(&a, &b, samples, &mut rng)?;
     let ta = KdTree::new(pa.clone());
     let tb = KdTree::new(pb.clone());
     let mean = |from: &[DVec3], to: &KdTree| {
         from.iter().map(|&p| to.nearest_sq(p).sqrt()).sum::<f64>() / from.len() as f64
     };
     Ok(1000.0 * 0.5 * (mean(&pa, &tb) + mean(&pb, &ta)))
+}
+
+type Samples = Vec<DVec3>;
+
+fn draw(
+    a: &Mesh,
+    b: &Mesh,
+    samples: usize,
+    rng: &mut Pcg64Mcg,
+) -> Result<(Samples, Samples), MetricError> {
+    if samples == 0 {
+        return Err(MetricError::NoSamples);
+    }
+    let pa = sample_surface(a, samples, rng).ok_or(MetricError::NoSurface { which: "a" })?;
+    let pb = sample_surface(b, samples, rng).ok_or(MetricError::NoSurface { which: "b" })?;
+    Ok((pa, pb))
+}
+
+/// A mesh's triangles with a BVH, for point-to-surface distances.
+struct Surface {
+    tris: Vec<[DVec3; 3]>,
+    bvh: Bvh,
+}
+
+impl Surface {
+    fn new(mesh: &Mesh) -> Surface {
+        let tris: Vec<[DVec3; 3]> = mesh
+            .faces()
+            .iter()
+            .map(|&f| mesh.triangle(f).map(|v| v.as_dvec3()))
+            .collect();
+        let boxes: Vec<Aabb> = tris.iter().map(Aabb::of).collect();
+        let bvh = Bvh::new((0..tris.len()).collect(), &boxes);
+        Surface { tris, bvh }
+    }
+
+    fn mean_distance(&self, points: &[DVec3]) -> f64 {
+        points
+            .iter()
+            .map(|&p| self.bvh.nearest_sq(p, &self.tris).sqrt())
+            .sum::<f64>()
+            / points.len() as f64
+    }
 }
 
 /// A uniform float in [0, 1) from the top 53 bits of a draw.
@@ -92,9 +155,12 @@ mod tests {
         // Same shape at another scale: normalisation makes them equal.
         let b = square(5.0, 3.0);
         let d = chamfer_1e3(&a, &b, 4000, 7).unwrap();
-        assert!(d < 15.0, "{d}");
+        assert!(d < 1e-3, "{d}");
+        // The sample-to-sample estimator has its sampling floor (about 0.5 / sqrt(4000)).
+        let p = chamfer_points_1e3(&a, &b, 4000, 7).unwrap();
+        assert!((3.0..15.0).contains(&p), "{p}");
         assert_eq!(d, chamfer_1e3(&a, &b, 4000, 7).unwrap());
-        assert_ne!(d, chamfer_1e3(&a, &b, 4000, 8).unwrap());
+        assert_ne!(p, chamfer_points_1e3(&a, &b, 4000, 8).unwrap());
     }
 
     #[test]
@@ -107,7 +173,10 @@ mod tests {
         v.extend(square(0.5, 1.0).vertices());
         let both = Mesh::new(v, vec![[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]]).unwrap();
         let d = chamfer_1e3(&near, &both, 4000, 1).unwrap();
-        assert!((249.0..252.0).contains(&d), "{d}");
+        assert!((249.0..251.0).contains(&d), "{d}");
+        assert_eq!(d, chamfer_1e3(&near, &both, 4000, 1).unwrap());
+        let p = chamfer_points_1e3(&near, &both, 4000, 1).unwrap();
+        assert!((249.0..262.0).contains(&p), "{p}");
     }
 
     #[test]

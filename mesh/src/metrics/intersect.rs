@@ -14,41 +14,7 @@
 use glam::{DVec2, DVec3};
 use robust::{orient3d, Coord3D};
 
-/// Triangles per BVH leaf.
-const LEAF: usize = 4;
-
-#[derive(Debug, Clone, Copy)]
-struct Aabb {
-    lo: DVec3,
-    hi: DVec3,
-}
-
-impl Aabb {
-    fn of(t: &[DVec3; 3]) -> Aabb {
-        Aabb {
-            lo: t[0].min(t[1]).min(t[2]),
-            hi: t[0].max(t[1]).max(t[2]),
-        }
-    }
-    fn union(self, o: Aabb) -> Aabb {
-        Aabb {
-            lo: self.lo.min(o.lo),
-            hi: self.hi.max(o.hi),
-        }
-    }
-    fn overlaps(&self, o: &Aabb) -> bool {
-        self.lo.cmple(o.hi).all() && o.lo.cmple(self.hi).all()
-    }
-}
-
-#[derive(Debug)]
-struct BvhNode {
-    bbox: Aabb,
-    /// Leaf: range into `order`; inner: children indices (left, right), with `leaf == false`.
-    a: usize,
-    b: usize,
-    leaf: bool,
-}
+use crate::metrics::bvh::{Aabb, Bvh};
 
 /// Counts self-intersecting pairs among `tris` (indices in `faces` used to detect sharing).
 pub(crate) fn count(tris: &[[DVec3; 3]], faces: &[[u32; 3]]) -> usize {
@@ -57,80 +23,16 @@ pub(crate) fn count(tris: &[[DVec3; 3]], faces: &[[u32; 3]]) -> usize {
         return 0;
     }
     let boxes: Vec<Aabb> = tris.iter().map(Aabb::of).collect();
-    let mut order = keep.clone();
-    let mut nodes = Vec::new();
-    let n = order.len();
-    build(&mut order, 0, n, &boxes, &mut nodes);
+    let bvh = Bvh::new(keep.clone(), &boxes);
     let mut total = 0;
-    let mut stack = Vec::new();
     for &i in &keep {
-        stack.clear();
-        stack.push(0usize);
-        while let Some(ni) = stack.pop() {
-            let node = &nodes[ni];
-            if !node.bbox.overlaps(&boxes[i]) {
-                continue;
+        bvh.for_each_overlap(&boxes[i], &boxes, |j| {
+            if j > i && pair_intersects(tris, faces, i, j) {
+                total += 1;
             }
-            if node.leaf {
-                for &j in &order[node.a..node.b] {
-                    if j > i && boxes[i].overlaps(&boxes[j]) && pair_intersects(tris, faces, i, j) {
-                        total += 1;
-                    }
-                }
-            } else {
-                stack.push(node.a);
-                stack.push(node.b);
-            }
-        }
+        });
     }
     total
-}
-
-fn build(
-    order: &mut [usize],
-    start: usize,
-    end: usize,
-    boxes: &[Aabb],
-    nodes: &mut Vec<BvhNode>,
-) -> usize {
-    let bbox = order[start..end]
-        .iter()
-        .map(|&i| boxes[i])
-        .reduce(Aabb::union)
-        .unwrap_or(Aabb {
-            lo: DVec3::ZERO,
-            hi: DVec3::ZERO,
-        });
-    let id = nodes.len();
-    nodes.push(BvhNode {
-        bbox,
-        a: start,
-        b: end,
-        leaf: true,
-    });
-    if end - start <= LEAF {
-        return id;
-    }
-    let ext = bbox.hi - bbox.lo;
-    let axis = if ext.x >= ext.y && ext.x >= ext.z {
-        0
-    } else if ext.y >= ext.z {
-        1
-    } else {
-        2
-    };
-    let centre = |i: usize| boxes[i].lo[axis] + boxes[i].hi[axis];
-    let mid = (end - start) / 2;
-    order[start..end].select_nth_unstable_by(mid, |&a, &b| centre(a).total_cmp(&centre(b)));
-    let left = build(order, start, start + mid, boxes, nodes);
-    let right = build(order, start + mid, end, boxes, nodes);
-    nodes[id] = BvhNode {
-        bbox,
-        a: left,
-        b: right,
-        leaf: false,
-    };
-    id
 }
 
 fn c3(p: DVec3) -> Coord3D<f64> {

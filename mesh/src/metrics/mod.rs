@@ -1,10 +1,11 @@
-//! Geometry metrics: Chamfer distance ([`chamfer_1e3`]) and the paper's topology statistics
-//! ([`topology`]).
+//! Geometry metrics: Chamfer distance ([`chamfer_1e3`], and the sample-to-sample variant
+//! [`chamfer_points_1e3`]) and the paper's topology statistics ([`topology`]).
 
+mod bvh;
 mod chamfer;
 mod intersect;
 mod kdtree;
 mod topology;
 
-pub use chamfer::chamfer_1e3;
+pub use chamfer::{chamfer_1e3, chamfer_points_1e3};
 pub use topology::{topology, TopologyStats};

@@ -6,6 +6,8 @@
 //! reductions per key); values row-major, `V[cap][dh]`, so that the weighted sum adds whole
 //! value rows. `cap` is a multiple of 32; lanes past the visible keys are masked to `-inf`.
 #![allow(unsafe_code)]
+// Index loops over the small register arrays (rows x chunks) read like the math and unroll.
+#![allow(clippy::needless_range_loop)]
 
 use super::dispatch::{isa_entry, Isa};
 use super::pool::ThreadPool;
@@ -103,10 +105,16 @@ pub fn attention(
 ) {
     let (h, dh) = (kv.heads, kv.dh);
     let d = h * dh;
-    assert!(dh <= MAX_HEAD_DIM && layer < kv.layers, "attention: bad shape");
+    assert!(
+        dh <= MAX_HEAD_DIM && layer < kv.layers,
+        "attention: bad shape"
+    );
     let cap = kv.cap;
     for s in seqs {
-        assert!(s.slot < kv.slots.len() && s.pos0 + s.rows <= cap, "attention: bad sequence");
+        assert!(
+            s.slot < kv.slots.len() && s.pos0 + s.rows <= cap,
+            "attention: bad sequence"
+        );
         assert!((s.row0 + s.rows) * 3 * d <= qkv.len() && (s.row0 + s.rows) * d <= out.len());
         let slot = &mut kv.slots[s.slot];
         for r in 0..s.rows {
@@ -123,13 +131,18 @@ pub fn attention(
             }
         }
     }
-    let total_rows: usize = seqs.iter().map(|s| s.rows).sum();
-    let tasks_total = total_rows * h;
+    // Tasks: (sequence, head, group of up to GROUP consecutive rows). A group shares one pass
+    // over the head's keys and values (a vertex step's three rows read the cache once).
+    let tasks_total: usize = seqs.iter().map(|s| s.rows.div_ceil(GROUP) * h).sum();
     if tasks_total == 0 {
         return;
     }
     let keys: usize = seqs.iter().map(|s| s.rows * (s.pos0 + s.rows)).sum();
-    let threads = if keys * h * dh < 1 << 15 { 1 } else { pool.threads() };
+    let threads = if keys * h * dh < 1 << 15 {
+        1
+    } else {
+        pool.threads()
+    };
     let kv_ref: &KvStore = kv;
     let out_ptr = OutPtr(out.as_mut_ptr());
     pool.run(threads, &|t| {
@@ -147,6 +160,9 @@ pub fn attention(
         attention_task(isa, &job);
     });
 }
+
+/// Query rows attended together in one pass over the keys.
+const GROUP: usize = 4;
 
 #[derive(Clone, Copy)]
 struct OutPtr(*mut f32);
@@ -167,20 +183,31 @@ struct Job<'a> {
 }
 
 isa_entry!(
-    /// One thread's share of (row, head) pairs, compiled for `isa`.
+    /// One thread's share of (sequence, head, row group) tasks, compiled for `isa`.
     attention_task => attention_task_generic(j: &Job<'_>) -> ()
 );
+
+/// One row group of one head: pre-scaled queries, visible key counts, output pointers.
+struct Group {
+    q: [[f32; MAX_HEAD_DIM]; GROUP],
+    visible: [usize; GROUP],
+    out: [*mut f32; GROUP],
+}
 
 #[inline(always)]
 fn attention_task_generic<S: Simd>(s: S, j: &Job<'_>) {
     let (h, dh, cap) = (j.kv.heads, j.kv.dh, j.kv.cap);
     let d = h * dh;
     let scale = 1.0 / (dh as f32).sqrt();
-    let mut q = [0.0f32; MAX_HEAD_DIM];
-    // Walk the flattened (sequence, row, head) list from t0 to t1.
+    let mut g = Group {
+        q: [[0.0; MAX_HEAD_DIM]; GROUP],
+        visible: [0; GROUP],
+        out: [std::ptr::null_mut(); GROUP],
+    };
     let mut index = 0usize;
     for seq in j.seqs {
-        let n = seq.rows * h;
+        let groups = seq.rows.div_ceil(GROUP);
+        let n = groups * h;
         if index + n <= j.t0 {
             index += n;
             continue;
@@ -192,82 +219,112 @@ fn attention_task_generic<S: Simd>(s: S, j: &Job<'_>) {
         let lo = j.t0.saturating_sub(index);
         let hi = (j.t1 - index).min(n);
         for task in lo..hi {
-            let (r, head) = (task / h, task % h);
-            let row = seq.row0 + r;
-            let pos = seq.pos0 + r;
-            let visible = if pos < seq.prefix { seq.prefix } else { pos + 1 };
-            let qs = &j.qkv[row * 3 * d + head * dh..row * 3 * d + (head + 1) * dh];
-            for (dst, &src) in q.iter_mut().zip(qs) {
-                *dst = src * scale;
+            let (head, grp) = (task / groups, task % groups);
+            let r0 = grp * GROUP;
+            let nr = (seq.rows - r0).min(GROUP);
+            for k in 0..nr {
+                let row = seq.row0 + r0 + k;
+                let pos = seq.pos0 + r0 + k;
+                g.visible[k] = (if pos < seq.prefix {
+                    seq.prefix
+                } else {
+                    pos + 1
+                })
+                .min(cap);
+                let qs = &j.qkv[row * 3 * d + head * dh..row * 3 * d + (head + 1) * dh];
+                for (dst, &src) in g.q[k].iter_mut().zip(qs) {
+                    *dst = src * scale;
+                }
+                // SAFETY: (row, head) belongs to this task alone; the slice
+                // [row * d + head * dh, +dh) lies inside `out` (checked by `attention`).
+                g.out[k] = unsafe { j.out.0.add(row * d + head * dh) };
             }
             let base = j.kv.head_offset(j.layer, head);
             let kt = &slot.k[base..base + dh * cap];
             let v = &slot.v[base..base + dh * cap];
-            // SAFETY: (row, head) belongs to this task alone; row < total rows and the
-            // slice [row * d + head * dh, +dh) lies inside `out` (checked by `attention`).
-            let o = unsafe { j.out.0.add(row * d + head * dh) };
+            macro_rules! go {
+                ($nc:literal) => {
+                    match nr {
+                        1 => attend::<S, $nc, 1>(s, &g, dh, kt, v, cap),
+                        2 => attend::<S, $nc, 2>(s, &g, dh, kt, v, cap),
+                        3 => attend::<S, $nc, 3>(s, &g, dh, kt, v, cap),
+                        _ => attend::<S, $nc, 4>(s, &g, dh, kt, v, cap),
+                    }
+                };
+            }
             match dh.div_ceil(LANES) {
-                1 => attend::<S, 1>(s, &q[..dh], kt, v, cap, visible, o),
-                2 => attend::<S, 2>(s, &q[..dh], kt, v, cap, visible, o),
-                3 | 4 => attend::<S, 4>(s, &q[..dh], kt, v, cap, visible, o),
-                _ => attend::<S, 8>(s, &q[..dh], kt, v, cap, visible, o),
+                1 => go!(1),
+                2 => go!(2),
+                3 | 4 => go!(4),
+                _ => go!(8),
             }
         }
         index += n;
     }
 }
 
-/// Softmax attention of one pre-scaled query over the first `n` cached keys; `NC` is the
-/// number of 32-lane chunks of the head (`dh <= 32 * NC`).
+/// Softmax attention of `R` pre-scaled queries over their visible cached keys, one pass over
+/// the keys for all of them (online softmax per row); `NC` 32-lane chunks cover `dh`.
 #[inline(always)]
-fn attend<S: Simd, const NC: usize>(
+fn attend<S: Simd, const NC: usize, const R: usize>(
     s: S,
-    q: &[f32],
+    g: &Group,
+    dh: usize,
     kt: &[f32],
     v: &[f32],
     cap: usize,
-    n: usize,
-    out: *mut f32,
 ) {
-    let dh = q.len();
-    let n = n.min(cap);
-    let mut acc = [s.zero(); NC];
-    let mut m = f32::NEG_INFINITY;
-    let mut l = 0.0f32;
-    let mut p = [0.0f32; LANES];
+    let n_max = g.visible[..R].iter().copied().max().unwrap_or(0).min(cap);
+    let mut acc = [[s.zero(); NC]; R];
+    let mut m = [f32::NEG_INFINITY; R];
+    let mut l = [0.0f32; R];
+    let mut p = [[0.0f32; LANES]; R];
     let mut b = 0;
-    while b < n {
-        let nb = (n - b).min(LANES);
-        let mut sc = s.zero();
-        for (jq, &qj) in q.iter().enumerate() {
-            // SAFETY: jq < dh and b + 32 <= cap (cap is a multiple of 32 and b < n <= cap),
-            // so the 32 keys at jq * cap + b lie inside kt (dh * cap values).
+    while b < n_max {
+        let nb = (n_max - b).min(LANES);
+        let mut sc = [s.zero(); R];
+        for jq in 0..dh {
+            // SAFETY: jq < dh and b + 32 <= cap (cap is a multiple of 32 and b < n_max <=
+            // cap), so the 32 keys at jq * cap + b lie inside kt (dh * cap values).
             let kv = unsafe { s.load(kt.as_ptr().add(jq * cap + b)) };
-            sc = s.fma(s.splat(qj), kv, sc);
+            for r in 0..R {
+                sc[r] = s.fma(s.splat(g.q[r][jq]), kv, sc[r]);
+            }
         }
-        if nb < LANES {
-            sc = s.mask_tail(sc, nb, f32::NEG_INFINITY);
+        for r in 0..R {
+            // Lanes past this row's visible keys (or past n_max) do not count.
+            let valid = g.visible[r].saturating_sub(b).min(LANES);
+            let scr = if valid < LANES {
+                s.mask_tail(sc[r], valid, f32::NEG_INFINITY)
+            } else {
+                sc[r]
+            };
+            let m_new = m[r].max(s.reduce_max(scr));
+            if m_new == f32::NEG_INFINITY {
+                // Nothing visible to this row in this block (and none before): p stays 0.
+                p[r] = [0.0; LANES];
+                continue;
+            }
+            let rescale = (m[r] - m_new).exp();
+            let e = s.exp(s.sub(scr, s.splat(m_new)));
+            l[r] = l[r] * rescale + s.reduce_sum(e);
+            let rv = s.splat(rescale);
+            for a in acc[r].iter_mut() {
+                *a = s.mul(*a, rv);
+            }
+            // SAFETY: `p[r]` holds 32 writable values.
+            unsafe { s.store(p[r].as_mut_ptr(), e) };
+            m[r] = m_new;
         }
-        let m_new = m.max(s.reduce_max(sc));
-        let rescale = (m - m_new).exp();
-        let e = s.exp(s.sub(sc, s.splat(m_new)));
-        l = l * rescale + s.reduce_sum(e);
-        let rv = s.splat(rescale);
-        for a in acc.iter_mut() {
-            *a = s.mul(*a, rv);
-        }
-        // SAFETY: `p` holds 32 writable values.
-        unsafe { s.store(p.as_mut_ptr(), e) };
-        for (t, &pt) in p.iter().enumerate().take(nb) {
-            let pv = s.splat(pt);
+        for t in 0..nb {
             let row = (b + t) * dh;
-            for (c, a) in acc.iter_mut().enumerate() {
+            for c in 0..NC {
                 let c0 = c * LANES;
                 if c0 >= dh {
                     break;
                 }
                 let valid = (dh - c0).min(LANES);
-                // SAFETY: b + t < n <= cap, so row + c0 + valid <= cap * dh = v.len().
+                // SAFETY: b + t < n_max <= cap, so row + c0 + valid <= cap * dh = v.len().
                 let vv = unsafe {
                     if valid == LANES {
                         s.load(v.as_ptr().add(row + c0))
@@ -275,21 +332,24 @@ fn attend<S: Simd, const NC: usize>(
                         s.load_partial(v.as_ptr().add(row + c0), valid)
                     }
                 };
-                *a = s.fma(pv, vv, *a);
+                for r in 0..R {
+                    acc[r][c] = s.fma(s.splat(p[r][t]), vv, acc[r][c]);
+                }
             }
         }
-        m = m_new;
         b += LANES;
     }
-    let inv = s.splat(if l > 0.0 { 1.0 / l } else { 0.0 });
-    for (c, a) in acc.iter().enumerate() {
-        let c0 = c * LANES;
-        if c0 >= dh {
-            break;
+    for r in 0..R {
+        let inv = s.splat(if l[r] > 0.0 { 1.0 / l[r] } else { 0.0 });
+        for (c, a) in acc[r].iter().enumerate() {
+            let c0 = c * LANES;
+            if c0 >= dh {
+                break;
+            }
+            let valid = (dh - c0).min(LANES);
+            // SAFETY: `g.out[r]` is valid for dh values (set by the task for this row).
+            unsafe { s.store_partial(g.out[r].add(c0), s.mul(*a, inv), valid) };
         }
-        let valid = (dh - c0).min(LANES);
-        // SAFETY: the caller hands `out` valid for dh values.
-        unsafe { s.store_partial(out.add(c0), s.mul(*a, inv), valid) };
     }
 }
 
@@ -310,7 +370,10 @@ pub fn attention_reference(
             let scores: Vec<f64> = (0..visible)
                 .map(|t| {
                     let k = &qkv[t * 3 * d + d + h * dh..][..dh];
-                    q.iter().zip(k).map(|(a, b)| f64::from(*a) * f64::from(*b)).sum::<f64>()
+                    q.iter()
+                        .zip(k)
+                        .map(|(a, b)| f64::from(*a) * f64::from(*b))
+                        .sum::<f64>()
                         / (dh as f64).sqrt()
                 })
                 .collect();
@@ -336,10 +399,17 @@ mod tests {
         let pool = ThreadPool::new(2);
         let mut seed = 11u64;
         let mut rnd = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             ((seed >> 40) as f32 / (1u64 << 24) as f32) * 4.0 - 2.0
         };
-        for &(heads, dh, rows, prefix) in &[(2, 16, 45, 5), (8, 32, 70, 64), (1, 40, 33, 0), (2, 64, 3, 1)] {
+        for &(heads, dh, rows, prefix) in &[
+            (2, 16, 45, 5),
+            (8, 32, 70, 64),
+            (1, 40, 33, 0),
+            (2, 64, 3, 1),
+        ] {
             let d = heads * dh;
             let qkv: Vec<f32> = (0..rows * 3 * d).map(|_| rnd()).collect();
             let mut want = vec![0.0; rows * d];
@@ -348,7 +418,13 @@ mod tests {
                 // All rows at once.
                 let mut kv = KvStore::new(1, heads, dh, rows, 2);
                 let mut got = vec![0.0; rows * d];
-                let seq = AttnSeq { slot: 1, row0: 0, rows, pos0: 0, prefix };
+                let seq = AttnSeq {
+                    slot: 1,
+                    row0: 0,
+                    rows,
+                    pos0: 0,
+                    prefix,
+                };
                 attention(isa, &pool, &mut kv, 0, &qkv, &[seq], &mut got);
                 for (g, w) in got.iter().zip(&want) {
                     assert!((g - w).abs() < 1e-5, "{}: {g} vs {w}", isa.name());
@@ -357,16 +433,40 @@ mod tests {
                 let mut kv = KvStore::new(1, heads, dh, rows, 1);
                 let first = prefix.max(1).min(rows);
                 let mut got = vec![0.0; rows * d];
-                let seq = AttnSeq { slot: 0, row0: 0, rows: first, pos0: 0, prefix };
+                let seq = AttnSeq {
+                    slot: 0,
+                    row0: 0,
+                    rows: first,
+                    pos0: 0,
+                    prefix,
+                };
                 attention(isa, &pool, &mut kv, 0, &qkv, &[seq], &mut got);
                 for r in first..rows {
-                    let seq = AttnSeq { slot: 0, row0: 0, rows: 1, pos0: r, prefix };
+                    let seq = AttnSeq {
+                        slot: 0,
+                        row0: 0,
+                        rows: 1,
+                        pos0: r,
+                        prefix,
+                    };
                     let mut one = vec![0.0; d];
-                    attention(isa, &pool, &mut kv, 0, &qkv[r * 3 * d..(r + 1) * 3 * d], &[seq], &mut one);
+                    attention(
+                        isa,
+                        &pool,
+                        &mut kv,
+                        0,
+                        &qkv[r * 3 * d..(r + 1) * 3 * d],
+                        &[seq],
+                        &mut one,
+                    );
                     got[r * d..(r + 1) * d].copy_from_slice(&one);
                 }
                 for (g, w) in got.iter().zip(&want) {
-                    assert!((g - w).abs() < 1e-5, "{} incremental: {g} vs {w}", isa.name());
+                    assert!(
+                        (g - w).abs() < 1e-5,
+                        "{} incremental: {g} vs {w}",
+                        isa.name()
+                    );
                 }
             }
         }

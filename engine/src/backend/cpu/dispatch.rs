@@ -72,8 +72,10 @@ macro_rules! isa_entry {
             match isa {
                 #[cfg(target_arch = "x86_64")]
                 Isa::Avx512(t) => {
+                    /// # Safety
+                    /// The CPU supports the enabled features (the token proves it).
                     #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,fma")]
-                    fn entry(t: $crate::backend::cpu::simd::Avx512, $arg: $args) -> $ret {
+                    unsafe fn entry(t: $crate::backend::cpu::simd::Avx512, $arg: $args) -> $ret {
                         $generic(t, $arg)
                     }
                     // SAFETY: an `Avx512` token exists only on a CPU with these features.
@@ -81,8 +83,10 @@ macro_rules! isa_entry {
                 }
                 #[cfg(target_arch = "x86_64")]
                 Isa::Avx2(t) => {
+                    /// # Safety
+                    /// The CPU supports the enabled features (the token proves it).
                     #[target_feature(enable = "avx2,fma")]
-                    fn entry(t: $crate::backend::cpu::simd::Avx2, $arg: $args) -> $ret {
+                    unsafe fn entry(t: $crate::backend::cpu::simd::Avx2, $arg: $args) -> $ret {
                         $generic(t, $arg)
                     }
                     // SAFETY: an `Avx2` token exists only on a CPU with these features.

@@ -116,7 +116,9 @@ impl PackedMatrix {
         let (p, c) = (row / NR, row % NR);
         match &self.data {
             Panels::F32(v) => v[(p * self.k + col) * NR + c],
-            Panels::Bf16(v) => f32::from_bits(u32::from(v[(p * self.k + col) * NR + bf16_slot(c)]) << 16),
+            Panels::Bf16(v) => {
+                f32::from_bits(u32::from(v[(p * self.k + col) * NR + bf16_slot(c)]) << 16)
+            }
         }
     }
 }
@@ -149,7 +151,10 @@ unsafe impl Sync for OutPtr {}
 /// the backend rules out before calling.
 pub fn gemm(isa: Isa, pool: &ThreadPool, a: &GemmArgs<'_>, out: &mut [f32]) {
     let (m, n, k) = (a.m, a.w.n, a.w.k);
-    assert!(a.x.len() >= m * k && out.len() >= m * n, "gemm: buffer too small");
+    assert!(
+        a.x.len() >= m * k && out.len() >= m * n,
+        "gemm: buffer too small"
+    );
     assert!(a.bias.is_none_or(|b| b.len() >= n), "gemm: bias too small");
     if m == 0 || n == 0 {
         return;
@@ -157,7 +162,11 @@ pub fn gemm(isa: Isa, pool: &ThreadPool, a: &GemmArgs<'_>, out: &mut [f32]) {
     let out_ptr = OutPtr(out.as_mut_ptr());
     // Below ~64k multiply-adds the second thread's hand-off costs more than it saves.
     let work = m * n * k;
-    let tasks = if work < 1 << 16 { 1 } else { pool.threads().min(a.w.panels) };
+    let tasks = if work < 1 << 16 {
+        1
+    } else {
+        pool.threads().min(a.w.panels)
+    };
     let panels = a.w.panels;
     pool.run(tasks, &|t| {
         let p0 = panels * t / tasks;
@@ -250,7 +259,13 @@ fn panels_loop<S: Simd, E: Elem>(s: S, t: &Task<'_, '_>, w: &[E]) {
                 (_, 7) => block::<S, E, 7, 1>(s, t, w, row, p),
                 _ => block::<S, E, 8, 1>(s, t, w, row, p),
             }
-            row += if np == 4 { 1 } else if np == 2 { mr.min(3) } else { mr };
+            row += if np == 4 {
+                1
+            } else if np == 2 {
+                mr.min(3)
+            } else {
+                mr
+            };
         }
         p += np;
     }
@@ -339,7 +354,9 @@ mod tests {
     use super::*;
 
     fn lcg(seed: &mut u64) -> f32 {
-        *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        *seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         ((*seed >> 40) as f32 / (1u64 << 24) as f32) - 0.5
     }
 
@@ -347,12 +364,22 @@ mod tests {
     fn every_isa_matches_the_reference_on_odd_shapes() {
         let pool = ThreadPool::new(2);
         let mut seed = 7;
-        for &(m, n, k) in &[(1, 1, 1), (1, 132, 64), (3, 70, 33), (5, 256, 96), (24, 96, 256), (17, 40, 7)] {
+        for &(m, n, k) in &[
+            (1, 1, 1),
+            (1, 132, 64),
+            (3, 70, 33),
+            (5, 256, 96),
+            (24, 96, 256),
+            (17, 40, 7),
+        ] {
             let x: Vec<f32> = (0..m * k).map(|_| lcg(&mut seed)).collect();
             let wf: Vec<f32> = (0..n * k).map(|_| lcg(&mut seed)).collect();
             let wb: Vec<u16> = wf.iter().map(|v| (v.to_bits() >> 16) as u16).collect();
             let bias: Vec<f32> = (0..n).map(|_| lcg(&mut seed)).collect();
-            for w in [PackedMatrix::from_f32(&wf, n, k), PackedMatrix::from_bf16(&wb, n, k)] {
+            for w in [
+                PackedMatrix::from_f32(&wf, n, k),
+                PackedMatrix::from_bf16(&wb, n, k),
+            ] {
                 for act in [Act::Identity, Act::Gelu] {
                     let args = GemmArgs {
                         x: &x,
@@ -367,7 +394,11 @@ mod tests {
                         let mut got = vec![f32::NAN; m * n];
                         gemm(isa, &pool, &args, &mut got);
                         for (g, w) in got.iter().zip(&want) {
-                            assert!((g - w).abs() < 1e-4, "{} m{m} n{n} k{k}: {g} vs {w}", isa.name());
+                            assert!(
+                                (g - w).abs() < 1e-4,
+                                "{} m{m} n{n} k{k}: {g} vs {w}",
+                                isa.name()
+                            );
                         }
                     }
                 }
@@ -386,7 +417,18 @@ mod tests {
         let isa = Isa::detect();
         let run = |m: usize| {
             let mut out = vec![0.0; m * n];
-            gemm(isa, &pool, &GemmArgs { x: &x, m, w: &w, bias: None, act: Act::Identity }, &mut out);
+            gemm(
+                isa,
+                &pool,
+                &GemmArgs {
+                    x: &x,
+                    m,
+                    w: &w,
+                    bias: None,
+                    act: Act::Identity,
+                },
+                &mut out,
+            );
             out
         };
         let full = run(24);

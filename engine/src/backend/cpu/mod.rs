@@ -134,7 +134,14 @@ impl Backend for CpuBackend {
         out.copy_from_slice(&t.as_slice()[start..start + out.len()]);
     }
 
-    fn copy_rows(&self, src: &CpuTensor, src_row0: usize, rows: usize, dst: &mut CpuTensor, dst_row0: usize) {
+    fn copy_rows(
+        &self,
+        src: &CpuTensor,
+        src_row0: usize,
+        rows: usize,
+        dst: &mut CpuTensor,
+        dst_row0: usize,
+    ) {
         let d = src.cols;
         assert_eq!(d, dst.cols, "copy_rows: width");
         dst.as_mut_slice()[dst_row0 * d..(dst_row0 + rows) * d]
@@ -187,7 +194,14 @@ impl Backend for CpuBackend {
         gemm::gemm(self.isa, &self.pool, &args, out.as_mut_slice());
     }
 
-    fn layer_norm(&self, x: &CpuTensor, w: &CpuTensor, b: &CpuTensor, eps: f32, out: &mut CpuTensor) {
+    fn layer_norm(
+        &self,
+        x: &CpuTensor,
+        w: &CpuTensor,
+        b: &CpuTensor,
+        eps: f32,
+        out: &mut CpuTensor,
+    ) {
         let rows = x.rows;
         self.set_rows(out, rows);
         let a = NormArgs {
@@ -196,7 +210,13 @@ impl Backend for CpuBackend {
             bias: b.as_slice(),
             eps,
         };
-        norm::row_norm(self.isa, rows, &a, NormOp::LayerNorm { x: x.as_slice() }, out.as_mut_slice());
+        norm::row_norm(
+            self.isa,
+            rows,
+            &a,
+            NormOp::LayerNorm { x: x.as_slice() },
+            out.as_mut_slice(),
+        );
     }
 
     fn add_layer_norm(
@@ -262,7 +282,14 @@ impl Backend for CpuBackend {
         }
     }
 
-    fn kv_cache(&self, layers: usize, heads: usize, head_dim: usize, capacity: usize, slots: usize) -> KvStore {
+    fn kv_cache(
+        &self,
+        layers: usize,
+        heads: usize,
+        head_dim: usize,
+        capacity: usize,
+        slots: usize,
+    ) -> KvStore {
         KvStore::new(layers, heads, head_dim, capacity, slots)
     }
 
@@ -270,8 +297,23 @@ impl Backend for CpuBackend {
         cache.ensure_slots(slots);
     }
 
-    fn attention(&self, qkv: &CpuTensor, cache: &mut KvStore, layer: usize, seqs: &[AttnSeq], out: &mut CpuTensor) {
+    fn attention(
+        &self,
+        qkv: &CpuTensor,
+        cache: &mut KvStore,
+        layer: usize,
+        seqs: &[AttnSeq],
+        out: &mut CpuTensor,
+    ) {
         self.set_rows(out, qkv.rows);
-        attention::attention(self.isa, &self.pool, cache, layer, qkv.as_slice(), seqs, out.as_mut_slice());
+        attention::attention(
+            self.isa,
+            &self.pool,
+            cache,
+            layer,
+            qkv.as_slice(),
+            seqs,
+            out.as_mut_slice(),
+        );
     }
 }

@@ -56,10 +56,15 @@ pub fn row_norm(isa: Isa, rows: usize, a: &NormArgs<'_>, op: NormOp<'_>, out: &m
     assert!(a.weight.len() >= d && a.bias.len() >= d && out.len() >= rows * d);
     match &op {
         NormOp::LayerNorm { x } => assert!(x.len() >= rows * d),
-        NormOp::AddLayerNorm { x, delta } => assert!(x.len() >= rows * d && delta.len() >= rows * d),
+        NormOp::AddLayerNorm { x, delta } => {
+            assert!(x.len() >= rows * d && delta.len() >= rows * d)
+        }
         NormOp::SpecMix { x, table, ids, .. } => {
             assert!(x.len() >= rows * d && ids.len() >= rows);
-            assert!(ids.iter().take(rows).all(|&i| (i as usize + 1) * d <= table.len()));
+            assert!(ids
+                .iter()
+                .take(rows)
+                .all(|&i| (i as usize + 1) * d <= table.len()));
         }
     }
     let mut job = Job { rows, a, op, out };
@@ -177,7 +182,11 @@ fn norm_generic<S: Simd>(s: S, j: &mut Job<'_, '_>) {
                 let mut c0 = 0;
                 while c0 < d {
                     let u = s.mul(load_any(s, out, c0, d), rv);
-                    let y = s.fma(u, load_any(s, j.a.weight, c0, d), load_any(s, j.a.bias, c0, d));
+                    let y = s.fma(
+                        u,
+                        load_any(s, j.a.weight, c0, d),
+                        load_any(s, j.a.bias, c0, d),
+                    );
                     store_any(s, out, c0, d, s.gelu(y));
                     c0 += LANES;
                 }
@@ -191,7 +200,11 @@ pub fn row_norm_reference(rows: usize, a: &NormArgs<'_>, op: NormOp<'_>, out: &m
     let d = a.d;
     let ln = |x: &[f32], out: &mut [f32]| {
         let mean = x.iter().map(|&v| f64::from(v)).sum::<f64>() / d as f64;
-        let var = x.iter().map(|&v| (f64::from(v) - mean).powi(2)).sum::<f64>() / d as f64;
+        let var = x
+            .iter()
+            .map(|&v| (f64::from(v) - mean).powi(2))
+            .sum::<f64>()
+            / d as f64;
         let rstd = 1.0 / (var + f64::from(a.eps)).sqrt();
         for i in 0..d {
             out[i] = ((f64::from(x[i]) - mean) * rstd) as f32 * a.weight[i] + a.bias[i];
@@ -219,7 +232,9 @@ pub fn row_norm_reference(rows: usize, a: &NormArgs<'_>, op: NormOp<'_>, out: &m
         } => {
             for r in 0..rows {
                 let id = ids[r] as usize;
-                let u: Vec<f32> = (0..d).map(|i| x[r * d + i] + alpha * table[id * d + i]).collect();
+                let u: Vec<f32> = (0..d)
+                    .map(|i| x[r * d + i] + alpha * table[id * d + i])
+                    .collect();
                 let ms = u.iter().map(|&v| f64::from(v) * f64::from(v)).sum::<f64>() / d as f64;
                 let rinv = (1.0 / (ms + f64::from(a.eps)).sqrt()) as f32;
                 for i in 0..d {
@@ -238,7 +253,9 @@ mod tests {
     fn every_isa_matches_the_reference() {
         let mut seed = 5u64;
         let mut rnd = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             ((seed >> 40) as f32 / (1u64 << 24) as f32) * 6.0 - 3.0
         };
         for &(rows, d) in &[(1, 256), (3, 40), (2, 7), (4, 96)] {
@@ -248,14 +265,27 @@ mod tests {
             let b: Vec<f32> = (0..d).map(|_| rnd()).collect();
             let table: Vec<f32> = (0..5 * d).map(|_| rnd()).collect();
             let ids: Vec<u32> = (0..rows as u32).map(|i| i % 5).collect();
-            let a = NormArgs { d, weight: &w, bias: &b, eps: 1e-5 };
+            let a = NormArgs {
+                d,
+                weight: &w,
+                bias: &b,
+                eps: 1e-5,
+            };
             for kind in 0..3 {
                 let mut want = vec![0.0; rows * d];
                 let mut xw = x.clone();
                 let op = match kind {
                     0 => NormOp::LayerNorm { x: &x },
-                    1 => NormOp::AddLayerNorm { x: &mut xw, delta: &delta },
-                    _ => NormOp::SpecMix { x: &x, table: &table, ids: &ids, alpha: 1.7 },
+                    1 => NormOp::AddLayerNorm {
+                        x: &mut xw,
+                        delta: &delta,
+                    },
+                    _ => NormOp::SpecMix {
+                        x: &x,
+                        table: &table,
+                        ids: &ids,
+                        alpha: 1.7,
+                    },
                 };
                 row_norm_reference(rows, &a, op, &mut want);
                 for isa in Isa::available() {
@@ -263,12 +293,24 @@ mod tests {
                     let mut xg = x.clone();
                     let op = match kind {
                         0 => NormOp::LayerNorm { x: &x },
-                        1 => NormOp::AddLayerNorm { x: &mut xg, delta: &delta },
-                        _ => NormOp::SpecMix { x: &x, table: &table, ids: &ids, alpha: 1.7 },
+                        1 => NormOp::AddLayerNorm {
+                            x: &mut xg,
+                            delta: &delta,
+                        },
+                        _ => NormOp::SpecMix {
+                            x: &x,
+                            table: &table,
+                            ids: &ids,
+                            alpha: 1.7,
+                        },
                     };
                     row_norm(isa, rows, &a, op, &mut got);
                     for (g, w) in got.iter().zip(&want) {
-                        assert!((g - w).abs() < 1e-4 * w.abs().max(1.0), "{} kind {kind}: {g} vs {w}", isa.name());
+                        assert!(
+                            (g - w).abs() < 1e-4 * w.abs().max(1.0),
+                            "{} kind {kind}: {g} vs {w}",
+                            isa.name()
+                        );
                     }
                     if kind == 1 {
                         assert_eq!(xg, xw);

@@ -126,7 +126,10 @@ impl ThreadPool {
         s.done.store(0, Ordering::SeqCst);
         s.next.store(generation << 32, Ordering::SeqCst);
         {
-            let mut job = s.job.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+            let mut job = s
+                .job
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
             *job = Some(Job {
                 task: erased,
                 tasks,
@@ -144,7 +147,9 @@ impl ThreadPool {
         while s.done.load(Ordering::Acquire) < tasks {
             std::hint::spin_loop();
         }
-        *s.job.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = None;
+        *s.job
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner) = None;
         if s.panicked.swap(false, Ordering::SeqCst) {
             panic!("a CPU kernel task panicked");
         }
@@ -167,8 +172,7 @@ unsafe fn claim_tasks(
         if cur >> 32 != generation || i >= tasks {
             break;
         }
-        if s
-            .next
+        if s.next
             .compare_exchange_weak(cur, cur + 1, Ordering::AcqRel, Ordering::Acquire)
             .is_err()
         {
@@ -198,10 +202,9 @@ fn worker(s: &Shared, index: usize) {
             }
             std::hint::spin_loop();
             spins = spins.wrapping_add(1);
-            if spins % 64 == 0 && started.elapsed() > SPIN {
+            if spins.is_multiple_of(64) && started.elapsed() > SPIN {
                 s.sleepers[index].store(true, Ordering::SeqCst);
-                if s.generation.load(Ordering::SeqCst) == seen
-                    && !s.shutdown.load(Ordering::SeqCst)
+                if s.generation.load(Ordering::SeqCst) == seen && !s.shutdown.load(Ordering::SeqCst)
                 {
                     thread::park();
                 }
@@ -209,7 +212,10 @@ fn worker(s: &Shared, index: usize) {
             }
         }
         seen = s.generation.load(Ordering::Acquire);
-        let job = *s.job.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        let job = *s
+            .job
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
         if let Some(job) = job {
             // SAFETY: `run` keeps the closure alive until every task of `job.generation`
             // is done, and `claim_tasks` only touches it after claiming such a task.

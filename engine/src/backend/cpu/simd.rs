@@ -105,7 +105,7 @@ const P1: f32 = 1.398_199_9e-3;
 const P2: f32 = 8.333_452e-3;
 const P3: f32 = 4.166_579_6e-2;
 const P4: f32 = 1.666_666_5e-1;
-const P5: f32 = 5.000_000_1e-1;
+const P5: f32 = 0.5;
 
 /// The portable path: plain arrays the compiler vectorises for the baseline target.
 #[derive(Debug, Clone, Copy)]
@@ -162,7 +162,13 @@ impl Simd for Scalar {
     }
     #[inline(always)]
     fn exp(self, x: Self::V) -> Self::V {
-        std::array::from_fn(|i| if x[i] < EXP_LO { 0.0 } else { x[i].min(EXP_HI).exp() })
+        std::array::from_fn(|i| {
+            if x[i] < EXP_LO {
+                0.0
+            } else {
+                x[i].min(EXP_HI).exp()
+            }
+        })
     }
     #[inline(always)]
     unsafe fn load(self, p: *const f32) -> Self::V {
@@ -195,7 +201,11 @@ impl Simd for Scalar {
         // SAFETY: the caller guarantees 32 readable values.
         let raw = unsafe { p.cast::<[u16; LANES]>().read_unaligned() };
         std::array::from_fn(|i| {
-            let b = if i < 16 { raw[2 * i] } else { raw[2 * (i - 16) + 1] };
+            let b = if i < 16 {
+                raw[2 * i]
+            } else {
+                raw[2 * (i - 16) + 1]
+            };
             f32::from_bits(u32::from(b) << 16)
         })
     }
@@ -228,7 +238,11 @@ mod x86 {
 
     #[inline(always)]
     fn tail_masks(n: usize) -> (u16, u16) {
-        let lo = if n >= 16 { 0xFFFF } else { (1u32 << n) as u16 - 1 };
+        let lo = if n >= 16 {
+            0xFFFF
+        } else {
+            (1u32 << n) as u16 - 1
+        };
         let hi = if n >= 32 {
             0xFFFF
         } else if n <= 16 {
@@ -259,7 +273,12 @@ mod x86 {
         #[inline(always)]
         fn fma(self, a: Self::V, b: Self::V, c: Self::V) -> Self::V {
             // SAFETY: see the impl comment.
-            unsafe { [_mm512_fmadd_ps(a[0], b[0], c[0]), _mm512_fmadd_ps(a[1], b[1], c[1])] }
+            unsafe {
+                [
+                    _mm512_fmadd_ps(a[0], b[0], c[0]),
+                    _mm512_fmadd_ps(a[1], b[1], c[1]),
+                ]
+            }
         }
         #[inline(always)]
         fn add(self, a: Self::V, b: Self::V) -> Self::V {
@@ -292,7 +311,10 @@ mod x86 {
             // SAFETY: see the impl comment.
             unsafe {
                 let f = _mm512_set1_ps(fill);
-                [_mm512_mask_blend_ps(lo, f, v[0]), _mm512_mask_blend_ps(hi, f, v[1])]
+                [
+                    _mm512_mask_blend_ps(lo, f, v[0]),
+                    _mm512_mask_blend_ps(hi, f, v[1]),
+                ]
             }
         }
         #[inline(always)]
@@ -338,7 +360,12 @@ mod x86 {
         unsafe fn load_partial(self, p: *const f32, n: usize) -> Self::V {
             let (lo, hi) = tail_masks(n);
             // SAFETY: masked-off lanes are not accessed, so only the n valid values are read.
-            unsafe { [_mm512_maskz_loadu_ps(lo, p), _mm512_maskz_loadu_ps(hi, p.wrapping_add(16))] }
+            unsafe {
+                [
+                    _mm512_maskz_loadu_ps(lo, p),
+                    _mm512_maskz_loadu_ps(hi, p.wrapping_add(16)),
+                ]
+            }
         }
         #[inline(always)]
         unsafe fn store(self, p: *mut f32, v: Self::V) {
@@ -490,7 +517,8 @@ mod x86 {
                     let ni = _mm256_cvtps_epi32(n);
                     let half = _mm256_srai_epi32::<1>(ni);
                     let bias = _mm256_set1_epi32(127);
-                    let s1 = _mm256_castsi256_ps(_mm256_slli_epi32::<23>(_mm256_add_epi32(half, bias)));
+                    let s1 =
+                        _mm256_castsi256_ps(_mm256_slli_epi32::<23>(_mm256_add_epi32(half, bias)));
                     let s2 = _mm256_castsi256_ps(_mm256_slli_epi32::<23>(_mm256_add_epi32(
                         _mm256_sub_epi32(ni, half),
                         bias,
