@@ -233,6 +233,7 @@ impl<B: Backend> DecodeBatch<B> {
         let (p, d, v) = (cfg.prefix_len(), cfg.d_model, cfg.vocab);
         let _ = d;
 
+        let _g = crate::backend::cpu::prof_guard(9);
         // 1. The pending rows of every sequence, in one decoder pass.
         self.ids.clear();
         self.attn.clear();
@@ -259,6 +260,7 @@ impl<B: Backend> DecodeBatch<B> {
             self.last_rows.push(row - 1);
             s.len += s.n_pending;
         }
+        let _g2 = crate::backend::cpu::prof_guard(10);
         model
             .decoder
             .embed(be, &self.ids, &mut self.flat, &mut self.x);
@@ -273,6 +275,8 @@ impl<B: Backend> DecodeBatch<B> {
             &self.attn,
         );
 
+        drop(_g2);
+        let _g3 = crate::backend::cpu::prof_guard(11);
         // 2. Head logits at each sequence's last row.
         let n = self.seqs.len();
         be.gather_rows(&self.h, &self.last_rows, 1, &mut self.last);
@@ -288,6 +292,8 @@ impl<B: Backend> DecodeBatch<B> {
         }
         be.read(&self.logits, 0, &mut self.host[..n * v]);
 
+        drop(_g3);
+        let _g4 = crate::backend::cpu::prof_guard(12);
         // 3. Sample; queue x coordinates for the speculator.
         self.spec_rows.clear();
         self.spec_ids.clear();
@@ -319,6 +325,8 @@ impl<B: Backend> DecodeBatch<B> {
             self.events.push(ev);
         }
 
+        drop(_g4);
+        let _g5 = crate::backend::cpu::prof_guard(13);
         // 4. The speculator: y from (h, x), then z from (s1, y), for all queued rows at once.
         if !self.spec_rows.is_empty() {
             let ns = self.spec_rows.len();
@@ -386,5 +394,14 @@ impl<B: Backend> DecodeBatch<B> {
             }
         }
         &self.events
+    }
+}
+
+impl<B: Backend> Drop for DecodeBatch<B> {
+    fn drop(&mut self) {
+        if std::env::var_os("MESHPAD_PROF").is_some() {
+            eprintln!("--- batch max {}", self.seqs.capacity());
+            crate::backend::cpu::prof::dump();
+        }
     }
 }

@@ -1,9 +1,12 @@
 //! Attention over the KV cache, fused: scores, online softmax and the weighted sum of values
 //! in one pass over the keys, for one (sequence, head, query row) per task.
 //!
-//! Cache layout, per slot, layer and head: keys transposed, `Kt[dh][cap]`, so that the scores
-//! of 32 consecutive keys are `dh` broadcast-FMAs over contiguous memory (no horizontal
-//! reductions per key); values row-major, `V[cap][dh]`, so that the weighted sum adds whole
+//! Cache layout, per slot, layer and head: keys transposed in tiles of 32 positions,
+//! `Kt[cap / 32][dh][32]`, so that the scores of 32 consecutive keys are `dh` broadcast-FMAs
+//! over one contiguous `dh * 128`-byte tile (no horizontal reductions per key, and one pass
+//! over the keys walks memory linearly: a plain `[dh][cap]` transpose put every 32-key load on
+//! a different page, which made long caches and batches TLB- and prefetch-bound); values
+//! row-major, `V[cap][dh]`, so that the weighted sum adds whole
 //! value rows. `cap` is a multiple of 32; lanes past the visible keys are masked to `-inf`.
 #![allow(unsafe_code)]
 // Index loops over the small register arrays (rows x chunks) read like the math and unroll.
@@ -124,8 +127,9 @@ pub fn attention(
                 let base = (layer * h + head) * dh * cap;
                 let k = &row[d + head * dh..d + (head + 1) * dh];
                 let v = &row[2 * d + head * dh..2 * d + (head + 1) * dh];
+                let tile = base + (pos / LANES) * dh * LANES + pos % LANES;
                 for (j, &kj) in k.iter().enumerate() {
-                    slot.k[base + j * cap + pos] = kj;
+                    slot.k[tile + j * LANES] = kj;
                 }
                 slot.v[base + pos * dh..base + (pos + 1) * dh].copy_from_slice(v);
             }
@@ -284,9 +288,10 @@ fn attend<S: Simd, const NC: usize, const R: usize>(
         let nb = (n_max - b).min(LANES);
         let mut sc = [s.zero(); R];
         for jq in 0..dh {
-            // SAFETY: jq < dh and b + 32 <= cap (cap is a multiple of 32 and b < n_max <=
-            // cap), so the 32 keys at jq * cap + b lie inside kt (dh * cap values).
-            let kv = unsafe { s.load(kt.as_ptr().add(jq * cap + b)) };
+            // SAFETY: jq < dh and b + 32 <= cap (cap and b are multiples of 32 and b < n_max
+            // <= cap), so the 32 keys of tile b / 32 at row jq, offset b * dh + jq * 32, lie
+            // inside kt (dh * cap values).
+            let kv = unsafe { s.load(kt.as_ptr().add(b * dh + jq * LANES)) };
             for r in 0..R {
                 sc[r] = s.fma(s.splat(g.q[r][jq]), kv, sc[r]);
             }
