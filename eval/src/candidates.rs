@@ -17,6 +17,9 @@ use crate::metrics::SketchDistance;
 use crate::render::edge_sketch;
 use crate::settings::GenerationSettings;
 
+/// Tokens of the smallest addition: one triangle, three vertices of three coordinates.
+pub const MIN_NEW_TOKENS: usize = 9;
+
 /// Sequences decoded together by default: enough rows per step to amortise the weight reads
 /// on a CPU, few enough that the KV caches stay small.
 pub const DEFAULT_MAX_BATCH: usize = 32;
@@ -135,7 +138,9 @@ pub fn generate_jobs<B: Backend>(
                 sampling: settings.sampling(jobs[j].seed, c),
                 use_speculator: settings.use_speculator,
                 max_faces: settings.max_faces,
-                min_new_tokens: 0,
+                // An addition is only asked for with non-empty new strokes (paper Sec. 3.1), so
+                // an empty result is never right: require at least one triangle (3 vertices).
+                min_new_tokens: MIN_NEW_TOKENS,
             }
         },
         max_batch,

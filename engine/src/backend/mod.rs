@@ -109,6 +109,23 @@ pub trait Backend: Send + Sync + fmt::Debug + 'static {
     /// `out[i] = concat(x[starts[i]], ..., x[starts[i] + width - 1])`.
     fn gather_rows(&self, x: &Self::Tensor, starts: &[usize], width: usize, out: &mut Self::Tensor);
 
+    /// How many independent parts of a workload [`Backend::run_parts`] runs at once (1: one
+    /// after another).
+    fn parallel_parts(&self) -> usize {
+        1
+    }
+    /// Calls `f(i, be)` for every `i < parts`, possibly concurrently; `be` is the backend that
+    /// part `i` runs its kernels on. The CPU backend spreads the parts over its threads and
+    /// hands each a single-threaded view of itself (same ISA, same numbers: a kernel's
+    /// results do not depend on its thread split), so that a decode batch split into parts
+    /// synchronises once per step instead of once per kernel. The default runs the parts one
+    /// after another on `self`.
+    fn run_parts(&self, parts: usize, f: &(dyn Fn(usize, &Self) + Sync)) {
+        for i in 0..parts {
+            f(i, self);
+        }
+    }
+
     /// A cache for `slots` sequences of up to `capacity` positions.
     fn kv_cache(
         &self,

@@ -4,12 +4,21 @@
 //! or one token, and finished ones leave at the end of the step; [`DecodeBatch::remove`]
 //! cancels one between steps.
 //!
-//! One step is one pass of the decoder over the pending rows of all sequences (1 row for a
-//! token, `&` or `bos`, 3 rows for a vertex), so the weights are read once per step whatever
-//! the batch size. Scratch tensors and host buffers are sized at creation for
-//! `max_batch` sequences; a step allocates nothing unless the batch grows beyond that.
+//! The batch is split into parts, as many as the backend runs at once
+//! ([`Backend::parallel_parts`]: the CPU backend's threads); a sequence joins the part with
+//! the fewest sequences and stays there (its cache slot lives in that part's cache). A step
+//! runs every part's whole step (decoder pass, head, sampling, speculator) as one
+//! [`Backend::run_parts`] job, each part on one thread, so a batch step synchronises the
+//! threads once instead of once per kernel; with a single non-empty part the step runs on
+//! the whole backend (kernels split over the threads) as before. Within a part, one step is
+//! one pass of the decoder over the pending rows of its sequences (1 row for a token, `&` or
+//! `bos`, 3 rows for a vertex), so the weights are read once per step and part. A row's
+//! numbers do not depend on which rows share its kernels nor on the thread split, so the
+//! tokens of a request and seed do not depend on the batch or the part. Scratch tensors and
+//! host buffers are sized at creation for `max_batch` sequences per part; a step allocates
+//! nothing unless a part grows beyond that.
 
-use std::sync::Arc;
+use std::sync::{Arc, Mutex, PoisonError};
 
 use crate::backend::{Act, AttnSeq, Backend};
 use crate::decode::grammar::{Face, FinishReason, Grammar};
@@ -80,11 +89,18 @@ struct Seq {
 #[derive(Debug)]
 pub struct DecodeBatch<B: Backend> {
     model: Arc<AdditionModel<B>>,
+    parts: Vec<Mutex<Part<B>>>,
+    next_id: SeqId,
+    events: Vec<SeqEvent>,
+}
+
+/// One part of a batch: its sequences, their cache and the scratch of their steps.
+#[derive(Debug)]
+struct Part<B: Backend> {
     cache: B::KvCache,
     slots: usize,
     free: Vec<usize>,
     seqs: Vec<Seq>,
-    next_id: SeqId,
     x: B::Tensor,
     h: B::Tensor,
     scratch: Scratch<B>,
@@ -104,44 +120,22 @@ pub struct DecodeBatch<B: Backend> {
     events: Vec<SeqEvent>,
 }
 
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
 impl<B: Backend> DecodeBatch<B> {
     /// An empty batch with scratch for `max_batch` sequences.
     pub fn new(model: Arc<AdditionModel<B>>, max_batch: usize) -> Self {
         let be = &**model.backend();
-        let cfg = model.config();
         let nb = max_batch.max(1);
-        let (d, v) = (cfg.d_model, cfg.vocab);
-        let rows = 3 * nb;
-        let capacity = cfg.prefix_len() + cfg.max_seq_len;
-        let cache = be.kv_cache(
-            model.decoder.layers(),
-            cfg.n_heads,
-            cfg.head_dim(),
-            capacity,
-            0,
-        );
+        let n_parts = be.parallel_parts().clamp(1, nb);
+        let parts = (0..n_parts)
+            .map(|_| Mutex::new(Part::new(&model, nb)))
+            .collect();
         Self {
-            cache,
-            slots: 0,
-            free: Vec::with_capacity(nb),
-            seqs: Vec::with_capacity(nb),
+            parts,
             next_id: 0,
-            x: be.tensor(rows, d),
-            h: be.tensor(rows, d),
-            scratch: Scratch::new(be, cfg, rows),
-            last: be.tensor(nb, d),
-            logits: be.tensor(nb, v),
-            s0: be.tensor(nb, d),
-            tmp: be.tensor(nb, d),
-            s1: be.tensor(nb, d),
-            s2: be.tensor(nb, d),
-            host: vec![0.0; nb * v],
-            ids: Vec::with_capacity(rows),
-            flat: Vec::with_capacity(rows * 4),
-            attn: Vec::with_capacity(nb),
-            last_rows: Vec::with_capacity(nb),
-            spec_rows: Vec::with_capacity(nb),
-            spec_ids: Vec::with_capacity(nb),
             events: Vec::with_capacity(nb),
             model,
         }
@@ -149,12 +143,12 @@ impl<B: Backend> DecodeBatch<B> {
 
     /// Live sequences.
     pub fn len(&self) -> usize {
-        self.seqs.len()
+        self.parts.iter().map(|p| lock(p).seqs.len()).sum()
     }
 
     /// True when no sequence is live.
     pub fn is_empty(&self) -> bool {
-        self.seqs.is_empty()
+        self.parts.iter().all(|p| lock(p).seqs.is_empty())
     }
 
     /// The model.
@@ -176,21 +170,28 @@ impl<B: Backend> DecodeBatch<B> {
                 max: cfg.max_seq_len,
             });
         }
-        let slot = match self.free.pop() {
+        // The part with the fewest sequences (the first of those).
+        let part = self
+            .parts
+            .iter_mut()
+            .map(|p| p.get_mut().unwrap_or_else(PoisonError::into_inner))
+            .min_by_key(|p| p.seqs.len())
+            .expect("a batch has at least one part");
+        let slot = match part.free.pop() {
             Some(s) => s,
             None => {
-                self.slots += 1;
+                part.slots += 1;
                 self.model
                     .backend()
-                    .kv_ensure_slots(&mut self.cache, self.slots);
-                self.slots - 1
+                    .kv_ensure_slots(&mut part.cache, part.slots);
+                part.slots - 1
             }
         };
         let ids = AdditionModel::<B>::token_ids(&req.kept, &[]);
-        self.model.prefill(&mut self.cache, slot, &req.sketch, &ids);
+        self.model.prefill(&mut part.cache, slot, &req.sketch, &ids);
         let id = self.next_id;
         self.next_id += 1;
-        self.seqs.push(Seq {
+        part.seqs.push(Seq {
             id,
             slot,
             sampler: Sampler::new(req.sampling, cfg.vocab),
@@ -211,29 +212,93 @@ impl<B: Backend> DecodeBatch<B> {
 
     /// Removes (cancels) a sequence between steps.
     pub fn remove(&mut self, id: SeqId) -> Result<(), DecodeError> {
-        let i = self
-            .seqs
-            .iter()
-            .position(|s| s.id == id)
-            .ok_or(DecodeError::UnknownSequence(id))?;
-        let s = self.seqs.swap_remove(i);
-        self.free.push(s.slot);
-        Ok(())
+        for p in &mut self.parts {
+            let part = p.get_mut().unwrap_or_else(PoisonError::into_inner);
+            if let Some(i) = part.seqs.iter().position(|s| s.id == id) {
+                let s = part.seqs.swap_remove(i);
+                part.free.push(s.slot);
+                return Ok(());
+            }
+        }
+        Err(DecodeError::UnknownSequence(id))
     }
 
     /// Advances every live sequence by one step; returns one event per sequence.
     pub fn step(&mut self) -> &[SeqEvent] {
         self.events.clear();
-        if self.seqs.is_empty() {
-            return &self.events;
+        let model = &*self.model;
+        let be = &**model.backend();
+        let busy: Vec<usize> = (0..self.parts.len())
+            .filter(|&i| !lock(&self.parts[i]).seqs.is_empty())
+            .collect();
+        match busy.as_slice() {
+            [] => {}
+            // One part: its kernels use every thread.
+            [i] => lock(&self.parts[*i]).step(model, be),
+            // Several: one part per thread, kernels inline.
+            _ => {
+                let parts = &self.parts;
+                let busy = &busy;
+                be.run_parts(busy.len(), &|k, be_k| {
+                    lock(&parts[busy[k]]).step(model, be_k)
+                });
+            }
         }
-        let model = Arc::clone(&self.model);
+        for p in &self.parts {
+            self.events.extend_from_slice(&lock(p).events);
+        }
+        &self.events
+    }
+}
+
+impl<B: Backend> Part<B> {
+    fn new(model: &AdditionModel<B>, nb: usize) -> Self {
         let be = &**model.backend();
         let cfg = model.config();
-        let (p, d, v) = (cfg.prefix_len(), cfg.d_model, cfg.vocab);
-        let _ = d;
+        let (d, v) = (cfg.d_model, cfg.vocab);
+        let rows = 3 * nb;
+        let capacity = cfg.prefix_len() + cfg.max_seq_len;
+        let cache = be.kv_cache(
+            model.decoder.layers(),
+            cfg.n_heads,
+            cfg.head_dim(),
+            capacity,
+            0,
+        );
+        Self {
+            cache,
+            slots: 0,
+            free: Vec::with_capacity(nb),
+            seqs: Vec::with_capacity(nb),
+            x: be.tensor(rows, d),
+            h: be.tensor(rows, d),
+            scratch: Scratch::new(be, cfg, rows),
+            last: be.tensor(nb, d),
+            logits: be.tensor(nb, v),
+            s0: be.tensor(nb, d),
+            tmp: be.tensor(nb, d),
+            s1: be.tensor(nb, d),
+            s2: be.tensor(nb, d),
+            host: vec![0.0; nb * v],
+            ids: Vec::with_capacity(rows),
+            flat: Vec::with_capacity(rows * 4),
+            attn: Vec::with_capacity(nb),
+            last_rows: Vec::with_capacity(nb),
+            spec_rows: Vec::with_capacity(nb),
+            spec_ids: Vec::with_capacity(nb),
+            events: Vec::with_capacity(nb),
+        }
+    }
 
-        let _g = crate::backend::cpu::prof_guard(9);
+    /// One step of this part's sequences on `be`; leaves their events in `self.events`.
+    fn step(&mut self, model: &AdditionModel<B>, be: &B) {
+        self.events.clear();
+        if self.seqs.is_empty() {
+            return;
+        }
+        let cfg = model.config();
+        let (p, v) = (cfg.prefix_len(), cfg.vocab);
+
         // 1. The pending rows of every sequence, in one decoder pass.
         self.ids.clear();
         self.attn.clear();
@@ -260,7 +325,6 @@ impl<B: Backend> DecodeBatch<B> {
             self.last_rows.push(row - 1);
             s.len += s.n_pending;
         }
-        let _g2 = crate::backend::cpu::prof_guard(10);
         model
             .decoder
             .embed(be, &self.ids, &mut self.flat, &mut self.x);
@@ -275,8 +339,6 @@ impl<B: Backend> DecodeBatch<B> {
             &self.attn,
         );
 
-        drop(_g2);
-        let _g3 = crate::backend::cpu::prof_guard(11);
         // 2. Head logits at each sequence's last row.
         let n = self.seqs.len();
         be.gather_rows(&self.h, &self.last_rows, 1, &mut self.last);
@@ -292,8 +354,6 @@ impl<B: Backend> DecodeBatch<B> {
         }
         be.read(&self.logits, 0, &mut self.host[..n * v]);
 
-        drop(_g3);
-        let _g4 = crate::backend::cpu::prof_guard(12);
         // 3. Sample; queue x coordinates for the speculator.
         self.spec_rows.clear();
         self.spec_ids.clear();
@@ -325,8 +385,6 @@ impl<B: Backend> DecodeBatch<B> {
             self.events.push(ev);
         }
 
-        drop(_g4);
-        let _g5 = crate::backend::cpu::prof_guard(13);
         // 4. The speculator: y from (h, x), then z from (s1, y), for all queued rows at once.
         if !self.spec_rows.is_empty() {
             let ns = self.spec_rows.len();
@@ -392,16 +450,6 @@ impl<B: Backend> DecodeBatch<B> {
             } else {
                 i += 1;
             }
-        }
-        &self.events
-    }
-}
-
-impl<B: Backend> Drop for DecodeBatch<B> {
-    fn drop(&mut self) {
-        if std::env::var_os("MESHPAD_PROF").is_some() {
-            eprintln!("--- batch max {}", self.seqs.capacity());
-            crate::backend::cpu::prof::dump();
         }
     }
 }

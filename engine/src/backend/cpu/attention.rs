@@ -267,6 +267,22 @@ fn attention_task_generic<S: Simd>(s: S, j: &Job<'_>) {
     }
 }
 
+/// Hints the cache line of `buf[i]` into L1 (nothing when `i` is out of bounds).
+#[inline(always)]
+fn prefetch(buf: &[f32], i: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(x) = buf.get(i) {
+        // SAFETY: a prefetch is only a hint and never faults; the address is in bounds anyway.
+        unsafe {
+            std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(
+                std::ptr::from_ref(x).cast(),
+            );
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (buf, i);
+}
+
 /// Softmax attention of `R` pre-scaled queries over their visible cached keys, one pass over
 /// the keys for all of them (online softmax per row); `NC` 32-lane chunks cover `dh`.
 #[inline(always)]
@@ -286,8 +302,19 @@ fn attend<S: Simd, const NC: usize, const R: usize>(
     let mut b = 0;
     while b < n_max {
         let nb = (n_max - b).min(LANES);
+        // The next block's key tile and value rows (both `32 * dh` contiguous values) are
+        // fetched while this block computes: the cache of a batch lives in L3, and the
+        // hardware prefetchers stop at every 4 KiB page (one key tile at dh = 32).
+        let next = (b + LANES < n_max).then_some((b + LANES) * dh);
         let mut sc = [s.zero(); R];
         for jq in 0..dh {
+            if let Some(o) = next {
+                let o = o + jq * LANES;
+                prefetch(kt, o);
+                prefetch(kt, o + 16);
+                prefetch(v, o);
+                prefetch(v, o + 16);
+            }
             // SAFETY: jq < dh and b + 32 <= cap (cap and b are multiples of 32 and b < n_max
             // <= cap), so the 32 keys of tile b / 32 at row jq, offset b * dh + jq * 32, lie
             // inside kt (dh * cap values).

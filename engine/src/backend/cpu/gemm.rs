@@ -244,6 +244,13 @@ fn panels_loop<S: Simd, E: Elem>(s: S, t: &Task<'_, '_>, w: &[E]) {
         };
         let mut row = 0;
         while row < m {
+            // Twelve rows at once where 32 registers allow it (24 accumulators): a decode
+            // batch part of four vertex steps is one block, with fewer widenings per FMA.
+            if wide && np == 1 && m - row >= 12 {
+                block::<S, E, 12, 1>(s, t, w, row, p);
+                row += 12;
+                continue;
+            }
             let mr = (m - row).min(S::MR_MAX);
             match (np, mr) {
                 (4, _) => block::<S, E, 1, 4>(s, t, w, row, p),

@@ -21,25 +21,6 @@ use self::pool::ThreadPool;
 use super::Backend;
 use crate::weights::TensorData;
 
-#[allow(missing_docs)]
-pub mod prof {
-    use std::sync::atomic::{AtomicU64, Ordering};
-    pub static T: [AtomicU64; 16] = [const { AtomicU64::new(0) }; 16];
-    pub static N: [AtomicU64; 16] = [const { AtomicU64::new(0) }; 16];
-    pub fn add(i: usize, t: std::time::Instant) {
-        T[i].fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
-        N[i].fetch_add(1, Ordering::Relaxed);
-    }
-    pub fn dump() {
-        let names = ["lin m<=3","lin m4-8","lin m>8","attn r<=3","attn r>3","norm","spec_mix","embed","gather","step","fwd","head","sample","spec","x","y"];
-        for i in 0..16 {
-            let t = T[i].swap(0, Ordering::Relaxed); let n = N[i].swap(0, Ordering::Relaxed);
-            if n > 0 { eprintln!("{:10} {:8.2} ms  n={:7} {:6.2} us/call", names[i], t as f64/1e6, n, t as f64/1e3/n as f64); }
-        }
-    }
-}
-
-
 /// An f32 tensor `[rows, cols]` in host memory, with spare row capacity.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CpuTensor {
@@ -60,16 +41,13 @@ impl CpuTensor {
     }
 }
 
-#[allow(missing_docs)]
-pub fn prof_guard(i: usize) -> impl Drop { Guard(i, std::time::Instant::now()) }
-struct Guard(usize, std::time::Instant);
-impl Drop for Guard { fn drop(&mut self) { prof::add(self.0, self.1); } }
-
 /// The CPU backend.
 #[derive(Debug, Clone)]
 pub struct CpuBackend {
     isa: Isa,
     pool: Arc<ThreadPool>,
+    /// A one-thread pool (no workers: jobs run inline) for the views `run_parts` hands out.
+    serial: Arc<ThreadPool>,
 }
 
 impl CpuBackend {
@@ -88,6 +66,7 @@ impl CpuBackend {
         Self {
             isa,
             pool: Arc::new(ThreadPool::new(threads)),
+            serial: Arc::new(ThreadPool::new(1)),
         }
     }
 
@@ -215,9 +194,7 @@ impl Backend for CpuBackend {
             bias: bias.map(CpuTensor::as_slice),
             act,
         };
-        let t0 = std::time::Instant::now();
         gemm::gemm(self.isa, &self.pool, &args, out.as_mut_slice());
-        prof::add(if m <= 3 { 0 } else if m <= 8 { 1 } else { 2 }, t0);
     }
 
     fn layer_norm(
@@ -266,7 +243,6 @@ impl Backend for CpuBackend {
             x: x.as_mut_slice(),
             delta: delta.as_slice(),
         };
-        let _g = Guard(5, std::time::Instant::now());
         norm::row_norm(self.isa, rows, &a, op, out.as_mut_slice());
     }
 
@@ -309,6 +285,26 @@ impl Backend for CpuBackend {
         }
     }
 
+    fn parallel_parts(&self) -> usize {
+        self.pool.threads()
+    }
+
+    fn run_parts(&self, parts: usize, f: &(dyn Fn(usize, &Self) + Sync)) {
+        if parts <= 1 || self.pool.threads() == 1 {
+            for i in 0..parts {
+                f(i, self);
+            }
+            return;
+        }
+        // Each part runs its kernels inline on the thread that claimed it.
+        let one = CpuBackend {
+            isa: self.isa,
+            pool: Arc::clone(&self.serial),
+            serial: Arc::clone(&self.serial),
+        };
+        self.pool.run(parts, &|i| f(i, &one));
+    }
+
     fn kv_cache(
         &self,
         layers: usize,
@@ -333,8 +329,6 @@ impl Backend for CpuBackend {
         out: &mut CpuTensor,
     ) {
         self.set_rows(out, qkv.rows);
-        let t0 = std::time::Instant::now();
-        let _g = Guard(if qkv.rows <= 3 { 3 } else { 4 }, t0);
         attention::attention(
             self.isa,
             &self.pool,

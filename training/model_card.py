@@ -1,0 +1,104 @@
+"""Ship a trained run into ``models/<kind>/``: weights, config, loss curve and a model card.
+
+    python3 training/model_card.py RUN_DIR models/addition --report eval-report/report.json \
+        --data-note "40k samples of generator v1 (seed 1), then 40k of v2 (seed 3)"
+
+The card's facts come from the run's ``summary.json``, ``val.csv`` and ``log.csv`` and, when
+given, the evaluation's ``report.json``; nothing in it is typed by hand except ``--data-note``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import shutil
+from pathlib import Path
+
+ADDITION_KEYS = ["samples", "cd_1e3", "cd_1e3_single", "retrieval_cd_1e3", "cd_1e3_no_spec",
+                 "valid_fraction", "sketch_cd_1e3", "addition_cd_1e3",
+                 "kept_faces_preserved_fraction", "tokens_per_s", "tokens_per_s_no_spec"]
+DELETION_KEYS = ["samples", "deletion_vertex_precision", "deletion_vertex_recall",
+                 "deletion_vertex_f1", "deletion_face_f1"]
+
+
+def last_row(path: Path) -> dict:
+    if not path.exists():
+        return {}
+    with open(path) as f:
+        rows = list(csv.DictReader(f))
+    return rows[-1] if rows else {}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("run", type=Path)
+    ap.add_argument("out", type=Path)
+    ap.add_argument("--report", type=Path)
+    ap.add_argument("--data-note", default="")
+    a = ap.parse_args()
+
+    summary = json.loads((a.run / "summary.json").read_text())
+    kind = summary["model_type"]
+    a.out.mkdir(parents=True, exist_ok=True)
+    for name in ("config.json", "model.safetensors"):
+        shutil.copy2(a.run / "export" / name, a.out / name)
+    if (a.run / "loss.png").exists():
+        shutil.copy2(a.run / "loss.png", a.out / "loss.png")
+    val = last_row(a.run / "val.csv")
+    train = last_row(a.run / "log.csv")
+    cfg = summary["config"]
+    size_mb = (a.out / "model.safetensors").stat().st_size / 1e6
+
+    lines = [
+        f"# MeshPad {kind} model",
+        "",
+        f"Trained from scratch on this project's procedural corpus (`meshpad dataset`, "
+        f"`data/CARD.md`) by `training/train.py`; format in `engine/MODEL_SPEC.md`.",
+        "",
+        "## Facts",
+        "",
+        "| | |",
+        "| --- | --- |",
+        f"| parameters | {summary['parameters']:,} |",
+        f"| size | d_model {cfg['d_model']}, {cfg['n_heads']} heads, FFN {cfg['d_ff']}, "
+        f"{cfg['sketch_layers']} sketch layers, {cfg['layers']} layers, image {cfg['image_size']}, "
+        f"patch {cfg['patch_size']} |",
+        f"| weights | `model.safetensors`, {summary['args'].get('export_dtype', 'bf16')}, "
+        f"{size_mb:.1f} MB |",
+        f"| steps | {summary['steps']:,} |",
+        f"| tokens seen | {summary['tokens_seen']:,} (incl. the 64 sketch positions and padding) |",
+        f"| wall time | {summary['wall_time_s'] / 60:.1f} min |",
+        f"| hardware | {summary['hardware']}, {summary['device']}, {summary['threads']} torch threads "
+        f"at the end, bf16 autocast {summary['bf16_autocast']}, torch {summary['torch']} |",
+        f"| optimiser | AdamW lr {summary['args']['lr']}, warm-up {summary['args']['warmup_frac']}"
+        f" of the time budget then cosine to {summary['args']['min_lr_ratio']}x, clip "
+        f"{summary['args']['clip']}, {summary['args']['batch_tokens']} tokens per batch |",
+        f"| data | {a.data_note or summary['train_samples']} |",
+        "",
+        "## Losses",
+        "",
+        f"Last training log row: `{json.dumps({k: v for k, v in train.items() if v})}`",
+        "",
+        f"Last validation: `{json.dumps({k: v for k, v in val.items() if v})}`",
+        "",
+        "![loss curves](loss.png)",
+        "",
+    ]
+    if a.report and a.report.exists():
+        rep = json.loads(a.report.read_text())
+        keys = ADDITION_KEYS if kind == "addition" else DELETION_KEYS
+        lines += ["## Evaluation (held-out test split)", "",
+                  f"`meshpad eval` report: {rep.get('command', '(see eval report)')}", "",
+                  "| metric | value |", "| --- | --- |"]
+        for k in keys:
+            if k in rep:
+                v = rep[k]
+                lines.append(f"| `{k}` | {v:.4g} |" if isinstance(v, float) else f"| `{k}` | {v} |")
+        lines.append("")
+    (a.out / "MODEL_CARD.md").write_text("\n".join(lines) + "\n")
+    print(f"wrote {a.out}")
+
+
+if __name__ == "__main__":
+    main()
