@@ -228,21 +228,22 @@ impl<B: Backend> DecodeBatch<B> {
         self.events.clear();
         let model = &*self.model;
         let be = &**model.backend();
-        let busy: Vec<usize> = (0..self.parts.len())
-            .filter(|&i| !lock(&self.parts[i]).seqs.is_empty())
-            .collect();
-        match busy.as_slice() {
-            [] => {}
+        let parts = &self.parts;
+        let mut busy = 0;
+        for p in parts {
+            let mut p = lock(p);
+            // A part that does not step this time reports nothing.
+            p.events.clear();
+            busy += usize::from(!p.seqs.is_empty());
+        }
+        if busy == 1 {
             // One part: its kernels use every thread.
-            [i] => lock(&self.parts[*i]).step(model, be),
-            // Several: one part per thread, kernels inline.
-            _ => {
-                let parts = &self.parts;
-                let busy = &busy;
-                be.run_parts(busy.len(), &|k, be_k| {
-                    lock(&parts[busy[k]]).step(model, be_k)
-                });
+            if let Some(p) = parts.iter().find(|p| !lock(p).seqs.is_empty()) {
+                lock(p).step(model, be);
             }
+        } else if busy > 1 {
+            // Several: one part per thread, kernels inline (an empty part returns at once).
+            be.run_parts(parts.len(), &|k, be_k| lock(&parts[k]).step(model, be_k));
         }
         for p in &self.parts {
             self.events.extend_from_slice(&lock(p).events);
@@ -450,6 +451,104 @@ impl<B: Backend> Part<B> {
             } else {
                 i += 1;
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::{HashMap, HashSet};
+
+    use super::*;
+    use crate::config::{Config, ModelType};
+    use crate::random::write_random_model;
+    use crate::weights::WeightDtype;
+    use crate::CpuBackend;
+
+    fn model() -> (tempfile::TempDir, Arc<AdditionModel<CpuBackend>>) {
+        let mut c = Config::default_raw(ModelType::Addition);
+        c.image_size = 32;
+        c.patch_size = 8;
+        c.d_model = 64;
+        c.n_heads = 2;
+        c.d_ff = 128;
+        c.sketch_layers = 1;
+        c.layers = 2;
+        c.max_seq_len = 256;
+        let dir = tempfile::tempdir().unwrap();
+        write_random_model(dir.path(), &c, 5, WeightDtype::Bf16).unwrap();
+        let be = Arc::new(CpuBackend::new(2));
+        let m = Arc::new(AdditionModel::load(dir.path(), be).unwrap());
+        (dir, m)
+    }
+
+    fn request(seed: u64, min_new_tokens: usize) -> AdditionRequest {
+        let mut sketch = vec![0.0; 2 * 32 * 32];
+        for i in 0..40 {
+            let n = sketch.len();
+            sketch[(seed as usize * 7 + i * 31) % n] = 1.0;
+        }
+        AdditionRequest {
+            sketch,
+            kept: Vec::new(),
+            sampling: SamplingParams {
+                temperature: 1.0,
+                top_k: 20,
+                top_p: 0.95,
+                seed,
+            },
+            use_speculator: true,
+            max_faces: usize::MAX,
+            min_new_tokens,
+        }
+    }
+
+    /// Runs `reqs` in one batch of `max_batch`, removing each after `stop[i]` tokens (or when
+    /// it finishes); checks the events of every step; returns each request's tokens.
+    fn run(
+        model: &Arc<AdditionModel<CpuBackend>>,
+        max_batch: usize,
+        reqs: &[AdditionRequest],
+        stop: &[usize],
+    ) -> Vec<Vec<u16>> {
+        let mut batch = DecodeBatch::new(Arc::clone(model), max_batch);
+        let ids: Vec<SeqId> = reqs.iter().map(|r| batch.add(r).unwrap()).collect();
+        let mut tokens: HashMap<SeqId, Vec<u16>> = HashMap::new();
+        let mut live: HashSet<SeqId> = ids.iter().copied().collect();
+        while !batch.is_empty() {
+            assert_eq!(batch.len(), live.len());
+            let events = batch.step().to_vec();
+            // One event per live sequence, no more.
+            let seen: HashSet<SeqId> = events.iter().map(|e| e.id).collect();
+            assert_eq!(seen.len(), events.len(), "an id reported twice");
+            assert_eq!(seen, live, "events do not match the live sequences");
+            for ev in &events {
+                let t = tokens.entry(ev.id).or_default();
+                t.extend_from_slice(ev.tokens());
+                let i = ids.iter().position(|&id| id == ev.id).unwrap();
+                if ev.finished.is_some() {
+                    live.remove(&ev.id);
+                } else if t.len() >= stop[i] {
+                    batch.remove(ev.id).unwrap();
+                    live.remove(&ev.id);
+                }
+            }
+        }
+        ids.iter()
+            .map(|id| tokens.remove(id).unwrap_or_default())
+            .collect()
+    }
+
+    #[test]
+    fn parts_report_each_live_sequence_once_and_keep_tokens_batch_independent() {
+        let (_dir, model) = model();
+        // Different lengths, so parts empty out at different steps.
+        let stop = [9, 30, 60, 15, 45];
+        let reqs: Vec<AdditionRequest> = (0..5).map(|i| request(i, stop[i as usize])).collect();
+        let together = run(&model, 4, &reqs, &stop);
+        for (i, r) in reqs.iter().enumerate() {
+            let alone = run(&model, 1, std::slice::from_ref(r), &stop[i..=i]);
+            assert_eq!(together[i], alone[0], "request {i}");
         }
     }
 }
