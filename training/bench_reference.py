@@ -1,15 +1,19 @@
 """PyTorch reference decode speed, for ``meshpad bench --with-reference``.
 
     python3 training/bench_reference.py MODEL_DIR [--threads 2] [--tokens 300] [--sketch PNG|NPY]
+        [--view AZ,EL]
     python3 training/bench_reference.py --random-init DIR [--model addition|deletion] [--seed 0]
 
 Runs the addition model of MODEL_DIR (``config.json`` + ``model.safetensors``, F32/BF16/F16) with a
 KV cache, batch 1, one token per step, greedy, over the first ``--tokens`` generated tokens from a
-random (or given) sketch and an empty kept mesh, after a warm-up run. No grammar mask; decoding
+random (or given) sketch and an empty kept mesh, after a warm-up run. The sketch is seen from
+``--view`` (azimuth, elevation in degrees; default ``-45,30``, the top-front-left evaluation
+view, as in ``meshpad bench``): a camera-conditioned model (``view_features`` 8, schema 2) gets
+its view features in the prefill, like the engine. No grammar mask; decoding
 never stops early: when the argmax is ``eos`` the argmax of the other tokens is taken instead
 (the count is reported as ``eos_overridden``). The timed span is the decode loop (prefill of
 sketch prefix + bos is excluded and reported as ``prefill_ms``). Prints one JSON line, e.g.
-``{"reference_tokens_per_s": 312.5, "threads": 2, "dtype": "BF16", ...}``.
+``{"reference_tokens_per_s": 312.5, "threads": 2, "dtype": "BF16", ..., "view": [-45.0, 30.0]}``.
 
 By default the weights are upcast to F32 whatever the file's dtype: on this machine PyTorch's
 batch-1 decode is about 4x slower in BF16 than in F32 (its bf16 GEMV path does not pay at M = 1),
@@ -72,12 +76,33 @@ def load_sketch(path, size: int, seed: int) -> torch.Tensor:
     return torch.from_numpy(a)
 
 
+def parse_view(text: str) -> tuple:
+    """``"AZ,EL"`` (degrees) -> ``(azimuth, elevation)`` floats, both finite."""
+    try:
+        az, el = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--view wants AZ,EL in degrees, got {text!r}") from None
+    if not (np.isfinite(az) and np.isfinite(el)):
+        raise argparse.ArgumentTypeError(f"--view angles must be finite, got {text!r}")
+    return az, el
+
+
+def view_tensor(model: mm.AdditionModel, view) -> torch.Tensor | None:
+    """``[1, 8]`` view features for a camera-conditioned model, else ``None``."""
+    if not model.cfg.view_features:
+        return None
+    return torch.from_numpy(mm.view_features([view]))
+
+
 @torch.inference_mode()
-def decode(model: mm.AdditionModel, bitmap: torch.Tensor, n_tokens: int, dtype):
-    """Greedy one-token-per-step decode of ``n_tokens``; returns (prefill_s, decode_s, eos_over)."""
+def decode(model: mm.AdditionModel, bitmap: torch.Tensor, n_tokens: int, dtype, view=None):
+    """Greedy one-token-per-step decode of ``n_tokens``; returns (prefill_s, decode_s, eos_over).
+
+    ``view``: ``[1, 8]`` view features (or ``None`` for a model without camera conditioning).
+    """
     cache = model.new_cache(n_tokens + 1)
     t0 = time.perf_counter()
-    h = model.prefill(bitmap[None].to(dtype), [], cache)
+    h = model.prefill(bitmap[None].to(dtype), [], cache, view)
     logits = model.head(h)[0]
     t1 = time.perf_counter()
     tracker = mm.RunTracker()
@@ -112,8 +137,9 @@ def bench(a) -> dict:
     if a.tokens + 1 > model.cfg.max_seq_len:
         raise SystemExit("--tokens exceeds max_seq_len")
     bitmap = load_sketch(a.sketch, model.cfg.image_size, a.seed)
-    decode(model, bitmap, min(a.warmup, a.tokens), cdt)
-    prefill_s, decode_s, eos_over = decode(model, bitmap, a.tokens, cdt)
+    vf = view_tensor(model, a.view)
+    decode(model, bitmap, min(a.warmup, a.tokens), cdt, vf)
+    prefill_s, decode_s, eos_over = decode(model, bitmap, a.tokens, cdt, vf)
     return {
         "reference_tokens_per_s": round(a.tokens / decode_s, 2),
         "threads": a.threads,
@@ -125,6 +151,7 @@ def bench(a) -> dict:
         "eos_overridden": eos_over,
         "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", ""),
         "torch": torch.__version__,
+        "view": [a.view[0], a.view[1]],
     }
 
 
@@ -136,6 +163,18 @@ def random_init(out: str, model_type: str, seed: int, dtype: str) -> None:
     print(json.dumps({"random_init": str(out), "model_type": model_type, "dtype": dtype}))
 
 
+def join_view_value(argv: list) -> list:
+    """``--view -45,30`` -> ``--view=-45,30``: argparse would take ``-45,30`` for an option."""
+    out, it = [], iter(argv)
+    for x in it:
+        if x == "--view":
+            nxt = next(it, None)
+            out.append("--view" if nxt is None else f"--view={nxt}")
+        else:
+            out.append(x)
+    return out
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description="PyTorch reference decode tokens/s (one JSON line)")
     ap.add_argument("model_dir", nargs="?")
@@ -144,6 +183,10 @@ def main(argv=None) -> None:
     ap.add_argument("--warmup", type=int, default=50, help="tokens of the untimed warm-up run")
     ap.add_argument("--sketch", help=".npy [2,S,S] or PNG; default random strokes")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--view", type=parse_view, default=(-45.0, 30.0), metavar="AZ,EL",
+                    help="camera (azimuth, elevation) in degrees the sketch is seen from "
+                         "(default -45,30: top-front-left; a negative azimuth may be written "
+                         "--view -45,30 or --view=-45,30)")
     ap.add_argument("--compute-dtype", default="auto", choices=["auto", *COMPUTE])
     ap.add_argument("--random-init", metavar="DIR",
                     help="write a randomly initialised default-config model to DIR and exit")
@@ -151,7 +194,7 @@ def main(argv=None) -> None:
                     help="model type for --random-init")
     ap.add_argument("--dtype", default="bf16", choices=sorted(COMPUTE),
                     help="weight dtype for --random-init")
-    a = ap.parse_args(argv)
+    a = ap.parse_args(join_view_value(sys.argv[1:] if argv is None else argv))
     if a.random_init:
         random_init(a.random_init, a.model, a.seed, a.dtype)
         return

@@ -4,8 +4,9 @@
         [--steps 6] [--threads 0] [--compile] [--no-bf16]
 
 The batch is ``--batch`` sequences of ``--len`` tokens (sketch prefix excluded), the shape a
-length-bucketed batch of that length has; tokens/s counts sequence tokens, the unit of
-``train.py``'s log. Prints one JSON line with the median step time and the median CPU time of
+length-bucketed batch of that length has, with the schema 2 inputs (each sketch's view
+features and, for the deletion model, per-token vertex features); tokens/s counts sequence
+tokens, the unit of ``train.py``'s log. Prints one JSON line with the median step time and the median CPU time of
 a step (process time, all threads): on a shared machine, wall time measures the neighbours too,
 so compare variants by ``tokens_per_cpu_s`` at ``--threads 1``.
 """
@@ -32,17 +33,21 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import meshpad_model as mm  # noqa: E402
 import train  # noqa: E402
-from synth_data import random_runs, runs_to_tokens  # noqa: E402
+from synth_data import random_runs, random_window_counts, runs_to_tokens  # noqa: E402
 
 
-def synthetic_batch(model_type: str, batch: int, length: int, seed: int = 0) -> dict:
-    """A batch shaped like a real one: valid layouts cut to ``length`` tokens."""
+def synthetic_batch(model_type: str, batch: int, length: int, seed: int = 0,
+                    vertex_features: int = mm.VERTEX_FEATURES) -> dict:
+    """A batch shaped like a real one: valid layouts cut to ``length`` tokens, each sketch with
+    a view (schema 2) and, for deletion, ``vertex_features`` per token (0 = none)."""
     rng = np.random.default_rng(seed)
     rows = []
     for _ in range(batch):
         seq = runs_to_tokens(random_runs(rng, length // 10 + 4, 3, 9))
         rows.append(seq)
     bitmap = torch.from_numpy((rng.random((batch, 2, 128, 128)) < 0.04).astype(np.float32))
+    views = np.stack([rng.uniform(-90, 90, batch), rng.uniform(0, 60, batch)], 1)
+    view = torch.from_numpy(mm.view_features(views))
     if model_type == "addition":
         toks, runs, segs, tgts = [], [], [], []
         for s in rows:
@@ -57,7 +62,8 @@ def synthetic_batch(model_type: str, batch: int, length: int, seed: int = 0) -> 
         sb = np.concatenate([np.full(len(p), i) for i, p in
                              enumerate(mm.speculator_positions(r, g) for r, g in zip(runs, segs))])
         st = np.concatenate([mm.speculator_positions(r, g) for r, g in zip(runs, segs)])
-        return {"bitmap": bitmap, "tokens": torch.from_numpy(toks), "runs": torch.from_numpy(runs),
+        return {"bitmap": bitmap, "view": view, "tokens": torch.from_numpy(toks),
+                "runs": torch.from_numpy(runs),
                 "segs": torch.from_numpy(segs), "targets": torch.from_numpy(np.stack(tgts)),
                 "spec_b": torch.from_numpy(sb), "spec_t": torch.from_numpy(st),
                 "spec_y": torch.from_numpy(toks[sb, st + 2]),
@@ -67,7 +73,16 @@ def synthetic_batch(model_type: str, batch: int, length: int, seed: int = 0) -> 
     occ = [mm.vertex_occurrences(r) for r in runs]
     ob = np.concatenate([np.full(len(o), i) for i, o in enumerate(occ)])
     ot = np.concatenate(occ)
-    return {"bitmap": bitmap, "tokens": torch.from_numpy(toks), "runs": torch.from_numpy(runs),
+    feats = None
+    if vertex_features:
+        # counts of the whole sequence, cut like its tokens; zeros on bos and eos
+        f = np.zeros((batch, length, vertex_features), np.float32)
+        for i, s in enumerate(rows):
+            c = random_window_counts(rng, s)[: length - 2]
+            f[i, 1 : length - 1] = mm.vertex_feature_values(c)
+        feats = torch.from_numpy(f)
+    return {"bitmap": bitmap, "view": view, "features": feats, "tokens": torch.from_numpy(toks),
+            "runs": torch.from_numpy(runs),
             "occ_b": torch.from_numpy(ob), "occ_t": torch.from_numpy(ot),
             "labels": torch.from_numpy((rng.random(len(ot)) < 0.3).astype(np.float32)),
             "lengths": torch.full((batch,), toks.shape[1])}
@@ -88,7 +103,7 @@ def main(argv=None) -> None:
     model = mm.build_model(cfg)
     model.init_weights(0)
     opt = torch.optim.AdamW(train.param_groups(model, 0.05), lr=1e-4, betas=(0.9, 0.95))
-    b = synthetic_batch(a.model, a.batch, a.len)
+    b = synthetic_batch(a.model, a.batch, a.len, vertex_features=cfg.vertex_features)
 
     def loss_fn(b):
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=not a.no_bf16):

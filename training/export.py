@@ -4,7 +4,9 @@
 
 The state dict is written as is: the reference model's parameter names are the spec's tensor
 names, so there is no renaming step to get wrong. The written directory is loaded back and
-checked against the spec's name list before this returns.
+checked against the spec's name list (schema 2: with ``sketch.view.*`` and, for deletion,
+``embed.vertex.weight``) before this returns. A checkpoint of schema version 1 cannot be
+exported as is: warm-start a schema 2 run from its model directory (``train.py --init-from``).
 """
 
 from __future__ import annotations
@@ -40,6 +42,11 @@ def load_checkpoint_model(path) -> mm._Backbone:
     if p.is_dir():
         p = p / "checkpoint.pt"
     ckpt = torch.load(p, map_location="cpu", weights_only=False)
+    version = ckpt["config"].get("schema_version")
+    if version != mm.SCHEMA_VERSION:
+        raise ValueError(f"{p}: schema_version {version}, this code writes {mm.SCHEMA_VERSION}; "
+                         f"export it with the code that trained it, then warm-start a new run "
+                         f"from that model directory with train.py --init-from")
     cfg = mm.MeshPadConfig.from_dict(ckpt["config"])
     model = mm.build_model(cfg)
     model.load_state_dict(ckpt["model"])

@@ -73,6 +73,8 @@ def make_addition(out: Path) -> None:
 
     rng = np.random.default_rng(12)
     bitmap = sketch(rng, cfg.image_size)
+    view = np.asarray([-37.5, 21.0], np.float32)  # azimuth, elevation (degrees)
+    vf = torch.from_numpy(mm.view_features([view])).double()
     kept = runs_to_tokens(random_runs(rng, 1, 4, 4) + random_runs(rng, 1, 3, 3))
     target = runs_to_tokens(random_runs(rng, 1, 5, 5) + random_runs(rng, 1, 3, 3))
     toks, runs, segs = mm.addition_layout(kept, target, with_eos=True)
@@ -83,11 +85,11 @@ def make_addition(out: Path) -> None:
     sp = torch.from_numpy(spec_pos)
     with torch.no_grad():
         o = model(bitmap[None].double(), tt, torch.from_numpy(runs)[None],
-                  torch.from_numpy(segs)[None], torch.zeros_like(sp), sp)
+                  torch.from_numpy(segs)[None], torch.zeros_like(sp), sp, view=vf)
         logits = o["logits"][0]
         # the incremental path must give the same numbers (guards the reference itself)
         cache = model.new_cache(len(toks))
-        h_bos = model.prefill(bitmap[None].double(), kept.tolist(), cache)
+        h_bos = model.prefill(bitmap[None].double(), kept.tolist(), cache, vf)
         tracker = mm.RunTracker()
         tracker.push(mm.BOS)
         rest = gen[1:]
@@ -100,6 +102,7 @@ def make_addition(out: Path) -> None:
 
     save(out / "fixture.safetensors", {
         "sketch": bitmap.float(),
+        "view": torch.from_numpy(view),
         "kept": torch.from_numpy(kept),
         "gen": torch.from_numpy(gen),
         "logits": logits.float(),
@@ -126,10 +129,20 @@ def make_deletion(out: Path) -> None:
     r[1][0] = r[0][-1]  # a vertex shared by two runs has two occurrences, as in real meshes
     s = runs_to_tokens(r)
     toks, runs = mm.deletion_layout(s)
+    view = np.asarray([52.0, 44.5], np.float32)
+    # window counts in their valid ranges [0, 2r+1], the same for the three tokens of a vertex
+    # and zero on `&` (what meshpad-sketch's vertex_window_counts produces)
+    limits = np.repeat(np.asarray([2 * r + 1 for r in mm.VERTEX_FEATURE_RADII]), 2)
+    counts = np.zeros((len(s), mm.VERTEX_FEATURES), np.uint8)
+    coord = np.nonzero(s != mm.SPLIT)[0]
+    per_vertex = rng.integers(0, limits + 1, size=(len(coord) // 3, mm.VERTEX_FEATURES))
+    counts[coord] = np.repeat(per_vertex, 3, axis=0)
     with torch.no_grad():
-        vl = model.vertex_logits(bitmap.double(), s.tolist())
+        vl = model.vertex_logits(bitmap.double(), s.tolist(), view=view.tolist(), counts=counts)
     save(out / "fixture.safetensors", {
         "sketch": bitmap.float(),
+        "view": torch.from_numpy(view),
+        "counts": torch.from_numpy(counts),
         "tokens": torch.from_numpy(toks),
         "vertex_logits": vl.float(),
     })

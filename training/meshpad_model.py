@@ -1,4 +1,4 @@
-"""MeshPad reference networks in PyTorch (schema version 1, sequence layout ``amt-v1``).
+"""MeshPad reference networks in PyTorch (schema version 2, sequence layout ``amt-v1``).
 
 This file is the executable form of ``engine/MODEL_SPEC.md``: the training code trains these
 modules, ``export.py`` dumps their ``state_dict`` unchanged (module and parameter names are chosen so
@@ -48,8 +48,33 @@ RUN_SPLIT = 3
 # Position-in-run ids of an x coordinate (first three vertices of a run / later vertices).
 RUN_X_IDS = (4, 7)
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 SEQUENCE_LAYOUT = "amt-v1"
+
+# Camera conditioning (spec section 2.4): a sketch always travels with its view.
+VIEW_FEATURES = 8
+# Deletion vertex features (spec section 2.3): per channel (keep, edit) and window radius, the
+# count of stroke pixels in the (2r+1)^2 window around the vertex's projection, clipped to 2r+1.
+VERTEX_FEATURE_RADII = (1, 3, 6)
+VERTEX_FEATURES = 2 * len(VERTEX_FEATURE_RADII)
+
+
+def view_features(views) -> np.ndarray:
+    """``[N, 2]`` (azimuth, elevation in degrees) -> ``[N, 8]`` float32
+    ``sin a, cos a, sin e, cos e, sin 2a, cos 2a, sin 2e, cos 2e`` (computed in f64)."""
+    v = np.radians(np.asarray(views, dtype=np.float64).reshape(-1, 2))
+    a, e = v[:, 0], v[:, 1]
+    cols = [np.sin(a), np.cos(a), np.sin(e), np.cos(e),
+            np.sin(2 * a), np.cos(2 * a), np.sin(2 * e), np.cos(2 * e)]
+    return np.stack(cols, 1).astype(np.float32)
+
+
+def vertex_feature_values(counts) -> np.ndarray:
+    """``[*, 6]`` clipped window counts (u8, order keep r1, edit r1, keep r3, ...) -> float32
+    ``count / (2r + 1)`` in [0, 1]."""
+    c = np.asarray(counts)
+    div = np.repeat(np.asarray([2 * r + 1 for r in VERTEX_FEATURE_RADII], np.float32), 2)
+    return c.astype(np.float32) / div
 
 
 def is_coord(tok: int) -> bool:
@@ -198,6 +223,8 @@ class MeshPadConfig:
     layers: int = 4
     max_seq_len: int = 2048
     ln_eps: float = 1e-5
+    view_features: int = VIEW_FEATURES
+    vertex_features: int = 0
     speculator: Optional[SpeculatorConfig] = field(default=None)
     delete_threshold: Optional[float] = None
 
@@ -211,6 +238,8 @@ class MeshPadConfig:
             )
         if model_type == "deletion" and cfg.delete_threshold is None:
             cfg.delete_threshold = 0.5
+        if model_type == "deletion" and "vertex_features" not in overrides:
+            cfg.vertex_features = VERTEX_FEATURES
         cfg.validate()
         return cfg
 
@@ -239,6 +268,12 @@ class MeshPadConfig:
             raise ValueError("image_size must be a multiple of patch_size")
         if self.model_type == "addition" and self.speculator is None:
             raise ValueError("addition models need a speculator object")
+        if self.view_features not in (0, VIEW_FEATURES):
+            raise ValueError(f"view_features must be 0 or {VIEW_FEATURES}")
+        if self.vertex_features not in (0, VERTEX_FEATURES):
+            raise ValueError(f"vertex_features must be 0 or {VERTEX_FEATURES}")
+        if self.model_type == "addition" and self.vertex_features:
+            raise ValueError("vertex_features is a deletion-model input")
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
@@ -370,6 +405,7 @@ class SketchEncoder(nn.Module):
         self.patch_size = cfg.patch_size
         self.patch = nn.Linear(cfg.sketch_channels * cfg.patch_size**2, cfg.d_model)
         self.pos = nn.Parameter(torch.zeros(cfg.n_prefix, cfg.d_model))
+        self.view = nn.Linear(cfg.view_features, cfg.d_model) if cfg.view_features else None
         self.layers = nn.ModuleList(Block(cfg) for _ in range(cfg.sketch_layers))
         self.ln_f = nn.LayerNorm(cfg.d_model, eps=cfg.ln_eps)
 
@@ -381,8 +417,13 @@ class SketchEncoder(nn.Module):
         x = bitmap.reshape(b, c, n, p, n, p).permute(0, 2, 4, 1, 3, 5)
         return x.reshape(b, n * n, c * p * p)
 
-    def forward(self, bitmap: torch.Tensor) -> torch.Tensor:
+    def forward(self, bitmap: torch.Tensor, view: Optional[torch.Tensor] = None) -> torch.Tensor:
+        """``view [B, 8]``: :func:`view_features` of each sketch's camera (when configured)."""
         e = self.patch(self.patches(bitmap)) + self.pos
+        if self.view is not None:
+            if view is None:
+                raise ValueError("this model is camera-conditioned: pass the view features")
+            e = e + self.view(view.to(e.dtype))[:, None, :]
         for layer in self.layers:
             e = layer(e)
         return self.ln_f(e)
@@ -398,14 +439,22 @@ class Embeddings(nn.Module):
         self.run = nn.Parameter(torch.zeros(cfg.run_vocab, d))
         self.segment = nn.Parameter(torch.zeros(cfg.segment_vocab, d))
         self.pos = nn.Parameter(torch.zeros(cfg.max_seq_len, d))
+        self.vertex = nn.Linear(cfg.vertex_features, d, bias=False) if cfg.vertex_features else None
 
-    def forward(self, tokens, runs, segs, pos):
-        return (
+    def forward(self, tokens, runs, segs, pos, feats=None):
+        """``feats [B, T, F]``: vertex features per token (deletion models with
+        ``vertex_features``; zeros on tokens that are not a vertex coordinate)."""
+        x = (
             F.embedding(tokens, self.token)
             + F.embedding(runs, self.run)
             + F.embedding(segs, self.segment)
             + F.embedding(pos, self.pos)
         )
+        if self.vertex is not None:
+            if feats is None:
+                raise ValueError("this model takes vertex features: pass them")
+            x = x + self.vertex(feats.to(x.dtype))
+        return x
 
 
 class RmsLn(nn.Module):
@@ -509,14 +558,15 @@ class _Backbone(nn.Module):
                 else:
                     p.copy_(torch.randn(p.shape, generator=g) * std)
 
-    def hidden(self, bitmap, tokens, runs, segs, mask=None, prefix_lm: bool = False):
+    def hidden(self, bitmap, tokens, runs, segs, mask=None, prefix_lm: bool = False,
+               view=None, feats=None):
         """``ln_f`` output at the token positions, ``[B, T, d]``.
 
         ``prefix_lm`` selects the addition layout's attention; otherwise ``mask`` (None = full).
         """
         b, t = tokens.shape
         pos = torch.arange(t, device=tokens.device).expand(b, t)
-        x = torch.cat([self.sketch(bitmap), self.embed(tokens, runs, segs, pos)], 1)
+        x = torch.cat([self.sketch(bitmap, view), self.embed(tokens, runs, segs, pos, feats)], 1)
         p = self.cfg.n_prefix if prefix_lm else 0
         for layer in self.layers:
             x = layer(x, mask, prefix_lm=p)
@@ -535,7 +585,7 @@ class AdditionModel(_Backbone):
 
     # ---- training / full-layout forward -----------------------------------------------------
 
-    def forward(self, bitmap, tokens, runs, segs, spec_b=None, spec_t=None):
+    def forward(self, bitmap, tokens, runs, segs, spec_b=None, spec_t=None, view=None):
         """Full-layout forward.
 
         ``bitmap [B, 2, S, S]``, ``tokens/runs/segs [B, T]`` (right-padded). Returns a dict with
@@ -543,7 +593,7 @@ class AdditionModel(_Backbone):
         (flat batch and token indices of speculator positions) are given, ``spec_y`` and
         ``spec_z`` ``[n, V]`` teacher-forced on ``tokens[t+1]`` (x) and ``tokens[t+2]`` (y).
         """
-        h = self.hidden(bitmap, tokens, runs, segs, prefix_lm=True)
+        h = self.hidden(bitmap, tokens, runs, segs, prefix_lm=True, view=view)
         out = {"h": h, "logits": self.head(h)}
         if spec_b is not None:
             s0 = h[spec_b, spec_t]
@@ -558,7 +608,7 @@ class AdditionModel(_Backbone):
         n = self.cfg.n_prefix + (max_tokens or self.cfg.max_seq_len)
         return KVCache(self.cfg, batch, n, p.dtype, p.device)
 
-    def prefill(self, bitmap, kept: Sequence[int], cache: KVCache) -> torch.Tensor:
+    def prefill(self, bitmap, kept: Sequence[int], cache: KVCache, view=None) -> torch.Tensor:
         """Runs ``[prefix] [S_k] [bos]`` into an empty cache; returns ``h`` at bos, ``[B, d]``."""
         dev = cache.k[0].device
         toks, runs, segs = addition_layout(kept, [], with_eos=False)
@@ -568,7 +618,7 @@ class AdditionModel(_Backbone):
         segs_t = torch.as_tensor(segs, device=dev).expand(b, -1)
         t = toks_t.shape[1]
         pos = torch.arange(t, device=dev).expand(b, t)
-        x = torch.cat([self.sketch(bitmap), self.embed(toks_t, runs_t, segs_t, pos)], 1)
+        x = torch.cat([self.sketch(bitmap, view), self.embed(toks_t, runs_t, segs_t, pos)], 1)
         for i, layer in enumerate(self.layers):
             x = layer(x, None, (cache.k[i], cache.v[i]), 0, self.cfg.n_prefix)
         cache.length = x.shape[1]
@@ -605,11 +655,13 @@ class AdditionModel(_Backbone):
         grammar: bool = True,
         face_limit: Optional[int] = None,
         seed: int = 0,
+        view: Optional[Sequence[float]] = None,
     ) -> list:
         """Generates ``S_r`` (ending with eos when the model stops) for one ``[2, S, S]`` bitmap.
 
         ``temperature <= 0`` is greedy. With ``use_speculator`` one step feeds a whole vertex
         (spec section 4). ``grammar`` applies the spec's mask so the output decodes to triangles.
+        ``view`` is the sketch's (azimuth, elevation) in degrees (camera-conditioned models).
         """
         gen = torch.Generator(device="cpu").manual_seed(seed)
         sampler = Sampler(temperature, top_k, top_p, gen)
@@ -621,7 +673,8 @@ class AdditionModel(_Backbone):
         gram = Grammar(budget, face_limit) if grammar else None
         tracker = RunTracker()
         tracker.push(BOS)
-        h = self.prefill(bitmap[None].to(next(self.parameters()).dtype), kept, cache)[0]
+        vf = None if view is None else torch.from_numpy(view_features([view])).to(dev)
+        h = self.prefill(bitmap[None].to(next(self.parameters()).dtype), kept, cache, vf)[0]
         out: list = []
 
         def feed(toks: list) -> torch.Tensor:
@@ -681,7 +734,7 @@ class DeletionModel(_Backbone):
             raise ValueError("DeletionModel needs model_type 'deletion'")
         self.del_head = DeletionHead(cfg)
 
-    def forward(self, bitmap, tokens, runs, occ_b, occ_t, lengths=None):
+    def forward(self, bitmap, tokens, runs, occ_b, occ_t, lengths=None, view=None, feats=None):
         """Per-occurrence delete logits ``[n]`` at flat indices ``(occ_b, occ_t)`` of x tokens.
 
         ``lengths [B]`` (real tokens per row) masks right padding out of the keys; ``None``
@@ -696,20 +749,32 @@ class DeletionModel(_Backbone):
             )
             mask = valid[:, None, None, :]
         segs = torch.zeros_like(tokens)
-        h = self.hidden(bitmap, tokens, runs, segs, mask)
+        h = self.hidden(bitmap, tokens, runs, segs, mask, view=view, feats=feats)
         feats = torch.cat([h[occ_b, occ_t], h[occ_b, occ_t + 1], h[occ_b, occ_t + 2]], -1)
         return self.del_head(feats)
 
     @torch.inference_mode()
-    def vertex_logits(self, bitmap: torch.Tensor, tokens: Sequence[int]) -> torch.Tensor:
-        """Logits of every vertex occurrence of ``S = tokens`` for one ``[2, S, S]`` bitmap."""
+    def vertex_logits(self, bitmap: torch.Tensor, tokens: Sequence[int], view=None,
+                      counts=None) -> torch.Tensor:
+        """Logits of every vertex occurrence of ``S = tokens`` for one ``[2, S, S]`` bitmap.
+
+        ``view``: (azimuth, elevation) in degrees; ``counts``: ``[len(S), F]`` window counts
+        (spec section 2.3) when the model takes vertex features.
+        """
         dev = next(self.parameters()).device
         toks, runs = deletion_layout(tokens)
         occ = torch.as_tensor(vertex_occurrences(runs), device=dev)
         tt = torch.as_tensor(toks, device=dev)[None]
         rt = torch.as_tensor(runs, device=dev)[None]
         dtype = next(self.parameters()).dtype
-        return self.forward(bitmap[None].to(dtype), tt, rt, torch.zeros_like(occ), occ)
+        vf = None if view is None else torch.from_numpy(view_features([view])).to(dev)
+        feats = None
+        if counts is not None:
+            f = np.zeros((len(toks), self.cfg.vertex_features), np.float32)
+            f[1:-1] = vertex_feature_values(counts)
+            feats = torch.from_numpy(f)[None].to(dev)
+        return self.forward(bitmap[None].to(dtype), tt, rt, torch.zeros_like(occ), occ,
+                            view=vf, feats=feats)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -816,10 +881,14 @@ def spec_tensor_names(cfg: MeshPadConfig) -> list:
         return names
 
     names = ["sketch.patch.weight", "sketch.patch.bias", "sketch.pos"]
+    if cfg.view_features:
+        names += ["sketch.view.weight", "sketch.view.bias"]
     for i in range(cfg.sketch_layers):
         names += block(f"sketch.layers.{i}")
     names += ["sketch.ln_f.weight", "sketch.ln_f.bias"]
     names += ["embed.token", "embed.run", "embed.segment", "embed.pos"]
+    if cfg.vertex_features:
+        names += ["embed.vertex.weight"]
     for i in range(cfg.layers):
         names += block(f"layers.{i}")
     names += ["ln_f.weight", "ln_f.bias"]

@@ -30,13 +30,13 @@ def last_row(path: Path) -> dict:
     return rows[-1] if rows else {}
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run", type=Path)
     ap.add_argument("out", type=Path)
     ap.add_argument("--report", type=Path)
     ap.add_argument("--data-note", default="")
-    a = ap.parse_args()
+    a = ap.parse_args(argv)
 
     summary = json.loads((a.run / "summary.json").read_text())
     kind = summary["model_type"]
@@ -49,11 +49,29 @@ def main() -> None:
     train = last_row(a.run / "log.csv")
     cfg = summary["config"]
     size_mb = (a.out / "model.safetensors").stat().st_size / 1e6
+    inputs = ["2-channel sketch"]
+    if cfg.get("view_features"):
+        inputs.append(f"camera view ({cfg['view_features']} features of azimuth/elevation)")
+    if cfg.get("vertex_features"):
+        inputs.append(f"vertex window counts ({cfg['vertex_features']} per token)")
+    if kind == "addition":
+        inputs.append("kept mesh tokens")
+    else:
+        inputs.append("mesh tokens")
+    init = summary.get("init_from")
+    start = "from scratch"
+    if init:
+        old = init.get("config", {})
+        new = [f"`{n}`" + (" (zero)" if n.startswith(("sketch.view.", "embed.vertex.")) else "")
+               for n in init["new"]]
+        start = (f"warm start from `{init['dir']}` (schema {old.get('schema_version', '?')}): "
+                 f"{init['copied']} tensors copied, new: {', '.join(new) or 'none'}")
 
     lines = [
         f"# MeshPad {kind} model",
         "",
-        f"Trained from scratch on this project's procedural corpus (`meshpad dataset`, "
+        f"Trained {'from scratch' if not init else 'from a warm start'} on this project's "
+        f"procedural corpus (`meshpad dataset`, "
         f"`data/CARD.md`) by `training/train.py`; format in `engine/MODEL_SPEC.md`.",
         "",
         "## Facts",
@@ -61,6 +79,10 @@ def main() -> None:
         "| | |",
         "| --- | --- |",
         f"| parameters | {summary['parameters']:,} |",
+        f"| schema | version {cfg.get('schema_version', '?')}, layout "
+        f"`{cfg.get('sequence_layout', '?')}` |",
+        f"| inputs | {', '.join(inputs)} |",
+        f"| initialisation | {start} |",
         f"| size | d_model {cfg['d_model']}, {cfg['n_heads']} heads, FFN {cfg['d_ff']}, "
         f"{cfg['sketch_layers']} sketch layers, {cfg['layers']} layers, image {cfg['image_size']}, "
         f"patch {cfg['patch_size']} |",

@@ -1,4 +1,4 @@
-"""Reading training shards (``data/SHARDS.md`` v1) and turning samples into padded batches.
+"""Reading training shards (``data/SHARDS.md`` v1 and v2) and turning samples into padded batches.
 
 Everything here is numpy; tensors are made at the end of a collate. Batches are length-bucketed:
 samples are shuffled, cut into pools, sorted by length within a pool and packed greedily under a
@@ -16,7 +16,9 @@ import torch
 
 import meshpad_model as mm
 
-FORMAT_VERSION = 1
+# v2 adds ``del_features``; v1 shards still train the addition model (and a deletion model
+# without vertex features).
+FORMAT_VERSIONS = (1, 2)
 
 
 class ShardError(ValueError):
@@ -34,6 +36,8 @@ class Shards:
     del_labels: np.ndarray
     sketch: np.ndarray  # [N, 2, S*S/8] packed bits
     scratch: np.ndarray
+    view: np.ndarray  # [N, 2] azimuth, elevation in degrees
+    del_features: np.ndarray | None  # [*, F] u8 window counts aligned with del tokens (v2)
 
     @property
     def count(self) -> int:
@@ -52,14 +56,14 @@ class Shards:
             manifest = json.loads((d / "manifest.json").read_text())
         except (OSError, json.JSONDecodeError) as e:
             raise ShardError(f"{d}/manifest.json: {e}") from e
-        if manifest.get("format_version") != FORMAT_VERSION:
+        if manifest.get("format_version") not in FORMAT_VERSIONS:
             raise ShardError(f"{d}: format_version {manifest.get('format_version')}")
         if manifest.get("sequence_layout") != mm.SEQUENCE_LAYOUT:
             raise ShardError(f"{d}: sequence_layout {manifest.get('sequence_layout')}")
         parts = {k: [] for k in ("kept", "target", "del")}
         offs = {k: [np.zeros(1, np.int64)] for k in parts}
         base = {k: 0 for k in parts}
-        labels, sketch, scratch = [], [], []
+        labels, sketch, scratch, views, feats = [], [], [], [], []
         for s in manifest["shards"]:
             t = load_file(str(d / s["file"]))
             n = len(t["sketch"])
@@ -77,6 +81,13 @@ class Shards:
             labels.append(t["del_labels"])
             sketch.append(t["sketch"])
             scratch.append(t["scratch"])
+            views.append(t["view"].astype(np.float32))
+            if "del_features" in t:
+                if len(t["del_features"]) != len(t["del_tokens"]):
+                    raise ShardError(f"{s['file']}: del_features not aligned with del_tokens")
+                feats.append(t["del_features"])
+        if feats and len(feats) != len(manifest["shards"]):
+            raise ShardError(f"{d}: del_features in some shards only")
 
         def cat(k):
             v = np.concatenate(parts[k]) if parts[k] else np.zeros(0, np.int64)
@@ -90,6 +101,8 @@ class Shards:
             del_labels=np.concatenate(labels) if labels else np.zeros(0, np.uint8),
             sketch=np.concatenate(sketch) if sketch else np.zeros((0, 2, 0), np.uint8),
             scratch=np.concatenate(scratch) if scratch else np.zeros(0, np.uint8),
+            view=np.concatenate(views) if views else np.zeros((0, 2), np.float32),
+            del_features=np.concatenate(feats) if feats else None,
         )
 
     @staticmethod
@@ -109,6 +122,13 @@ class Shards:
     def del_token_labels(self, i):
         o = self.dele[1]
         return self.del_labels[o[i] : o[i + 1]]
+
+    def del_token_features(self, i) -> np.ndarray:
+        """``[len(S), F]`` float32 vertex features of sample ``i``'s deletion tokens (spec 2.3)."""
+        if self.del_features is None:
+            raise ShardError("this dataset has no del_features (format v1): regenerate it")
+        o = self.dele[1]
+        return mm.vertex_feature_values(self.del_features[o[i] : o[i + 1]])
 
     def lengths(self, model_type: str) -> np.ndarray:
         """Token count of each sample's layout (excluding the sketch prefix)."""
@@ -165,6 +185,7 @@ def collate_addition(sh: Shards, ids) -> dict:
     sb, st = np.concatenate(sb), np.concatenate(st)
     return {
         "bitmap": torch.from_numpy(sh.bitmaps(ids)),
+        "view": torch.from_numpy(mm.view_features(sh.view[ids])),
         "tokens": torch.from_numpy(tokens),
         "runs": torch.from_numpy(runs),
         "segs": torch.from_numpy(segs),
@@ -178,10 +199,14 @@ def collate_addition(sh: Shards, ids) -> dict:
     }
 
 
-def collate_deletion(sh: Shards, ids) -> dict:
-    """Padded deletion batch with per-occurrence indices and 0/1 labels (1 = delete)."""
+def collate_deletion(sh: Shards, ids, n_features: int = 0) -> dict:
+    """Padded deletion batch with per-occurrence indices and 0/1 labels (1 = delete).
+
+    ``n_features > 0`` adds ``features [B, T, F]`` (zeros on bos, eos, ``&`` and padding).
+    """
     seqs = [mm.deletion_layout(sh.del_tokens(i)) for i in ids]
     b, t = len(ids), max(len(s[0]) for s in seqs)
+    feats = np.zeros((b, t, n_features), np.float32) if n_features else None
     tokens = np.full((b, t), mm.PAD, np.int64)
     runs = np.full((b, t), mm.RUN_PAD, np.int64)
     lengths = np.zeros(b, np.int64)
@@ -189,12 +214,19 @@ def collate_deletion(sh: Shards, ids) -> dict:
     for r, (tok, run) in enumerate(seqs):
         n = len(tok)
         tokens[r, :n], runs[r, :n], lengths[r] = tok, run, n
+        if feats is not None:
+            f = sh.del_token_features(ids[r])
+            if f.shape[1] != n_features:
+                raise ShardError(f"dataset has {f.shape[1]} vertex features, model {n_features}")
+            feats[r, 1 : n - 1] = f
         occ = mm.vertex_occurrences(run)
         ob.append(np.full(len(occ), r, np.int64))
         ot.append(occ)
         lab.append((sh.del_token_labels(ids[r])[occ - 1] == 1).astype(np.float32))  # S index = t-1
     return {
         "bitmap": torch.from_numpy(sh.bitmaps(ids)),
+        "view": torch.from_numpy(mm.view_features(sh.view[ids])),
+        "features": torch.from_numpy(feats) if feats is not None else None,
         "tokens": torch.from_numpy(tokens),
         "runs": torch.from_numpy(runs),
         "lengths": torch.from_numpy(lengths),

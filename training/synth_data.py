@@ -3,6 +3,7 @@
 For tests and throughput measurements only (the real corpus comes from ``meshpad dataset``):
 the sequences are valid by the tokenizer's grammar (runs of at least three vertices, ``&``
 between runs, no repeated vertex among three consecutive ones of a run) but are not meshes.
+Shards are format v1 by default; ``del_features=True`` writes v2 (adds ``del_features``).
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from meshpad_model import COORD_OFFSET, SPLIT
+from meshpad_model import COORD_OFFSET, SPLIT, VERTEX_FEATURE_RADII, VERTEX_FEATURES
 
 
 def random_runs(rng: np.random.Generator, n_runs: int, min_v: int = 3, max_v: int = 9) -> list:
@@ -54,15 +55,48 @@ def random_sketch_bits(rng: np.random.Generator, size: int = 128, lines: int = 1
     return img
 
 
+def random_window_counts(rng: np.random.Generator, tokens: np.ndarray) -> np.ndarray:
+    """``[len(tokens), 6]`` uint8 deletion window counts (MODEL_SPEC.md section 2.3) for ``S``.
+
+    Not measured from a sketch, but shaped like real ones: one count vector per distinct vertex
+    (the three tokens of every occurrence of a vertex share it), zeros on ``&``, each count in
+    ``[0, 2r + 1]``, and per channel non-decreasing with the radius (a larger window holds at
+    least the pixels of a smaller one; clipping keeps that order). Order: keep r1, edit r1,
+    keep r3, edit r3, keep r6, edit r6.
+    """
+    tokens = np.asarray(tokens)
+    out = np.zeros((len(tokens), VERTEX_FEATURES), np.uint8)
+    coord = np.flatnonzero(tokens != SPLIT)
+    per_vertex: dict = {}
+    for o in coord.reshape(-1, 3):
+        key = tuple(tokens[o].tolist())
+        if key not in per_vertex:
+            c = np.zeros(VERTEX_FEATURES, np.uint8)
+            for ch in range(2):
+                lo = 0
+                for j, r in enumerate(VERTEX_FEATURE_RADII):
+                    lo = int(rng.integers(lo, 2 * r + 2))
+                    c[2 * j + ch] = lo
+            per_vertex[key] = c
+        out[o] = per_vertex[key]
+    return out
+
+
 def write_synthetic_shards(
-    out_dir, count: int, seed: int = 0, per_shard: int = 256, max_runs: int = 12, split="train"
+    out_dir, count: int, seed: int = 0, per_shard: int = 256, max_runs: int = 12, split="train",
+    del_features: bool = False,
 ) -> Path:
-    """Writes ``manifest.json`` and shards of ``count`` synthetic samples; returns ``out_dir``."""
+    """Writes ``manifest.json`` and shards of ``count`` synthetic samples; returns ``out_dir``.
+
+    ``del_features`` writes format v2 shards with ``del_features`` (:func:`random_window_counts`,
+    drawn from a separate generator, so every other tensor is the same as without it).
+    """
     from safetensors.numpy import save_file
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
+    frng = np.random.default_rng([seed, 2])
     shards = []
     for s0 in range(0, count, per_shard):
         n = min(per_shard, count - s0)
@@ -110,11 +144,14 @@ def write_synthetic_shards(
             np.float32
         )
         t["scratch"] = np.asarray(scratch, np.uint8)
+        if del_features:
+            t["del_features"] = np.concatenate(
+                [random_window_counts(frng, d) for d in dtok]).astype(np.uint8)
         name = f"shard-{len(shards):05d}.safetensors"
         save_file(t, str(out / name))
         shards.append({"file": name, "count": n})
     manifest = {
-        "format_version": 1,
+        "format_version": 2 if del_features else 1,
         "sequence_layout": "amt-v1",
         "quant_bins": 128,
         "image_size": 128,
@@ -131,10 +168,13 @@ def write_synthetic_shards(
 if __name__ == "__main__":
     import argparse
 
-    ap = argparse.ArgumentParser(description="write synthetic training shards (SHARDS.md v1)")
+    ap = argparse.ArgumentParser(description="write synthetic training shards (SHARDS.md v1/v2)")
     ap.add_argument("out")
     ap.add_argument("--count", type=int, default=1024)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--max-runs", type=int, default=12)
+    ap.add_argument("--del-features", action="store_true",
+                    help="format v2: also write del_features (deletion vertex window counts)")
     a = ap.parse_args()
-    print(write_synthetic_shards(a.out, a.count, a.seed, max_runs=a.max_runs))
+    print(write_synthetic_shards(a.out, a.count, a.seed, max_runs=a.max_runs,
+                                 del_features=a.del_features))

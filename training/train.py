@@ -58,6 +58,10 @@ def parse_args(argv=None):
     ap.add_argument("--batch-tokens", type=int, default=8192,
                     help="token budget per batch incl. sketch prefix and padding")
     ap.add_argument("--resume", action="store_true", help="continue RUN_DIR/checkpoint.pt")
+    ap.add_argument("--init-from", metavar="MODEL_DIR",
+                    help="warm start from an exported model directory (any schema version): "
+                         "tensors with the same name and shape are copied, new input "
+                         "projections start at zero so step 0 computes what that model did")
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0 = all cores)")
     ap.add_argument("--device", default="auto", help="auto | cpu | cuda")
     ap.add_argument("--no-bf16", action="store_true", help="disable bf16 autocast")
@@ -100,13 +104,43 @@ def param_groups(model, weight_decay: float):
             {"params": no_decay, "weight_decay": 0.0}]
 
 
+def warm_start(model, model_dir: Path) -> dict:
+    """Copies ``model_dir``'s tensors into ``model`` by name; zeroes the camera and vertex
+    projections that the old model lacks (so they start as a no-op and are learned)."""
+    from safetensors.torch import load_file
+
+    src = load_file(str(model_dir / "model.safetensors"))
+    own = model.state_dict()
+    copied, fresh = [], []
+    with torch.no_grad():
+        for name, p in own.items():
+            if name in src:
+                if tuple(src[name].shape) != tuple(p.shape):
+                    raise SystemExit(f"--init-from: {name} has shape {tuple(src[name].shape)}, "
+                                     f"the model {tuple(p.shape)}")
+                p.copy_(src[name].to(p.dtype))
+                copied.append(name)
+            else:
+                if name.startswith("sketch.view.") or name.startswith("embed.vertex."):
+                    p.zero_()
+                fresh.append(name)
+    extra = sorted(set(src) - set(own))
+    if extra:
+        raise SystemExit(f"--init-from: tensors the model does not have: {extra}")
+    old_cfg = json.loads((model_dir / "config.json").read_text())
+    print(f"warm start from {model_dir}: {len(copied)} tensors copied, new: {fresh}", flush=True)
+    return {"dir": str(model_dir), "copied": len(copied), "new": fresh,
+            "config": old_cfg}
+
+
 def to_device(batch: dict, device) -> dict:
     return {k: (v.to(device, non_blocking=True) if torch.is_tensor(v) else v)
             for k, v in batch.items()}
 
 
 def addition_losses(model, b: dict, spec_weight: float) -> dict:
-    out = model(b["bitmap"], b["tokens"], b["runs"], b["segs"], b["spec_b"], b["spec_t"])
+    out = model(b["bitmap"], b["tokens"], b["runs"], b["segs"], b["spec_b"], b["spec_t"],
+                view=b["view"])
     v = model.cfg.vocab_size
     head = F.cross_entropy(out["logits"].float().reshape(-1, v), b["targets"].reshape(-1),
                            ignore_index=-100)
@@ -122,7 +156,8 @@ def addition_losses(model, b: dict, spec_weight: float) -> dict:
 
 
 def deletion_losses(model, b: dict) -> dict:
-    logits = model(b["bitmap"], b["tokens"], b["runs"], b["occ_b"], b["occ_t"], b["lengths"])
+    logits = model(b["bitmap"], b["tokens"], b["runs"], b["occ_b"], b["occ_t"], b["lengths"],
+                   view=b["view"], feats=b["features"])
     bce = F.binary_cross_entropy_with_logits(logits.float(), b["labels"])
     pred = logits.float() > 0
     lab = b["labels"] > 0.5
@@ -149,10 +184,14 @@ class Trainer:
             self.ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
             cfg = mm.MeshPadConfig.from_dict(self.ckpt["config"])
         else:
-            cfg = mm.MeshPadConfig.default(
-                args.model, d_model=args.d_model, n_heads=args.n_heads, d_ff=args.d_ff,
-                sketch_layers=args.sketch_layers, layers=args.layers,
-                max_seq_len=args.max_seq_len, image_size=self.train.image_size)
+            sizes = dict(d_model=args.d_model, n_heads=args.n_heads, d_ff=args.d_ff,
+                         sketch_layers=args.sketch_layers, layers=args.layers,
+                         max_seq_len=args.max_seq_len, image_size=self.train.image_size)
+            if args.init_from:
+                # a warm start takes its sizes from the model it starts from
+                old = json.loads((Path(args.init_from) / "config.json").read_text())
+                sizes = {k: old[k] for k in (*sizes, "patch_size")}
+            cfg = mm.MeshPadConfig.default(args.model, **sizes)
         if cfg.model_type != args.model:
             raise SystemExit(f"checkpoint is a {cfg.model_type} model, --model {args.model}")
         if cfg.image_size != self.train.image_size:
@@ -160,6 +199,9 @@ class Trainer:
         self.cfg = cfg
         self.model = mm.build_model(cfg)
         self.model.init_weights(args.seed)
+        self.init_from = None
+        if args.init_from and self.ckpt is None:
+            self.init_from = warm_start(self.model, Path(args.init_from))
         self.model.to(self.device)
         fused = self.device.type == "cuda"
         self.opt = torch.optim.AdamW(param_groups(self.model, args.weight_decay), lr=args.lr,
@@ -170,6 +212,7 @@ class Trainer:
             self.opt.load_state_dict(self.ckpt["optim"])
             for k in ("step", "elapsed", "tokens", "epoch", "cursor"):
                 setattr(self, k, self.ckpt[k])
+            self.init_from = self.ckpt.get("init_from")
             print(f"resumed at step {self.step}, {self.elapsed / 60:.1f} min", flush=True)
         lengths = self.train.lengths(cfg.model_type)
         self.keep = np.nonzero(lengths <= cfg.max_seq_len)[0]
@@ -179,7 +222,11 @@ class Trainer:
         if len(self.keep) == 0:
             raise SystemExit("no training sample fits max_seq_len")
         self.lengths = lengths[self.keep]
-        self.collate = collate_addition if cfg.model_type == "addition" else collate_deletion
+        if cfg.model_type == "addition":
+            self.collate = collate_addition
+        else:
+            nf = cfg.vertex_features
+            self.collate = lambda sh, ids: collate_deletion(sh, ids, nf)
         loss_fn = self._loss
         self.loss_fn = torch.compile(loss_fn, dynamic=True) if args.compile else loss_fn
 
@@ -203,7 +250,7 @@ class Trainer:
         state = {"config": self.cfg.to_dict(), "model": self.model.state_dict(),
                  "optim": self.opt.state_dict(), "step": self.step, "elapsed": self.elapsed,
                  "tokens": self.tokens, "epoch": self.epoch, "cursor": self.cursor,
-                 "args": vars(self.args)}
+                 "args": vars(self.args), "init_from": self.init_from}
         tmp = self.out / "checkpoint.pt.tmp"
         torch.save(state, tmp)
         os.replace(tmp, self.out / "checkpoint.pt")
@@ -331,6 +378,8 @@ class Trainer:
             "hardware": platform.processor() or platform.machine(),
             "torch": torch.__version__, "bf16_autocast": self.amp, "args": vars(self.args),
         }
+        if self.init_from:
+            summary["init_from"] = self.init_from
         if self.device.type == "cuda":
             summary["hardware"] = torch.cuda.get_device_name()
         (self.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")

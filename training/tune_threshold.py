@@ -6,6 +6,10 @@ Runs the deletion model over the validation shards, aggregates occurrence probab
 vertex (mean, as the engine does: MODEL_SPEC.md section 3), sweeps the threshold and reports
 vertex F1 at each; ``--write`` stores the best threshold in the model's ``config.json``.
 Vertices are identified by their quantized coordinates, which are unique after clean-up.
+
+Each sample is run as the engine runs it: with its view (``view`` of the shards) for a
+camera-conditioned model, and with its window counts (``del_features``, shard format v2) for a
+model with vertex features; v1 shards lack those and are refused for such a model.
 """
 
 from __future__ import annotations
@@ -20,27 +24,52 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from meshpad_model import load_model_dir  # noqa: E402
-from shards import Shards  # noqa: E402
+from shards import Shards, ShardError  # noqa: E402
 
 
-def main() -> None:
+def sample_inputs(model, sh: Shards, i: int) -> dict:
+    """``view`` / ``counts`` keyword arguments of ``vertex_logits`` for sample ``i``."""
+    kw = {}
+    if model.cfg.view_features:
+        kw["view"] = [float(v) for v in sh.view[i]]
+    if model.cfg.vertex_features:
+        if sh.del_features is None:
+            raise ShardError("the model takes vertex features but this dataset has no "
+                             "del_features (shard format v1): regenerate it with the current "
+                             "`meshpad dataset` (format v2)")
+        o = sh.dele[1]
+        counts = sh.del_features[o[i] : o[i + 1]]
+        if counts.shape[1] != model.cfg.vertex_features:
+            raise ShardError(f"dataset has {counts.shape[1]} vertex features, the model "
+                             f"{model.cfg.vertex_features}")
+        kw["counts"] = counts
+    return kw
+
+
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("model", type=Path)
     ap.add_argument("--data", type=Path, required=True)
     ap.add_argument("--limit", type=int, default=256)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--write", action="store_true")
-    a = ap.parse_args()
+    a = ap.parse_args(argv)
     torch.set_num_threads(a.threads)
     model = load_model_dir(a.model, dtype=torch.float32).eval()
+    if model.cfg.model_type != "deletion":
+        raise SystemExit(f"{a.model} is not a deletion model")
     sh = Shards.load(a.data)
+    if model.cfg.vertex_features and sh.del_features is None:
+        raise SystemExit(f"{a.data}: no del_features (shard format v1); the model takes vertex "
+                         f"features: regenerate the dataset with the current `meshpad dataset`")
     probs, labels = [], []
     with torch.no_grad():
         for i in range(min(a.limit, sh.count)):
             toks = sh.del_tokens(i).astype(np.int64)
             lab = sh.del_token_labels(i)
             bitmap = torch.as_tensor(sh.bitmaps([i])[0], dtype=torch.float32)
-            p = torch.sigmoid(model.vertex_logits(bitmap, toks.tolist()).float()).numpy()
+            logits = model.vertex_logits(bitmap, toks.tolist(), **sample_inputs(model, sh, i))
+            p = torch.sigmoid(logits.float()).numpy()
             # Occurrences in sequence order: three consecutive coordinate tokens each.
             coord = np.flatnonzero(lab != 2)
             occ = coord.reshape(-1, 3)
