@@ -15,7 +15,8 @@
 //!    tell), or when the silhouette of `M` covers more than 95% of `M_c`'s in the view;
 //! 5. render `M`, extract its edge map, split the strokes by the dilated visibility mask of
 //!    `M_r` into `I_k` and `I_r`, augment them;
-//! 6. tokenize `M_k`, `M_r` and `M`, label every token of `M` (data/SHARDS.md).
+//! 6. tokenize `M_k`, `M_r` and `M`, label every token of `M` (data/SHARDS.md) and compute
+//!    its vertex features from the augmented sketch (`meshpad_sketch::vertex_features`).
 //!
 //! A draw whose `M_r` stays empty, or whose sequences exceed the length limits, is redrawn
 //! (new volumes, then a new shape); the redraws come from the same seeded generator, so they
@@ -26,7 +27,10 @@ use std::collections::HashSet;
 use glam::Vec3;
 use meshpad_mesh::{ops, tokenizer, Mesh, QuantizedMesh};
 use meshpad_sketch::camera::{TRAIN_AZIMUTH_DEG, TRAIN_ELEVATION_DEG};
-use meshpad_sketch::{augment, edge_map, split_strokes, Camera, CpuRenderer, Renderer, StrokeSet};
+use meshpad_sketch::{
+    augment, edge_map, split_strokes, vertex_window_counts, Camera, CpuRenderer, Renderer,
+    StrokeSet, VERTEX_FEATURES,
+};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -135,6 +139,10 @@ pub struct EditSample {
     pub del_tokens: Vec<u16>,
     /// Per `del_tokens` entry: 1 on a vertex of an `M_r` face, 0 on another vertex, 2 on `&`.
     pub del_labels: Vec<u8>,
+    /// Per `del_tokens` entry: the deletion model's vertex features,
+    /// [`vertex_window_counts`] of `strokes` (the augmented sketch the model sees) in the
+    /// sample's view.
+    pub del_features: Vec<[u8; VERTEX_FEATURES]>,
 }
 
 impl EditSample {
@@ -162,6 +170,7 @@ impl EditSample {
             target_tokens: self.target_tokens.clone(),
             del_tokens: self.del_tokens.clone(),
             del_labels: self.del_labels.clone(),
+            del_features: Some(self.del_features.clone()),
             sketch,
             // Category::ALL has far fewer than 256 entries; saturate rather than wrap.
             category: u8::try_from(self.category.index()).unwrap_or(u8::MAX),
@@ -243,6 +252,9 @@ pub fn build_sample(
             crop.strokes
         };
         let del_labels = deletion_labels(&crop.mesh, &crop.mesh_tokens, &crop.edited);
+        // Derived from the final sketch and the view alone: no draw from `rng`, so adding the
+        // features left every earlier field of every sample unchanged.
+        let del_features = vertex_window_counts(&strokes, &ctx.camera, &crop.mesh_tokens.tokens)?;
         return Ok(EditSample {
             split,
             index,
@@ -261,6 +273,7 @@ pub fn build_sample(
             target_tokens: crop.target_tokens,
             del_tokens: crop.mesh_tokens.tokens,
             del_labels,
+            del_features,
         });
     }
     Err(DataError::Exhausted {

@@ -5,11 +5,20 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use crate::conditioning::{VERTEX_FEATURES, VIEW_FEATURES};
 use crate::error::LoadError;
 use crate::layout::{LAYOUT_VERSION, VOCAB_SIZE};
 
-/// The schema version this engine reads.
-pub const SCHEMA_VERSION: u32 = 1;
+/// The schema version this engine reads (2: camera conditioning and deletion vertex
+/// features, MODEL_SPEC.md sections 2.3-2.4; version 1 files are rejected).
+pub const SCHEMA_VERSION: u32 = 2;
+
+fn schema_error(found: u64) -> LoadError {
+    LoadError::Config {
+        field: "schema_version",
+        reason: format!("is {found}, this engine reads {SCHEMA_VERSION}"),
+    }
+}
 
 /// Which of the two networks a model directory holds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -59,6 +68,11 @@ pub struct RawConfig {
     pub max_seq_len: usize,
     /// LayerNorm epsilon.
     pub ln_eps: f64,
+    /// View features added to the sketch prefix: 0 (none) or 8 (MODEL_SPEC.md section 2.4).
+    pub view_features: usize,
+    /// Vertex features added to the deletion token embeddings: 0 (none) or 6
+    /// (MODEL_SPEC.md section 2.3); 0 for an addition model.
+    pub vertex_features: usize,
     /// Addition only: the speculator.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub speculator: Option<RawSpeculator>,
@@ -104,6 +118,11 @@ pub struct Config {
     pub max_seq_len: usize,
     /// LayerNorm epsilon.
     pub ln_eps: f32,
+    /// View features of the sketch encoder (0 or 8): with 8 every request needs a view.
+    pub view_features: usize,
+    /// Vertex features of the deletion embeddings (0 or 6): with 6 every deletion call needs
+    /// the window counts.
+    pub vertex_features: usize,
     /// Speculator embedding scale `alpha` (addition only).
     pub spec_emb_scale: Option<f32>,
     /// Vertex deletion threshold (deletion only).
@@ -121,8 +140,20 @@ impl Config {
     }
 
     /// Parses and checks the text of `config.json`.
+    ///
+    /// The schema version is checked before the other fields, so a file of another version
+    /// (which may lack this version's fields) is reported as such, not as a missing field.
     pub fn from_json(text: &str) -> Result<Self, LoadError> {
-        let raw: RawConfig = serde_json::from_str(text)?;
+        let value: serde_json::Value = serde_json::from_str(text)?;
+        if let Some(v) = value
+            .get("schema_version")
+            .and_then(serde_json::Value::as_u64)
+        {
+            if v != u64::from(SCHEMA_VERSION) {
+                return Err(schema_error(v));
+            }
+        }
+        let raw: RawConfig = serde_json::from_value(value)?;
         Self::from_raw(&raw)
     }
 
@@ -142,13 +173,7 @@ impl Config {
             }
         }
         if raw.schema_version != SCHEMA_VERSION {
-            return Err(bad(
-                "schema_version",
-                format!(
-                    "is {}, this engine reads {SCHEMA_VERSION}",
-                    raw.schema_version
-                ),
-            ));
+            return Err(schema_error(u64::from(raw.schema_version)));
         }
         if raw.sequence_layout != LAYOUT_VERSION {
             return Err(bad(
@@ -210,6 +235,24 @@ impl Config {
         if !(raw.ln_eps.is_finite() && raw.ln_eps > 0.0) {
             return Err(bad("ln_eps", "must be a positive number"));
         }
+        if raw.view_features != 0 && raw.view_features != VIEW_FEATURES {
+            return Err(bad(
+                "view_features",
+                format!("is {}, must be 0 or {VIEW_FEATURES}", raw.view_features),
+            ));
+        }
+        if raw.vertex_features != 0 && raw.vertex_features != VERTEX_FEATURES {
+            return Err(bad(
+                "vertex_features",
+                format!("is {}, must be 0 or {VERTEX_FEATURES}", raw.vertex_features),
+            ));
+        }
+        if raw.model_type == ModelType::Addition && raw.vertex_features != 0 {
+            return Err(bad(
+                "vertex_features",
+                "is a deletion-model input, must be 0 for an addition model",
+            ));
+        }
         let (spec_emb_scale, delete_threshold) = match raw.model_type {
             ModelType::Addition => {
                 let spec = raw
@@ -249,12 +292,15 @@ impl Config {
             layers: raw.layers,
             max_seq_len: raw.max_seq_len,
             ln_eps: raw.ln_eps as f32,
+            view_features: raw.view_features,
+            vertex_features: raw.vertex_features,
             spec_emb_scale,
             delete_threshold,
         })
     }
 
-    /// The default configuration of MODEL_SPEC.md section 5 for `model_type`.
+    /// The default configuration of MODEL_SPEC.md section 5 for `model_type`: camera
+    /// conditioned (`view_features` 8), and for deletion with vertex features (6).
     pub fn default_raw(model_type: ModelType) -> RawConfig {
         let n_predict = 2.0f64;
         let sw = 0.5f64.powf(0.5 / n_predict);
@@ -278,6 +324,11 @@ impl Config {
             layers: 4,
             max_seq_len: 2048,
             ln_eps: 1e-5,
+            view_features: VIEW_FEATURES,
+            vertex_features: match model_type {
+                ModelType::Addition => 0,
+                ModelType::Deletion => VERTEX_FEATURES,
+            },
             speculator: (model_type == ModelType::Addition).then_some(RawSpeculator {
                 n_predict: 2,
                 emb_scale,
@@ -330,7 +381,7 @@ mod tests {
             })
         ));
         let mut raw = Config::default_raw(ModelType::Deletion);
-        raw.schema_version = 2;
+        raw.schema_version = 1;
         assert!(matches!(
             Config::from_raw(&raw),
             Err(LoadError::Config {
@@ -350,6 +401,54 @@ mod tests {
         let mut raw = Config::default_raw(ModelType::Addition);
         raw.n_heads = 7;
         assert!(Config::from_raw(&raw).is_err());
+    }
+
+    #[test]
+    fn version_1_files_get_the_schema_error_not_a_missing_field() {
+        let mut v = serde_json::to_value(Config::default_raw(ModelType::Addition)).unwrap();
+        v["schema_version"] = serde_json::json!(1);
+        let obj = v.as_object_mut().unwrap();
+        obj.remove("view_features");
+        obj.remove("vertex_features");
+        assert!(matches!(
+            Config::from_json(&v.to_string()),
+            Err(LoadError::Config {
+                field: "schema_version",
+                ..
+            })
+        ));
+        // A version 2 file must name both new fields.
+        let mut v = serde_json::to_value(Config::default_raw(ModelType::Deletion)).unwrap();
+        v.as_object_mut().unwrap().remove("vertex_features");
+        assert!(matches!(
+            Config::from_json(&v.to_string()),
+            Err(LoadError::ConfigSyntax(_))
+        ));
+    }
+
+    #[test]
+    fn checks_view_and_vertex_features() {
+        let cfg = Config::from_raw(&Config::default_raw(ModelType::Deletion)).unwrap();
+        assert_eq!((cfg.view_features, cfg.vertex_features), (8, 6));
+        let cfg = Config::from_raw(&Config::default_raw(ModelType::Addition)).unwrap();
+        assert_eq!((cfg.view_features, cfg.vertex_features), (8, 0));
+        let field = |raw: &RawConfig| match Config::from_raw(raw) {
+            Err(LoadError::Config { field, .. }) => Some(field),
+            _ => None,
+        };
+        let mut raw = Config::default_raw(ModelType::Addition);
+        raw.view_features = 4;
+        assert_eq!(field(&raw), Some("view_features"));
+        raw.view_features = 0;
+        assert_eq!(field(&raw), None);
+        raw.vertex_features = 6;
+        assert_eq!(field(&raw), Some("vertex_features"));
+        let mut raw = Config::default_raw(ModelType::Deletion);
+        raw.vertex_features = 7;
+        assert_eq!(field(&raw), Some("vertex_features"));
+        raw.vertex_features = 0;
+        raw.view_features = 0;
+        assert_eq!(field(&raw), None);
     }
 
     #[test]

@@ -95,6 +95,35 @@ pub enum DecodeError {
     /// The sketch holds a NaN or infinite value.
     #[error("sketch holds a non-finite value")]
     SketchNotFinite,
+    /// The model is camera-conditioned (`view_features` > 0) and the request carries no view.
+    #[error("the model is camera-conditioned: the request must carry the sketch's view")]
+    MissingView,
+    /// The view's azimuth or elevation is NaN or infinite.
+    #[error("the view angles must be finite")]
+    ViewNotFinite,
+    /// The model takes vertex features (`vertex_features` > 0) and none were given.
+    #[error("the model takes vertex features: pass the window counts of every token")]
+    MissingVertexCounts,
+    /// The vertex window counts do not have one row per token of the body.
+    #[error("vertex counts have {found} rows, the body has {expected} tokens")]
+    VertexCountsLength {
+        /// Tokens in the body.
+        expected: usize,
+        /// Rows given.
+        found: usize,
+    },
+    /// A vertex window count exceeds its window side `2r + 1`.
+    #[error("vertex count {count} of feature {feature} at token {position} exceeds {max}")]
+    VertexCountRange {
+        /// Index in the body.
+        position: usize,
+        /// Feature index (keep r1, edit r1, keep r3, edit r3, keep r6, edit r6).
+        feature: usize,
+        /// The count given.
+        count: u8,
+        /// The largest valid count.
+        max: u8,
+    },
     /// A token of the input sequence is not a coordinate or `&`.
     #[error("token {token} at position {position} is not a coordinate or split token")]
     InvalidToken {

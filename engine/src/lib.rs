@@ -2,7 +2,8 @@
 //!
 //! Owns: the networks of `MODEL_SPEC.md` (the [sketch encoder](models::sketch_encoder), the
 //! [`AdditionModel`] with its vertex-aligned [speculator](models::speculator), the
-//! [`DeletionModel`]), loading them from a model directory ([`config`], [`weights`]), the
+//! [`DeletionModel`]), their conditioning inputs ([`conditioning`]: the sketch's camera
+//! [`ViewAngles`] and the deletion vertex counts), loading them from a model directory ([`config`], [`weights`]), the
 //! [`Backend`] seam with its [CPU implementation](CpuBackend), and decoding: grammar mask,
 //! sampling, the step-level [`DecodeBatch`] for continuous batching and the blocking
 //! [`generate`]. Does not own: tokenization and meshes (`meshpad-mesh`), sketches
@@ -10,12 +11,16 @@
 //!
 //! ```no_run
 //! use std::sync::Arc;
-//! use meshpad_engine::{generate, AdditionModel, AdditionRequest, CancelToken, CpuBackend, SamplingParams};
+//! use meshpad_engine::{
+//!     generate, AdditionModel, AdditionRequest, CancelToken, CpuBackend, SamplingParams, ViewAngles,
+//! };
 //!
 //! let backend = Arc::new(CpuBackend::new(0));
 //! let model = Arc::new(AdditionModel::load("models/addition".as_ref(), backend)?);
 //! let request = AdditionRequest {
 //!     sketch: vec![0.0; 2 * 128 * 128],
+//!     // The camera the sketch was drawn from (meshpad_sketch::Camera's angles).
+//!     view: Some(ViewAngles { azimuth_deg: -45.0, elevation_deg: 30.0 }),
 //!     kept: Vec::new(),
 //!     sampling: SamplingParams::default(),
 //!     use_speculator: true,
@@ -33,6 +38,7 @@
 #![deny(unsafe_code)]
 
 pub mod backend;
+pub mod conditioning;
 pub mod config;
 pub mod decode;
 pub mod error;
@@ -43,6 +49,7 @@ pub mod weights;
 
 pub use backend::cpu::CpuBackend;
 pub use backend::Backend;
+pub use conditioning::{view_features, VertexCounts, ViewAngles};
 pub use config::{Config, ModelType, RawConfig};
 pub use decode::batch::{AdditionRequest, DecodeBatch, SeqEvent, SeqId};
 pub use decode::generate::{generate, CancelToken, Generation};

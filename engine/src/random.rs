@@ -1,6 +1,8 @@
 //! Randomly initialised model directories (seeded), for benchmarks and tests while no trained
 //! model is shipped. The tensor list is MODEL_SPEC.md section 5's table; the loader checks it
-//! like any other file.
+//! like any other file. [`Config::default_raw`](crate::config::Config::default_raw) gives
+//! schema version 2 configs (camera-conditioned; deletion with vertex features), which is what
+//! these directories then hold.
 
 use std::path::Path;
 
@@ -35,6 +37,10 @@ pub fn tensor_shapes(cfg: &RawConfig) -> Vec<(String, Vec<usize>)> {
     t.push(("sketch.patch.weight".into(), vec![d, pp]));
     t.push(("sketch.patch.bias".into(), vec![d]));
     t.push(("sketch.pos".into(), vec![n * n, d]));
+    if cfg.view_features > 0 {
+        t.push(("sketch.view.weight".into(), vec![d, cfg.view_features]));
+        t.push(("sketch.view.bias".into(), vec![d]));
+    }
     for i in 0..cfg.sketch_layers {
         block(&mut t, &format!("sketch.layers.{i}"));
     }
@@ -44,6 +50,9 @@ pub fn tensor_shapes(cfg: &RawConfig) -> Vec<(String, Vec<usize>)> {
     t.push(("embed.run".into(), vec![cfg.run_vocab, d]));
     t.push(("embed.segment".into(), vec![cfg.segment_vocab, d]));
     t.push(("embed.pos".into(), vec![cfg.max_seq_len, d]));
+    if cfg.vertex_features > 0 {
+        t.push(("embed.vertex.weight".into(), vec![d, cfg.vertex_features]));
+    }
     for i in 0..cfg.layers {
         block(&mut t, &format!("layers.{i}"));
     }

@@ -10,7 +10,7 @@ use meshpad_engine::random::write_random_model;
 use meshpad_engine::weights::WeightDtype;
 use meshpad_engine::{
     generate, AdditionModel, AdditionRequest, CancelToken, CpuBackend, DecodeBatch, DecodeError,
-    DeletionModel, FinishReason, LoadError, ModelType, SamplingParams,
+    DeletionModel, FinishReason, LoadError, ModelType, SamplingParams, VertexCounts, ViewAngles,
 };
 use meshpad_mesh::tokenizer::detokenize;
 use safetensors::SafeTensors;
@@ -38,6 +38,13 @@ fn addition(dir: &Path) -> Arc<AdditionModel<CpuBackend>> {
     Arc::new(AdditionModel::load(dir, Arc::new(CpuBackend::new(2))).unwrap())
 }
 
+fn view(seed: u64) -> ViewAngles {
+    ViewAngles {
+        azimuth_deg: -90.0 + 20.0 * (seed % 10) as f32,
+        elevation_deg: 10.0 + 5.0 * (seed % 7) as f32,
+    }
+}
+
 fn request(seed: u64, spec: bool) -> AdditionRequest {
     let mut sketch = vec![0.0; 2 * 32 * 32];
     for i in 0..32 {
@@ -46,6 +53,7 @@ fn request(seed: u64, spec: bool) -> AdditionRequest {
     }
     AdditionRequest {
         sketch,
+        view: Some(view(seed)),
         kept: Vec::new(),
         sampling: SamplingParams {
             temperature: 1.0,
@@ -147,6 +155,46 @@ fn same_request_and_seed_give_the_same_tokens_in_any_batch() {
 }
 
 #[test]
+fn the_view_conditions_generation_and_is_required() {
+    let dir = model_dir(ModelType::Addition, WeightDtype::F32);
+    let model = addition(dir.path());
+    let req = request(4, true);
+    let gen = [0u16];
+    let a = model
+        .forward_full(&req.sketch, req.view, &[], &gen)
+        .unwrap()
+        .logits;
+    let b = model
+        .forward_full(&req.sketch, Some(view(5)), &[], &gen)
+        .unwrap()
+        .logits;
+    assert_ne!(a, b, "the view does not reach the logits");
+    let mut no_view = req.clone();
+    no_view.view = None;
+    assert_eq!(
+        generate(&model, &no_view, &CancelToken::new(), |_| {}),
+        Err(DecodeError::MissingView)
+    );
+    let mut batch = DecodeBatch::new(Arc::clone(&model), 2);
+    assert_eq!(batch.add(&no_view), Err(DecodeError::MissingView));
+    assert!(batch.is_empty());
+    assert_eq!(
+        model.forward_full(&req.sketch, None, &[], &gen),
+        Err(DecodeError::MissingView)
+    );
+
+    // A model without view features (view_features 0) ignores the view.
+    let mut raw = small(ModelType::Addition);
+    raw.view_features = 0;
+    let dir = tempfile::tempdir().unwrap();
+    write_random_model(dir.path(), &raw, 7, WeightDtype::F32).unwrap();
+    let plain = addition(dir.path());
+    let with = generate(&plain, &req, &CancelToken::new(), |_| {}).unwrap();
+    let without = generate(&plain, &no_view, &CancelToken::new(), |_| {}).unwrap();
+    assert_eq!(with, without);
+}
+
+#[test]
 fn cancellation_stops_between_steps() {
     let dir = model_dir(ModelType::Addition, WeightDtype::F32);
     let model = addition(dir.path());
@@ -168,12 +216,67 @@ fn cancellation_stops_between_steps() {
 fn deletion_scores_every_vertex_occurrence() {
     let dir = model_dir(ModelType::Deletion, WeightDtype::F16);
     let model = DeletionModel::load(dir.path(), Arc::new(CpuBackend::new(1))).unwrap();
+    assert_eq!(model.config().vertex_features, 6);
     let body: Vec<u16> = (0..5u16)
         .flat_map(|i| [3 + i, 30 + i, 60 + 2 * i])
         .collect();
-    let p = model.predict(&request(0, false).sketch, &body).unwrap();
+    let sketch = request(0, false).sketch;
+    // The same counts for the three tokens of a vertex, as vertex_window_counts gives them.
+    let counts: Vec<VertexCounts> = (0..body.len())
+        .map(|t| {
+            let v = (t / 3) as u8;
+            [v % 4, (v + 1) % 4, v, 7 - v, 2 * v, 13 - v]
+        })
+        .collect();
+    let p = model
+        .predict(&sketch, Some(view(0)), &body, Some(&counts))
+        .unwrap();
     assert_eq!(p.len(), 5);
     assert!(p.iter().all(|x| (0.0..=1.0).contains(x)));
+    // Both inputs reach the logits.
+    let other_view = model
+        .predict(&sketch, Some(view(3)), &body, Some(&counts))
+        .unwrap();
+    assert_ne!(p, other_view);
+    let zeros = vec![[0u8; 6]; body.len()];
+    let no_strokes = model
+        .predict(&sketch, Some(view(0)), &body, Some(&zeros))
+        .unwrap();
+    assert_ne!(p, no_strokes);
+    // Missing or misaligned conditioning is a typed error, never a panic.
+    assert_eq!(
+        model.predict(&sketch, None, &body, Some(&counts)),
+        Err(DecodeError::MissingView)
+    );
+    assert_eq!(
+        model.predict(&sketch, Some(view(0)), &body, None),
+        Err(DecodeError::MissingVertexCounts)
+    );
+    assert!(matches!(
+        model.predict(&sketch, Some(view(0)), &body, Some(&counts[1..])),
+        Err(DecodeError::VertexCountsLength {
+            expected: 15,
+            found: 14
+        })
+    ));
+    let mut big = counts.clone();
+    big[4][0] = 4;
+    assert!(matches!(
+        model.predict(&sketch, Some(view(0)), &body, Some(&big)),
+        Err(DecodeError::VertexCountRange {
+            position: 4,
+            feature: 0,
+            ..
+        })
+    ));
+    let nan = ViewAngles {
+        azimuth_deg: f32::NAN,
+        elevation_deg: 30.0,
+    };
+    assert_eq!(
+        model.predict(&sketch, Some(nan), &body, Some(&counts)),
+        Err(DecodeError::ViewNotFinite)
+    );
     assert!(
         AdditionModel::load(dir.path(), Arc::new(CpuBackend::new(1)))
             .is_err_and(|e| matches!(e, LoadError::WrongModelType { .. }))
@@ -242,6 +345,68 @@ fn weight_file_mismatches_are_typed_errors_naming_the_tensor() {
     });
     match load(dir.path()) {
         Err(LoadError::TensorDtype { name, .. }) => assert_eq!(name, "head.weight"),
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn schema_2_tensors_are_checked_by_name() {
+    let add = |dir: &Path| AdditionModel::load(dir, Arc::new(CpuBackend::new(1))).map(|_| ());
+    let del = |dir: &Path| DeletionModel::load(dir, Arc::new(CpuBackend::new(1))).map(|_| ());
+    let dir = model_dir(ModelType::Addition, WeightDtype::F32);
+    rewrite(dir.path(), |t| t.retain(|x| x.0 != "sketch.view.bias"));
+    match add(dir.path()) {
+        Err(LoadError::MissingTensor { name }) => assert_eq!(name, "sketch.view.bias"),
+        other => panic!("{other:?}"),
+    }
+    let dir = model_dir(ModelType::Addition, WeightDtype::F32);
+    rewrite(dir.path(), |t| {
+        let x = t.iter_mut().find(|x| x.0 == "sketch.view.weight").unwrap();
+        x.2 = vec![x.2[1], x.2[0]];
+    });
+    match add(dir.path()) {
+        Err(LoadError::TensorShape { name, .. }) => assert_eq!(name, "sketch.view.weight"),
+        other => panic!("{other:?}"),
+    }
+    let dir = model_dir(ModelType::Deletion, WeightDtype::F32);
+    rewrite(dir.path(), |t| t.retain(|x| x.0 != "embed.vertex.weight"));
+    match del(dir.path()) {
+        Err(LoadError::MissingTensor { name }) => assert_eq!(name, "embed.vertex.weight"),
+        other => panic!("{other:?}"),
+    }
+    let dir = model_dir(ModelType::Deletion, WeightDtype::F32);
+    rewrite(dir.path(), |t| {
+        let x = t.iter_mut().find(|x| x.0 == "embed.vertex.weight").unwrap();
+        x.1 = safetensors::Dtype::I32;
+    });
+    match del(dir.path()) {
+        Err(LoadError::TensorDtype { name, .. }) => assert_eq!(name, "embed.vertex.weight"),
+        other => panic!("{other:?}"),
+    }
+    // A file with the tensors of features the config does not enable.
+    let mut raw = small(ModelType::Deletion);
+    raw.vertex_features = 0;
+    let dir = tempfile::tempdir().unwrap();
+    write_random_model(dir.path(), &small(ModelType::Deletion), 7, WeightDtype::F32).unwrap();
+    std::fs::write(
+        dir.path().join("config.json"),
+        serde_json::to_string(&raw).unwrap(),
+    )
+    .unwrap();
+    match del(dir.path()) {
+        Err(LoadError::UnexpectedTensor { name }) => assert_eq!(name, "embed.vertex.weight"),
+        other => panic!("{other:?}"),
+    }
+    // Version 1 config files are refused with the schema error.
+    let mut v = serde_json::to_value(small(ModelType::Addition)).unwrap();
+    v["schema_version"] = serde_json::json!(1);
+    let obj = v.as_object_mut().unwrap();
+    obj.remove("view_features");
+    obj.remove("vertex_features");
+    let dir = model_dir(ModelType::Addition, WeightDtype::F32);
+    std::fs::write(dir.path().join("config.json"), v.to_string()).unwrap();
+    match add(dir.path()) {
+        Err(LoadError::Config { field, .. }) => assert_eq!(field, "schema_version"),
         other => panic!("{other:?}"),
     }
 }

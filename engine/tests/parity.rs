@@ -1,13 +1,14 @@
 //! Parity of the CPU backend (every ISA of this CPU) with the PyTorch reference on the
 //! committed fixtures of `tests/data/parity/` (MODEL_SPEC.md section 6): head logits,
 //! speculator logits and deletion logits within 1e-4 max abs error, and the KV-cache decode
-//! path equal to the full forward pass.
+//! path equal to the full forward pass. Schema version 2: both fixtures carry the sketch's
+//! view, the deletion fixture the vertex window counts.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use meshpad_engine::backend::cpu::dispatch::Isa;
-use meshpad_engine::{AdditionModel, CpuBackend, DeletionModel};
+use meshpad_engine::{AdditionModel, CpuBackend, DeletionModel, VertexCounts, ViewAngles};
 use safetensors::{Dtype, SafeTensors};
 
 const TOL: f32 = 1e-4;
@@ -54,6 +55,28 @@ fn tokens(st: &SafeTensors<'_>, name: &str) -> Vec<u16> {
         .collect()
 }
 
+/// The fixture's `view` `[2]` (azimuth, elevation in degrees).
+fn view(st: &SafeTensors<'_>) -> ViewAngles {
+    let v = f32s(st, "view");
+    assert_eq!(v.len(), 2, "view is [azimuth, elevation]");
+    ViewAngles {
+        azimuth_deg: v[0],
+        elevation_deg: v[1],
+    }
+}
+
+/// The fixture's `counts` `[len(S), 6]` u8.
+fn counts(st: &SafeTensors<'_>) -> Vec<VertexCounts> {
+    let t = st.tensor("counts").expect("fixture lacks counts");
+    assert_eq!(t.dtype(), Dtype::U8, "counts");
+    assert_eq!(t.shape().len(), 2, "counts is [len(S), 6]");
+    assert_eq!(t.shape()[1], 6, "counts is [len(S), 6]");
+    t.data()
+        .chunks_exact(6)
+        .map(|c| c.try_into().expect("six counts"))
+        .collect()
+}
+
 fn max_err(a: &[f32], b: &[f32]) -> f32 {
     assert_eq!(a.len(), b.len(), "lengths differ");
     a.iter()
@@ -74,6 +97,7 @@ fn addition_logits_speculator_and_kv_cache_match_the_reference() {
     let bytes = fixture("addition");
     let st = SafeTensors::deserialize(&bytes).expect("fixture is safetensors");
     let sketch = f32s(&st, "sketch");
+    let view = Some(view(&st));
     let kept = tokens(&st, "kept");
     let gen = tokens(&st, "gen");
     let want = f32s(&st, "logits");
@@ -86,9 +110,29 @@ fn addition_logits_speculator_and_kv_cache_match_the_reference() {
         let name = meshpad_engine::Backend::name(&*be);
         let model = AdditionModel::load(&dir("addition"), be).expect("fixture model loads");
         let d = model.config().d_model;
-        let full = model.forward_full(&sketch, &kept, &gen).expect("forward");
+        assert_eq!(
+            model.config().view_features,
+            8,
+            "the fixture is camera-conditioned"
+        );
+        let full = model
+            .forward_full(&sketch, view, &kept, &gen)
+            .expect("forward");
         let e = max_err(&full.logits, &want);
         assert!(e < TOL, "{name}: head logits max abs error {e}");
+        // The fixture exercises the view path: another view moves the logits far more.
+        let mirrored = view.map(|v| ViewAngles {
+            azimuth_deg: -v.azimuth_deg,
+            ..v
+        });
+        let other = model
+            .forward_full(&sketch, mirrored, &kept, &gen)
+            .expect("forward");
+        let moved = max_err(&other.logits, &want);
+        assert!(
+            moved > 100.0 * TOL,
+            "{name}: the view moves logits by {moved}"
+        );
 
         let mut s0 = Vec::new();
         for &p in &spec_pos {
@@ -106,7 +150,7 @@ fn addition_logits_speculator_and_kv_cache_match_the_reference() {
 
         for rows in [1, 3] {
             let inc = model
-                .forward_incremental(&sketch, &kept, &gen, rows)
+                .forward_incremental(&sketch, view, &kept, &gen, rows)
                 .expect("incremental");
             let e = max_err(&inc, &full.logits);
             assert!(
@@ -122,20 +166,46 @@ fn deletion_logits_match_the_reference() {
     let bytes = fixture("deletion");
     let st = SafeTensors::deserialize(&bytes).expect("fixture is safetensors");
     let sketch = f32s(&st, "sketch");
+    let view = Some(view(&st));
     let seq = tokens(&st, "tokens");
+    let counts = counts(&st);
     let want = f32s(&st, "vertex_logits");
     assert!(
         seq.len() >= 2 && seq[0] == 0 && seq[seq.len() - 1] == 1,
         "tokens are bos .. eos"
     );
     let body = &seq[1..seq.len() - 1];
+    assert_eq!(counts.len(), body.len(), "counts are aligned with S");
     for be in backends() {
         let name = meshpad_engine::Backend::name(&*be);
         let model = DeletionModel::load(&dir("deletion"), be).expect("fixture model loads");
-        let got = model.predict_logits(&sketch, body).expect("predict");
+        let cfg = model.config();
+        assert_eq!((cfg.view_features, cfg.vertex_features), (8, 6));
+        let got = model
+            .predict_logits(&sketch, view, body, Some(&counts))
+            .expect("predict");
         let e = max_err(&got, &want);
         assert!(e < TOL, "{name}: deletion logits max abs error {e}");
-        let probs = model.predict(&sketch, body).expect("predict");
+        // Both conditioning inputs reach the logits by far more than the tolerance.
+        let zeros = vec![[0u8; 6]; body.len()];
+        let no_counts = model
+            .predict_logits(&sketch, view, body, Some(&zeros))
+            .expect("predict");
+        let mirrored = view.map(|v| ViewAngles {
+            azimuth_deg: -v.azimuth_deg,
+            ..v
+        });
+        let other_view = model
+            .predict_logits(&sketch, mirrored, body, Some(&counts))
+            .expect("predict");
+        let (mc, mv) = (max_err(&no_counts, &want), max_err(&other_view, &want));
+        assert!(
+            mc > 100.0 * TOL && mv > 100.0 * TOL,
+            "{name}: counts move logits by {mc}, the view by {mv}"
+        );
+        let probs = model
+            .predict(&sketch, view, body, Some(&counts))
+            .expect("predict");
         assert!(probs.iter().all(|p| (0.0..=1.0).contains(p)));
     }
 }

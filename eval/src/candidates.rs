@@ -11,7 +11,7 @@ use meshpad_mesh::{ops, tokenizer, QuantizedMesh};
 use meshpad_sketch::{Bitmap, Camera, StrokeSet};
 use rayon::prelude::*;
 
-use crate::decode::{decode_all, DecodeStats};
+use crate::decode::{decode_all, view_angles, DecodeStats};
 use crate::error::EvalError;
 use crate::metrics::SketchDistance;
 use crate::render::edge_sketch;
@@ -25,7 +25,8 @@ pub const MIN_NEW_TOKENS: usize = 9;
 pub const DEFAULT_MAX_BATCH: usize = 32;
 
 /// One generation request: a sketch in a view, the mesh kept (empty for generation from
-/// scratch) and a seed.
+/// scratch) and a seed. The view both conditions the model and renders the candidates for
+/// reranking.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Job {
     /// Kept strokes (`I_k`, channel 0) and new strokes (`I_r`, channel 1), at the model's
@@ -134,6 +135,8 @@ pub fn generate_jobs<B: Backend>(
             let (sketch, kept) = &prepared[j];
             AdditionRequest {
                 sketch: sketch.clone(),
+                // The model is conditioned on the view the sketch was drawn in.
+                view: Some(view_angles(&jobs[j].camera)),
                 kept: kept.clone(),
                 sampling: settings.sampling(jobs[j].seed, c),
                 use_speculator: settings.use_speculator,

@@ -1,6 +1,8 @@
 //! Decoding many addition requests at once through the engine's step-level [`DecodeBatch`]:
 //! up to `max_batch` sequences advance together (the weights are read once per step for all
 //! of them), and a finished sequence's place is refilled from the queue before the next step.
+//! Every request carries its sketch's camera view ([`view_angles`]): the networks of schema
+//! version 2 are camera-conditioned (engine/MODEL_SPEC.md section 2.4).
 
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -8,7 +10,17 @@ use std::time::Instant;
 
 use meshpad_engine::{
     AdditionModel, AdditionRequest, Backend, DecodeBatch, DecodeError, FinishReason, SeqId,
+    ViewAngles,
 };
+use meshpad_sketch::Camera;
+
+/// The engine's view of a sketch camera: its azimuth and elevation in degrees.
+pub fn view_angles(camera: &Camera) -> ViewAngles {
+    ViewAngles {
+        azimuth_deg: camera.azimuth_deg(),
+        elevation_deg: camera.elevation_deg(),
+    }
+}
 
 /// What decoding one request gave.
 #[derive(Debug, Clone, PartialEq)]

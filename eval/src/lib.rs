@@ -47,6 +47,7 @@ pub mod suite;
 pub mod testset;
 
 pub use candidates::{generate_jobs, Job, Outcome};
+pub use decode::view_angles;
 pub use error::EvalError;
 pub use settings::GenerationSettings;
 pub use suite::{evaluate, EvalConfig, Evaluation};

@@ -10,10 +10,11 @@ use meshpad_data::shard::LABEL_DELETE;
 use meshpad_engine::CpuBackend;
 use meshpad_mesh::metrics::{chamfer_1e3, topology, TopologyStats};
 use meshpad_mesh::{io, tokenizer, QuantizedMesh};
-use meshpad_sketch::Camera;
+use meshpad_sketch::{vertex_window_counts, Camera};
 use rayon::prelude::*;
 
 use crate::candidates::{generate_jobs, Job, Outcome, DEFAULT_MAX_BATCH};
+use crate::decode::view_angles;
 use crate::error::EvalError;
 use crate::metrics::{
     chamfer_in_frame_1e3, kept_faces_preserved, Confusion, Mean, CD_SAMPLES, CD_SEED,
@@ -117,7 +118,7 @@ fn first_added(o: &Outcome) -> Option<&QuantizedMesh> {
 fn method_notes(cfg: &EvalConfig) -> Vec<String> {
     vec![
         format!(
-            "Generation from scratch: test samples 0..{} (test seed {}), complete shape M_c, clean edge-map sketch (no augmentation) from evaluation view View::ALL[i % 5], all strokes in the new-stroke channel.",
+            "Generation from scratch: test samples 0..{} (test seed {}), complete shape M_c, clean edge-map sketch (no augmentation) from evaluation view View::ALL[i % 5], all strokes in the new-stroke channel; the view's azimuth and elevation are the model's camera input (every request carries its sketch's view).",
             cfg.limit, cfg.test_seed
         ),
         format!(
@@ -134,7 +135,7 @@ fn method_notes(cfg: &EvalConfig) -> Vec<String> {
         ),
         "tokens/s: generated tokens of all candidates over the wall time of decoding (prefill included), batched.".to_owned(),
         "Editing: the first test samples with a non-empty M_k, clean strokes in their own view. Addition: the shipped settings with M_k as the kept prefix, reranked against all strokes; CD of the added part against M_r in the sample's own frame (no renormalisation, so misplacement counts), same sample count and seed; kept faces preserved = kept faces found with identical grid positions after ops::merge, over valid additions.".to_owned(),
-        "Deletion: the deletion model on (M, strokes) with the config's threshold; a vertex is truly deleted when its tokens carry label 1 (a vertex of an M_r face); a face is truly deleted when any of its vertices is (paper eq. 1, so a perfect vertex predictor scores face F1 = 1). Precision/recall/F1 pooled over samples.".to_owned(),
+        "Deletion: the deletion model on (M, strokes, the sample's view, the vertex window counts of meshpad_sketch::vertex_window_counts) with the config's threshold; a vertex is truly deleted when its tokens carry label 1 (a vertex of an M_r face); a face is truly deleted when any of its vertices is (paper eq. 1, so a perfect vertex predictor scores face F1 = 1). Precision/recall/F1 pooled over samples.".to_owned(),
         "Topology: meshpad_mesh::metrics::topology of valid outputs, retrieved shapes and the test meshes M_c, averaged.".to_owned(),
     ]
 }
@@ -249,7 +250,17 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
     let mut del_per_sample = Vec::with_capacity(edits.len());
     for s in &edits {
         let tokens = tokenizer::tokenize(&s.mesh);
-        let mask = deletion.faces_to_delete(&s.strokes.to_model_input(), &s.mesh, &tokens)?;
+        // The sample's own camera: the model's view input and the projection of the vertex
+        // window counts (engine/MODEL_SPEC.md sections 2.3-2.4).
+        let camera = Camera::new(s.azimuth_deg, s.elevation_deg)?;
+        let counts = vertex_window_counts(&s.strokes, &camera, &tokens.tokens)?;
+        let mask = deletion.faces_to_delete(
+            &s.strokes.to_model_input(),
+            Some(view_angles(&camera)),
+            &s.mesh,
+            &tokens,
+            Some(&counts),
+        )?;
         let mut truth = vec![false; s.mesh.vertices().len()];
         for (v, &label) in tokens.vertex_of_token.iter().zip(&s.del_labels) {
             if let Some(slot) = v.and_then(|v| truth.get_mut(v as usize)) {

@@ -58,6 +58,23 @@ pub enum SketchError {
         /// The length that was given.
         actual: usize,
     },
+    /// A token of an AMT body (see [`crate::vertex_features`]) that is neither a coordinate
+    /// (ids 3..=130) nor the split marker `&` (131): bos, eos, pad or an id outside the
+    /// vocabulary.
+    #[error("token {index} of the AMT body is {token}, not a coordinate or `&`")]
+    InvalidBodyToken {
+        /// Position of the token in the body.
+        index: usize,
+        /// The token id found there.
+        token: u16,
+    },
+    /// A vertex of an AMT body with fewer than three coordinate tokens, cut by `&` or by the
+    /// end of the body.
+    #[error("the vertex starting at token {index} of the AMT body has fewer than 3 coordinates")]
+    TruncatedBodyVertex {
+        /// Position of the vertex's first token in the body.
+        index: usize,
+    },
     /// The bytes given as a sketch are not a PNG file.
     #[error("not a PNG image")]
     NotPng,

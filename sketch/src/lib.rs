@@ -6,7 +6,8 @@
 //! ([`edge_map`]: Canny on depth and normals), stroke sets ([`StrokeSet`]: kept strokes `I_k`
 //! in black, edit strokes `I_r` in red, their PNG form and the model's `[2, S, S]` input),
 //! reading user sketches of any size and colour ([`StrokeSet::from_png`]), the sketch
-//! [`diff`], the training [`augment`]ations and image conditioning ([`photo_to_sketch`]).
+//! [`diff`], the training [`augment`]ations and image conditioning ([`photo_to_sketch`]), and
+//! the deletion model's per-vertex stroke counts ([`vertex_features`]).
 //!
 //! It does not own meshes or mesh files (`meshpad-mesh`), the corpus or sample generation
 //! (`meshpad-data`), or any model (`meshpad-engine`).
@@ -42,6 +43,7 @@ mod raster;
 pub mod shapes;
 mod strokes;
 mod user;
+pub mod vertex_features;
 
 pub use bitmap::Bitmap;
 pub use buffers::{RenderBuffers, Renderer, MAX_SIZE};
@@ -55,3 +57,4 @@ pub use strokes::{
     split_strokes, visibility_mask, StrokeSet, EDIT_RGB, KEEP_RGB, MASK_DILATION_PX,
 };
 pub use user::{png_dimensions, ImageLimits};
+pub use vertex_features::{vertex_window_counts, VERTEX_FEATURES, VERTEX_FEATURE_RADII};

@@ -8,6 +8,12 @@
 //! non-`eos` token). Batch 8 runs eight such requests (different sketches) in one batch and
 //! reports the aggregate.
 //!
+//! The networks are camera-conditioned (engine/MODEL_SPEC.md section 2.4), so every request
+//! carries a view: a fixed one, [`BENCH_VIEW`] (azimuth -45, elevation 30, the top-front-left
+//! evaluation view), reported as `view` in the output; the reference gets the same. The
+//! deletion model's vertex window counts are computed once from the deletion sketch with
+//! `meshpad_sketch::vertex_window_counts` in that view, outside the timed calls.
+//!
 //! Weights: `--model DIR` (an addition model directory), else `models/addition` if present,
 //! else a randomly initialised default-config model (seed 0, BF16) written to a temporary
 //! directory, so that the reference loads the very same file. The deletion model likewise from
@@ -24,9 +30,16 @@ use meshpad_engine::random::write_random_model;
 use meshpad_engine::weights::WeightDtype;
 use meshpad_engine::{
     AdditionModel, AdditionRequest, Backend, CpuBackend, DecodeBatch, DeletionModel, ModelType,
-    SamplingParams,
+    SamplingParams, ViewAngles,
 };
+use meshpad_sketch::{vertex_window_counts, Bitmap, Camera, StrokeSet};
 use serde_json::{json, Value};
+
+/// The view of every benchmark request (the top-front-left evaluation view).
+pub const BENCH_VIEW: ViewAngles = ViewAngles {
+    azimuth_deg: -45.0,
+    elevation_deg: 30.0,
+};
 
 /// Arguments of `meshpad bench`.
 #[derive(Debug, clap::Args)]
@@ -82,9 +95,13 @@ fn resolve(
     Ok(ModelDir { path, random: true })
 }
 
-/// A seeded stroke-like bitmap `[2, S, S]`: a few random horizontal and vertical segments.
-fn sketch(size: usize, seed: u64) -> Vec<f32> {
-    let mut s = vec![0.0f32; 2 * size * size];
+/// A seeded stroke-like sketch: a few random horizontal and vertical segments, each in the
+/// keep or the edit channel.
+fn strokes(size: usize, seed: u64) -> StrokeSet {
+    let mut s = StrokeSet {
+        keep: Bitmap::new(size as u32, size as u32),
+        edit: Bitmap::new(size as u32, size as u32),
+    };
     let mut state = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(1);
     let mut next = |n: usize| {
         state = state
@@ -102,15 +119,22 @@ fn sketch(size: usize, seed: u64) -> Vec<f32> {
             } else {
                 (a, (b + i) % size)
             };
-            s[ch * size * size + y * size + x] = 1.0;
+            let channel = if ch == 0 { &mut s.keep } else { &mut s.edit };
+            channel.set(x as i64, y as i64, true);
         }
     }
     s
 }
 
+/// [`strokes`] as the model's `[2, S, S]` input.
+fn sketch(size: usize, seed: u64) -> Vec<f32> {
+    strokes(size, seed).to_model_input()
+}
+
 fn request(cfg: &Config, seed: u64, use_speculator: bool, tokens: usize) -> AdditionRequest {
     AdditionRequest {
         sketch: sketch(cfg.image_size, seed),
+        view: Some(BENCH_VIEW),
         kept: Vec::new(),
         sampling: SamplingParams {
             seed,
@@ -198,6 +222,11 @@ fn reference(model: &Path, threads: usize, tokens: usize) -> anyhow::Result<Valu
             &threads.to_string(),
             "--tokens",
             &tokens.to_string(),
+            // `=`: the value starts with `-`.
+            &format!(
+                "--view={},{}",
+                BENCH_VIEW.azimuth_deg, BENCH_VIEW.elevation_deg
+            ),
         ])
         .output()
         .context("running python3 training/bench_reference.py (run from the repository root)")?;
@@ -268,10 +297,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .with_context(|| format!("loading {}", del_dir.path.display()))?;
         let dcfg = deletion.config().clone();
         let body = strip_body((args.tokens / 3).clamp(3, (dcfg.max_seq_len - 2) / 3));
-        let dsketch = sketch(dcfg.image_size, 1);
-        deletion.predict(&dsketch, &body)?;
+        let dstrokes = strokes(dcfg.image_size, 1);
+        let dsketch = dstrokes.to_model_input();
+        let camera = Camera::new(BENCH_VIEW.azimuth_deg, BENCH_VIEW.elevation_deg)?;
+        let counts = vertex_window_counts(&dstrokes, &camera, &body)?;
+        let view = Some(BENCH_VIEW);
+        deletion.predict(&dsketch, view, &body, Some(&counts))?;
         let deletion_ms = median_ms(5, || {
-            deletion.predict(&dsketch, &body)?;
+            deletion.predict(&dsketch, view, &body, Some(&counts))?;
             Ok(())
         })?;
 
@@ -279,6 +312,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "backend": backend.name(),
             "threads": threads,
             "model": if add_dir.random { "random-init default config (seed 0, BF16)".to_owned() } else { add_dir.path.display().to_string() },
+            "view": format!(
+                "fixed: azimuth {}, elevation {} (top-front-left)",
+                BENCH_VIEW.azimuth_deg, BENCH_VIEW.elevation_deg
+            ),
             "tokens": args.tokens,
             "tokens_per_s": round(spec),
             "tokens_per_s_no_spec": round(no_spec),

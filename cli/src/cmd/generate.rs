@@ -1,5 +1,6 @@
 //! `meshpad generate`: a mesh from a sketch PNG with the shipped addition model, in process,
-//! with the shipped generation settings (candidates reranked against the sketch).
+//! with the shipped generation settings (candidates reranked against the sketch). The sketch's
+//! `--view` goes to the model with every request (the camera-conditioned schema 2 networks).
 
 use std::path::PathBuf;
 use std::str::FromStr;
@@ -22,7 +23,8 @@ pub struct Args {
     #[arg(short, long)]
     pub output: PathBuf,
     /// The view the sketch was drawn in: a name (top-left, top-front-left, top-front,
-    /// top-front-right, top-right) or AZIMUTH,ELEVATION in degrees.
+    /// top-front-right, top-right) or AZIMUTH,ELEVATION in degrees. The model is conditioned
+    /// on it, and the candidates are rendered in it for reranking.
     #[arg(long, allow_hyphen_values = true)]
     pub view: String,
     /// Seed of the first candidate.

@@ -6,8 +6,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::DataError;
 
-/// Version of the shard format written by this crate.
-pub const FORMAT_VERSION: u32 = 1;
+/// Version of the shard format written by this crate. Version 2 added `del_features`.
+pub const FORMAT_VERSION: u32 = 2;
+/// Versions [`Manifest::read`] accepts: version 1 is version 2 without `del_features`.
+pub const READABLE_FORMAT_VERSIONS: [u32; 2] = [1, 2];
 /// Sequence layout name of the token fields (engine/MODEL_SPEC.md).
 pub const SEQUENCE_LAYOUT: &str = "amt-v1";
 /// File name of the manifest inside a dataset directory.
@@ -63,9 +65,9 @@ impl Manifest {
         let text =
             std::fs::read_to_string(&path).map_err(|source| DataError::Io { path, source })?;
         let manifest: Manifest = serde_json::from_str(&text)?;
-        if manifest.format_version != FORMAT_VERSION {
+        if !READABLE_FORMAT_VERSIONS.contains(&manifest.format_version) {
             return Err(DataError::ShardFormat(format!(
-                "manifest format_version {} (this reader knows {FORMAT_VERSION})",
+                "manifest format_version {} (this reader knows {READABLE_FORMAT_VERSIONS:?})",
                 manifest.format_version
             )));
         }
@@ -121,6 +123,23 @@ mod tests {
         let m = example();
         m.write(&dir).expect("write");
         assert_eq!(Manifest::read(&dir).expect("read"), m);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn format_1_manifests_read_and_unknown_versions_do_not() {
+        let dir = std::env::temp_dir().join(format!("meshpad-manifest-v1-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let mut m = example();
+        m.format_version = 1;
+        m.write(&dir).expect("write");
+        assert_eq!(Manifest::read(&dir).expect("read v1"), m);
+        m.format_version = 3;
+        m.write(&dir).expect("write");
+        assert!(matches!(
+            Manifest::read(&dir),
+            Err(DataError::ShardFormat(_))
+        ));
         let _ = std::fs::remove_dir_all(&dir);
     }
 

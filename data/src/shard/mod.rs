@@ -10,7 +10,10 @@ mod reader;
 mod writer;
 
 pub use decode::DecodedRecord;
-pub use manifest::{Manifest, ShardEntry, FORMAT_VERSION, MANIFEST_FILE, SEQUENCE_LAYOUT};
+pub use manifest::{
+    Manifest, ShardEntry, FORMAT_VERSION, MANIFEST_FILE, READABLE_FORMAT_VERSIONS, SEQUENCE_LAYOUT,
+};
+pub use meshpad_sketch::VERTEX_FEATURES;
 pub use reader::{read_shard, read_shard_bytes};
 pub use writer::{shard_file_name, write_shard, write_shard_bytes};
 
@@ -32,6 +35,10 @@ pub struct ShardRecord {
     pub del_tokens: Vec<u16>,
     /// One label per `del_tokens` entry: [`LABEL_KEEP`], [`LABEL_DELETE`] or [`LABEL_SPLIT`].
     pub del_labels: Vec<u8>,
+    /// One row per `del_tokens` entry: the deletion model's vertex features
+    /// (`meshpad_sketch::vertex_window_counts` of the stored sketch in the stored view).
+    /// `None` in a format 1 shard, which has no `del_features` tensor.
+    pub del_features: Option<Vec<[u8; VERTEX_FEATURES]>>,
     /// Packed sketch bits: channel 0 (I_k) then channel 1 (I_r), each `image_size^2 / 8` bytes,
     /// row-major, most significant bit first.
     pub sketch: Vec<u8>,
@@ -61,6 +68,12 @@ mod tests {
             target_tokens: vec![3 + i, 4, 5, 131, 6, 7, 8],
             del_tokens: vec![3, 4, 5, 131],
             del_labels: vec![0, 1, 0, 2],
+            del_features: Some(vec![
+                [1, 2, 3, 4, 5, 6],
+                [1, 2, 3, 4, 5, 6],
+                [1, 2, 3, 4, 5, 6],
+                [0; VERTEX_FEATURES],
+            ]),
             sketch: (0..2 * channel_bytes(image_size))
                 .map(|b| (b as u8) ^ (i as u8))
                 .collect(),
@@ -97,6 +110,46 @@ mod tests {
         r.del_labels.pop();
         assert!(matches!(
             write_shard_bytes(&[r], 128),
+            Err(crate::DataError::ShardFormat(_))
+        ));
+    }
+
+    #[test]
+    fn format_1_shards_without_features_still_read() {
+        let records: Vec<ShardRecord> = (0..3)
+            .map(|i| ShardRecord {
+                del_features: None,
+                ..record(i, 64)
+            })
+            .collect();
+        let bytes = write_shard_bytes(&records, 64).expect("write");
+        let st = safetensors::SafeTensors::deserialize(&bytes).expect("parse");
+        assert!(
+            st.tensor("del_features").is_err(),
+            "a v1 shard has no features"
+        );
+        assert_eq!(read_shard_bytes(&bytes).expect("read"), records);
+    }
+
+    #[test]
+    fn features_must_be_aligned_and_present_on_every_record_or_none() {
+        let mut short = record(1, 128);
+        if let Some(f) = short.del_features.as_mut() {
+            f.pop();
+        }
+        assert!(matches!(
+            write_shard_bytes(&[short], 128),
+            Err(crate::DataError::ShardFormat(_))
+        ));
+        let mixed = [
+            record(1, 128),
+            ShardRecord {
+                del_features: None,
+                ..record(2, 128)
+            },
+        ];
+        assert!(matches!(
+            write_shard_bytes(&mixed, 128),
             Err(crate::DataError::ShardFormat(_))
         ));
     }

@@ -4,7 +4,7 @@ use std::path::Path;
 
 use safetensors::{Dtype, SafeTensors};
 
-use super::{ShardRecord, LABEL_SPLIT};
+use super::{ShardRecord, LABEL_SPLIT, VERTEX_FEATURES};
 use crate::error::DataError;
 
 fn bad(msg: impl Into<String>) -> DataError {
@@ -89,6 +89,32 @@ fn ragged(
     Ok((vals, ranges))
 }
 
+/// The optional `del_features` tensor (format 2): `[del_tokens, VERTEX_FEATURES]` u8 rows, or
+/// `None` when the shard has none (format 1).
+fn del_features(
+    st: &SafeTensors<'_>,
+    tokens: usize,
+) -> Result<Option<Vec<[u8; VERTEX_FEATURES]>>, DataError> {
+    if !st.names().contains(&"del_features") {
+        return Ok(None);
+    }
+    let (shape, bytes) = tensor(st, "del_features", Dtype::U8, 2)?;
+    if shape != [tokens, VERTEX_FEATURES] {
+        return Err(bad(format!(
+            "del_features has shape {shape:?}, expected [{tokens}, {VERTEX_FEATURES}]"
+        )));
+    }
+    let rows = bytes
+        .chunks_exact(VERTEX_FEATURES)
+        .map(|c| {
+            let mut row = [0u8; VERTEX_FEATURES];
+            row.copy_from_slice(c);
+            row
+        })
+        .collect();
+    Ok(Some(rows))
+}
+
 /// Parses shard bytes into records.
 pub fn read_shard_bytes(bytes: &[u8]) -> Result<Vec<ShardRecord>, DataError> {
     let st = SafeTensors::deserialize(bytes)?;
@@ -121,6 +147,7 @@ pub fn read_shard_bytes(bytes: &[u8]) -> Result<Vec<ShardRecord>, DataError> {
     if let Some(&l) = labels.iter().find(|&&l| l > LABEL_SPLIT) {
         return Err(bad(format!("deletion label {l} is not 0, 1 or 2")));
     }
+    let features = del_features(&st, del.len())?;
     let mut out = Vec::with_capacity(n);
     for i in 0..n {
         let mut s = [0u8; 8];
@@ -134,6 +161,7 @@ pub fn read_shard_bytes(bytes: &[u8]) -> Result<Vec<ShardRecord>, DataError> {
             target_tokens: target[target_r[i].clone()].to_vec(),
             del_tokens: del[del_r[i].clone()].to_vec(),
             del_labels: labels[del_r[i].clone()].to_vec(),
+            del_features: features.as_ref().map(|f| f[del_r[i].clone()].to_vec()),
             sketch: sketch[i * per_sample..(i + 1) * per_sample].to_vec(),
             category: category[i],
             shape_seed: u64::from_le_bytes(s),

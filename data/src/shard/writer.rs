@@ -5,7 +5,7 @@ use std::path::Path;
 
 use safetensors::{Dtype, View};
 
-use super::{channel_bytes, ShardRecord};
+use super::{channel_bytes, ShardRecord, VERTEX_FEATURES};
 use crate::error::DataError;
 
 /// File name of shard number `index` (`shard-00000.safetensors`, ...).
@@ -71,6 +71,15 @@ fn check(i: usize, r: &ShardRecord, image_size: usize) -> Result<(), DataError> 
             r.del_tokens.len()
         )));
     }
+    if let Some(f) = &r.del_features {
+        if f.len() != r.del_tokens.len() {
+            return Err(DataError::ShardFormat(format!(
+                "record {i}: {} deletion feature rows for {} deletion tokens",
+                f.len(),
+                r.del_tokens.len()
+            )));
+        }
+    }
     let want = 2 * channel_bytes(image_size);
     if r.sketch.len() != want {
         return Err(DataError::ShardFormat(format!(
@@ -79,6 +88,31 @@ fn check(i: usize, r: &ShardRecord, image_size: usize) -> Result<(), DataError> 
         )));
     }
     Ok(())
+}
+
+/// The `del_features` column: present when every record has features (format 2), absent when
+/// none has (a format 1 shard); a shard mixing both could not be described by one manifest
+/// version, so that is an error.
+fn features_column(records: &[ShardRecord]) -> Result<Option<Column>, DataError> {
+    let with = records.iter().filter(|r| r.del_features.is_some()).count();
+    if with == 0 && !records.is_empty() {
+        return Ok(None);
+    }
+    if with != records.len() {
+        return Err(DataError::ShardFormat(format!(
+            "{with} of {} records have deletion features: all or none must",
+            records.len()
+        )));
+    }
+    let bytes: Vec<u8> = records
+        .iter()
+        .flat_map(|r| r.del_features.iter().flatten().flatten().copied())
+        .collect();
+    Ok(Some(Column {
+        dtype: Dtype::U8,
+        shape: vec![bytes.len() / VERTEX_FEATURES, VERTEX_FEATURES],
+        bytes,
+    }))
 }
 
 /// Serializes records into the bytes of one shard.
@@ -104,7 +138,8 @@ pub fn write_shard_bytes(records: &[ShardRecord], image_size: usize) -> Result<V
         .iter()
         .flat_map(|r| r.sketch.iter().copied())
         .collect();
-    let columns = vec![
+    let features = features_column(records)?;
+    let mut columns = vec![
         ("kept_tokens", kept),
         ("kept_offsets", kept_off),
         ("target_tokens", target),
@@ -166,6 +201,9 @@ pub fn write_shard_bytes(records: &[ShardRecord], image_size: usize) -> Result<V
             },
         ),
     ];
+    if let Some(f) = features {
+        columns.push(("del_features", f));
+    }
     let views = columns.iter().map(|(name, c)| (*name, c));
     Ok(safetensors::serialize(views, None)?)
 }

@@ -21,6 +21,7 @@
 use std::sync::{Arc, Mutex, PoisonError};
 
 use crate::backend::{Act, AttnSeq, Backend};
+use crate::conditioning::ViewAngles;
 use crate::decode::grammar::{Face, FinishReason, Grammar};
 use crate::decode::sampling::{Sampler, SamplingParams};
 use crate::error::DecodeError;
@@ -39,6 +40,10 @@ pub type SeqId = u64;
 pub struct AdditionRequest {
     /// `[2, S, S]` bitmap: channel 0 kept strokes, channel 1 new strokes.
     pub sketch: Vec<f32>,
+    /// The camera view the sketch was drawn in (MODEL_SPEC.md section 2.4); a
+    /// camera-conditioned model (`view_features` > 0) refuses a request without one
+    /// ([`DecodeError::MissingView`]).
+    pub view: Option<ViewAngles>,
     /// `tokenize(M_k)`: coordinate and `&` tokens of the kept mesh (may be empty).
     pub kept: Vec<u16>,
     /// Sampling.
@@ -156,12 +161,13 @@ impl<B: Backend> DecodeBatch<B> {
         &self.model
     }
 
-    /// Validates `req`, prefills its sketch and kept tokens into a cache slot, and adds it;
-    /// its first step feeds `bos`.
+    /// Validates `req`, prefills its sketch (with its view) and kept tokens into a cache slot,
+    /// and adds it; its first step feeds `bos`.
     pub fn add(&mut self, req: &AdditionRequest) -> Result<SeqId, DecodeError> {
         let cfg = self.model.config().clone();
         req.sampling.validate()?;
         SketchEncoder::<B>::check_sketch(&cfg, &req.sketch)?;
+        SketchEncoder::<B>::check_view(&cfg, req.view)?;
         vertex_occurrences(&req.kept)?;
         // kept + bos + eos must fit.
         if req.kept.len() + 2 > cfg.max_seq_len {
@@ -188,7 +194,8 @@ impl<B: Backend> DecodeBatch<B> {
             }
         };
         let ids = AdditionModel::<B>::token_ids(&req.kept, &[]);
-        self.model.prefill(&mut part.cache, slot, &req.sketch, &ids);
+        self.model
+            .prefill(&mut part.cache, slot, &req.sketch, req.view, &ids);
         let id = self.next_id;
         self.next_id += 1;
         part.seqs.push(Seq {
@@ -490,6 +497,10 @@ mod tests {
         }
         AdditionRequest {
             sketch,
+            view: Some(ViewAngles {
+                azimuth_deg: 15.0 * seed as f32 - 40.0,
+                elevation_deg: 30.0,
+            }),
             kept: Vec::new(),
             sampling: SamplingParams {
                 temperature: 1.0,

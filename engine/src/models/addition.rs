@@ -1,6 +1,7 @@
 //! The addition model (MODEL_SPEC.md sections 2-4; MeshPad Sec. 3.2-3.3): a causal decoder over
-//! `[sketch prefix][kept tokens S_k][bos][generated S_r]` with the vertex-aligned speculator.
-//! Mirrors `AdditionModel` in `training/meshpad_model.py`.
+//! `[sketch prefix][kept tokens S_k][bos][generated S_r]` with the vertex-aligned speculator;
+//! the sketch prefix is conditioned on the sketch's camera view (section 2.4). Mirrors
+//! `AdditionModel` in `training/meshpad_model.py`.
 //!
 //! This file holds the weights and the forward passes; the decoding loop (grammar, sampling,
 //! batching) is in [`crate::decode`].
@@ -9,6 +10,7 @@ use std::path::Path;
 use std::sync::Arc;
 
 use crate::backend::{Act, AttnSeq, Backend};
+use crate::conditioning::ViewAngles;
 use crate::config::{Config, ModelType};
 use crate::error::{DecodeError, LoadError};
 use crate::layout::{segment_ids, vertex_occurrences, TokenIds, BOS};
@@ -95,20 +97,21 @@ impl<B: Backend> AdditionModel<B> {
         ids
     }
 
-    /// Runs the sketch encoder and the decoder over `[prefix][tokens]` in one pass, writing
-    /// the cache of `slot`; returns `h` for the token rows via `h`.
+    /// Runs the sketch encoder (checked sketch and view) and the decoder over
+    /// `[prefix][tokens]` in one pass, writing the cache of `slot`; returns `h` for every row.
     pub(crate) fn prefill(
         &self,
         cache: &mut B::KvCache,
         slot: usize,
         sketch: &[f32],
+        view: Option<ViewAngles>,
         ids: &[TokenIds],
     ) -> B::Tensor {
         let be = &*self.be;
         let cfg = &self.cfg;
         let (p, d) = (cfg.prefix_len(), cfg.d_model);
         let rows = p + ids.len();
-        let prefix = self.sketch.forward(be, sketch);
+        let prefix = self.sketch.forward(be, sketch, view);
         let mut x = be.tensor(rows, d);
         be.copy_rows(&prefix, 0, p, &mut x, 0);
         if !ids.is_empty() {
@@ -157,14 +160,17 @@ impl<B: Backend> AdditionModel<B> {
 
     /// One full forward pass over `[sketch][kept][gen]` (no cache reuse): hidden states and
     /// head logits at every token position. The reference the parity tests compare with, and
-    /// the check that incremental decoding matches it.
+    /// the check that incremental decoding matches it. `view` is the sketch's camera view
+    /// (required by a camera-conditioned model: [`DecodeError::MissingView`]).
     pub fn forward_full(
         &self,
         sketch: &[f32],
+        view: Option<ViewAngles>,
         kept: &[u16],
         gen: &[u16],
     ) -> Result<FullForward, DecodeError> {
         SketchEncoder::<B>::check_sketch(&self.cfg, sketch)?;
+        SketchEncoder::<B>::check_view(&self.cfg, view)?;
         self.check_sequence(kept, gen)?;
         let be = &*self.be;
         let cfg = &self.cfg;
@@ -172,7 +178,7 @@ impl<B: Backend> AdditionModel<B> {
         let ids = Self::token_ids(kept, gen);
         let t = ids.len();
         let mut cache = be.kv_cache(self.decoder.layers(), cfg.n_heads, cfg.head_dim(), p + t, 1);
-        let h = self.prefill(&mut cache, 0, sketch, &ids);
+        let h = self.prefill(&mut cache, 0, sketch, view, &ids);
         let mut hidden = vec![0.0; t * d];
         be.read(&h, p, &mut hidden);
         let mut ht = be.tensor(t, d);
@@ -191,11 +197,13 @@ impl<B: Backend> AdditionModel<B> {
     pub fn forward_incremental(
         &self,
         sketch: &[f32],
+        view: Option<ViewAngles>,
         kept: &[u16],
         gen: &[u16],
         rows_per_step: usize,
     ) -> Result<Vec<f32>, DecodeError> {
         SketchEncoder::<B>::check_sketch(&self.cfg, sketch)?;
+        SketchEncoder::<B>::check_view(&self.cfg, view)?;
         self.check_sequence(kept, gen)?;
         let be = &*self.be;
         let cfg = &self.cfg;
@@ -204,7 +212,7 @@ impl<B: Backend> AdditionModel<B> {
         let t = ids.len();
         let mut cache = be.kv_cache(self.decoder.layers(), cfg.n_heads, cfg.head_dim(), p + t, 1);
         let mut logits = vec![0.0; t * v];
-        let h = self.prefill(&mut cache, 0, sketch, &ids[..kept.len()]);
+        let h = self.prefill(&mut cache, 0, sketch, view, &ids[..kept.len()]);
         let head = |h: &B::Tensor, row0: usize, rows: usize, out: &mut [f32]| {
             let mut ht = be.tensor(rows, d);
             be.copy_rows(h, row0, rows, &mut ht, 0);

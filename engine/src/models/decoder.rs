@@ -1,7 +1,9 @@
 //! The decoder trunk shared by both networks (MODEL_SPEC.md section 3): the four summed
-//! embeddings, `layers.{i}` blocks and `ln_f`, over `concat(prefix, tokens)`.
+//! embeddings (plus, for a deletion model with vertex features, `embed.vertex` of section
+//! 2.3), `layers.{i}` blocks and `ln_f`, over `concat(prefix, tokens)`.
 
 use crate::backend::{AttnSeq, Backend};
+use crate::conditioning::{vertex_feature_values, VertexCounts};
 use crate::config::Config;
 use crate::error::LoadError;
 use crate::layout::TokenIds;
@@ -16,6 +18,9 @@ pub struct Decoder<B: Backend> {
     run: B::Tensor,
     segment: B::Tensor,
     pos: B::Tensor,
+    /// `embed.vertex.weight` `[d, F]` row-major, on the host (`F` = 6 inputs per token).
+    vertex: Option<Vec<f32>>,
+    d: usize,
     stack: Stack<B>,
 }
 
@@ -29,6 +34,17 @@ impl<B: Backend> Decoder<B> {
             run: table(be, &e.pp("run").get_self(&[10, d])?),
             segment: table(be, &e.pp("segment").get_self(&[2, d])?),
             pos: table(be, &e.pp("pos").get_self(&[cfg.max_seq_len, d])?),
+            vertex: if cfg.vertex_features > 0 {
+                Some(
+                    e.pp("vertex")
+                        .get("weight", &[d, cfg.vertex_features])?
+                        .data
+                        .to_f32(),
+                )
+            } else {
+                None
+            },
+            d,
             stack: Stack::load(be, &root.pp("layers"), &root.pp("ln_f"), cfg.layers, cfg)?,
         })
     }
@@ -45,6 +61,28 @@ impl<B: Backend> Decoder<B> {
         flat.extend(ids.iter().flatten());
         be.set_rows(x, ids.len());
         be.embed(&[&self.token, &self.run, &self.segment, &self.pos], flat, x);
+    }
+
+    /// Whether the embeddings take vertex features (`embed.vertex`).
+    pub fn has_vertex_features(&self) -> bool {
+        self.vertex.is_some()
+    }
+
+    /// `embed.vertex(counts / (2r + 1))` for each row of `counts`, `[counts.len(), d]`
+    /// row-major (host values; the caller adds them to the token embeddings). `None` for a
+    /// model without vertex features.
+    pub fn vertex_rows(&self, counts: &[VertexCounts]) -> Option<Vec<f32>> {
+        let w = self.vertex.as_ref()?;
+        let f = w.len() / self.d.max(1);
+        let mut out = Vec::with_capacity(counts.len() * self.d);
+        for c in counts {
+            let x = vertex_feature_values(c);
+            out.extend(
+                w.chunks_exact(f)
+                    .map(|row| row.iter().zip(&x).map(|(w, x)| w * x).sum::<f32>()),
+            );
+        }
+        Some(out)
     }
 
     /// Runs the trunk over `x`; leaves `h = ln_f(x)` in `h`.

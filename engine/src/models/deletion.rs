@@ -1,6 +1,27 @@
 //! The deletion model (MODEL_SPEC.md sections 2-3; MeshPad Sec. 3.2, eq. 1): a bidirectional
 //! encoder over `[sketch prefix][bos][S][eos]` scoring every vertex occurrence from its three
-//! coordinate states. Mirrors `DeletionModel` in `training/meshpad_model.py`.
+//! coordinate states. Schema version 2 conditions it on the sketch's camera view (section
+//! 2.4) and adds, per token of `S`, the stroke counts around the vertex's projection (section
+//! 2.3) to the token embeddings. Mirrors `DeletionModel` in `training/meshpad_model.py`.
+//!
+//! ```no_run
+//! use std::sync::Arc;
+//! use meshpad_engine::{CpuBackend, DeletionModel, ViewAngles};
+//! use meshpad_mesh::tokenizer::tokenize;
+//! # fn mesh() -> meshpad_mesh::QuantizedMesh { unimplemented!() }
+//!
+//! let model = DeletionModel::load("models/deletion".as_ref(), Arc::new(CpuBackend::new(0)))?;
+//! let mesh = mesh();
+//! let tokens = tokenize(&mesh);
+//! let sketch = vec![0.0; 2 * 128 * 128];
+//! let view = ViewAngles { azimuth_deg: -45.0, elevation_deg: 30.0 };
+//! // One row per token of `tokens.tokens`: `meshpad_sketch::vertex_window_counts(&strokes,
+//! // &camera, &tokens.tokens)` computes them from the stroke set and its camera.
+//! let counts = vec![[0u8; 6]; tokens.tokens.len()];
+//! let mask = model.faces_to_delete(&sketch, Some(view), &mesh, &tokens, Some(&counts))?;
+//! println!("{} faces deleted", mask.face_deleted.iter().filter(|&&d| d).count());
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
 
 use std::path::Path;
 use std::sync::Arc;
@@ -9,6 +30,7 @@ use meshpad_mesh::tokenizer::Tokens;
 use meshpad_mesh::QuantizedMesh;
 
 use crate::backend::{Act, AttnSeq, Backend};
+use crate::conditioning::{check_vertex_counts, VertexCounts, ViewAngles};
 use crate::config::{Config, ModelType};
 use crate::error::{DecodeError, LoadError};
 use crate::layout::{segment_ids, vertex_occurrences, BOS, EOS};
@@ -56,9 +78,30 @@ impl<B: Backend> DeletionModel<B> {
 
     /// Deletion logits, one per vertex occurrence of `body` (coordinate and `&` tokens, as
     /// `tokenize` writes them) in sequence order.
-    pub fn predict_logits(&self, sketch: &[f32], body: &[u16]) -> Result<Vec<f32>, DecodeError> {
+    ///
+    /// `view` is the sketch's camera view: required ([`DecodeError::MissingView`]) when the
+    /// model is camera-conditioned. `counts` are the vertex window counts of MODEL_SPEC.md
+    /// section 2.3, one row per token of `body` (`meshpad_sketch::vertex_window_counts`):
+    /// required ([`DecodeError::MissingVertexCounts`]) when the model has vertex features;
+    /// when given, they must have `body.len()` rows ([`DecodeError::VertexCountsLength`])
+    /// with every count at most `2r + 1` ([`DecodeError::VertexCountRange`]).
+    pub fn predict_logits(
+        &self,
+        sketch: &[f32],
+        view: Option<ViewAngles>,
+        body: &[u16],
+        counts: Option<&[VertexCounts]>,
+    ) -> Result<Vec<f32>, DecodeError> {
         SketchEncoder::<B>::check_sketch(&self.cfg, sketch)?;
+        SketchEncoder::<B>::check_view(&self.cfg, view)?;
         let starts = vertex_occurrences(body)?;
+        match counts {
+            Some(c) => check_vertex_counts(c, body.len())?,
+            None if self.decoder.has_vertex_features() => {
+                return Err(DecodeError::MissingVertexCounts)
+            }
+            None => {}
+        }
         let cfg = &self.cfg;
         let t = body.len() + 2;
         if t > cfg.max_seq_len {
@@ -76,12 +119,18 @@ impl<B: Backend> DeletionModel<B> {
         let mut ids = Vec::with_capacity(t);
         segment_ids(&seq, 0, 0, &mut ids);
         let rows = p + t;
-        let prefix = self.sketch.forward(be, sketch);
+        let prefix = self.sketch.forward(be, sketch, view);
         let mut x = be.tensor(rows, d);
         be.copy_rows(&prefix, 0, p, &mut x, 0);
         let mut emb = be.tensor(t, d);
         let mut flat = Vec::new();
         self.decoder.embed(be, &ids, &mut flat, &mut emb);
+        if let Some(v) = counts.and_then(|c| self.decoder.vertex_rows(c)) {
+            // Rows of S get their vertex features; bos and eos get zero.
+            let mut rows_v = vec![0.0; t * d];
+            rows_v[d..(t - 1) * d].copy_from_slice(&v);
+            be.add(&mut emb, &be.tensor_from(t, d, &rows_v));
+        }
         be.copy_rows(&emb, 0, t, &mut x, p);
         let mut h = be.tensor(rows, d);
         let mut scratch = Scratch::new(be, cfg, rows);
@@ -125,24 +174,33 @@ impl<B: Backend> DeletionModel<B> {
         Ok(out)
     }
 
-    /// `p_delete = sigmoid(logit)` per vertex occurrence of `body`.
-    pub fn predict(&self, sketch: &[f32], body: &[u16]) -> Result<Vec<f32>, DecodeError> {
+    /// `p_delete = sigmoid(logit)` per vertex occurrence of `body` (arguments as
+    /// [`Self::predict_logits`]).
+    pub fn predict(
+        &self,
+        sketch: &[f32],
+        view: Option<ViewAngles>,
+        body: &[u16],
+        counts: Option<&[VertexCounts]>,
+    ) -> Result<Vec<f32>, DecodeError> {
         Ok(self
-            .predict_logits(sketch, body)?
+            .predict_logits(sketch, view, body, counts)?
             .into_iter()
             .map(|l| 1.0 / (1.0 + (-l).exp()))
             .collect())
     }
 
-    /// Runs [`Self::predict`] on `tokens = tokenize(mesh)` and applies [`deletion_mask`] with
-    /// the config's threshold.
+    /// Runs [`Self::predict`] on `tokens = tokenize(mesh)` (with `counts` aligned with
+    /// `tokens.tokens`) and applies [`deletion_mask`] with the config's threshold.
     pub fn faces_to_delete(
         &self,
         sketch: &[f32],
+        view: Option<ViewAngles>,
         mesh: &QuantizedMesh,
         tokens: &Tokens,
+        counts: Option<&[VertexCounts]>,
     ) -> Result<DeletionMask, DecodeError> {
-        let probs = self.predict(sketch, &tokens.tokens)?;
+        let probs = self.predict(sketch, view, &tokens.tokens, counts)?;
         deletion_mask(mesh, tokens, &probs, self.cfg.delete_threshold)
     }
 }
