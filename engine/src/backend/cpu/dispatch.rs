@@ -1,6 +1,8 @@
 //! Run-time ISA choice and the `#[target_feature]` entry points of the generic kernels.
 #![allow(unsafe_code)]
 
+#[cfg(target_arch = "x86_64")]
+use super::amx::Amx;
 use super::simd::Scalar;
 #[cfg(target_arch = "x86_64")]
 use super::simd::{Avx2, Avx512};
@@ -8,6 +10,9 @@ use super::simd::{Avx2, Avx512};
 /// The instruction set the CPU kernels run with.
 #[derive(Debug, Clone, Copy)]
 pub enum Isa {
+    /// AVX-512 kernels, with bf16-weight GEMMs on AMX (`amx.rs`).
+    #[cfg(target_arch = "x86_64")]
+    Amx(Amx),
     /// AVX-512 F/BW/DQ/VL + FMA.
     #[cfg(target_arch = "x86_64")]
     Avx512(Avx512),
@@ -23,6 +28,9 @@ impl Isa {
     pub fn detect() -> Self {
         #[cfg(target_arch = "x86_64")]
         {
+            if let Some(t) = Amx::detect() {
+                return Isa::Amx(t);
+            }
             if let Some(t) = Avx512::detect() {
                 return Isa::Avx512(t);
             }
@@ -38,6 +46,9 @@ impl Isa {
         let mut v = Vec::new();
         #[cfg(target_arch = "x86_64")]
         {
+            if let Some(t) = Amx::detect() {
+                v.push(Isa::Amx(t));
+            }
             if let Some(t) = Avx512::detect() {
                 v.push(Isa::Avx512(t));
             }
@@ -49,10 +60,12 @@ impl Isa {
         v
     }
 
-    /// Name for reports (`avx512`, `avx2`, `scalar`).
+    /// Name for reports (`avx512-amx`, `avx512`, `avx2`, `scalar`).
     pub fn name(self) -> &'static str {
         use super::simd::Simd;
         match self {
+            #[cfg(target_arch = "x86_64")]
+            Isa::Amx(_) => "avx512-amx",
             #[cfg(target_arch = "x86_64")]
             Isa::Avx512(_) => Avx512::NAME,
             #[cfg(target_arch = "x86_64")]
@@ -69,7 +82,16 @@ macro_rules! isa_entry {
         $(#[$doc])*
         fn $name(isa: $crate::backend::cpu::dispatch::Isa, $arg: $args) -> $ret {
             use $crate::backend::cpu::dispatch::Isa;
+            // AMX changes only the GEMM of AMX-packed weights (`gemm.rs`); every other
+            // kernel runs its AVX-512 form.
+            let isa = match isa {
+                #[cfg(target_arch = "x86_64")]
+                Isa::Amx(t) => Isa::Avx512(t.avx512()),
+                other => other,
+            };
             match isa {
+                #[cfg(target_arch = "x86_64")]
+                Isa::Amx(_) => unreachable!("mapped to Avx512 above"),
                 #[cfg(target_arch = "x86_64")]
                 Isa::Avx512(t) => {
                     /// # Safety

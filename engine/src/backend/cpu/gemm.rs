@@ -13,10 +13,16 @@
 //! split, so a row's result does not depend on which other rows share the batch: this is what
 //! makes seeded sampling independent of batch composition.
 //!
+//! Where AMX-BF16 is available (`Isa::Amx`), bf16 weights are packed for `amx.rs` instead and
+//! every row count of those matrices runs there (same batch independence, ~2^-18 relative
+//! input rounding); f32 weights keep this kernel.
+//!
 //! Threads split the panels (each reads a disjoint slice of the weights); the row loop is
 //! inside, so a panel stays in L1/L2 while every row block passes over it.
 #![allow(unsafe_code)]
 
+#[cfg(target_arch = "x86_64")]
+use super::amx::{self, Amx};
 use super::dispatch::{isa_entry, Isa};
 use super::pool::ThreadPool;
 use super::simd::{gelu_scalar, Simd, LANES};
@@ -37,6 +43,9 @@ pub enum Act {
 enum Panels {
     F32(Vec<f32>),
     Bf16(Vec<u16>),
+    /// bf16 in the AMX tile layout (`amx.rs`); built only where AMX was detected.
+    #[cfg(target_arch = "x86_64")]
+    AmxBf16(Vec<u16>),
 }
 
 /// A weight matrix `[n, k]` (PyTorch `[out, in]`) repacked into column panels.
@@ -93,6 +102,18 @@ impl PackedMatrix {
         }
     }
 
+    /// Packs row-major bf16 bit patterns `w[n * k]` for the AMX kernel (the token proves the
+    /// CPU runs it). Every row count then goes through that kernel.
+    #[cfg(target_arch = "x86_64")]
+    pub fn from_bf16_amx(_amx: Amx, w: &[u16], n: usize, k: usize) -> Self {
+        Self {
+            n,
+            k,
+            panels: n.div_ceil(NR),
+            data: Panels::AmxBf16(amx::pack(w, n, k)),
+        }
+    }
+
     /// Output size `n`.
     pub fn rows(&self) -> usize {
         self.n
@@ -108,6 +129,8 @@ impl PackedMatrix {
         match &self.data {
             Panels::F32(v) => v.len() * 4,
             Panels::Bf16(v) => v.len() * 2,
+            #[cfg(target_arch = "x86_64")]
+            Panels::AmxBf16(v) => v.len() * 2,
         }
     }
 
@@ -119,6 +142,8 @@ impl PackedMatrix {
             Panels::Bf16(v) => {
                 f32::from_bits(u32::from(v[(p * self.k + col) * NR + bf16_slot(c)]) << 16)
             }
+            #[cfg(target_arch = "x86_64")]
+            Panels::AmxBf16(v) => f32::from_bits(u32::from(amx::get(v, self.k, row, col)) << 16),
         }
     }
 }
@@ -147,6 +172,14 @@ unsafe impl Send for OutPtr {}
 // SAFETY: as above.
 unsafe impl Sync for OutPtr {}
 
+impl OutPtr {
+    /// The pointer (a method, so closures capture the `Sync` wrapper, not the field).
+    #[cfg(target_arch = "x86_64")]
+    fn get(self) -> *mut f32 {
+        self.0
+    }
+}
+
 /// Computes `out = act(x W^T + b)` on the pool. Panics only on inconsistent sizes, which
 /// the backend rules out before calling.
 pub fn gemm(isa: Isa, pool: &ThreadPool, a: &GemmArgs<'_>, out: &mut [f32]) {
@@ -168,6 +201,26 @@ pub fn gemm(isa: Isa, pool: &ThreadPool, a: &GemmArgs<'_>, out: &mut [f32]) {
         pool.threads().min(a.w.panels)
     };
     let panels = a.w.panels;
+    #[cfg(target_arch = "x86_64")]
+    if let Panels::AmxBf16(w) = &a.w.data {
+        let t = Amx::detect().expect("AMX-packed weights exist only where AMX was detected");
+        pool.run(tasks, &|i| {
+            let task = amx::AmxTask {
+                x: a.x,
+                m,
+                n,
+                k,
+                w,
+                bias: a.bias,
+                act: a.act,
+                out: out_ptr.get(),
+                p0: panels * i / tasks,
+                p1: panels * (i + 1) / tasks,
+            };
+            amx::run(t, &task);
+        });
+        return;
+    }
     pool.run(tasks, &|t| {
         let p0 = panels * t / tasks;
         let p1 = panels * (t + 1) / tasks;
@@ -223,6 +276,8 @@ fn gemm_task_generic<S: Simd>(s: S, t: &Task<'_, '_>) {
     match &t.a.w.data {
         Panels::F32(w) => panels_loop::<S, f32>(s, t, w),
         Panels::Bf16(w) => panels_loop::<S, u16>(s, t, w),
+        #[cfg(target_arch = "x86_64")]
+        Panels::AmxBf16(_) => unreachable!("AMX panels run in amx.rs"),
     }
 }
 
@@ -378,15 +433,21 @@ mod tests {
             (5, 256, 96),
             (24, 96, 256),
             (17, 40, 7),
+            (70, 33, 1030),
         ] {
             let x: Vec<f32> = (0..m * k).map(|_| lcg(&mut seed)).collect();
             let wf: Vec<f32> = (0..n * k).map(|_| lcg(&mut seed)).collect();
             let wb: Vec<u16> = wf.iter().map(|v| (v.to_bits() >> 16) as u16).collect();
             let bias: Vec<f32> = (0..n).map(|_| lcg(&mut seed)).collect();
-            for w in [
+            let mut mats = vec![
                 PackedMatrix::from_f32(&wf, n, k),
                 PackedMatrix::from_bf16(&wb, n, k),
-            ] {
+            ];
+            #[cfg(target_arch = "x86_64")]
+            if let Some(t) = Amx::detect() {
+                mats.push(PackedMatrix::from_bf16_amx(t, &wb, n, k));
+            }
+            for w in mats {
                 for act in [Act::Identity, Act::Gelu] {
                     let args = GemmArgs {
                         x: &x,
@@ -442,6 +503,80 @@ mod tests {
         for m in [1, 2, 3, 5, 8, 13] {
             let part = run(m);
             assert_eq!(&full[..m * n], &part[..], "m = {m}");
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn amx_rows_do_not_depend_on_their_batch_and_match_the_reference() {
+        let Some(t) = Amx::detect() else {
+            return;
+        };
+        let pool = ThreadPool::new(2);
+        let (n, k) = (200, 1024);
+        let mut seed = 5;
+        let x: Vec<f32> = (0..150 * k).map(|_| lcg(&mut seed) * 3.0).collect();
+        let wb: Vec<u16> = (0..n * k)
+            .map(|_| (lcg(&mut seed).to_bits() >> 16) as u16)
+            .collect();
+        let w = PackedMatrix::from_bf16_amx(t, &wb, n, k);
+        let isa = Isa::detect();
+        let run = |m: usize, row0: usize| {
+            let mut out = vec![0.0; m * n];
+            gemm(
+                isa,
+                &pool,
+                &GemmArgs {
+                    x: &x[row0 * k..],
+                    m,
+                    w: &w,
+                    bias: None,
+                    act: Act::Gelu,
+                },
+                &mut out,
+            );
+            out
+        };
+        let full = run(150, 0);
+        let mut want = vec![0.0; 150 * n];
+        gemm_reference(
+            &GemmArgs {
+                x: &x,
+                m: 150,
+                w: &w,
+                bias: None,
+                act: Act::Gelu,
+            },
+            &mut want,
+        );
+        // Two bf16 parts keep 16 significant bits of each input (relative error <= 2^-18):
+        // the error is a few 1e-6 of the output scale, against ~1e-7 for f32 products.
+        let err = full
+            .iter()
+            .zip(&want)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f32::max);
+        let scale = want.iter().map(|v| v.abs()).fold(0.0, f32::max);
+        assert!(
+            err < 1e-5 * scale,
+            "max abs error {err} at output scale {scale}"
+        );
+        for (m, row0) in [
+            (1, 0),
+            (1, 7),
+            (3, 0),
+            (3, 21),
+            (5, 2),
+            (12, 9),
+            (24, 0),
+            (70, 80),
+        ] {
+            let part = run(m, row0);
+            assert_eq!(
+                &full[row0 * n..(row0 + m) * n],
+                &part[..],
+                "m = {m}, row0 = {row0}"
+            );
         }
     }
 }

@@ -4,6 +4,8 @@
 //! Kernel modules (`simd`, `gemm`, `attention`, `norm`, `pool`, `dispatch`) hold all of the
 //! crate's `unsafe`; this file is safe code that checks sizes and calls them.
 
+#[cfg(target_arch = "x86_64")]
+pub mod amx;
 pub mod attention;
 pub mod dispatch;
 pub mod gemm;
@@ -96,9 +98,11 @@ impl Backend for CpuBackend {
     }
 
     fn matrix(&self, rows: usize, cols: usize, data: &TensorData) -> PackedMatrix {
-        match data {
-            TensorData::F32(v) => PackedMatrix::from_f32(v, rows, cols),
-            TensorData::Bf16(v) => PackedMatrix::from_bf16(v, rows, cols),
+        match (data, self.isa) {
+            (TensorData::F32(v), _) => PackedMatrix::from_f32(v, rows, cols),
+            #[cfg(target_arch = "x86_64")]
+            (TensorData::Bf16(v), Isa::Amx(t)) => PackedMatrix::from_bf16_amx(t, v, rows, cols),
+            (TensorData::Bf16(v), _) => PackedMatrix::from_bf16(v, rows, cols),
         }
     }
 
