@@ -1,5 +1,6 @@
 //! Criterion benchmarks of the hot CPU kernels at the default model's sizes: GEMM/GEMV
-//! (decode rows 1, 3, 24 and a 366-row prefill; bf16 and f32 weights), attention over the KV
+//! (decode rows 1, 3, 12, 24 and a 366-row prefill; bf16 weights on AMX where available, bf16
+//! on AVX-512 FMA, f32), attention over the KV
 //! cache, and LayerNorm. Throughput is reported in elements = FLOPs (GEMM, attention) or bytes
 //! (LayerNorm), so criterion prints GFLOP/s or GB/s directly ("Gelem/s" = GFLOP/s).
 //!
@@ -31,11 +32,17 @@ fn bench_gemm(c: &mut Criterion) {
     for &(n, k) in &[(768usize, 256usize), (1024, 256), (256, 1024)] {
         let wf = values(n * k, 1);
         let wb: Vec<u16> = wf.iter().map(|v| (v.to_bits() >> 16) as u16).collect();
-        for (dt, w) in [
+        let mut mats = vec![
             ("bf16", PackedMatrix::from_bf16(&wb, n, k)),
             ("f32", PackedMatrix::from_f32(&wf, n, k)),
-        ] {
-            for &m in &[1usize, 3, 24, 366] {
+        ];
+        // What the backend packs bf16 weights as where AMX-BF16 is available.
+        #[cfg(target_arch = "x86_64")]
+        if let Some(t) = meshpad_engine::backend::cpu::amx::Amx::detect() {
+            mats.insert(0, ("bf16-amx", PackedMatrix::from_bf16_amx(t, &wb, n, k)));
+        }
+        for (dt, w) in mats {
+            for &m in &[1usize, 3, 12, 24, 366] {
                 let x = values(m * k, 2);
                 let mut out = vec![0.0; m * n];
                 g.throughput(Throughput::Elements((2 * m * n * k) as u64));
