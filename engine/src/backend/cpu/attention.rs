@@ -1,18 +1,21 @@
 //! Attention over the KV cache, fused: scores, online softmax and the weighted sum of values
 //! in one pass over the keys, for one (sequence, head, query row) per task.
 //!
-//! Cache layout, per slot, layer and head: keys transposed in tiles of 32 positions,
-//! `Kt[cap / 32][dh][32]`, so that the scores of 32 consecutive keys are `dh` broadcast-FMAs
-//! over one contiguous `dh * 128`-byte tile (no horizontal reductions per key, and one pass
-//! over the keys walks memory linearly: a plain `[dh][cap]` transpose put every 32-key load on
-//! a different page, which made long caches and batches TLB- and prefetch-bound); values
-//! row-major, `V[cap][dh]`, so that the weighted sum adds whole
-//! value rows. `cap` is a multiple of 32; lanes past the visible keys are masked to `-inf`.
+//! Cache layout, per slot: position-major tiles of 32 positions, each holding every layer
+//! and head, `K[cap / 32][layer][head][dh][32]` (keys transposed within the tile) and
+//! `V[cap / 32][layer][head][32][dh]` (values row-major). The scores of 32 consecutive keys
+//! are `dh` broadcast-FMAs over one contiguous `dh * 128`-byte tile (no horizontal reductions
+//! per key), and the weighted sum adds whole value rows. Position-major, a slot's used memory
+//! is a prefix of its buffer proportional to its length, so the slot buffers can sit on
+//! 2 MiB pages ([`HugeBuf`]) without faulting in the whole capacity: a batch's caches live in
+//! L3 and are walked every step, and on 4 KiB pages every tile was a TLB entry of its own.
+//! `cap` is a multiple of 32; lanes past the visible keys are masked to `-inf`.
 #![allow(unsafe_code)]
 // Index loops over the small register arrays (rows x chunks) read like the math and unroll.
 #![allow(clippy::needless_range_loop)]
 
 use super::dispatch::{isa_entry, Isa};
+use super::huge::HugeBuf;
 use super::pool::ThreadPool;
 use super::simd::{Simd, LANES};
 
@@ -22,8 +25,8 @@ pub const MAX_HEAD_DIM: usize = 256;
 /// One slot's cache: every layer's keys and values for one sequence.
 #[derive(Debug, Clone)]
 struct Slot {
-    k: Vec<f32>,
-    v: Vec<f32>,
+    k: HugeBuf<f32>,
+    v: HugeBuf<f32>,
 }
 
 /// Key/value storage for a set of sequences ("slots"), each up to `capacity` positions.
@@ -56,8 +59,8 @@ impl KvStore {
         let per = self.layers * self.heads * self.dh * self.cap;
         while self.slots.len() < slots {
             self.slots.push(Slot {
-                k: vec![0.0; per],
-                v: vec![0.0; per],
+                k: HugeBuf::zeroed(per),
+                v: HugeBuf::zeroed(per),
             });
         }
     }
@@ -72,8 +75,15 @@ impl KvStore {
         self.cap
     }
 
+    /// Offset of (layer, head)'s part of the first position tile; tile `t` is
+    /// [`Self::tile_stride`] further.
     fn head_offset(&self, layer: usize, head: usize) -> usize {
-        (layer * self.heads + head) * self.dh * self.cap
+        (layer * self.heads + head) * self.dh * LANES
+    }
+
+    /// Values between consecutive 32-position tiles of one (layer, head).
+    fn tile_stride(&self) -> usize {
+        self.layers * self.heads * self.dh * LANES
     }
 }
 
@@ -119,19 +129,21 @@ pub fn attention(
             "attention: bad sequence"
         );
         assert!((s.row0 + s.rows) * 3 * d <= qkv.len() && (s.row0 + s.rows) * d <= out.len());
+        let ts = kv.tile_stride();
         let slot = &mut kv.slots[s.slot];
         for r in 0..s.rows {
             let row = &qkv[(s.row0 + r) * 3 * d..(s.row0 + r + 1) * 3 * d];
             let pos = s.pos0 + r;
             for head in 0..h {
-                let base = (layer * h + head) * dh * cap;
+                let base = (layer * h + head) * dh * LANES + (pos / LANES) * ts;
                 let k = &row[d + head * dh..d + (head + 1) * dh];
                 let v = &row[2 * d + head * dh..2 * d + (head + 1) * dh];
-                let tile = base + (pos / LANES) * dh * LANES + pos % LANES;
+                let tile = base + pos % LANES;
                 for (j, &kj) in k.iter().enumerate() {
                     slot.k[tile + j * LANES] = kj;
                 }
-                slot.v[base + pos * dh..base + (pos + 1) * dh].copy_from_slice(v);
+                let vr = base + (pos % LANES) * dh;
+                slot.v[vr..vr + dh].copy_from_slice(v);
             }
         }
     }
@@ -244,15 +256,17 @@ fn attention_task_generic<S: Simd>(s: S, j: &Job<'_>) {
                 g.out[k] = unsafe { j.out.0.add(row * d + head * dh) };
             }
             let base = j.kv.head_offset(j.layer, head);
-            let kt = &slot.k[base..base + dh * cap];
-            let v = &slot.v[base..base + dh * cap];
+            let ts = j.kv.tile_stride();
+            let end = base + (cap / LANES - 1) * ts + dh * LANES;
+            let kt = &slot.k[base..end];
+            let v = &slot.v[base..end];
             macro_rules! go {
                 ($nc:literal) => {
                     match nr {
-                        1 => attend::<S, $nc, 1>(s, &g, dh, kt, v, cap),
-                        2 => attend::<S, $nc, 2>(s, &g, dh, kt, v, cap),
-                        3 => attend::<S, $nc, 3>(s, &g, dh, kt, v, cap),
-                        _ => attend::<S, $nc, 4>(s, &g, dh, kt, v, cap),
+                        1 => attend::<S, $nc, 1>(s, &g, dh, kt, v, cap, ts),
+                        2 => attend::<S, $nc, 2>(s, &g, dh, kt, v, cap, ts),
+                        3 => attend::<S, $nc, 3>(s, &g, dh, kt, v, cap, ts),
+                        _ => attend::<S, $nc, 4>(s, &g, dh, kt, v, cap, ts),
                     }
                 };
             }
@@ -293,6 +307,7 @@ fn attend<S: Simd, const NC: usize, const R: usize>(
     kt: &[f32],
     v: &[f32],
     cap: usize,
+    ts: usize,
 ) {
     let n_max = g.visible[..R].iter().copied().max().unwrap_or(0).min(cap);
     let mut acc = [[s.zero(); NC]; R];
@@ -305,7 +320,8 @@ fn attend<S: Simd, const NC: usize, const R: usize>(
         // The next block's key tile and value rows (both `32 * dh` contiguous values) are
         // fetched while this block computes: the cache of a batch lives in L3, and the
         // hardware prefetchers stop at every 4 KiB page (one key tile at dh = 32).
-        let next = (b + LANES < n_max).then_some((b + LANES) * dh);
+        let tb = (b / LANES) * ts;
+        let next = (b + LANES < n_max).then_some(tb + ts);
         let mut sc = [s.zero(); R];
         for jq in 0..dh {
             if let Some(o) = next {
@@ -315,10 +331,10 @@ fn attend<S: Simd, const NC: usize, const R: usize>(
                 prefetch(v, o);
                 prefetch(v, o + 16);
             }
-            // SAFETY: jq < dh and b + 32 <= cap (cap and b are multiples of 32 and b < n_max
-            // <= cap), so the 32 keys of tile b / 32 at row jq, offset b * dh + jq * 32, lie
-            // inside kt (dh * cap values).
-            let kv = unsafe { s.load(kt.as_ptr().add(b * dh + jq * LANES)) };
+            // SAFETY: jq < dh and b / 32 < cap / 32 (cap and b are multiples of 32 and
+            // b < n_max <= cap), so the 32 keys of tile b / 32 at row jq, offset
+            // (b / 32) * ts + jq * 32, lie inside kt ((cap / 32 - 1) * ts + dh * 32 values).
+            let kv = unsafe { s.load(kt.as_ptr().add(tb + jq * LANES)) };
             for r in 0..R {
                 sc[r] = s.fma(s.splat(g.q[r][jq]), kv, sc[r]);
             }
@@ -349,14 +365,15 @@ fn attend<S: Simd, const NC: usize, const R: usize>(
             m[r] = m_new;
         }
         for t in 0..nb {
-            let row = (b + t) * dh;
+            let row = tb + t * dh;
             for c in 0..NC {
                 let c0 = c * LANES;
                 if c0 >= dh {
                     break;
                 }
                 let valid = (dh - c0).min(LANES);
-                // SAFETY: b + t < n_max <= cap, so row + c0 + valid <= cap * dh = v.len().
+                // SAFETY: t < 32 and b / 32 < cap / 32, so row + c0 + valid <= tb + 32 * dh
+                // <= (cap / 32 - 1) * ts + 32 * dh = v.len().
                 let vv = unsafe {
                     if valid == LANES {
                         s.load(v.as_ptr().add(row + c0))

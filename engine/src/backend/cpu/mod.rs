@@ -1,14 +1,15 @@
 //! The CPU backend: hand-written SIMD kernels (AVX-512, AVX2+FMA, portable) on one persistent
 //! thread pool.
 //!
-//! Kernel modules (`simd`, `gemm`, `attention`, `norm`, `pool`, `dispatch`) hold all of the
-//! crate's `unsafe`; this file is safe code that checks sizes and calls them.
+//! Kernel modules (`simd`, `gemm`, `amx`, `attention`, `huge`, `norm`, `pool`, `dispatch`) hold
+//! all of the crate's `unsafe`; this file is safe code that checks sizes and calls them.
 
 #[cfg(target_arch = "x86_64")]
 pub mod amx;
 pub mod attention;
 pub mod dispatch;
 pub mod gemm;
+pub mod huge;
 pub mod norm;
 pub mod pool;
 pub mod simd;
