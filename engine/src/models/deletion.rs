@@ -7,11 +7,12 @@
 //! ```no_run
 //! use std::sync::Arc;
 //! use meshpad_engine::{CpuBackend, DeletionModel, ViewAngles};
+//! use meshpad_mesh::io::{import_path, Limits};
 //! use meshpad_mesh::tokenizer::tokenize;
-//! # fn mesh() -> meshpad_mesh::QuantizedMesh { unimplemented!() }
+//! use meshpad_mesh::QuantizedMesh;
 //!
 //! let model = DeletionModel::load("models/deletion".as_ref(), Arc::new(CpuBackend::new(0)))?;
-//! let mesh = mesh();
+//! let mesh = QuantizedMesh::from_mesh(&import_path("chair.glb".as_ref(), &Limits::default())?);
 //! let tokens = tokenize(&mesh);
 //! let sketch = vec![0.0; 2 * 128 * 128];
 //! let view = ViewAngles { azimuth_deg: -45.0, elevation_deg: 30.0 };
