@@ -63,10 +63,16 @@ def main(argv=None) -> None:
         raise SystemExit(f"{a.data}: no del_features (shard format v1); the model takes vertex "
                          f"features: regenerate the dataset with the current `meshpad dataset`")
     probs, labels = [], []
+    skipped = 0
     with torch.no_grad():
         for i in range(min(a.limit, sh.count)):
             toks = sh.del_tokens(i).astype(np.int64)
             lab = sh.del_token_labels(i)
+            if (lab[lab != 2] == 1).all():
+                # M_k empty (drawn from scratch): every vertex is deleted whatever the model
+                # says; the evaluation scores edits only, and so does the threshold.
+                skipped += 1
+                continue
             bitmap = torch.as_tensor(sh.bitmaps([i])[0], dtype=torch.float32)
             logits = model.vertex_logits(bitmap, toks.tolist(), **sample_inputs(model, sh, i))
             p = torch.sigmoid(logits.float()).numpy()
@@ -84,8 +90,8 @@ def main(argv=None) -> None:
                 labels.append(lab_v)
     probs, labels = np.array(probs), np.array(labels)
     best = (0.0, 0.5)
-    print(f"{len(probs)} vertices from {min(a.limit, sh.count)} samples, "
-          f"{labels.mean():.3f} labelled delete")
+    print(f"{len(probs)} vertices from {min(a.limit, sh.count) - skipped} edit samples "
+          f"({skipped} with an empty M_k skipped), {labels.mean():.3f} labelled delete")
     for t in np.linspace(0.05, 0.95, 19):
         pred = probs > t
         tp = float((pred & (labels == 1)).sum())

@@ -7,7 +7,7 @@
 //! `cargo bench -p meshpad-engine --bench kernels`
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use meshpad_engine::backend::cpu::attention::{attention, AttnSeq, KvStore};
+use meshpad_engine::backend::cpu::attention::{attention, AttnSeq, KvPrecision, KvStore};
 use meshpad_engine::backend::cpu::dispatch::Isa;
 use meshpad_engine::backend::cpu::gemm::{gemm, Act, GemmArgs, PackedMatrix};
 use meshpad_engine::backend::cpu::norm::{row_norm, NormArgs, NormOp};
@@ -64,45 +64,97 @@ fn bench_gemm(c: &mut Criterion) {
     g.finish();
 }
 
+/// Decode as the model runs it: each call passes over 6 MiB of distinct bf16 weights (twelve
+/// 1024x256 matrices, more than L2 holds), so the weights stream from L3 as they do in a decode
+/// step, on one thread and on two.
+fn bench_gemm_stream(c: &mut Criterion) {
+    let isa = Isa::detect();
+    let (n, k, count) = (1024usize, 256usize, 12usize);
+    let mats: Vec<PackedMatrix> = (0..count)
+        .map(|i| {
+            let wb: Vec<u16> = values(n * k, 10 + i as u64)
+                .iter()
+                .map(|v| (v.to_bits() >> 16) as u16)
+                .collect();
+            #[cfg(target_arch = "x86_64")]
+            if let Some(t) = meshpad_engine::backend::cpu::amx::Amx::detect() {
+                return PackedMatrix::from_bf16_amx(t, &wb, n, k);
+            }
+            PackedMatrix::from_bf16(&wb, n, k)
+        })
+        .collect();
+    let mut g = c.benchmark_group(format!("gemm-stream-{}", isa.name()));
+    for threads in [1usize, 2] {
+        let pool = ThreadPool::new(threads);
+        for &m in &[3usize, 12, 24] {
+            let x = values(m * k, 2);
+            let mut out = vec![0.0; m * n];
+            g.throughput(Throughput::Elements((2 * m * n * k * count) as u64));
+            g.bench_function(
+                BenchmarkId::new(format!("{count}x{n}x{k}-t{threads}"), m),
+                |b| {
+                    b.iter(|| {
+                        for w in &mats {
+                            let args = GemmArgs {
+                                x: &x,
+                                m,
+                                w,
+                                bias: None,
+                                act: Act::Identity,
+                            };
+                            gemm(isa, &pool, &args, &mut out);
+                        }
+                    })
+                },
+            );
+        }
+    }
+    g.finish();
+}
+
 fn bench_attention(c: &mut Criterion) {
     let pool = ThreadPool::new(2);
     let isa = Isa::detect();
-    let (h, dh) = (8usize, 32usize);
+    // The shipped model's heads, with its four layers' tiles interleaved as in a real cache.
+    let (layers, h, dh) = (4usize, 4usize, 64usize);
     let d = h * dh;
     let mut g = c.benchmark_group(format!("attention-{}", isa.name()));
-    for &(rows, ctx) in &[(1usize, 364usize), (3, 364), (24, 364)] {
-        let mut kv = KvStore::new(1, h, dh, 2112, 8);
-        // Fill the caches up to ctx positions.
-        let fill = values(ctx * 3 * d, 3);
-        for slot in 0..8 {
-            let seq = AttnSeq {
-                slot,
-                row0: 0,
-                rows: ctx,
-                pos0: 0,
-                prefix: 64,
-            };
-            let mut o = vec![0.0; ctx * d];
-            attention(isa, &pool, &mut kv, 0, &fill, &[seq], &mut o);
+    for precision in [KvPrecision::F32, KvPrecision::F16] {
+        for &(rows, ctx) in &[(1usize, 364usize), (3, 364), (24, 364)] {
+            let mut kv = KvStore::new(precision, layers, h, dh, 2112, 8);
+            // Fill the caches up to ctx positions.
+            let fill = values(ctx * 3 * d, 3);
+            for slot in 0..8 {
+                let seq = AttnSeq {
+                    slot,
+                    row0: 0,
+                    rows: ctx,
+                    pos0: 0,
+                    prefix: 64,
+                };
+                let mut o = vec![0.0; ctx * d];
+                attention(isa, &pool, &mut kv, 0, &fill, &[seq], &mut o);
+            }
+            let per = rows.min(3);
+            let nseq = rows / per;
+            let qkv = values(rows * 3 * d, 4);
+            let seqs: Vec<AttnSeq> = (0..nseq)
+                .map(|s| AttnSeq {
+                    slot: s,
+                    row0: s * per,
+                    rows: per,
+                    pos0: ctx,
+                    prefix: 64,
+                })
+                .collect();
+            let mut out = vec![0.0; rows * d];
+            // Scores and weighted sum: 2 * 2 * ctx * d FLOPs per row.
+            g.throughput(Throughput::Elements((4 * rows * ctx * d) as u64));
+            let name = format!("ctx364-kv-{precision:?}").to_lowercase();
+            g.bench_function(BenchmarkId::new(name, rows), |b| {
+                b.iter(|| attention(isa, &pool, &mut kv, 0, &qkv, &seqs, &mut out))
+            });
         }
-        let per = rows.min(3);
-        let nseq = rows / per;
-        let qkv = values(rows * 3 * d, 4);
-        let seqs: Vec<AttnSeq> = (0..nseq)
-            .map(|s| AttnSeq {
-                slot: s,
-                row0: s * per,
-                rows: per,
-                pos0: ctx,
-                prefix: 64,
-            })
-            .collect();
-        let mut out = vec![0.0; rows * d];
-        // Scores and weighted sum: 2 * 2 * ctx * d FLOPs per row.
-        g.throughput(Throughput::Elements((4 * rows * ctx * d) as u64));
-        g.bench_function(BenchmarkId::new("ctx364", rows), |b| {
-            b.iter(|| attention(isa, &pool, &mut kv, 0, &qkv, &seqs, &mut out))
-        });
     }
     g.finish();
 }
@@ -147,6 +199,6 @@ fn bench_norm(c: &mut Criterion) {
 criterion_group! {
     name = kernels;
     config = Criterion::default().sample_size(20).warm_up_time(std::time::Duration::from_millis(300)).measurement_time(std::time::Duration::from_secs(1));
-    targets = bench_gemm, bench_attention, bench_norm
+    targets = bench_gemm, bench_gemm_stream, bench_attention, bench_norm
 }
 criterion_main!(kernels);

@@ -1,17 +1,24 @@
 //! Parity of the CPU backend (every ISA of this CPU) with the PyTorch reference on the
 //! committed fixtures of `tests/data/parity/` (MODEL_SPEC.md section 6): head logits,
 //! speculator logits and deletion logits within 1e-4 max abs error, and the KV-cache decode
-//! path equal to the full forward pass. Schema version 2: both fixtures carry the sketch's
-//! view, the deletion fixture the vertex window counts.
+//! path equal to the full forward pass, all with the f32 KV cache (`KvPrecision::F32`). The
+//! default f16 cache is held to a looser bound measured below (`F16_TOL`). Schema version 2:
+//! both fixtures carry the sketch's view, the deletion fixture the vertex window counts.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use meshpad_engine::backend::cpu::dispatch::Isa;
+use meshpad_engine::backend::cpu::KvPrecision;
 use meshpad_engine::{AdditionModel, CpuBackend, DeletionModel, VertexCounts, ViewAngles};
 use safetensors::{Dtype, SafeTensors};
 
 const TOL: f32 = 1e-4;
+
+/// Rounding the cached keys and values to f16 (2^-11 relative) moves the fixture's logits by
+/// about 3e-4 at most; this bound leaves a 3x margin and stays far below the 1e-2 that the
+/// view test shows any real input change to cause.
+const F16_TOL: f32 = 1e-3;
 
 fn dir(model: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -85,11 +92,15 @@ fn max_err(a: &[f32], b: &[f32]) -> f32 {
         .fold(0.0, f32::max)
 }
 
-fn backends() -> Vec<Arc<CpuBackend>> {
+fn backends_with(kv: KvPrecision) -> Vec<Arc<CpuBackend>> {
     Isa::available()
         .into_iter()
-        .map(|isa| Arc::new(CpuBackend::with_isa(isa, 2)))
+        .map(|isa| Arc::new(CpuBackend::with_isa(isa, 2).with_kv_precision(kv)))
         .collect()
+}
+
+fn backends() -> Vec<Arc<CpuBackend>> {
+    backends_with(KvPrecision::F32)
 }
 
 #[test]
@@ -208,4 +219,61 @@ fn deletion_logits_match_the_reference() {
             .expect("predict");
         assert!(probs.iter().all(|p| (0.0..=1.0).contains(p)));
     }
+}
+
+#[test]
+fn the_default_f16_kv_cache_stays_within_its_bound_of_the_reference() {
+    let bytes = fixture("addition");
+    let st = SafeTensors::deserialize(&bytes).expect("fixture is safetensors");
+    let sketch = f32s(&st, "sketch");
+    let view = Some(view_of(&st));
+    let (kept, gen) = (tokens(&st, "kept"), tokens(&st, "gen"));
+    let want = f32s(&st, "logits");
+    let dbytes = fixture("deletion");
+    let dst = SafeTensors::deserialize(&dbytes).expect("fixture is safetensors");
+    let dseq = tokens(&dst, "tokens");
+    let dcounts = counts(&dst);
+    let dwant = f32s(&dst, "vertex_logits");
+    let dview = Some(view_of(&dst));
+    for be in backends_with(KvPrecision::F16) {
+        let name = meshpad_engine::Backend::name(&*be);
+        let model =
+            AdditionModel::load(&dir("addition"), Arc::clone(&be)).expect("fixture model loads");
+        let full = model
+            .forward_full(&sketch, view, &kept, &gen)
+            .expect("forward");
+        let e_full = max_err(&full.logits, &want);
+        let inc = model
+            .forward_incremental(&sketch, view, &kept, &gen, 3)
+            .expect("incremental");
+        let e_inc = max_err(&inc, &want);
+        let del = DeletionModel::load(&dir("deletion"), be).expect("fixture model loads");
+        let got = del
+            .predict_logits(
+                &sketch_of(&dst),
+                dview,
+                &dseq[1..dseq.len() - 1],
+                Some(&dcounts),
+            )
+            .expect("predict");
+        let e_del = max_err(&got, &dwant);
+        eprintln!("{name}: f16 KV max abs errors: full {e_full}, decode {e_inc}, deletion {e_del}");
+        assert!(
+            e_full < F16_TOL && e_inc < F16_TOL && e_del < F16_TOL,
+            "{name}: f16 KV errors {e_full}, {e_inc}, {e_del} exceed {F16_TOL}"
+        );
+        // f16 storage is not a no-op: some logit moves (else this test would check nothing).
+        assert!(
+            e_full > 0.0 || e_inc > 0.0,
+            "{name}: f16 rounding left every logit unchanged"
+        );
+    }
+}
+
+fn view_of(st: &SafeTensors<'_>) -> ViewAngles {
+    view(st)
+}
+
+fn sketch_of(st: &SafeTensors<'_>) -> Vec<f32> {
+    f32s(st, "sketch")
 }

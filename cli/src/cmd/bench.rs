@@ -3,7 +3,10 @@
 //!
 //! Tokens/s are measured over the first `--tokens` (300, the paper's measure) generated tokens
 //! of an addition from a sketch and an empty kept mesh, greedy, timing the decode steps only
-//! (prefill is `prefill_ms`). `eos` is masked until that many tokens exist (the request's
+//! (prefill is `prefill_ms`). One such measurement lasts tens of milliseconds, shorter than the
+//! scheduling noise of a shared machine, so `--repeat` rounds each time the three modes one
+//! after another (speculator, one token per step, batch 8); the figures are the medians over
+//! rounds and the ratios the medians of each round's own ratio, side by side in time. `eos` is masked until that many tokens exist (the request's
 //! `min_new_tokens`), which is how the reference forces past `eos` too (it takes the best
 //! non-`eos` token). Batch 8 runs eight such requests (different sketches) in one batch and
 //! reports the aggregate.
@@ -25,6 +28,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{bail, Context};
+use meshpad_engine::backend::cpu::KvPrecision;
 use meshpad_engine::config::Config;
 use meshpad_engine::random::write_random_model;
 use meshpad_engine::weights::WeightDtype;
@@ -62,6 +66,28 @@ pub struct Args {
     /// Generated tokens to time per sequence.
     #[arg(long, default_value_t = 300)]
     tokens: usize,
+    /// Rounds of the three decode measurements; medians are reported.
+    #[arg(long, default_value_t = 9)]
+    repeat: usize,
+    /// KV-cache storage: f16 (the engine's default) or f32 (what the parity tests check).
+    #[arg(long, value_enum, default_value_t = KvArg::F16)]
+    kv: KvArg,
+}
+
+/// `--kv` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum KvArg {
+    F16,
+    F32,
+}
+
+impl From<KvArg> for KvPrecision {
+    fn from(k: KvArg) -> Self {
+        match k {
+            KvArg::F16 => KvPrecision::F16,
+            KvArg::F32 => KvPrecision::F32,
+        }
+    }
 }
 
 /// A model directory and whether it was made up for this run.
@@ -200,6 +226,52 @@ fn median_ms(runs: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::
     Ok(t[t.len() / 2])
 }
 
+/// The median of `xs` (not empty).
+fn median(mut xs: Vec<f64>) -> f64 {
+    xs.sort_by(f64::total_cmp);
+    let n = xs.len();
+    if n % 2 == 1 {
+        xs[n / 2]
+    } else {
+        (xs[n / 2 - 1] + xs[n / 2]) / 2.0
+    }
+}
+
+/// Decode rates of one bench: per round, the three modes timed back to back.
+#[derive(Debug, Default)]
+struct Rounds {
+    spec: Vec<f64>,
+    no_spec: Vec<f64>,
+    batch8: Vec<f64>,
+}
+
+impl Rounds {
+    fn measure(
+        model: &Arc<AdditionModel<CpuBackend>>,
+        rounds: usize,
+        tokens: usize,
+    ) -> anyhow::Result<Self> {
+        let mut r = Rounds::default();
+        for _ in 0..rounds {
+            r.spec.push(decode_rate(model, 1, true, tokens)?);
+            r.no_spec.push(decode_rate(model, 1, false, tokens)?);
+            r.batch8.push(decode_rate(model, 8, true, tokens)?);
+        }
+        Ok(r)
+    }
+
+    /// Median of each round's `num[i] / den[i]`.
+    fn ratio(num: &[f64], den: &[f64]) -> f64 {
+        median(num.iter().zip(den).map(|(a, b)| a / b).collect())
+    }
+
+    fn range(xs: &[f64]) -> [f64; 2] {
+        let lo = xs.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = xs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        [round(lo), round(hi)]
+    }
+}
+
 /// A valid token body of `vertices` distinct vertices in one run.
 fn strip_body(vertices: usize) -> Vec<u16> {
     (0..vertices)
@@ -253,8 +325,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.tokens == 0 {
         bail!("--tokens must be positive");
     }
+    if args.repeat == 0 {
+        bail!("--repeat must be positive");
+    }
     let threads = args.threads.unwrap_or(0);
-    let backend = Arc::new(CpuBackend::new(threads));
+    let backend = Arc::new(CpuBackend::new(threads).with_kv_precision(args.kv.into()));
     let threads = backend.threads();
     let tmp = std::env::temp_dir().join(format!("meshpad-bench-{}", std::process::id()));
     let result = (|| -> anyhow::Result<Value> {
@@ -289,9 +364,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             b.add(&request(&cfg, 0, true, 0))?;
             Ok(())
         })?;
-        let spec = decode_rate(&model, 1, true, args.tokens)?;
-        let no_spec = decode_rate(&model, 1, false, args.tokens)?;
-        let batch8 = decode_rate(&model, 8, true, args.tokens)?;
+        let rounds = Rounds::measure(&model, args.repeat, args.tokens)?;
+        let spec = median(rounds.spec.clone());
+        let no_spec = median(rounds.no_spec.clone());
+        let batch8 = median(rounds.batch8.clone());
 
         let deletion = DeletionModel::load(&del_dir.path, Arc::clone(&backend))
             .with_context(|| format!("loading {}", del_dir.path.display()))?;
@@ -320,8 +396,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "tokens_per_s": round(spec),
             "tokens_per_s_no_spec": round(no_spec),
             "tokens_per_s_batch8": round(batch8),
-            "speculator_speedup": round(spec / no_spec),
-            "batch8_speedup": round(batch8 / spec),
+            "speculator_speedup": round(Rounds::ratio(&rounds.spec, &rounds.no_spec)),
+            "batch8_speedup": round(Rounds::ratio(&rounds.batch8, &rounds.spec)),
+            "rounds": args.repeat,
+            "tokens_per_s_range": Rounds::range(&rounds.spec),
+            "tokens_per_s_no_spec_range": Rounds::range(&rounds.no_spec),
+            "tokens_per_s_batch8_range": Rounds::range(&rounds.batch8),
             "prefill_ms": round(prefill_ms),
             "deletion_ms": round(deletion_ms),
             "deletion_tokens": body.len() + 2,

@@ -180,8 +180,11 @@ pub fn run(t: Amx, task: &AmxTask<'_>) {
     });
 }
 
-/// The 64-byte tile configuration: accumulators 0-1 (first part tile, two column halves)
-/// and 2-3 (second part tile), part tiles 4-5, weight tiles 6-7 (the two halves).
+/// The 64-byte tile configuration. Two part tiles: accumulators 0-1 (first part tile, two
+/// column halves) and 2-3 (second part tile), part tiles 4-5, weight tiles 6-7 (the two
+/// halves). One part tile (up to 8 data rows, every batch-1 decode GEMM): accumulators 0-1,
+/// and two sets of operands, part tile 4 with weight tiles 6-7 and part tile 5 with weight
+/// tiles 2-3, so that loading slice `kb + 1` overlaps the products of slice `kb`.
 #[repr(C, align(64))]
 struct TileConfig([u8; 64]);
 
@@ -189,7 +192,11 @@ impl TileConfig {
     fn for_rows(part_rows: usize) -> Self {
         let first = part_rows.min(16);
         let second = part_rows.saturating_sub(16);
-        let rows = [first, first, second, second, first, second, 16, 16];
+        let rows = if second == 0 {
+            [first, first, 16, 16, first, first, 16, 16]
+        } else {
+            [first, first, second, second, first, second, 16, 16]
+        };
         let mut c = [0u8; 64];
         c[0] = 1; // palette 1
         for (t, &r) in rows.iter().enumerate() {
@@ -305,67 +312,123 @@ unsafe fn run_inner(t: Amx, task: &AmxTask<'_>, parts: &mut [u16]) {
                 }
                 let a0 = parts.as_ptr().wrapping_add(t0 * kb_n * 512);
                 let a_tile = kb_n * 512;
-                // SAFETY: (all tile asm below) tiles were configured above for `part_rows`
-                // rows; every tileloadd reads rows x 64 contiguous bytes inside `parts` (tile
-                // t0 + j, j < tiles, slice kb < kb_n, of this block) or inside `w` (tiles
-                // (p, kb, 0..2) of the packed panels, p < p1 <= panels); the tilestored
-                // writes rows x 64 bytes inside `cbuf` (32 rows of 128 bytes). Prefetches
-                // do not fault, and their addresses are computed with wrapping arithmetic.
-                unsafe {
-                    asm!("tilezero tmm0", "tilezero tmm1", options(nostack));
-                    if tiles > 1 {
-                        asm!("tilezero tmm2", "tilezero tmm3", options(nostack));
-                    }
-                    let wb = task.w.as_ptr().add(p * kb_n * 1024);
-                    for kb in 0..kb_n {
-                        let wt = wb.add(kb * 1024);
-                        let ahead = wt.wrapping_add(PREFETCH * 1024).cast::<i8>();
-                        for line in 0..32 {
-                            _mm_prefetch::<_MM_HINT_T0>(ahead.wrapping_add(64 * line));
+                if tiles == 1 {
+                    // SAFETY: the single-tile configuration (`for_rows(part_rows <= 16)`) shapes
+                    // tmm4/tmm5 as part tiles and tmm2/3, tmm6/7 as weight tiles; every load
+                    // reads slice kb < kb_n (the `nx < kb_n` guards) of this block's part tile
+                    // inside `parts` or of panel p < p1 inside `w`; the store writes 16 rows
+                    // of 128 bytes inside `cbuf`; prefetches never fault.
+                    unsafe {
+                        asm!("tilezero tmm0", "tilezero tmm1", options(nostack));
+                        let wb = task.w.as_ptr().add(p * kb_n * 1024);
+                        let s64 = 64usize;
+                        // Two register sets, even slices (A tmm4, B tmm6/tmm7) and odd ones
+                        // (A tmm5, B tmm2/tmm3): the loads of slice kb + 2 wait only for the
+                        // products of slice kb, not for those of kb + 1. Accumulation order
+                        // over kb is unchanged.
+                        asm!("tileloadd tmm6, [{w} + {s}]", "tileloadd tmm7, [{w2} + {s}]", "tileloadd tmm4, [{a} + {s}]",
+                            w = in(reg) wb, w2 = in(reg) wb.add(512), a = in(reg) a0, s = in(reg) s64, options(nostack));
+                        if kb_n > 1 {
+                            asm!("tileloadd tmm2, [{w} + {s}]", "tileloadd tmm3, [{w2} + {s}]", "tileloadd tmm5, [{a} + {s}]",
+                                w = in(reg) wb.add(1024), w2 = in(reg) wb.add(1536), a = in(reg) a0.add(512), s = in(reg) s64, options(nostack));
                         }
-                        let at = a0.add(kb * 512);
+                        for kb in 0..kb_n {
+                            let ahead = wb.wrapping_add((kb + PREFETCH) * 1024).cast::<i8>();
+                            for line in 0..32 {
+                                _mm_prefetch::<_MM_HINT_T0>(ahead.wrapping_add(64 * line));
+                            }
+                            let nx = kb + 2;
+                            let wt = wb.wrapping_add(nx * 1024);
+                            let at = a0.wrapping_add(nx * 512);
+                            if kb % 2 == 0 {
+                                asm!(
+                                    "tdpbf16ps tmm0, tmm4, tmm6",
+                                    "tdpbf16ps tmm1, tmm4, tmm7",
+                                    options(nostack)
+                                );
+                                if nx < kb_n {
+                                    asm!("tileloadd tmm6, [{w} + {s}]", "tileloadd tmm7, [{w2} + {s}]", "tileloadd tmm4, [{a} + {s}]",
+                                        w = in(reg) wt, w2 = in(reg) wt.add(512), a = in(reg) at, s = in(reg) s64, options(nostack));
+                                }
+                            } else {
+                                asm!(
+                                    "tdpbf16ps tmm0, tmm5, tmm2",
+                                    "tdpbf16ps tmm1, tmm5, tmm3",
+                                    options(nostack)
+                                );
+                                if nx < kb_n {
+                                    asm!("tileloadd tmm2, [{w} + {s}]", "tileloadd tmm3, [{w2} + {s}]", "tileloadd tmm5, [{a} + {s}]",
+                                        w = in(reg) wt, w2 = in(reg) wt.add(512), a = in(reg) at, s = in(reg) s64, options(nostack));
+                                }
+                            }
+                        }
+                        let c = cbuf.0.as_mut_ptr().cast::<f32>();
+                        asm!("tilestored [{c} + {s}], tmm0", "tilestored [{c1} + {s}], tmm1",
+                            c = in(reg) c, c1 = in(reg) c.add(16), s = in(reg) LANES * 4, options(nostack));
+                    }
+                } else {
+                    // SAFETY: (all tile asm below) tiles were configured above for `part_rows`
+                    // rows; every tileloadd reads rows x 64 contiguous bytes inside `parts` (tile
+                    // t0 + j, j < tiles, slice kb < kb_n, of this block) or inside `w` (tiles
+                    // (p, kb, 0..2) of the packed panels, p < p1 <= panels); the tilestored
+                    // writes rows x 64 bytes inside `cbuf` (32 rows of 128 bytes). Prefetches
+                    // do not fault, and their addresses are computed with wrapping arithmetic.
+                    unsafe {
+                        asm!("tilezero tmm0", "tilezero tmm1", options(nostack));
+                        if tiles > 1 {
+                            asm!("tilezero tmm2", "tilezero tmm3", options(nostack));
+                        }
+                        let wb = task.w.as_ptr().add(p * kb_n * 1024);
+                        for kb in 0..kb_n {
+                            let wt = wb.add(kb * 1024);
+                            let ahead = wt.wrapping_add(PREFETCH * 1024).cast::<i8>();
+                            for line in 0..32 {
+                                _mm_prefetch::<_MM_HINT_T0>(ahead.wrapping_add(64 * line));
+                            }
+                            let at = a0.add(kb * 512);
+                            asm!(
+                                "tileloadd tmm6, [{w} + {s}]",
+                                "tileloadd tmm7, [{w2} + {s}]",
+                                "tileloadd tmm4, [{a} + {s}]",
+                                "tdpbf16ps tmm0, tmm4, tmm6",
+                                "tdpbf16ps tmm1, tmm4, tmm7",
+                                w = in(reg) wt,
+                                w2 = in(reg) wt.add(512),
+                                a = in(reg) at,
+                                s = in(reg) 64usize,
+                                options(nostack),
+                            );
+                            if tiles > 1 {
+                                asm!(
+                                    "tileloadd tmm5, [{a} + {s}]",
+                                    "tdpbf16ps tmm2, tmm5, tmm6",
+                                    "tdpbf16ps tmm3, tmm5, tmm7",
+                                    a = in(reg) at.add(a_tile),
+                                    s = in(reg) 64usize,
+                                    options(nostack),
+                                );
+                            }
+                        }
+                        let c = cbuf.0.as_mut_ptr().cast::<f32>();
+                        let cs = LANES * 4;
                         asm!(
-                            "tileloadd tmm6, [{w} + {s}]",
-                            "tileloadd tmm7, [{w2} + {s}]",
-                            "tileloadd tmm4, [{a} + {s}]",
-                            "tdpbf16ps tmm0, tmm4, tmm6",
-                            "tdpbf16ps tmm1, tmm4, tmm7",
-                            w = in(reg) wt,
-                            w2 = in(reg) wt.add(512),
-                            a = in(reg) at,
-                            s = in(reg) 64usize,
+                            "tilestored [{c} + {s}], tmm0",
+                            "tilestored [{c1} + {s}], tmm1",
+                            c = in(reg) c,
+                            c1 = in(reg) c.add(16),
+                            s = in(reg) cs,
                             options(nostack),
                         );
                         if tiles > 1 {
                             asm!(
-                                "tileloadd tmm5, [{a} + {s}]",
-                                "tdpbf16ps tmm2, tmm5, tmm6",
-                                "tdpbf16ps tmm3, tmm5, tmm7",
-                                a = in(reg) at.add(a_tile),
-                                s = in(reg) 64usize,
+                                "tilestored [{c} + {s}], tmm2",
+                                "tilestored [{c1} + {s}], tmm3",
+                                c = in(reg) c.add(16 * LANES),
+                                c1 = in(reg) c.add(16 * LANES + 16),
+                                s = in(reg) cs,
                                 options(nostack),
                             );
                         }
-                    }
-                    let c = cbuf.0.as_mut_ptr().cast::<f32>();
-                    let cs = LANES * 4;
-                    asm!(
-                        "tilestored [{c} + {s}], tmm0",
-                        "tilestored [{c1} + {s}], tmm1",
-                        c = in(reg) c,
-                        c1 = in(reg) c.add(16),
-                        s = in(reg) cs,
-                        options(nostack),
-                    );
-                    if tiles > 1 {
-                        asm!(
-                            "tilestored [{c} + {s}], tmm2",
-                            "tilestored [{c1} + {s}], tmm3",
-                            c = in(reg) c.add(16 * LANES),
-                            c1 = in(reg) c.add(16 * LANES + 16),
-                            s = in(reg) cs,
-                            options(nostack),
-                        );
                     }
                 }
                 let c0 = p * LANES;

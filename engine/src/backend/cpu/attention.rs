@@ -10,6 +10,13 @@
 //! 2 MiB pages ([`HugeBuf`]) without faulting in the whole capacity: a batch's caches live in
 //! L3 and are walked every step, and on 4 KiB pages every tile was a TLB entry of its own.
 //! `cap` is a multiple of 32; lanes past the visible keys are masked to `-inf`.
+//!
+//! Keys and values are stored in f32 or in IEEE half precision ([`KvPrecision`]), widened
+//! to f32 in registers; every score and sum is f32 either way. A batch's decode step reads
+//! each sequence's whole cache once per layer, which at batch 8 moves more bytes than the
+//! weights do, so f16 halves the step's largest memory stream. Rounding a key or value to
+//! f16 changes it by at most 2^-11 relative (stored values beyond the f16 range would
+//! saturate to infinity: the model's layer norms keep them far below 65504).
 #![allow(unsafe_code)]
 // Index loops over the small register arrays (rows x chunks) read like the math and unroll.
 #![allow(clippy::needless_range_loop)]
@@ -22,16 +29,62 @@ use super::simd::{Simd, LANES};
 /// Largest head width the kernel supports.
 pub const MAX_HEAD_DIM: usize = 256;
 
+/// How the cache stores keys and values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum KvPrecision {
+    /// f32: bit-for-bit what the PyTorch reference attends over (the parity tests' setting).
+    F32,
+    /// IEEE half precision: half the bytes per step; logits move by about 1e-4 to 1e-3.
+    #[default]
+    F16,
+}
+
+/// One buffer of a slot in its storage type.
+#[derive(Debug, Clone)]
+enum Buf {
+    F32(HugeBuf<f32>),
+    F16(HugeBuf<u16>),
+}
+
+impl Buf {
+    fn zeroed(precision: KvPrecision, len: usize) -> Self {
+        match precision {
+            KvPrecision::F32 => Buf::F32(HugeBuf::zeroed(len)),
+            KvPrecision::F16 => Buf::F16(HugeBuf::zeroed(len)),
+        }
+    }
+
+    #[inline]
+    fn set(&mut self, i: usize, x: f32) {
+        match self {
+            Buf::F32(b) => b[i] = x,
+            Buf::F16(b) => b[i] = half::f16::from_f32(x).to_bits(),
+        }
+    }
+
+    fn set_row(&mut self, at: usize, xs: &[f32]) {
+        match self {
+            Buf::F32(b) => b[at..at + xs.len()].copy_from_slice(xs),
+            Buf::F16(b) => {
+                for (d, &x) in b[at..at + xs.len()].iter_mut().zip(xs) {
+                    *d = half::f16::from_f32(x).to_bits();
+                }
+            }
+        }
+    }
+}
+
 /// One slot's cache: every layer's keys and values for one sequence.
 #[derive(Debug, Clone)]
 struct Slot {
-    k: HugeBuf<f32>,
-    v: HugeBuf<f32>,
+    k: Buf,
+    v: Buf,
 }
 
 /// Key/value storage for a set of sequences ("slots"), each up to `capacity` positions.
 #[derive(Debug, Clone)]
 pub struct KvStore {
+    precision: KvPrecision,
     layers: usize,
     heads: usize,
     dh: usize,
@@ -41,9 +94,17 @@ pub struct KvStore {
 
 impl KvStore {
     /// Storage for `slots` sequences of up to `capacity` positions each.
-    pub fn new(layers: usize, heads: usize, dh: usize, capacity: usize, slots: usize) -> Self {
+    pub fn new(
+        precision: KvPrecision,
+        layers: usize,
+        heads: usize,
+        dh: usize,
+        capacity: usize,
+        slots: usize,
+    ) -> Self {
         let cap = capacity.div_ceil(LANES).max(1) * LANES;
         let mut s = Self {
+            precision,
             layers,
             heads,
             dh,
@@ -59,10 +120,15 @@ impl KvStore {
         let per = self.layers * self.heads * self.dh * self.cap;
         while self.slots.len() < slots {
             self.slots.push(Slot {
-                k: HugeBuf::zeroed(per),
-                v: HugeBuf::zeroed(per),
+                k: Buf::zeroed(self.precision, per),
+                v: Buf::zeroed(self.precision, per),
             });
         }
+    }
+
+    /// How keys and values are stored.
+    pub fn precision(&self) -> KvPrecision {
+        self.precision
     }
 
     /// Number of slots.
@@ -140,10 +206,10 @@ pub fn attention(
                 let v = &row[2 * d + head * dh..2 * d + (head + 1) * dh];
                 let tile = base + pos % LANES;
                 for (j, &kj) in k.iter().enumerate() {
-                    slot.k[tile + j * LANES] = kj;
+                    slot.k.set(tile + j * LANES, kj);
                 }
                 let vr = base + (pos % LANES) * dh;
-                slot.v[vr..vr + dh].copy_from_slice(v);
+                slot.v.set_row(vr, v);
             }
         }
     }
@@ -258,32 +324,101 @@ fn attention_task_generic<S: Simd>(s: S, j: &Job<'_>) {
             let base = j.kv.head_offset(j.layer, head);
             let ts = j.kv.tile_stride();
             let end = base + (cap / LANES - 1) * ts + dh * LANES;
-            let kt = &slot.k[base..end];
-            let v = &slot.v[base..end];
-            macro_rules! go {
-                ($nc:literal) => {
-                    match nr {
-                        1 => attend::<S, $nc, 1>(s, &g, dh, kt, v, cap, ts),
-                        2 => attend::<S, $nc, 2>(s, &g, dh, kt, v, cap, ts),
-                        3 => attend::<S, $nc, 3>(s, &g, dh, kt, v, cap, ts),
-                        _ => attend::<S, $nc, 4>(s, &g, dh, kt, v, cap, ts),
-                    }
-                };
-            }
-            match dh.div_ceil(LANES) {
-                1 => go!(1),
-                2 => go!(2),
-                3 | 4 => go!(4),
-                _ => go!(8),
+            match (&slot.k, &slot.v) {
+                (Buf::F32(k), Buf::F32(v)) => {
+                    attend_group(s, &g, nr, dh, &k[base..end], &v[base..end], cap, ts);
+                }
+                (Buf::F16(k), Buf::F16(v)) => {
+                    attend_group(s, &g, nr, dh, &k[base..end], &v[base..end], cap, ts);
+                }
+                _ => unreachable!("a slot's keys and values share one precision"),
             }
         }
         index += n;
     }
 }
 
+/// [`attend`] monomorphised for the group's row count and the head width.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn attend_group<S: Simd, E: KvElem>(
+    s: S,
+    g: &Group,
+    nr: usize,
+    dh: usize,
+    kt: &[E],
+    v: &[E],
+    cap: usize,
+    ts: usize,
+) {
+    macro_rules! go {
+        ($nc:literal) => {
+            match nr {
+                1 => attend::<S, E, $nc, 1>(s, g, dh, kt, v, cap, ts),
+                2 => attend::<S, E, $nc, 2>(s, g, dh, kt, v, cap, ts),
+                3 => attend::<S, E, $nc, 3>(s, g, dh, kt, v, cap, ts),
+                _ => attend::<S, E, $nc, 4>(s, g, dh, kt, v, cap, ts),
+            }
+        };
+    }
+    match dh.div_ceil(LANES) {
+        1 => go!(1),
+        2 => go!(2),
+        3 | 4 => go!(4),
+        _ => go!(8),
+    }
+}
+
+/// A cache element type: f32, or f16 bit patterns.
+trait KvElem: Copy {
+    /// Loads 32 consecutive values as f32.
+    ///
+    /// # Safety
+    /// `p` is valid for reading 32 values.
+    unsafe fn load<S: Simd>(s: S, p: *const Self) -> S::V;
+
+    /// Loads `n < 32` consecutive values as f32, zero above.
+    ///
+    /// # Safety
+    /// `p` is valid for reading `n` values.
+    unsafe fn load_partial<S: Simd>(s: S, p: *const Self, n: usize) -> S::V;
+}
+
+impl KvElem for f32 {
+    #[inline(always)]
+    unsafe fn load<S: Simd>(s: S, p: *const Self) -> S::V {
+        // SAFETY: forwarded contract.
+        unsafe { s.load(p) }
+    }
+
+    #[inline(always)]
+    unsafe fn load_partial<S: Simd>(s: S, p: *const Self, n: usize) -> S::V {
+        // SAFETY: forwarded contract.
+        unsafe { s.load_partial(p, n) }
+    }
+}
+
+impl KvElem for u16 {
+    #[inline(always)]
+    unsafe fn load<S: Simd>(s: S, p: *const Self) -> S::V {
+        // SAFETY: forwarded contract.
+        unsafe { s.load_f16(p) }
+    }
+
+    #[inline(always)]
+    unsafe fn load_partial<S: Simd>(s: S, p: *const Self, n: usize) -> S::V {
+        let mut tmp = [0u16; LANES];
+        // SAFETY: the caller guarantees `n` readable values; `tmp` holds 32 >= n.
+        unsafe {
+            std::ptr::copy_nonoverlapping(p, tmp.as_mut_ptr(), n.min(LANES));
+            s.load_f16(tmp.as_ptr())
+        }
+    }
+}
+
 /// Hints the cache line of `buf[i]` into L1 (nothing when `i` is out of bounds).
 #[inline(always)]
-fn prefetch(buf: &[f32], i: usize) {
+fn prefetch<T>(buf: &[T], i: usize) {
     #[cfg(target_arch = "x86_64")]
     if let Some(x) = buf.get(i) {
         // SAFETY: a prefetch is only a hint and never faults; the address is in bounds anyway.
@@ -300,12 +435,12 @@ fn prefetch(buf: &[f32], i: usize) {
 /// Softmax attention of `R` pre-scaled queries over their visible cached keys, one pass over
 /// the keys for all of them (online softmax per row); `NC` 32-lane chunks cover `dh`.
 #[inline(always)]
-fn attend<S: Simd, const NC: usize, const R: usize>(
+fn attend<S: Simd, E: KvElem, const NC: usize, const R: usize>(
     s: S,
     g: &Group,
     dh: usize,
-    kt: &[f32],
-    v: &[f32],
+    kt: &[E],
+    v: &[E],
     cap: usize,
     ts: usize,
 ) {
@@ -334,7 +469,7 @@ fn attend<S: Simd, const NC: usize, const R: usize>(
             // SAFETY: jq < dh and b / 32 < cap / 32 (cap and b are multiples of 32 and
             // b < n_max <= cap), so the 32 keys of tile b / 32 at row jq, offset
             // (b / 32) * ts + jq * 32, lie inside kt ((cap / 32 - 1) * ts + dh * 32 values).
-            let kv = unsafe { s.load(kt.as_ptr().add(tb + jq * LANES)) };
+            let kv = unsafe { E::load(s, kt.as_ptr().add(tb + jq * LANES)) };
             for r in 0..R {
                 sc[r] = s.fma(s.splat(g.q[r][jq]), kv, sc[r]);
             }
@@ -376,9 +511,9 @@ fn attend<S: Simd, const NC: usize, const R: usize>(
                 // <= (cap / 32 - 1) * ts + 32 * dh = v.len().
                 let vv = unsafe {
                     if valid == LANES {
-                        s.load(v.as_ptr().add(row + c0))
+                        E::load(s, v.as_ptr().add(row + c0))
                     } else {
-                        s.load_partial(v.as_ptr().add(row + c0), valid)
+                        E::load_partial(s, v.as_ptr().add(row + c0), valid)
                     }
                 };
                 for r in 0..R {
@@ -461,11 +596,23 @@ mod tests {
         ] {
             let d = heads * dh;
             let qkv: Vec<f32> = (0..rows * 3 * d).map(|_| rnd()).collect();
-            let mut want = vec![0.0; rows * d];
-            attention_reference(heads, dh, &qkv, rows, prefix, &mut want);
-            for isa in Isa::available() {
+            for (precision, isa) in [KvPrecision::F32, KvPrecision::F16]
+                .into_iter()
+                .flat_map(|p| Isa::available().into_iter().map(move |i| (p, i)))
+            {
+                // The f16 cache attends over keys and values rounded to f16, exactly that.
+                let stored: Vec<f32> = qkv
+                    .iter()
+                    .enumerate()
+                    .map(|(i, &x)| match precision {
+                        KvPrecision::F16 if i % (3 * d) >= d => half::f16::from_f32(x).to_f32(),
+                        _ => x,
+                    })
+                    .collect();
+                let mut want = vec![0.0; rows * d];
+                attention_reference(heads, dh, &stored, rows, prefix, &mut want);
                 // All rows at once.
-                let mut kv = KvStore::new(1, heads, dh, rows, 2);
+                let mut kv = KvStore::new(precision, 1, heads, dh, rows, 2);
                 let mut got = vec![0.0; rows * d];
                 let seq = AttnSeq {
                     slot: 1,
@@ -476,10 +623,14 @@ mod tests {
                 };
                 attention(isa, &pool, &mut kv, 0, &qkv, &[seq], &mut got);
                 for (g, w) in got.iter().zip(&want) {
-                    assert!((g - w).abs() < 1e-5, "{}: {g} vs {w}", isa.name());
+                    assert!(
+                        (g - w).abs() < 1e-5,
+                        "{} {precision:?}: {g} vs {w}",
+                        isa.name()
+                    );
                 }
                 // Prefix first, then one row at a time (the decode path).
-                let mut kv = KvStore::new(1, heads, dh, rows, 1);
+                let mut kv = KvStore::new(precision, 1, heads, dh, rows, 1);
                 let first = prefix.max(1).min(rows);
                 let mut got = vec![0.0; rows * d];
                 let seq = AttnSeq {
@@ -513,7 +664,7 @@ mod tests {
                 for (g, w) in got.iter().zip(&want) {
                     assert!(
                         (g - w).abs() < 1e-5,
-                        "{} incremental: {g} vs {w}",
+                        "{} {precision:?} incremental: {g} vs {w}",
                         isa.name()
                     );
                 }

@@ -107,7 +107,7 @@ macro_rules! isa_entry {
                 Isa::Avx2(t) => {
                     /// # Safety
                     /// The CPU supports the enabled features (the token proves it).
-                    #[target_feature(enable = "avx2,fma")]
+                    #[target_feature(enable = "avx2,fma,f16c")]
                     unsafe fn entry(t: $crate::backend::cpu::simd::Avx2, $arg: $args) -> $ret {
                         $generic(t, $arg)
                     }

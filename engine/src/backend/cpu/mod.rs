@@ -16,6 +16,7 @@ pub mod simd;
 
 use std::sync::Arc;
 
+pub use self::attention::KvPrecision;
 use self::attention::{AttnSeq, KvStore};
 use self::dispatch::Isa;
 use self::gemm::{Act, GemmArgs, PackedMatrix};
@@ -51,6 +52,8 @@ pub struct CpuBackend {
     pool: Arc<ThreadPool>,
     /// A one-thread pool (no workers: jobs run inline) for the views `run_parts` hands out.
     serial: Arc<ThreadPool>,
+    /// Storage of the KV caches this backend makes.
+    kv: KvPrecision,
 }
 
 impl CpuBackend {
@@ -70,7 +73,26 @@ impl CpuBackend {
             isa,
             pool: Arc::new(ThreadPool::new(threads)),
             serial: Arc::new(ThreadPool::new(1)),
+            kv: KvPrecision::default(),
         }
+    }
+
+    /// The same backend making KV caches of `precision` (default [`KvPrecision::F16`];
+    /// [`KvPrecision::F32`] attends over exactly what the PyTorch reference does).
+    ///
+    /// ```
+    /// use meshpad_engine::backend::cpu::{CpuBackend, KvPrecision};
+    /// let exact = CpuBackend::new(1).with_kv_precision(KvPrecision::F32);
+    /// assert_eq!(exact.kv_precision(), KvPrecision::F32);
+    /// ```
+    pub fn with_kv_precision(mut self, precision: KvPrecision) -> Self {
+        self.kv = precision;
+        self
+    }
+
+    /// How this backend's KV caches store keys and values.
+    pub fn kv_precision(&self) -> KvPrecision {
+        self.kv
     }
 
     /// The ISA in use.
@@ -95,7 +117,11 @@ impl Backend for CpuBackend {
     type KvCache = KvStore;
 
     fn name(&self) -> String {
-        format!("cpu-{} x{}", self.isa.name(), self.pool.threads())
+        let kv = match self.kv {
+            KvPrecision::F32 => "kv-f32",
+            KvPrecision::F16 => "kv-f16",
+        };
+        format!("cpu-{} x{} {kv}", self.isa.name(), self.pool.threads())
     }
 
     fn matrix(&self, rows: usize, cols: usize, data: &TensorData) -> PackedMatrix {
@@ -306,6 +332,7 @@ impl Backend for CpuBackend {
             isa: self.isa,
             pool: Arc::clone(&self.serial),
             serial: Arc::clone(&self.serial),
+            kv: self.kv,
         };
         self.pool.run(parts, &|i| f(i, &one));
     }
@@ -318,7 +345,7 @@ impl Backend for CpuBackend {
         capacity: usize,
         slots: usize,
     ) -> KvStore {
-        KvStore::new(layers, heads, head_dim, capacity, slots)
+        KvStore::new(self.kv, layers, heads, head_dim, capacity, slots)
     }
 
     fn kv_ensure_slots(&self, cache: &mut KvStore, slots: usize) {

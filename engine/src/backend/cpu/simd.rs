@@ -74,6 +74,11 @@ pub trait Simd: Copy + Send + Sync + 'static {
     /// # Safety
     /// `p` is valid for reading 32 u16 values.
     unsafe fn load_bf16(self, p: *const u16) -> Self::V;
+    /// Loads 32 IEEE half-precision values in order, widened to f32 (the f16 KV cache).
+    ///
+    /// # Safety
+    /// `p` is valid for reading 32 u16 values.
+    unsafe fn load_f16(self, p: *const u16) -> Self::V;
 
     /// GELU, tanh approximation (MODEL_SPEC.md section 3).
     #[inline(always)]
@@ -208,6 +213,12 @@ impl Simd for Scalar {
             };
             f32::from_bits(u32::from(b) << 16)
         })
+    }
+
+    unsafe fn load_f16(self, p: *const u16) -> Self::V {
+        // SAFETY: the caller guarantees 32 readable values.
+        let raw = unsafe { p.cast::<[u16; LANES]>().read_unaligned() };
+        std::array::from_fn(|i| half::f16::from_bits(raw[i]).to_f32())
     }
 }
 
@@ -394,17 +405,29 @@ mod x86 {
                 [_mm512_castsi512_ps(lo), _mm512_castsi512_ps(hi)]
             }
         }
+        #[inline(always)]
+        unsafe fn load_f16(self, p: *const u16) -> Self::V {
+            // SAFETY: the caller guarantees 64 readable bytes.
+            unsafe {
+                [
+                    _mm512_cvtph_ps(_mm256_loadu_si256(p.cast())),
+                    _mm512_cvtph_ps(_mm256_loadu_si256(p.add(16).cast())),
+                ]
+            }
+        }
     }
 
-    /// AVX2 with FMA; a value proves the CPU has them.
+    /// AVX2 with FMA and F16C; a value proves the CPU has them.
     #[derive(Debug, Clone, Copy)]
     pub struct Avx2(());
 
     impl Avx2 {
         /// The token, if this CPU supports the ISA.
         pub fn detect() -> Option<Self> {
-            (is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma"))
-                .then_some(Self(()))
+            (is_x86_feature_detected!("avx2")
+                && is_x86_feature_detected!("fma")
+                && is_x86_feature_detected!("f16c"))
+            .then_some(Self(()))
         }
     }
 
@@ -572,6 +595,11 @@ mod x86 {
                     _mm256_castsi256_ps(_mm256_and_si256(b, m)),
                 ]
             }
+        }
+        #[inline(always)]
+        unsafe fn load_f16(self, p: *const u16) -> Self::V {
+            // SAFETY: the caller guarantees 64 readable bytes.
+            map4(|i| unsafe { _mm256_cvtph_ps(_mm_loadu_si128(p.add(8 * i).cast())) })
         }
     }
 }
