@@ -205,8 +205,10 @@ pub struct Report {
     pub cd_reduction_vs_retrieval: Option<f64>,
     /// `cd_1e3 / cd_1e3_no_spec - 1` (the done criterion wants <= 0.10).
     pub speculator_cd_cost: Option<f64>,
-    /// Editing samples evaluated (addition and deletion).
+    /// Editing samples evaluated by addition (the first `deletion_samples`).
     pub addition_samples: usize,
+    /// Editing samples the deletion metrics pool.
+    pub deletion_samples: usize,
     /// CD x1e-3 of the added part against `M_r`, in the sample's frame.
     pub addition_cd_1e3: Option<f64>,
     /// Share of editing samples with a valid addition.
@@ -306,8 +308,8 @@ pub fn markdown(r: &Report) -> String {
     let _ = writeln!(s, "# MeshPad evaluation: {} split\n", r.run.split);
     let _ = writeln!(
         s,
-        "{} generation samples, {} editing samples; models `{}` (addition: {}; deletion: {}).\n",
-        r.samples, r.addition_samples, r.run.models, r.run.addition_model, r.run.deletion_model
+        "{} generation samples, {} editing samples for addition and {} for deletion; models `{}` (addition: {}; deletion: {}).\n",
+        r.samples, r.addition_samples, r.deletion_samples, r.run.models, r.run.addition_model, r.run.deletion_model
     );
     let _ = writeln!(
         s,

@@ -34,8 +34,11 @@ use crate::testset::{clean_config, editing_samples, scratch_items};
 pub struct EvalConfig {
     /// Directory holding `addition/` and `deletion/`.
     pub models: PathBuf,
-    /// Generation samples, and at most this many editing samples.
+    /// Generation samples, and at most this many editing samples for addition.
     pub limit: usize,
+    /// Editing samples the deletion metrics pool (at least `limit`): deletion is one
+    /// forward pass per sample, so it affords a sample count whose F1 is not noise.
+    pub deletion_limit: usize,
     /// The settings `cd_1e3` measures (normally [`GenerationSettings::shipped_default`]).
     pub settings: GenerationSettings,
     /// Training shapes in the retrieval index.
@@ -58,6 +61,7 @@ impl EvalConfig {
         EvalConfig {
             models,
             limit: 100,
+            deletion_limit: 300,
             settings: GenerationSettings::shipped_default(),
             retrieval_size: 3000,
             threads: 0,
@@ -135,7 +139,10 @@ fn method_notes(cfg: &EvalConfig) -> Vec<String> {
         ),
         "tokens/s: generated tokens of all candidates over the wall time of decoding (prefill included), batched.".to_owned(),
         "Editing: the first test samples with a non-empty M_k, clean strokes in their own view. Addition: the shipped settings with M_k as the kept prefix, reranked against all strokes; CD of the added part against M_r in the sample's own frame (no renormalisation, so misplacement counts), same sample count and seed; kept faces preserved = kept faces found with identical grid positions after ops::merge, over valid additions.".to_owned(),
-        "Deletion: the deletion model on (M, strokes, the sample's view, the vertex window counts of meshpad_sketch::vertex_window_counts) with the config's threshold; a vertex is truly deleted when its tokens carry label 1 (a vertex of an M_r face); a face is truly deleted when any of its vertices is (paper eq. 1, so a perfect vertex predictor scores face F1 = 1). Precision/recall/F1 pooled over samples.".to_owned(),
+        format!(
+            "Deletion: the deletion model on (M, strokes, the sample's view, the vertex window counts of meshpad_sketch::vertex_window_counts) with the config's threshold, on the first {} editing samples (the addition ones first); a vertex is truly deleted when its tokens carry label 1 (a vertex of an M_r face); a face is truly deleted when any of its vertices is (paper eq. 1, so a perfect vertex predictor scores face F1 = 1). Precision/recall/F1 pooled over samples.",
+            cfg.deletion_limit.max(cfg.limit)
+        ),
         "Topology: meshpad_mesh::metrics::topology of valid outputs, retrieved shapes and the test meshes M_c, averaged.".to_owned(),
     ]
 }
@@ -171,12 +178,19 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
     // Test set.
     let t = Instant::now();
     let items = scratch_items(cfg.test_seed, cfg.limit, &sample_config)?;
-    let edits = editing_samples(cfg.test_seed, cfg.limit, &sample_config)?;
+    // The first `limit` editing samples serve addition, all of them deletion (same order).
+    let del_edits = editing_samples(
+        cfg.test_seed,
+        cfg.deletion_limit.max(cfg.limit),
+        &sample_config,
+    )?;
+    let edits = &del_edits[..cfg.limit.min(del_edits.len())];
     timings.test_set_s = t.elapsed().as_secs_f64();
     progress(&format!(
-        "test set: {} generation samples, {} editing samples ({:.1} s)",
+        "test set: {} generation samples, {} editing samples ({} for deletion) ({:.1} s)",
         items.len(),
         edits.len(),
+        del_edits.len(),
         timings.test_set_s
     ));
 
@@ -247,8 +261,8 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
     let t = Instant::now();
     let mut del_vertex = Confusion::default();
     let mut del_face = Confusion::default();
-    let mut del_per_sample = Vec::with_capacity(edits.len());
-    for s in &edits {
+    let mut del_per_sample = Vec::with_capacity(del_edits.len());
+    for s in &del_edits {
         let tokens = tokenizer::tokenize(&s.mesh);
         // The sample's own camera: the model's view input and the projection of the vertex
         // window counts (engine/MODEL_SPEC.md sections 2.3-2.4).
@@ -285,7 +299,7 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
     timings.deletion_s = t.elapsed().as_secs_f64();
     progress(&format!(
         "deletion: {} samples ({:.1} s)",
-        edits.len(),
+        del_edits.len(),
         timings.deletion_s
     ));
 
@@ -448,6 +462,7 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
             .filter(|(_, n)| *n > 0.0)
             .map(|(c, n)| c / n - 1.0),
         addition_samples: edits.len(),
+        deletion_samples: del_edits.len(),
         addition_cd_1e3: m_add.mean(),
         addition_valid_fraction: m_add.valid_fraction(),
         kept_faces_preserved_fraction: (kept_all > 0).then(|| kept_ok as f64 / kept_all as f64),

@@ -13,6 +13,7 @@ fn evaluates_random_models_end_to_end() {
     write_random_models(&models, 11, true).unwrap();
     let mut cfg = EvalConfig::new(models);
     cfg.limit = 3;
+    cfg.deletion_limit = 5;
     cfg.retrieval_size = 24;
     cfg.threads = 2;
     cfg.settings = GenerationSettings::shipped_default().with_candidates(2);
@@ -25,6 +26,8 @@ fn evaluates_random_models_end_to_end() {
     assert_eq!(r.per_sample.len(), 3);
     assert_eq!(r.retrieval_size, 24);
     assert!(r.addition_samples > 0 && r.editing.len() == r.addition_samples);
+    // Deletion pools more editing samples than addition decodes.
+    assert_eq!(r.deletion_samples, 5);
     // Retrieval always answers.
     assert!(r.retrieval_cd_1e3.is_some());
     assert!((0.0..=1.0).contains(&r.valid_fraction));

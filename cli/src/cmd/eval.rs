@@ -27,6 +27,9 @@ pub struct Args {
     /// Generation samples (and at most this many editing samples) to evaluate.
     #[arg(long, default_value_t = 100)]
     pub limit: usize,
+    /// Editing samples for the deletion metrics (at least --limit; deletion is cheap).
+    #[arg(long, default_value_t = 300)]
+    pub deletion_limit: usize,
     /// Candidates per request (default: the shipped settings').
     #[arg(long)]
     pub candidates: Option<usize>,
@@ -65,6 +68,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let mut cfg = EvalConfig::new(args.models.unwrap_or_else(default_models_dir));
     cfg.limit = args.limit;
+    cfg.deletion_limit = args.deletion_limit;
     cfg.settings = settings;
     cfg.retrieval_size = args.retrieval_size;
     cfg.threads = args.threads;
