@@ -25,6 +25,7 @@ use super::dispatch::{isa_entry, Isa};
 use super::huge::HugeBuf;
 use super::pool::ThreadPool;
 use super::simd::{Simd, LANES};
+use half::slice::{HalfBitsSliceExt, HalfFloatSliceExt};
 
 /// Largest head width the kernel supports.
 pub const MAX_HEAD_DIM: usize = 256;
@@ -54,21 +55,34 @@ impl Buf {
         }
     }
 
-    #[inline]
-    fn set(&mut self, i: usize, x: f32) {
+    /// Stores `xs[j]` at `at + j * stride` (a key column of a transposed tile).
+    fn set_strided(&mut self, at: usize, stride: usize, xs: &[f32]) {
         match self {
-            Buf::F32(b) => b[i] = x,
-            Buf::F16(b) => b[i] = half::f16::from_f32(x).to_bits(),
+            Buf::F32(b) => {
+                for (j, &x) in xs.iter().enumerate() {
+                    b[at + j * stride] = x;
+                }
+            }
+            Buf::F16(b) => {
+                // One vector conversion (F16C where available), then the scatter.
+                let mut h = [half::f16::ZERO; MAX_HEAD_DIM];
+                let h = &mut h[..xs.len()];
+                h.convert_from_f32_slice(xs);
+                for (j, x) in h.iter().enumerate() {
+                    b[at + j * stride] = x.to_bits();
+                }
+            }
         }
     }
 
+    /// Stores `xs` at `at..` (a value row).
     fn set_row(&mut self, at: usize, xs: &[f32]) {
         match self {
             Buf::F32(b) => b[at..at + xs.len()].copy_from_slice(xs),
             Buf::F16(b) => {
-                for (d, &x) in b[at..at + xs.len()].iter_mut().zip(xs) {
-                    *d = half::f16::from_f32(x).to_bits();
-                }
+                let dst = &mut b[at..at + xs.len()];
+                dst.reinterpret_cast_mut::<half::f16>()
+                    .convert_from_f32_slice(xs);
             }
         }
     }
@@ -205,9 +219,7 @@ pub fn attention(
                 let k = &row[d + head * dh..d + (head + 1) * dh];
                 let v = &row[2 * d + head * dh..2 * d + (head + 1) * dh];
                 let tile = base + pos % LANES;
-                for (j, &kj) in k.iter().enumerate() {
-                    slot.k.set(tile + j * LANES, kj);
-                }
+                slot.k.set_strided(tile, LANES, k);
                 let vr = base + (pos % LANES) * dh;
                 slot.v.set_row(vr, v);
             }
