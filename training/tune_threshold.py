@@ -7,9 +7,8 @@ vertex (mean, as the engine does: MODEL_SPEC.md section 3), sweeps the threshold
 vertex F1 at each; ``--write`` stores the best threshold in the model's ``config.json``.
 Samples drawn from scratch (``M_k`` empty, every vertex deleted whatever the model says) are
 skipped, as in ``meshpad eval``: counting them lifted F1 from 0.757 to 0.882 on 256 test-split
-samples. Pass a dataset built
-like the evaluation's editing samples (``meshpad dataset --split val --no-augment
---scratch-fraction 0``) to tune for what the evaluation measures.
+samples. Pass a dataset built like the evaluation's editing samples (``meshpad dataset --split
+val --no-augment --scratch-fraction 0``) to tune for what the evaluation measures.
 Vertices are identified by their quantized coordinates, which are unique after clean-up.
 
 Each sample is run as the engine runs it: with its view (``view`` of the shards) for a
