@@ -226,7 +226,7 @@ fn the_default_f16_kv_cache_stays_within_its_bound_of_the_reference() {
     let bytes = fixture("addition");
     let st = SafeTensors::deserialize(&bytes).expect("fixture is safetensors");
     let sketch = f32s(&st, "sketch");
-    let view = Some(view_of(&st));
+    let v = Some(view(&st));
     let (kept, gen) = (tokens(&st, "kept"), tokens(&st, "gen"));
     let want = f32s(&st, "logits");
     let dbytes = fixture("deletion");
@@ -234,27 +234,23 @@ fn the_default_f16_kv_cache_stays_within_its_bound_of_the_reference() {
     let dseq = tokens(&dst, "tokens");
     let dcounts = counts(&dst);
     let dwant = f32s(&dst, "vertex_logits");
-    let dview = Some(view_of(&dst));
+    let dview = Some(view(&dst));
+    let dsketch = f32s(&dst, "sketch");
     for be in backends_with(KvPrecision::F16) {
         let name = meshpad_engine::Backend::name(&*be);
         let model =
             AdditionModel::load(&dir("addition"), Arc::clone(&be)).expect("fixture model loads");
         let full = model
-            .forward_full(&sketch, view, &kept, &gen)
+            .forward_full(&sketch, v, &kept, &gen)
             .expect("forward");
         let e_full = max_err(&full.logits, &want);
         let inc = model
-            .forward_incremental(&sketch, view, &kept, &gen, 3)
+            .forward_incremental(&sketch, v, &kept, &gen, 3)
             .expect("incremental");
         let e_inc = max_err(&inc, &want);
         let del = DeletionModel::load(&dir("deletion"), be).expect("fixture model loads");
         let got = del
-            .predict_logits(
-                &sketch_of(&dst),
-                dview,
-                &dseq[1..dseq.len() - 1],
-                Some(&dcounts),
-            )
+            .predict_logits(&dsketch, dview, &dseq[1..dseq.len() - 1], Some(&dcounts))
             .expect("predict");
         let e_del = max_err(&got, &dwant);
         eprintln!("{name}: f16 KV max abs errors: full {e_full}, decode {e_inc}, deletion {e_del}");
@@ -268,12 +264,4 @@ fn the_default_f16_kv_cache_stays_within_its_bound_of_the_reference() {
             "{name}: f16 rounding left every logit unchanged"
         );
     }
-}
-
-fn view_of(st: &SafeTensors<'_>) -> ViewAngles {
-    view(st)
-}
-
-fn sketch_of(st: &SafeTensors<'_>) -> Vec<f32> {
-    f32s(st, "sketch")
 }

@@ -374,10 +374,14 @@ unsafe fn run_inner(t: Amx, task: &AmxTask<'_>, parts: &mut [u16]) {
                     // writes rows x 64 bytes inside `cbuf` (32 rows of 128 bytes). Prefetches
                     // do not fault, and their addresses are computed with wrapping arithmetic.
                     unsafe {
-                        asm!("tilezero tmm0", "tilezero tmm1", options(nostack));
-                        if tiles > 1 {
-                            asm!("tilezero tmm2", "tilezero tmm3", options(nostack));
-                        }
+                        // Two part tiles (9-16 data rows): four accumulators, one operand set.
+                        asm!(
+                            "tilezero tmm0",
+                            "tilezero tmm1",
+                            "tilezero tmm2",
+                            "tilezero tmm3",
+                            options(nostack)
+                        );
                         let wb = task.w.as_ptr().add(p * kb_n * 1024);
                         for kb in 0..kb_n {
                             let wt = wb.add(kb * 1024);
@@ -392,43 +396,31 @@ unsafe fn run_inner(t: Amx, task: &AmxTask<'_>, parts: &mut [u16]) {
                                 "tileloadd tmm4, [{a} + {s}]",
                                 "tdpbf16ps tmm0, tmm4, tmm6",
                                 "tdpbf16ps tmm1, tmm4, tmm7",
+                                "tileloadd tmm5, [{a2} + {s}]",
+                                "tdpbf16ps tmm2, tmm5, tmm6",
+                                "tdpbf16ps tmm3, tmm5, tmm7",
                                 w = in(reg) wt,
                                 w2 = in(reg) wt.add(512),
                                 a = in(reg) at,
+                                a2 = in(reg) at.add(a_tile),
                                 s = in(reg) 64usize,
                                 options(nostack),
                             );
-                            if tiles > 1 {
-                                asm!(
-                                    "tileloadd tmm5, [{a} + {s}]",
-                                    "tdpbf16ps tmm2, tmm5, tmm6",
-                                    "tdpbf16ps tmm3, tmm5, tmm7",
-                                    a = in(reg) at.add(a_tile),
-                                    s = in(reg) 64usize,
-                                    options(nostack),
-                                );
-                            }
                         }
                         let c = cbuf.0.as_mut_ptr().cast::<f32>();
                         let cs = LANES * 4;
                         asm!(
                             "tilestored [{c} + {s}], tmm0",
                             "tilestored [{c1} + {s}], tmm1",
+                            "tilestored [{c2} + {s}], tmm2",
+                            "tilestored [{c3} + {s}], tmm3",
                             c = in(reg) c,
                             c1 = in(reg) c.add(16),
+                            c2 = in(reg) c.add(16 * LANES),
+                            c3 = in(reg) c.add(16 * LANES + 16),
                             s = in(reg) cs,
                             options(nostack),
                         );
-                        if tiles > 1 {
-                            asm!(
-                                "tilestored [{c} + {s}], tmm2",
-                                "tilestored [{c1} + {s}], tmm3",
-                                c = in(reg) c.add(16 * LANES),
-                                c1 = in(reg) c.add(16 * LANES + 16),
-                                s = in(reg) cs,
-                                options(nostack),
-                            );
-                        }
                     }
                 }
                 let c0 = p * LANES;
