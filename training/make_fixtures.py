@@ -130,9 +130,10 @@ def make_deletion(out: Path) -> None:
     s = runs_to_tokens(r)
     toks, runs = mm.deletion_layout(s)
     view = np.asarray([52.0, 44.5], np.float32)
-    # window counts in their valid ranges [0, 2r+1], the same for the three tokens of a vertex
-    # and zero on `&` (what meshpad-sketch's vertex_window_counts produces)
-    limits = np.repeat(np.asarray([2 * r + 1 for r in mm.VERTEX_FEATURE_RADII]), 2)
+    # vertex features in their valid ranges (window counts [0, 2r+1], distances [0, 31], hidden
+    # 0/1), the same for the three tokens of a vertex and zero on `&` (what meshpad-sketch's
+    # vertex_features produces)
+    limits = np.asarray(mm.VERTEX_FEATURE_DIVISORS)
     counts = np.zeros((len(s), mm.VERTEX_FEATURES), np.uint8)
     coord = np.nonzero(s != mm.SPLIT)[0]
     per_vertex = rng.integers(0, limits + 1, size=(len(coord) // 3, mm.VERTEX_FEATURES))

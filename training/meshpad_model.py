@@ -54,9 +54,16 @@ SEQUENCE_LAYOUT = "amt-v1"
 # Camera conditioning (spec section 2.4): a sketch always travels with its view.
 VIEW_FEATURES = 8
 # Deletion vertex features (spec section 2.3): per channel (keep, edit) and window radius, the
-# count of stroke pixels in the (2r+1)^2 window around the vertex's projection, clipped to 2r+1.
+# count of stroke pixels in the (2r+1)^2 window around the vertex's projection, clipped to 2r+1;
+# per channel the Chebyshev distance to the nearest stroke pixel, clipped to 31; and whether the
+# mesh's own render hides the vertex. A model with 6 reads the first six (window counts only).
 VERTEX_FEATURE_RADII = (1, 3, 6)
-VERTEX_FEATURES = 2 * len(VERTEX_FEATURE_RADII)
+STROKE_DISTANCE_MAX = 31
+VERTEX_FEATURE_DIVISORS = tuple(
+    [2 * r + 1 for r in VERTEX_FEATURE_RADII for _ in range(2)]
+    + [STROKE_DISTANCE_MAX, STROKE_DISTANCE_MAX, 1])
+VERTEX_FEATURES = len(VERTEX_FEATURE_DIVISORS)
+VERTEX_FEATURE_WIDTHS = (6, VERTEX_FEATURES)
 
 
 def view_features(views) -> np.ndarray:
@@ -69,12 +76,17 @@ def view_features(views) -> np.ndarray:
     return np.stack(cols, 1).astype(np.float32)
 
 
-def vertex_feature_values(counts) -> np.ndarray:
-    """``[*, 6]`` clipped window counts (u8, order keep r1, edit r1, keep r3, ...) -> float32
-    ``count / (2r + 1)`` in [0, 1]."""
+def vertex_feature_values(counts, width: int | None = None) -> np.ndarray:
+    """``[*, F]`` u8 vertex features (order keep r1, edit r1, keep r3, edit r3, keep r6, edit r6,
+    keep distance, edit distance, hidden; F = 9, or 6 in shard format v2) -> float32
+    ``value / VERTEX_FEATURE_DIVISORS`` in [0, 1], the first ``width`` columns (all by default).
+    """
     c = np.asarray(counts)
-    div = np.repeat(np.asarray([2 * r + 1 for r in VERTEX_FEATURE_RADII], np.float32), 2)
-    return c.astype(np.float32) / div
+    width = c.shape[-1] if width is None else width
+    if width > c.shape[-1]:
+        raise ValueError(f"{c.shape[-1]} vertex features given, {width} wanted")
+    div = np.asarray(VERTEX_FEATURE_DIVISORS[:width], np.float32)
+    return c[..., :width].astype(np.float32) / div
 
 
 def is_coord(tok: int) -> bool:
@@ -270,8 +282,8 @@ class MeshPadConfig:
             raise ValueError("addition models need a speculator object")
         if self.view_features not in (0, VIEW_FEATURES):
             raise ValueError(f"view_features must be 0 or {VIEW_FEATURES}")
-        if self.vertex_features not in (0, VERTEX_FEATURES):
-            raise ValueError(f"vertex_features must be 0 or {VERTEX_FEATURES}")
+        if self.vertex_features not in (0,) + VERTEX_FEATURE_WIDTHS:
+            raise ValueError(f"vertex_features must be 0 or one of {VERTEX_FEATURE_WIDTHS}")
         if self.model_type == "addition" and self.vertex_features:
             raise ValueError("vertex_features is a deletion-model input")
 
@@ -758,8 +770,9 @@ class DeletionModel(_Backbone):
                       counts=None) -> torch.Tensor:
         """Logits of every vertex occurrence of ``S = tokens`` for one ``[2, S, S]`` bitmap.
 
-        ``view``: (azimuth, elevation) in degrees; ``counts``: ``[len(S), F]`` window counts
-        (spec section 2.3) when the model takes vertex features.
+        ``view``: (azimuth, elevation) in degrees; ``counts``: ``[len(S), F]`` u8 vertex
+        features (spec section 2.3, F >= the model's ``vertex_features``; the first ones are
+        read) when the model takes vertex features.
         """
         dev = next(self.parameters()).device
         toks, runs = deletion_layout(tokens)
@@ -771,7 +784,7 @@ class DeletionModel(_Backbone):
         feats = None
         if counts is not None:
             f = np.zeros((len(toks), self.cfg.vertex_features), np.float32)
-            f[1:-1] = vertex_feature_values(counts)
+            f[1:-1] = vertex_feature_values(counts, self.cfg.vertex_features)
             feats = torch.from_numpy(f)[None].to(dev)
         return self.forward(bitmap[None].to(dtype), tt, rt, torch.zeros_like(occ), occ,
                             view=vf, feats=feats)

@@ -53,7 +53,7 @@ def main(argv=None) -> None:
     if cfg.get("view_features"):
         inputs.append(f"camera view ({cfg['view_features']} features of azimuth/elevation)")
     if cfg.get("vertex_features"):
-        inputs.append(f"vertex window counts ({cfg['vertex_features']} per token)")
+        inputs.append(f"vertex features ({cfg['vertex_features']} per token)")
     if kind == "addition":
         inputs.append("kept mesh tokens")
     else:

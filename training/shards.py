@@ -16,9 +16,10 @@ import torch
 
 import meshpad_model as mm
 
-# v2 adds ``del_features``; v1 shards still train the addition model (and a deletion model
-# without vertex features).
-FORMAT_VERSIONS = (1, 2)
+# v2 adds ``del_features`` (6 window counts per token), v3 widens them to the 9 vertex features;
+# v1 shards still train the addition model (and a deletion model without vertex features), v2
+# ones a 6-feature deletion model.
+FORMAT_VERSIONS = (1, 2, 3)
 
 
 class ShardError(ValueError):
@@ -37,7 +38,7 @@ class Shards:
     sketch: np.ndarray  # [N, 2, S*S/8] packed bits
     scratch: np.ndarray
     view: np.ndarray  # [N, 2] azimuth, elevation in degrees
-    del_features: np.ndarray | None  # [*, F] u8 window counts aligned with del tokens (v2)
+    del_features: np.ndarray | None  # [*, F] u8 vertex features aligned with del tokens (v2: F=6, v3: 9)
 
     @property
     def count(self) -> int:
@@ -123,12 +124,16 @@ class Shards:
         o = self.dele[1]
         return self.del_labels[o[i] : o[i + 1]]
 
-    def del_token_features(self, i) -> np.ndarray:
-        """``[len(S), F]`` float32 vertex features of sample ``i``'s deletion tokens (spec 2.3)."""
+    def del_token_features(self, i, width: int | None = None) -> np.ndarray:
+        """``[len(S), width]`` float32 vertex features of sample ``i``'s deletion tokens (spec
+        2.3): the first ``width`` stored columns (all by default)."""
         if self.del_features is None:
             raise ShardError("this dataset has no del_features (format v1): regenerate it")
+        if width is not None and width > self.del_features.shape[1]:
+            raise ShardError(f"dataset has {self.del_features.shape[1]} vertex features, the "
+                             f"model {width}: regenerate it with the current `meshpad dataset`")
         o = self.dele[1]
-        return mm.vertex_feature_values(self.del_features[o[i] : o[i + 1]])
+        return mm.vertex_feature_values(self.del_features[o[i] : o[i + 1]], width)
 
     def lengths(self, model_type: str) -> np.ndarray:
         """Token count of each sample's layout (excluding the sketch prefix)."""
@@ -215,10 +220,7 @@ def collate_deletion(sh: Shards, ids, n_features: int = 0) -> dict:
         n = len(tok)
         tokens[r, :n], runs[r, :n], lengths[r] = tok, run, n
         if feats is not None:
-            f = sh.del_token_features(ids[r])
-            if f.shape[1] != n_features:
-                raise ShardError(f"dataset has {f.shape[1]} vertex features, model {n_features}")
-            feats[r, 1 : n - 1] = f
+            feats[r, 1 : n - 1] = sh.del_token_features(ids[r], n_features)
         occ = mm.vertex_occurrences(run)
         ob.append(np.full(len(occ), r, np.int64))
         ot.append(occ)

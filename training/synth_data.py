@@ -3,7 +3,7 @@
 For tests and throughput measurements only (the real corpus comes from ``meshpad dataset``):
 the sequences are valid by the tokenizer's grammar (runs of at least three vertices, ``&``
 between runs, no repeated vertex among three consecutive ones of a run) but are not meshes.
-Shards are format v1 by default; ``del_features=True`` writes v2 (adds ``del_features``).
+Shards are format v1 by default; ``del_features=True`` writes v3 (adds ``del_features``).
 """
 
 from __future__ import annotations
@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from meshpad_model import COORD_OFFSET, SPLIT, VERTEX_FEATURE_RADII, VERTEX_FEATURES
+from meshpad_model import (COORD_OFFSET, SPLIT, STROKE_DISTANCE_MAX, VERTEX_FEATURE_RADII,
+                           VERTEX_FEATURES)
 
 
 def random_runs(rng: np.random.Generator, n_runs: int, min_v: int = 3, max_v: int = 9) -> list:
@@ -56,13 +57,14 @@ def random_sketch_bits(rng: np.random.Generator, size: int = 128, lines: int = 1
 
 
 def random_window_counts(rng: np.random.Generator, tokens: np.ndarray) -> np.ndarray:
-    """``[len(tokens), 6]`` uint8 deletion window counts (MODEL_SPEC.md section 2.3) for ``S``.
+    """``[len(tokens), 9]`` uint8 deletion vertex features (MODEL_SPEC.md section 2.3) for ``S``.
 
-    Not measured from a sketch, but shaped like real ones: one count vector per distinct vertex
-    (the three tokens of every occurrence of a vertex share it), zeros on ``&``, each count in
-    ``[0, 2r + 1]``, and per channel non-decreasing with the radius (a larger window holds at
-    least the pixels of a smaller one; clipping keeps that order). Order: keep r1, edit r1,
-    keep r3, edit r3, keep r6, edit r6.
+    Not measured from a sketch, but shaped like real ones: one vector per distinct vertex (the
+    three tokens of every occurrence of a vertex share it), zeros on ``&``, each window count in
+    ``[0, 2r + 1]`` and per channel non-decreasing with the radius (a larger window holds at
+    least the pixels of a smaller one; clipping keeps that order), each distance in ``[0, 31]``,
+    the hidden flag 0 or 1. Order: keep r1, edit r1, keep r3, edit r3, keep r6, edit r6, keep
+    distance, edit distance, hidden.
     """
     tokens = np.asarray(tokens)
     out = np.zeros((len(tokens), VERTEX_FEATURES), np.uint8)
@@ -77,6 +79,8 @@ def random_window_counts(rng: np.random.Generator, tokens: np.ndarray) -> np.nda
                 for j, r in enumerate(VERTEX_FEATURE_RADII):
                     lo = int(rng.integers(lo, 2 * r + 2))
                     c[2 * j + ch] = lo
+            c[6:8] = rng.integers(0, STROKE_DISTANCE_MAX + 1, size=2)
+            c[8] = rng.integers(0, 2)
             per_vertex[key] = c
         out[o] = per_vertex[key]
     return out
@@ -88,7 +92,7 @@ def write_synthetic_shards(
 ) -> Path:
     """Writes ``manifest.json`` and shards of ``count`` synthetic samples; returns ``out_dir``.
 
-    ``del_features`` writes format v2 shards with ``del_features`` (:func:`random_window_counts`,
+    ``del_features`` writes format v3 shards with ``del_features`` (:func:`random_window_counts`,
     drawn from a separate generator, so every other tensor is the same as without it).
     """
     from safetensors.numpy import save_file
@@ -151,7 +155,7 @@ def write_synthetic_shards(
         save_file(t, str(out / name))
         shards.append({"file": name, "count": n})
     manifest = {
-        "format_version": 2 if del_features else 1,
+        "format_version": 3 if del_features else 1,
         "sequence_layout": "amt-v1",
         "quant_bins": 128,
         "image_size": 128,
@@ -168,13 +172,13 @@ def write_synthetic_shards(
 if __name__ == "__main__":
     import argparse
 
-    ap = argparse.ArgumentParser(description="write synthetic training shards (SHARDS.md v1/v2)")
+    ap = argparse.ArgumentParser(description="write synthetic training shards (SHARDS.md v1/v3)")
     ap.add_argument("out")
     ap.add_argument("--count", type=int, default=1024)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--max-runs", type=int, default=12)
     ap.add_argument("--del-features", action="store_true",
-                    help="format v2: also write del_features (deletion vertex window counts)")
+                    help="format v3: also write del_features (deletion vertex features)")
     a = ap.parse_args()
     print(write_synthetic_shards(a.out, a.count, a.seed, max_runs=a.max_runs,
                                  del_features=a.del_features))

@@ -106,7 +106,10 @@ def param_groups(model, weight_decay: float):
 
 def warm_start(model, model_dir: Path) -> dict:
     """Copies ``model_dir``'s tensors into ``model`` by name; zeroes the camera and vertex
-    projections that the old model lacks (so they start as a no-op and are learned)."""
+    projections that the old model lacks (so they start as a no-op and are learned), and widens
+    a vertex projection trained on fewer features (the 6 window counts) to the model's: the old
+    columns copied, the new ones zero, so the warm-started model computes what the old one did
+    until it learns to use the new inputs."""
     from safetensors.torch import load_file
 
     src = load_file(str(model_dir / "model.safetensors"))
@@ -114,7 +117,13 @@ def warm_start(model, model_dir: Path) -> dict:
     copied, fresh = [], []
     with torch.no_grad():
         for name, p in own.items():
-            if name in src:
+            if (name == "embed.vertex.weight" and name in src and src[name].ndim == 2
+                    and src[name].shape[0] == p.shape[0] and src[name].shape[1] < p.shape[1]):
+                p.zero_()
+                p[:, : src[name].shape[1]] = src[name].to(p.dtype)
+                copied.append(name)
+                fresh.append(f"{name}[:, {src[name].shape[1]}:]")
+            elif name in src:
                 if tuple(src[name].shape) != tuple(p.shape):
                     raise SystemExit(f"--init-from: {name} has shape {tuple(src[name].shape)}, "
                                      f"the model {tuple(p.shape)}")

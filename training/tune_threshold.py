@@ -43,9 +43,9 @@ def sample_inputs(model, sh: Shards, i: int) -> dict:
                              "`meshpad dataset` (format v2)")
         o = sh.dele[1]
         counts = sh.del_features[o[i] : o[i + 1]]
-        if counts.shape[1] != model.cfg.vertex_features:
+        if counts.shape[1] < model.cfg.vertex_features:
             raise ShardError(f"dataset has {counts.shape[1]} vertex features, the model "
-                             f"{model.cfg.vertex_features}")
+                             f"{model.cfg.vertex_features}: regenerate it")
         kw["counts"] = counts
     return kw
 

@@ -28,8 +28,8 @@ use glam::Vec3;
 use meshpad_mesh::{ops, tokenizer, Mesh, QuantizedMesh};
 use meshpad_sketch::camera::{TRAIN_AZIMUTH_DEG, TRAIN_ELEVATION_DEG};
 use meshpad_sketch::{
-    augment, edge_map, split_strokes, vertex_window_counts, Camera, CpuRenderer, Renderer,
-    StrokeSet, VERTEX_FEATURES,
+    augment, edge_map, split_strokes, vertex_features, Camera, CpuRenderer, RenderBuffers,
+    Renderer, StrokeSet, VERTEX_FEATURES,
 };
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -140,8 +140,8 @@ pub struct EditSample {
     /// Per `del_tokens` entry: 1 on a vertex of an `M_r` face, 0 on another vertex, 2 on `&`.
     pub del_labels: Vec<u8>,
     /// Per `del_tokens` entry: the deletion model's vertex features,
-    /// [`vertex_window_counts`] of `strokes` (the augmented sketch the model sees) in the
-    /// sample's view.
+    /// [`vertex_features`] of `strokes` (the augmented sketch the model sees) and of `mesh`'s
+    /// render in the sample's view.
     pub del_features: Vec<[u8; VERTEX_FEATURES]>,
 }
 
@@ -254,7 +254,12 @@ pub fn build_sample(
         let del_labels = deletion_labels(&crop.mesh, &crop.mesh_tokens, &crop.edited);
         // Derived from the final sketch and the view alone: no draw from `rng`, so adding the
         // features left every earlier field of every sample unchanged.
-        let del_features = vertex_window_counts(&strokes, &ctx.camera, &crop.mesh_tokens.tokens)?;
+        let del_features = vertex_features(
+            &strokes,
+            &ctx.camera,
+            &crop.mesh_tokens.tokens,
+            &crop.render,
+        )?;
         return Ok(EditSample {
             split,
             index,
@@ -300,6 +305,8 @@ struct Crop {
     kept_tokens: Vec<u16>,
     target_tokens: Vec<u16>,
     strokes: StrokeSet,
+    /// The render of `mesh` the strokes come from (the vertex features' visibility test).
+    render: RenderBuffers,
 }
 
 /// Everything about one complete shape in one view that the volume redraws share.
@@ -339,7 +346,7 @@ impl<'a> ShapeContext<'a> {
             return Ok(None);
         }
         let all = vec![true; self.complete.faces().len()];
-        let strokes = self.strokes(&all, &all, config)?;
+        let (strokes, render) = self.strokes(&all, &all, config)?;
         Ok(Some(Crop {
             volumes: VolumePair::SCRATCH,
             mesh: self.complete.clone(),
@@ -349,6 +356,7 @@ impl<'a> ShapeContext<'a> {
             target_tokens: tokens.tokens.clone(),
             mesh_tokens: tokens,
             strokes,
+            render,
         }))
     }
 
@@ -410,7 +418,7 @@ impl<'a> ShapeContext<'a> {
             {
                 continue;
             }
-            let strokes = match strokes {
+            let (strokes, render) = match strokes {
                 Some(s) => s,
                 None => self.strokes(&crop_mask, &edited_mask, config)?,
             };
@@ -423,6 +431,7 @@ impl<'a> ShapeContext<'a> {
                 kept_tokens,
                 target_tokens,
                 strokes,
+                render,
             }));
         }
         Ok(None)
@@ -452,11 +461,14 @@ impl<'a> ShapeContext<'a> {
         crop: &[bool],
         edited: &[bool],
         config: &SampleConfig,
-    ) -> Result<StrokeSet, DataError> {
+    ) -> Result<(StrokeSet, RenderBuffers), DataError> {
         let (faces, flags) = self.selected(crop, edited);
         let buffers =
             CpuRenderer.render(&self.positions, &faces, &self.camera, config.image_size)?;
-        Ok(split_strokes(&edge_map(&buffers), &buffers, &flags))
+        Ok((
+            split_strokes(&edge_map(&buffers), &buffers, &flags),
+            buffers,
+        ))
     }
 
     /// The silhouette coverage of `M` over `M_c` in the view, with `M`'s strokes from the same
@@ -466,7 +478,7 @@ impl<'a> ShapeContext<'a> {
         crop: &[bool],
         edited: &[bool],
         config: &SampleConfig,
-    ) -> Result<(f64, StrokeSet), DataError> {
+    ) -> Result<(f64, (StrokeSet, RenderBuffers)), DataError> {
         let (faces, flags) = self.selected(crop, edited);
         let buffers =
             CpuRenderer.render(&self.positions, &faces, &self.camera, config.image_size)?;
@@ -489,10 +501,8 @@ impl<'a> ShapeContext<'a> {
         } else {
             buffers.coverage() as f64 / full as f64
         };
-        Ok((
-            coverage,
-            split_strokes(&edge_map(&buffers), &buffers, &flags),
-        ))
+        let strokes = split_strokes(&edge_map(&buffers), &buffers, &flags);
+        Ok((coverage, (strokes, buffers)))
     }
 }
 

@@ -1,12 +1,13 @@
-//! Shard format 2: the deletion vertex features (`del_features`, data/SHARDS.md) of generated
+//! Shard format 3: the deletion vertex features (`del_features`, data/SHARDS.md) of generated
 //! samples, and the guarantee that adding them changed no earlier field of any sample.
 
+use glam::Vec3;
 use meshpad_data::dataset::{write_dataset, DatasetConfig};
 use meshpad_data::sample::{build_sample, EditSample, SampleConfig};
 use meshpad_data::shapes::Split;
 use meshpad_data::shard::{read_shard, LABEL_DELETE, LABEL_KEEP, LABEL_SPLIT, VERTEX_FEATURES};
 use meshpad_mesh::tokenizer::SPLIT;
-use meshpad_sketch::{vertex_window_counts, Camera};
+use meshpad_sketch::{vertex_features, Camera, CpuRenderer, Renderer};
 
 /// FNV-1a 64, a hash that is stable across Rust versions (std's `DefaultHasher` is not).
 fn fnv(hash: &mut u64, bytes: &[u8]) {
@@ -52,11 +53,18 @@ fn samples(n: u64, config: &SampleConfig) -> Vec<EditSample> {
 }
 
 #[test]
-fn features_are_the_window_counts_of_the_stored_sketch() {
-    for s in samples(12, &SampleConfig::default()) {
+fn features_are_those_of_the_stored_sketch_and_the_mesh_render() {
+    let config = SampleConfig::default();
+    for s in samples(12, &config) {
         assert_eq!(s.del_features.len(), s.del_tokens.len());
         let camera = Camera::new(s.azimuth_deg, s.elevation_deg).expect("camera");
-        let want = vertex_window_counts(&s.strokes, &camera, &s.del_tokens).expect("counts");
+        let positions: Vec<Vec3> = (0..s.mesh.vertices().len() as u32)
+            .map(|i| s.mesh.vertex_position(i))
+            .collect();
+        let render = CpuRenderer
+            .render(&positions, s.mesh.faces(), &camera, config.image_size)
+            .expect("render");
+        let want = vertex_features(&s.strokes, &camera, &s.del_tokens, &render).expect("features");
         assert_eq!(s.del_features, want);
         for (k, (&t, f)) in s.del_tokens.iter().zip(&s.del_features).enumerate() {
             if t == SPLIT {
@@ -113,6 +121,32 @@ fn deleted_vertices_sit_on_edit_strokes_more_often_than_kept_ones() {
 }
 
 #[test]
+fn some_vertices_are_hidden_and_most_are_not() {
+    // Per vertex (its x token): whether the hidden flag is set.
+    let (mut vertices, mut hidden) = (0usize, 0usize);
+    for s in samples(20, &SampleConfig::default()) {
+        let mut i = 0;
+        while i < s.del_tokens.len() {
+            if s.del_tokens[i] == SPLIT {
+                i += 1;
+                continue;
+            }
+            vertices += 1;
+            hidden += usize::from(s.del_features[i][8] == 1);
+            assert!(s.del_features[i][8] <= 1);
+            i += 3;
+        }
+    }
+    let share = hidden as f64 / vertices as f64;
+    // Closed furniture seen from one side hides part of itself; a broken depth test hides
+    // nothing or everything.
+    assert!(
+        (0.05..0.6).contains(&share),
+        "{hidden} of {vertices} vertices hidden"
+    );
+}
+
+#[test]
 fn written_shards_carry_the_features() {
     let dir = std::env::temp_dir().join(format!("meshpad-data-features-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -120,12 +154,12 @@ fn written_shards_carry_the_features() {
     config.shard_size = 4;
     config.threads = 1;
     let manifest = write_dataset(&config, &dir, &|_| {}).expect("write");
-    assert_eq!(manifest.format_version, 2);
+    assert_eq!(manifest.format_version, 3);
     let mut index = 0;
     for entry in &manifest.shards {
         for record in read_shard(&dir.join(&entry.file)).expect("read") {
             let sample = build_sample(Split::Val, 5, index, &config.sample).expect("sample");
-            let features = record.del_features.as_ref().expect("format 2 has features");
+            let features = record.del_features.as_ref().expect("format 3 has features");
             assert_eq!(features.len(), record.del_tokens.len());
             assert_eq!(features, &sample.del_features);
             index += 1;

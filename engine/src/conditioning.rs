@@ -1,7 +1,7 @@
 //! The two conditioning inputs of schema version 2 (MODEL_SPEC.md sections 2.3 and 2.4): the
 //! camera view a sketch was drawn in, and the deletion model's per-token vertex features.
 //!
-//! Both are tiny (8 and 6 values), so they are computed on the host in plain loops; the
+//! Both are tiny (8 and 9 values), so they are computed on the host in plain loops; the
 //! networks add their projections to the sketch prefix and to the token embeddings.
 //!
 //! ```
@@ -23,16 +23,24 @@ pub const VIEW_FEATURES: usize = 8;
 /// Window radii of the deletion vertex features, in pixels.
 pub const VERTEX_FEATURE_RADII: [u32; 3] = [1, 3, 6];
 
-/// Values per token of the deletion vertex features: (keep, edit) per radius.
-pub const VERTEX_FEATURES: usize = 2 * VERTEX_FEATURE_RADII.len();
+/// Values per token of the deletion vertex features: (keep, edit) window counts per radius,
+/// (keep, edit) stroke distances, hidden.
+pub const VERTEX_FEATURES: usize = 2 * VERTEX_FEATURE_RADII.len() + 3;
 
-/// The window counts of one token of `S` (MODEL_SPEC.md section 2.3), in the order keep r1,
-/// edit r1, keep r3, edit r3, keep r6, edit r6; each clipped to `2r + 1`. What
-/// `meshpad_sketch::vertex_window_counts` returns per token.
+/// The `vertex_features` a config may name besides 0: the nine features, or the first six (the
+/// window counts alone, what deletion models before the distances and the hidden flag were
+/// trained on; such a model reads the first six values of every row).
+pub const VERTEX_FEATURE_WIDTHS: [usize; 2] = [6, VERTEX_FEATURES];
+
+/// The vertex features of one token of `S` (MODEL_SPEC.md section 2.3), in the order keep r1,
+/// edit r1, keep r3, edit r3, keep r6, edit r6 (window counts, each clipped to `2r + 1`), keep
+/// distance, edit distance (Chebyshev pixels to the nearest stroke, clipped to 31), hidden (0 or
+/// 1). What `meshpad_sketch::vertex_features` returns per token.
 pub type VertexCounts = [u8; VERTEX_FEATURES];
 
-/// Per feature, the largest count and its divisor: `2r + 1` (3, 3, 7, 7, 13, 13).
-pub const VERTEX_COUNT_MAX: [u8; VERTEX_FEATURES] = [3, 3, 7, 7, 13, 13];
+/// Per feature, the largest value and its divisor: `2r + 1` for the windows (3, 3, 7, 7, 13,
+/// 13), 31 for the distances, 1 for the hidden flag.
+pub const VERTEX_COUNT_MAX: [u8; VERTEX_FEATURES] = [3, 3, 7, 7, 13, 13, 31, 31, 1];
 
 /// The camera view of a sketch: the azimuth and elevation of `meshpad_sketch::Camera`, in
 /// degrees (the engine does not depend on the sketch crate; `Camera::azimuth_deg` and
@@ -75,7 +83,8 @@ pub fn view_features(view: ViewAngles) -> [f32; VIEW_FEATURES] {
     .map(|x| x as f32)
 }
 
-/// `counts / (2r + 1)` per feature (f32 division), the vertex feature vector of one token.
+/// `counts / VERTEX_COUNT_MAX` per feature (f32 division), the vertex feature vector of one
+/// token.
 pub fn vertex_feature_values(counts: &VertexCounts) -> [f32; VERTEX_FEATURES] {
     let mut out = [0.0; VERTEX_FEATURES];
     for ((o, &c), &m) in out.iter_mut().zip(counts).zip(&VERTEX_COUNT_MAX) {
@@ -84,8 +93,8 @@ pub fn vertex_feature_values(counts: &VertexCounts) -> [f32; VERTEX_FEATURES] {
     out
 }
 
-/// Checks caller-given counts against a body of `tokens` tokens: one row per token, every
-/// count within `0..=2r+1`.
+/// Checks caller-given features against a body of `tokens` tokens: one row per token, every
+/// value within `0..=VERTEX_COUNT_MAX`.
 pub fn check_vertex_counts(counts: &[VertexCounts], tokens: usize) -> Result<(), DecodeError> {
     if counts.len() != tokens {
         return Err(DecodeError::VertexCountsLength {
@@ -141,24 +150,46 @@ mod tests {
     }
 
     #[test]
-    fn vertex_counts_are_divided_by_the_window_side_and_checked() {
-        let v = vertex_feature_values(&[3, 1, 7, 0, 13, 6]);
-        assert_eq!(v, [1.0, 1.0 / 3.0, 1.0, 0.0, 1.0, 6.0 / 13.0]);
-        assert!(check_vertex_counts(&[[0; 6]; 4], 4).is_ok());
+    fn vertex_features_are_divided_by_their_maximum_and_checked() {
+        let v = vertex_feature_values(&[3, 1, 7, 0, 13, 6, 31, 4, 1]);
         assert_eq!(
-            check_vertex_counts(&[[0; 6]; 3], 4),
+            v,
+            [
+                1.0,
+                1.0 / 3.0,
+                1.0,
+                0.0,
+                1.0,
+                6.0 / 13.0,
+                1.0,
+                4.0 / 31.0,
+                1.0
+            ]
+        );
+        assert!(check_vertex_counts(&[[0; 9]; 4], 4).is_ok());
+        assert_eq!(
+            check_vertex_counts(&[[0; 9]; 3], 4),
             Err(DecodeError::VertexCountsLength {
                 expected: 4,
                 found: 3
             })
         );
         assert_eq!(
-            check_vertex_counts(&[[0; 6], [0, 0, 8, 0, 0, 0]], 2),
+            check_vertex_counts(&[[0; 9], [0, 0, 8, 0, 0, 0, 0, 0, 0]], 2),
             Err(DecodeError::VertexCountRange {
                 position: 1,
                 feature: 2,
                 count: 8,
                 max: 7
+            })
+        );
+        assert_eq!(
+            check_vertex_counts(&[[0, 0, 0, 0, 0, 0, 32, 0, 0]], 1),
+            Err(DecodeError::VertexCountRange {
+                position: 0,
+                feature: 6,
+                count: 32,
+                max: 31
             })
         );
     }

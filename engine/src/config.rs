@@ -5,7 +5,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::conditioning::{VERTEX_FEATURES, VIEW_FEATURES};
+use crate::conditioning::{VERTEX_FEATURES, VERTEX_FEATURE_WIDTHS, VIEW_FEATURES};
 use crate::error::LoadError;
 use crate::layout::{LAYOUT_VERSION, VOCAB_SIZE};
 
@@ -70,8 +70,8 @@ pub struct RawConfig {
     pub ln_eps: f64,
     /// View features added to the sketch prefix: 0 (none) or 8 (MODEL_SPEC.md section 2.4).
     pub view_features: usize,
-    /// Vertex features added to the deletion token embeddings: 0 (none) or 6
-    /// (MODEL_SPEC.md section 2.3); 0 for an addition model.
+    /// Vertex features added to the deletion token embeddings: 0 (none), 9, or 6 (the first
+    /// six, window counts only; MODEL_SPEC.md section 2.3); 0 for an addition model.
     pub vertex_features: usize,
     /// Addition only: the speculator.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -120,8 +120,8 @@ pub struct Config {
     pub ln_eps: f32,
     /// View features of the sketch encoder (0 or 8): with 8 every request needs a view.
     pub view_features: usize,
-    /// Vertex features of the deletion embeddings (0 or 6): with 6 every deletion call needs
-    /// the window counts.
+    /// Vertex features of the deletion embeddings (0, 6 or 9): with 6 or 9 every deletion call
+    /// needs the vertex features (a 6-feature model reads the first six of each row).
     pub vertex_features: usize,
     /// Speculator embedding scale `alpha` (addition only).
     pub spec_emb_scale: Option<f32>,
@@ -241,10 +241,13 @@ impl Config {
                 format!("is {}, must be 0 or {VIEW_FEATURES}", raw.view_features),
             ));
         }
-        if raw.vertex_features != 0 && raw.vertex_features != VERTEX_FEATURES {
+        if raw.vertex_features != 0 && !VERTEX_FEATURE_WIDTHS.contains(&raw.vertex_features) {
             return Err(bad(
                 "vertex_features",
-                format!("is {}, must be 0 or {VERTEX_FEATURES}", raw.vertex_features),
+                format!(
+                    "is {}, must be 0 or one of {VERTEX_FEATURE_WIDTHS:?}",
+                    raw.vertex_features
+                ),
             ));
         }
         if raw.model_type == ModelType::Addition && raw.vertex_features != 0 {
@@ -429,7 +432,7 @@ mod tests {
     #[test]
     fn checks_view_and_vertex_features() {
         let cfg = Config::from_raw(&Config::default_raw(ModelType::Deletion)).unwrap();
-        assert_eq!((cfg.view_features, cfg.vertex_features), (8, 6));
+        assert_eq!((cfg.view_features, cfg.vertex_features), (8, 9));
         let cfg = Config::from_raw(&Config::default_raw(ModelType::Addition)).unwrap();
         assert_eq!((cfg.view_features, cfg.vertex_features), (8, 0));
         let field = |raw: &RawConfig| match Config::from_raw(raw) {
@@ -446,6 +449,8 @@ mod tests {
         let mut raw = Config::default_raw(ModelType::Deletion);
         raw.vertex_features = 7;
         assert_eq!(field(&raw), Some("vertex_features"));
+        raw.vertex_features = 6;
+        assert_eq!(field(&raw), None);
         raw.vertex_features = 0;
         raw.view_features = 0;
         assert_eq!(field(&raw), None);

@@ -102,9 +102,9 @@ pub enum DecodeError {
     #[error("the view angles must be finite")]
     ViewNotFinite,
     /// The model takes vertex features (`vertex_features` > 0) and none were given.
-    #[error("the model takes vertex features: pass the window counts of every token")]
+    #[error("the model takes vertex features: pass the vertex features of every token")]
     MissingVertexCounts,
-    /// The vertex window counts do not have one row per token of the body.
+    /// The vertex features do not have one row per token of the body.
     #[error("vertex counts have {found} rows, the body has {expected} tokens")]
     VertexCountsLength {
         /// Tokens in the body.
@@ -112,12 +112,14 @@ pub enum DecodeError {
         /// Rows given.
         found: usize,
     },
-    /// A vertex window count exceeds its window side `2r + 1`.
-    #[error("vertex count {count} of feature {feature} at token {position} exceeds {max}")]
+    /// A vertex feature exceeds its largest value (`2r + 1` for a window count, 31 for a
+    /// distance, 1 for the hidden flag).
+    #[error("vertex feature {feature} is {count} at token {position}, above its maximum {max}")]
     VertexCountRange {
         /// Index in the body.
         position: usize,
-        /// Feature index (keep r1, edit r1, keep r3, edit r3, keep r6, edit r6).
+        /// Feature index (keep r1, edit r1, keep r3, edit r3, keep r6, edit r6, keep distance,
+        /// edit distance, hidden).
         feature: usize,
         /// The count given.
         count: u8,

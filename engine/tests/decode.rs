@@ -216,16 +216,27 @@ fn cancellation_stops_between_steps() {
 fn deletion_scores_every_vertex_occurrence() {
     let dir = model_dir(ModelType::Deletion, WeightDtype::F16);
     let model = DeletionModel::load(dir.path(), Arc::new(CpuBackend::new(1))).unwrap();
-    assert_eq!(model.config().vertex_features, 6);
+    assert_eq!(model.config().vertex_features, 9);
     let body: Vec<u16> = (0..5u16)
         .flat_map(|i| [3 + i, 30 + i, 60 + 2 * i])
         .collect();
     let sketch = request(0, false).sketch;
-    // The same counts for the three tokens of a vertex, as vertex_window_counts gives them.
+    // The same features for the three tokens of a vertex, as meshpad_sketch::vertex_features
+    // gives them.
     let counts: Vec<VertexCounts> = (0..body.len())
         .map(|t| {
             let v = (t / 3) as u8;
-            [v % 4, (v + 1) % 4, v, 7 - v, 2 * v, 13 - v]
+            [
+                v % 4,
+                (v + 1) % 4,
+                v,
+                7 - v,
+                2 * v,
+                13 - v,
+                6 * v,
+                31 - v,
+                v % 2,
+            ]
         })
         .collect();
     let p = model
@@ -238,11 +249,20 @@ fn deletion_scores_every_vertex_occurrence() {
         .predict(&sketch, Some(view(3)), &body, Some(&counts))
         .unwrap();
     assert_ne!(p, other_view);
-    let zeros = vec![[0u8; 6]; body.len()];
+    let zeros = vec![[0u8; 9]; body.len()];
     let no_strokes = model
         .predict(&sketch, Some(view(0)), &body, Some(&zeros))
         .unwrap();
     assert_ne!(p, no_strokes);
+    // The hidden flag alone reaches the logits too.
+    let mut flipped = counts.clone();
+    for row in &mut flipped {
+        row[8] ^= 1;
+    }
+    let other_hidden = model
+        .predict(&sketch, Some(view(0)), &body, Some(&flipped))
+        .unwrap();
+    assert_ne!(p, other_hidden);
     // Missing or misaligned conditioning is a typed error, never a panic.
     assert_eq!(
         model.predict(&sketch, None, &body, Some(&counts)),
@@ -266,6 +286,17 @@ fn deletion_scores_every_vertex_occurrence() {
         Err(DecodeError::VertexCountRange {
             position: 4,
             feature: 0,
+            ..
+        })
+    ));
+    let mut big = counts.clone();
+    big[2][8] = 2;
+    assert!(matches!(
+        model.predict(&sketch, Some(view(0)), &body, Some(&big)),
+        Err(DecodeError::VertexCountRange {
+            position: 2,
+            feature: 8,
+            max: 1,
             ..
         })
     ));

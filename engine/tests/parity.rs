@@ -72,15 +72,15 @@ fn view(st: &SafeTensors<'_>) -> ViewAngles {
     }
 }
 
-/// The fixture's `counts` `[len(S), 6]` u8.
+/// The fixture's `counts` `[len(S), 9]` u8 (the vertex features).
 fn counts(st: &SafeTensors<'_>) -> Vec<VertexCounts> {
     let t = st.tensor("counts").expect("fixture lacks counts");
     assert_eq!(t.dtype(), Dtype::U8, "counts");
-    assert_eq!(t.shape().len(), 2, "counts is [len(S), 6]");
-    assert_eq!(t.shape()[1], 6, "counts is [len(S), 6]");
+    assert_eq!(t.shape().len(), 2, "counts is [len(S), 9]");
+    assert_eq!(t.shape()[1], 9, "counts is [len(S), 9]");
     t.data()
-        .chunks_exact(6)
-        .map(|c| c.try_into().expect("six counts"))
+        .chunks_exact(9)
+        .map(|c| c.try_into().expect("nine features"))
         .collect()
 }
 
@@ -191,14 +191,14 @@ fn deletion_logits_match_the_reference() {
         let name = meshpad_engine::Backend::name(&*be);
         let model = DeletionModel::load(&dir("deletion"), be).expect("fixture model loads");
         let cfg = model.config();
-        assert_eq!((cfg.view_features, cfg.vertex_features), (8, 6));
+        assert_eq!((cfg.view_features, cfg.vertex_features), (8, 9));
         let got = model
             .predict_logits(&sketch, view, body, Some(&counts))
             .expect("predict");
         let e = max_err(&got, &want);
         assert!(e < TOL, "{name}: deletion logits max abs error {e}");
         // Both conditioning inputs reach the logits by far more than the tolerance.
-        let zeros = vec![[0u8; 6]; body.len()];
+        let zeros = vec![[0u8; 9]; body.len()];
         let no_counts = model
             .predict_logits(&sketch, view, body, Some(&zeros))
             .expect("predict");

@@ -10,7 +10,7 @@ use meshpad_data::shard::LABEL_DELETE;
 use meshpad_engine::CpuBackend;
 use meshpad_mesh::metrics::{chamfer_1e3, topology, TopologyStats};
 use meshpad_mesh::{io, tokenizer, QuantizedMesh};
-use meshpad_sketch::{vertex_window_counts, Camera};
+use meshpad_sketch::{mesh_vertex_features, Camera};
 use rayon::prelude::*;
 
 use crate::candidates::{generate_jobs, Job, Outcome, DEFAULT_MAX_BATCH};
@@ -140,7 +140,7 @@ fn method_notes(cfg: &EvalConfig) -> Vec<String> {
         "tokens/s: generated tokens of all candidates over the wall time of decoding (prefill included), batched.".to_owned(),
         "Editing: the first test samples with a non-empty M_k, clean strokes in their own view. Addition: the shipped settings with M_k as the kept prefix, reranked against all strokes; CD of the added part against M_r in the sample's own frame (no renormalisation, so misplacement counts), same sample count and seed; kept faces preserved = kept faces found with identical grid positions after ops::merge, over valid additions.".to_owned(),
         format!(
-            "Deletion: the deletion model on (M, strokes, the sample's view, the vertex window counts of meshpad_sketch::vertex_window_counts) with the config's threshold, on the first {} editing samples (the addition ones first); a vertex is truly deleted when its tokens carry label 1 (a vertex of an M_r face); a face is truly deleted when any of its vertices is (paper eq. 1, so a perfect vertex predictor scores face F1 = 1). Precision/recall/F1 pooled over samples.",
+            "Deletion: the deletion model on (M, strokes, the sample's view, the vertex features of meshpad_sketch::mesh_vertex_features) with the config's threshold, on the first {} editing samples (the addition ones first); a vertex is truly deleted when its tokens carry label 1 (a vertex of an M_r face); a face is truly deleted when any of its vertices is (paper eq. 1, so a perfect vertex predictor scores face F1 = 1). Precision/recall/F1 pooled over samples.",
             cfg.deletion_limit.max(cfg.limit)
         ),
         "Topology: meshpad_mesh::metrics::topology of valid outputs, retrieved shapes and the test meshes M_c, averaged.".to_owned(),
@@ -265,9 +265,9 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
     for s in &del_edits {
         let tokens = tokenizer::tokenize(&s.mesh);
         // The sample's own camera: the model's view input and the projection of the vertex
-        // window counts (engine/MODEL_SPEC.md sections 2.3-2.4).
+        // features (engine/MODEL_SPEC.md sections 2.3-2.4).
         let camera = Camera::new(s.azimuth_deg, s.elevation_deg)?;
-        let counts = vertex_window_counts(&s.strokes, &camera, &tokens.tokens)?;
+        let counts = mesh_vertex_features(&s.strokes, &camera, &s.mesh, &tokens.tokens)?;
         let mask = deletion.faces_to_delete(
             &s.strokes.to_model_input(),
             Some(view_angles(&camera)),

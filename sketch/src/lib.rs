@@ -7,7 +7,7 @@
 //! in black, edit strokes `I_r` in red, their PNG form and the model's `[2, S, S]` input),
 //! reading user sketches of any size and colour ([`StrokeSet::from_png`]), the sketch
 //! [`diff`], the training [`augment`]ations and image conditioning ([`photo_to_sketch`]), and
-//! the deletion model's per-vertex stroke counts ([`vertex_features`]).
+//! the deletion model's per-vertex features ([`vertex_features()`]).
 //!
 //! It does not own meshes or mesh files (`meshpad-mesh`), the corpus or sample generation
 //! (`meshpad-data`), or any model (`meshpad-engine`).
@@ -57,4 +57,7 @@ pub use strokes::{
     split_strokes, visibility_mask, StrokeSet, EDIT_RGB, KEEP_RGB, MASK_DILATION_PX,
 };
 pub use user::{png_dimensions, ImageLimits};
-pub use vertex_features::{vertex_window_counts, VERTEX_FEATURES, VERTEX_FEATURE_RADII};
+pub use vertex_features::{
+    mesh_vertex_features, vertex_features, HIDDEN_DEPTH_TOLERANCE, STROKE_DISTANCE_MAX,
+    VERTEX_FEATURES, VERTEX_FEATURE_DIVISORS, VERTEX_FEATURE_RADII,
+};

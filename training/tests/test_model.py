@@ -32,7 +32,7 @@ def spec_shapes(cfg):
     if cfg.view_features:
         s["sketch.view.weight"], s["sketch.view.bias"] = [d, 8], [d]
     if cfg.vertex_features:
-        s["embed.vertex.weight"] = [d, 6]
+        s["embed.vertex.weight"] = [d, cfg.vertex_features]
     if cfg.model_type == "addition":
         s["head.weight"] = [v, d]
         for j in range(2):
@@ -71,7 +71,9 @@ def test_default_config_matches_spec_example():
 def test_config_inputs_of_schema_2():
     add, dele = mm.MeshPadConfig.default("addition"), mm.MeshPadConfig.default("deletion")
     assert (add.view_features, add.vertex_features) == (8, 0)
-    assert (dele.view_features, dele.vertex_features) == (8, 6)
+    assert (dele.view_features, dele.vertex_features) == (8, 9)
+    # the session-3 width (window counts only) still loads
+    assert mm.MeshPadConfig.default("deletion", vertex_features=6).vertex_features == 6
     for k, v in (("view_features", 7), ("vertex_features", 5)):
         with pytest.raises(ValueError, match=k):
             mm.MeshPadConfig.default("deletion", **{k: v})
@@ -85,9 +87,15 @@ def test_view_and_vertex_feature_values():
     np.testing.assert_allclose(f[0], [0, 1, 0.5, np.sqrt(0.75), 0, 1, np.sqrt(0.75), 0.5],
                                atol=1e-7)
     np.testing.assert_allclose(f[1], [-1, 0, 0, 1, 0, -1, 0, 1], atol=1e-7)
-    v = mm.vertex_feature_values(np.array([[3, 0, 7, 1, 13, 2]], np.uint8))
+    v = mm.vertex_feature_values(np.array([[3, 0, 7, 1, 13, 2, 31, 4, 1]], np.uint8))
     assert v.dtype == np.float32
-    np.testing.assert_allclose(v[0], [1, 0, 1, 1 / 7, 1, 2 / 13], rtol=1e-7)
+    np.testing.assert_allclose(v[0], [1, 0, 1, 1 / 7, 1, 2 / 13, 1, 4 / 31, 1], rtol=1e-7)
+    # a six-feature model reads the first six values; format v2 rows are six wide
+    np.testing.assert_array_equal(mm.vertex_feature_values(v * 0 + 1, 6).shape, (1, 6))
+    six = mm.vertex_feature_values(np.array([[3, 0, 7, 1, 13, 2]], np.uint8))
+    np.testing.assert_allclose(six[0], [1, 0, 1, 1 / 7, 1, 2 / 13], rtol=1e-7)
+    with pytest.raises(ValueError):
+        mm.vertex_feature_values(np.zeros((1, 6), np.uint8), 9)
 
 
 def test_config_rejects_unknown_fields_and_versions():
@@ -216,7 +224,7 @@ def test_deletion_logits_one_per_occurrence_and_padding_invariant():
     s2 = runs_to_tokens(random_runs(rng, 2, 5, 5))[: t - 2]
     t2, r2 = mm.deletion_layout(s2)
     tb[1, : len(t2)], rb[1, : len(t2)] = torch.from_numpy(t2), torch.from_numpy(r2)
-    fb = torch.zeros(2, t, 6)
+    fb = torch.zeros(2, t, mm.VERTEX_FEATURES)
     fb[0, 1 : len(toks) - 1] = torch.from_numpy(mm.vertex_feature_values(counts))
     fb[1, 1 : len(t2) - 1] = torch.from_numpy(
         mm.vertex_feature_values(random_window_counts(rng, s2)))

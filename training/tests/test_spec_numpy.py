@@ -72,11 +72,11 @@ def view_features(azimuth_deg, elevation_deg):
 
 
 # Spec section 2.3: window radii 1, 3, 6 -> divisors 2r+1 per (keep, edit) pair.
-COUNT_DIVISORS = np.array([3, 3, 7, 7, 13, 13], np.float32)
+COUNT_DIVISORS = np.array([3, 3, 7, 7, 13, 13, 31, 31, 1], np.float32)
 
 
 def vertex_features(counts):
-    """``[len(S), 6]`` window counts -> ``count / (2r+1)`` (f32 division)."""
+    """``[len(S), 9]`` vertex features -> ``value / divisor`` (f32 division, spec 2.3)."""
     return (np.asarray(counts).astype(np.float32) / COUNT_DIVISORS).astype(np.float64)
 
 
@@ -179,20 +179,20 @@ def test_deletion_fixture_matches_the_spec():
     toks = fx["tokens"].tolist()
     assert toks[0] == 0 and toks[-1] == 1
     runs = [0] + run_ids(toks[1:-1]) + [1]
-    assert cfg["view_features"] == 8 and cfg["vertex_features"] == 6
+    assert cfg["view_features"] == 8 and cfg["vertex_features"] == 9
     view = fx["view"].astype(np.float64)
     counts = fx["counts"]
     body = np.array(toks[1:-1])
-    # the fixture's counts are valid window counts (section 2.3): one row per token of S,
-    # each within [0, 2r+1], zero on `&`, the same for the three tokens of a vertex
-    assert counts.shape == (len(body), 6)
+    # the fixture's counts are valid vertex features (section 2.3): one row per token of S,
+    # each within its range, zero on `&`, the same for the three tokens of a vertex
+    assert counts.shape == (len(body), 9)
     assert (counts.astype(np.int64) <= COUNT_DIVISORS.astype(np.int64)).all()
     assert (counts[body == 131] == 0).all()
     coord = np.flatnonzero(body != 131).reshape(-1, 3)
     assert all((counts[o] == counts[o[0]]).all() for o in coord)
     assert counts.max() > 0
-    # x_t += W_vertex f_t, f = counts / (2r+1) on the tokens of S, zeros on bos and eos
-    f = np.zeros((len(toks), 6))
+    # x_t += W_vertex f_t, f = counts / divisors on the tokens of S, zeros on bos and eos
+    f = np.zeros((len(toks), 9))
     f[1:-1] = vertex_features(counts)
     bitmap = fx["sketch"].astype(np.float64)
     n = len(toks) + (cfg["image_size"] // cfg["patch_size"]) ** 2
@@ -222,7 +222,7 @@ def test_fixture_models_are_f32_and_name_complete(sub):
     assert {v.dtype for v in raw.values()} == {np.dtype("float32")}
     assert cfg["model_type"] == sub and cfg["schema_version"] == 2
     assert cfg["view_features"] == 8 and "sketch.view.weight" in raw
-    assert cfg["vertex_features"] == (6 if sub == "deletion" else 0)
+    assert cfg["vertex_features"] == (9 if sub == "deletion" else 0)
     assert ("embed.vertex.weight" in raw) == (sub == "deletion")
     fx = load_file(str(DEFAULT_OUT / sub / "fixture.safetensors"))
     assert fx["view"].dtype == np.float32 and fx["view"].shape == (2,)

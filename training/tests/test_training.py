@@ -67,12 +67,12 @@ def test_v1_shards_refuse_vertex_features(synth_dir):
 def test_v2_shards_round_trip_del_features_through_collate(synth_dir, synth_v2_dir):
     v1, sh = Shards.load(synth_dir), Shards.load(synth_v2_dir)
     manifest = json.loads((synth_v2_dir / "manifest.json").read_text())
-    assert manifest["format_version"] == 2
+    assert manifest["format_version"] == 3
     # the same samples as the v1 set, plus del_features aligned with del_tokens
     assert np.array_equal(sh.dele[0], v1.dele[0]) and np.array_equal(sh.view, v1.view)
     assert sh.del_features.dtype == np.uint8
     assert sh.del_features.shape == (len(sh.dele[0]), mm.VERTEX_FEATURES)
-    limits = np.array([3, 3, 7, 7, 13, 13])
+    limits = np.array(mm.VERTEX_FEATURE_DIVISORS)
     ids = [5, 6, 7, 40, 95]  # across shards
     b = collate_deletion(sh, ids, mm.VERTEX_FEATURES)
     f = b["features"]
@@ -80,7 +80,7 @@ def test_v2_shards_round_trip_del_features_through_collate(synth_dir, synth_v2_d
     for r, i in enumerate(ids):
         toks, o = sh.del_tokens(i), sh.dele[1]
         counts = sh.del_features[o[i] : o[i + 1]]
-        # the definition: counts in [0, 2r+1], zero on `&`, one vector per vertex occurrence
+        # the definition: values within their divisors, zero on `&`, one vector per vertex
         assert (counts <= limits).all() and (counts[toks == mm.SPLIT] == 0).all()
         coord = np.flatnonzero(toks != mm.SPLIT).reshape(-1, 3)
         assert all((counts[c] == counts[c[0]]).all() for c in coord)
@@ -89,7 +89,10 @@ def test_v2_shards_round_trip_del_features_through_collate(synth_dir, synth_v2_d
         assert (row[0] == 0).all() and (row[n - 1] == 0).all() and (row[n:] == 0).all()
         np.testing.assert_array_equal(row[1 : n - 1], counts / limits.astype(np.float32))
     assert f.max() > 0
-    # and without vertex features the v2 set collates like the v1 one
+    # a six-feature model gets the first six columns
+    b6 = collate_deletion(sh, ids, 6)["features"]
+    np.testing.assert_array_equal(b6.numpy(), f[..., :6].numpy())
+    # and without vertex features the v3 set collates like the v1 one
     b0, b1 = collate_deletion(sh, ids), collate_deletion(v1, ids)
     assert b0["features"] is None
     assert all(torch.equal(b0[k], b1[k]) for k in ("tokens", "runs", "labels", "view"))
@@ -295,6 +298,30 @@ def test_warm_start_from_schema_1_reproduces_it_at_step_0(tmp_path, model_type):
             assert torch.equal(got, old.vertex_logits(bitmap, s.tolist()))
 
 
+def test_warm_start_widens_a_six_feature_deletion_model(tmp_path):
+    old = mm.DeletionModel(mm.MeshPadConfig.default("deletion", vertex_features=6, **SMALL))
+    old.init_weights(8)
+    mm.save_model_dir(old, tmp_path / "six", torch.float32)
+    new = mm.build_model(mm.MeshPadConfig.default("deletion", **SMALL))
+    new.init_weights(0)
+    info = train.warm_start(new, tmp_path / "six")
+    w = new.state_dict()["embed.vertex.weight"]
+    assert w.shape[1] == mm.VERTEX_FEATURES and info["new"] == ["embed.vertex.weight[:, 6:]"]
+    assert torch.equal(w[:, :6], old.state_dict()["embed.vertex.weight"])
+    assert w[:, 6:].abs().sum() == 0
+    # at step 0 the widened model computes what the old one did, whatever the new inputs say
+    from synth_data import random_runs, random_window_counts, random_sketch_bits, runs_to_tokens
+
+    rng = np.random.default_rng(9)
+    bitmap = torch.from_numpy(random_sketch_bits(rng).astype(np.float32))
+    s = runs_to_tokens(random_runs(rng, 3))
+    counts = random_window_counts(rng, s)
+    with torch.no_grad():
+        got = new.eval().vertex_logits(bitmap, s.tolist(), view=VIEW, counts=counts)
+        want = old.eval().vertex_logits(bitmap, s.tolist(), view=VIEW, counts=counts)
+    assert torch.equal(got, want)
+
+
 def test_warm_start_rejects_other_sizes(tmp_path):
     v1_model_dir("deletion", tmp_path / "v1", seed=1)
     other = mm.build_model(mm.MeshPadConfig.default("deletion", **{**SMALL, "d_ff": 96}))
@@ -316,10 +343,10 @@ def test_cli_warm_starts_a_deletion_run_on_v2_shards(synth_v2_dir, tmp_path):
     assert summary["init_from"]["config"]["schema_version"] == 1
     assert "embed.vertex.weight" in summary["init_from"]["new"]
     exported = mm.load_model_dir(run / "export")
-    assert exported.cfg.d_model == SMALL["d_model"] and exported.cfg.vertex_features == 6
+    assert exported.cfg.d_model == SMALL["d_model"] and exported.cfg.vertex_features == 9
     model_card.main([str(run), str(tmp_path / "card")])
     card = (tmp_path / "card" / "MODEL_CARD.md").read_text()
-    assert "warm start from" in card and "vertex window counts" in card
+    assert "warm start from" in card and "vertex features" in card
     assert "`embed.vertex.weight` (zero)" in card
 
 

@@ -14,8 +14,8 @@
 //! The networks are camera-conditioned (engine/MODEL_SPEC.md section 2.4), so every request
 //! carries a view: a fixed one, [`BENCH_VIEW`] (azimuth -45, elevation 30, the top-front-left
 //! evaluation view), reported as `view` in the output; the reference gets the same. The
-//! deletion model's vertex window counts are computed once from the deletion sketch with
-//! `meshpad_sketch::vertex_window_counts` in that view, outside the timed calls.
+//! deletion model's vertex features are computed once from the deletion sketch with
+//! `meshpad_sketch::vertex_features` in that view, outside the timed calls.
 //!
 //! Weights: `--model DIR` (an addition model directory), else `models/addition` if present,
 //! else a randomly initialised default-config model (seed 0, BF16) written to a temporary
@@ -36,7 +36,7 @@ use meshpad_engine::{
     AdditionModel, AdditionRequest, Backend, CpuBackend, DecodeBatch, DeletionModel, ModelType,
     SamplingParams, ViewAngles,
 };
-use meshpad_sketch::{vertex_window_counts, Bitmap, Camera, StrokeSet};
+use meshpad_sketch::{vertex_features, Bitmap, Camera, CpuRenderer, Renderer, StrokeSet};
 use serde_json::{json, Value};
 
 /// The view of every benchmark request (the top-front-left evaluation view).
@@ -375,7 +375,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let dstrokes = strokes(dcfg.image_size, 1);
         let dsketch = dstrokes.to_model_input();
         let camera = Camera::new(BENCH_VIEW.azimuth_deg, BENCH_VIEW.elevation_deg)?;
-        let counts = vertex_window_counts(&dstrokes, &camera, &body)?;
+        // The body is a synthetic strip, not a mesh with a render: features against an empty
+        // render (nothing hidden), the same cost as any other render's.
+        let render = CpuRenderer.render(&[], &[], &camera, dcfg.image_size as u32)?;
+        let counts = vertex_features(&dstrokes, &camera, &body, &render)?;
         let view = Some(BENCH_VIEW);
         deletion.predict(&dsketch, view, &body, Some(&counts))?;
         let deletion_ms = median_ms(5, || {

@@ -6,10 +6,12 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::DataError;
 
-/// Version of the shard format written by this crate. Version 2 added `del_features`.
-pub const FORMAT_VERSION: u32 = 2;
-/// Versions [`Manifest::read`] accepts: version 1 is version 2 without `del_features`.
-pub const READABLE_FORMAT_VERSIONS: [u32; 2] = [1, 2];
+/// Version of the shard format written by this crate. Version 2 added `del_features` (six
+/// window counts per token), version 3 widened them to the nine vertex features.
+pub const FORMAT_VERSION: u32 = 3;
+/// Versions [`Manifest::read`] accepts: version 1 is version 3 without `del_features`, version
+/// 2 reads as version 1 here (its six-feature rows are skipped, see `read_shard`).
+pub const READABLE_FORMAT_VERSIONS: [u32; 3] = [1, 2, 3];
 /// Sequence layout name of the token fields (engine/MODEL_SPEC.md).
 pub const SEQUENCE_LAYOUT: &str = "amt-v1";
 /// File name of the manifest inside a dataset directory.
@@ -134,7 +136,7 @@ mod tests {
         m.format_version = 1;
         m.write(&dir).expect("write");
         assert_eq!(Manifest::read(&dir).expect("read v1"), m);
-        m.format_version = 3;
+        m.format_version = 4;
         m.write(&dir).expect("write");
         assert!(matches!(
             Manifest::read(&dir),

@@ -37,7 +37,8 @@ pub struct ShardRecord {
     pub del_labels: Vec<u8>,
     /// One row per `del_tokens` entry: the deletion model's vertex features
     /// (`meshpad_sketch::vertex_window_counts` of the stored sketch in the stored view).
-    /// `None` in a format 1 shard, which has no `del_features` tensor.
+    /// `None` in a format 1 shard, which has no `del_features` tensor (and in a format 2 one,
+    /// whose six-value rows are not read).
     pub del_features: Option<Vec<[u8; VERTEX_FEATURES]>>,
     /// Packed sketch bits: channel 0 (I_k) then channel 1 (I_r), each `image_size^2 / 8` bytes,
     /// row-major, most significant bit first.
@@ -69,9 +70,9 @@ mod tests {
             del_tokens: vec![3, 4, 5, 131],
             del_labels: vec![0, 1, 0, 2],
             del_features: Some(vec![
-                [1, 2, 3, 4, 5, 6],
-                [1, 2, 3, 4, 5, 6],
-                [1, 2, 3, 4, 5, 6],
+                [1, 2, 3, 4, 5, 6, 7, 31, 1],
+                [1, 2, 3, 4, 5, 6, 7, 31, 1],
+                [1, 2, 3, 4, 5, 6, 7, 31, 1],
                 [0; VERTEX_FEATURES],
             ]),
             sketch: (0..2 * channel_bytes(image_size))

@@ -5,6 +5,9 @@ use std::path::Path;
 use safetensors::{Dtype, SafeTensors};
 
 use super::{ShardRecord, LABEL_SPLIT, VERTEX_FEATURES};
+
+/// Width of format 2's `del_features` rows (window counts only).
+const FORMAT_2_VERTEX_FEATURES: usize = 6;
 use crate::error::DataError;
 
 fn bad(msg: impl Into<String>) -> DataError {
@@ -89,8 +92,10 @@ fn ragged(
     Ok((vals, ranges))
 }
 
-/// The optional `del_features` tensor (format 2): `[del_tokens, VERTEX_FEATURES]` u8 rows, or
-/// `None` when the shard has none (format 1).
+/// The optional `del_features` tensor (format 3): `[del_tokens, VERTEX_FEATURES]` u8 rows, or
+/// `None` when the shard has none (format 1) or has format 2's six window counts per token,
+/// which lack the stroke distances and the hidden flag of [`VERTEX_FEATURES`] and cannot be
+/// completed from the shard (training/shards.py still reads them for six-feature models).
 fn del_features(
     st: &SafeTensors<'_>,
     tokens: usize,
@@ -99,6 +104,9 @@ fn del_features(
         return Ok(None);
     }
     let (shape, bytes) = tensor(st, "del_features", Dtype::U8, 2)?;
+    if shape == [tokens, FORMAT_2_VERTEX_FEATURES] {
+        return Ok(None);
+    }
     if shape != [tokens, VERTEX_FEATURES] {
         return Err(bad(format!(
             "del_features has shape {shape:?}, expected [{tokens}, {VERTEX_FEATURES}]"

@@ -16,9 +16,9 @@
 //! let tokens = tokenize(&mesh);
 //! let sketch = vec![0.0; 2 * 128 * 128];
 //! let view = ViewAngles { azimuth_deg: -45.0, elevation_deg: 30.0 };
-//! // One row per token of `tokens.tokens`: `meshpad_sketch::vertex_window_counts(&strokes,
-//! // &camera, &tokens.tokens)` computes them from the stroke set and its camera.
-//! let counts = vec![[0u8; 6]; tokens.tokens.len()];
+//! // One row per token of `tokens.tokens`: `meshpad_sketch::mesh_vertex_features(&strokes,
+//! // &camera, &mesh, &tokens.tokens)` computes them from the strokes, camera and mesh.
+//! let counts = vec![[0u8; 9]; tokens.tokens.len()];
 //! let mask = model.faces_to_delete(&sketch, Some(view), &mesh, &tokens, Some(&counts))?;
 //! println!("{} faces deleted", mask.face_deleted.iter().filter(|&&d| d).count());
 //! # Ok::<(), Box<dyn std::error::Error>>(())
@@ -81,8 +81,8 @@ impl<B: Backend> DeletionModel<B> {
     /// `tokenize` writes them) in sequence order.
     ///
     /// `view` is the sketch's camera view: required ([`DecodeError::MissingView`]) when the
-    /// model is camera-conditioned. `counts` are the vertex window counts of MODEL_SPEC.md
-    /// section 2.3, one row per token of `body` (`meshpad_sketch::vertex_window_counts`):
+    /// model is camera-conditioned. `counts` are the vertex features of MODEL_SPEC.md
+    /// section 2.3, one row per token of `body` (`meshpad_sketch::vertex_features`):
     /// required ([`DecodeError::MissingVertexCounts`]) when the model has vertex features;
     /// when given, they must have `body.len()` rows ([`DecodeError::VertexCountsLength`])
     /// with every count at most `2r + 1` ([`DecodeError::VertexCountRange`]).
