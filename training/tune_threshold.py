@@ -12,7 +12,7 @@ val --no-augment --scratch-fraction 0``) to tune for what the evaluation measure
 Vertices are identified by their quantized coordinates, which are unique after clean-up.
 
 Each sample is run as the engine runs it: with its view (``view`` of the shards) for a
-camera-conditioned model, and with its window counts (``del_features``, shard format v2) for a
+camera-conditioned model, and with its vertex features (``del_features``, shard format v3) for a
 model with vertex features; v1 shards lack those and are refused for such a model.
 """
 
@@ -40,7 +40,7 @@ def sample_inputs(model, sh: Shards, i: int) -> dict:
         if sh.del_features is None:
             raise ShardError("the model takes vertex features but this dataset has no "
                              "del_features (shard format v1): regenerate it with the current "
-                             "`meshpad dataset` (format v2)")
+                             "`meshpad dataset` (format v3)")
         o = sh.dele[1]
         counts = sh.del_features[o[i] : o[i + 1]]
         if counts.shape[1] < model.cfg.vertex_features:

@@ -3,7 +3,7 @@
 //! speculator logits and deletion logits within 1e-4 max abs error, and the KV-cache decode
 //! path equal to the full forward pass, all with the f32 KV cache (`KvPrecision::F32`). The
 //! default f16 cache is held to a looser bound measured below (`F16_TOL`). Schema version 2:
-//! both fixtures carry the sketch's view, the deletion fixture the vertex window counts.
+//! both fixtures carry the sketch's view, the deletion fixture the vertex features.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;

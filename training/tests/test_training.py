@@ -360,7 +360,7 @@ def test_tune_threshold_runs_v2_models_on_v2_shards(synth_dir, synth_v2_dir, tmp
     res = json.loads([ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("{")][0])
     assert 0 < res["best_threshold"] < 1
     assert mm.load_model_dir(tmp_path).cfg.delete_threshold == res["best_threshold"]
-    # the per-sample inputs are the sample's view and its window counts
+    # the per-sample inputs are the sample's view and its vertex features
     sh = Shards.load(synth_v2_dir)
     kw = tune_threshold.sample_inputs(m, sh, 7)
     assert kw["view"] == [float(v) for v in sh.view[7]]

@@ -36,7 +36,7 @@ pub struct ShardRecord {
     /// One label per `del_tokens` entry: [`LABEL_KEEP`], [`LABEL_DELETE`] or [`LABEL_SPLIT`].
     pub del_labels: Vec<u8>,
     /// One row per `del_tokens` entry: the deletion model's vertex features
-    /// (`meshpad_sketch::vertex_window_counts` of the stored sketch in the stored view).
+    /// (`meshpad_sketch::vertex_features` of the stored sketch, view and mesh render).
     /// `None` in a format 1 shard, which has no `del_features` tensor (and in a format 2 one,
     /// whose six-value rows are not read).
     pub del_features: Option<Vec<[u8; VERTEX_FEATURES]>>,

@@ -90,7 +90,7 @@ fn check(i: usize, r: &ShardRecord, image_size: usize) -> Result<(), DataError> 
     Ok(())
 }
 
-/// The `del_features` column: present when every record has features (format 2), absent when
+/// The `del_features` column: present when every record has features (format 3), absent when
 /// none has (a format 1 shard); a shard mixing both could not be described by one manifest
 /// version, so that is an error.
 fn features_column(records: &[ShardRecord]) -> Result<Option<Column>, DataError> {
