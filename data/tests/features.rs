@@ -1,13 +1,12 @@
 //! Shard format 3: the deletion vertex features (`del_features`, data/SHARDS.md) of generated
 //! samples, and the guarantee that adding them changed no earlier field of any sample.
 
-use glam::Vec3;
 use meshpad_data::dataset::{write_dataset, DatasetConfig};
 use meshpad_data::sample::{build_sample, EditSample, SampleConfig};
 use meshpad_data::shapes::Split;
 use meshpad_data::shard::{read_shard, LABEL_DELETE, LABEL_KEEP, LABEL_SPLIT, VERTEX_FEATURES};
 use meshpad_mesh::tokenizer::SPLIT;
-use meshpad_sketch::{vertex_features, Camera, CpuRenderer, Renderer};
+use meshpad_sketch::{mesh_vertex_features, Camera};
 
 /// FNV-1a 64, a hash that is stable across Rust versions (std's `DefaultHasher` is not).
 fn fnv(hash: &mut u64, bytes: &[u8]) {
@@ -54,17 +53,11 @@ fn samples(n: u64, config: &SampleConfig) -> Vec<EditSample> {
 
 #[test]
 fn features_are_those_of_the_stored_sketch_and_the_mesh_render() {
-    let config = SampleConfig::default();
-    for s in samples(12, &config) {
+    for s in samples(12, &SampleConfig::default()) {
         assert_eq!(s.del_features.len(), s.del_tokens.len());
         let camera = Camera::new(s.azimuth_deg, s.elevation_deg).expect("camera");
-        let positions: Vec<Vec3> = (0..s.mesh.vertices().len() as u32)
-            .map(|i| s.mesh.vertex_position(i))
-            .collect();
-        let render = CpuRenderer
-            .render(&positions, s.mesh.faces(), &camera, config.image_size)
-            .expect("render");
-        let want = vertex_features(&s.strokes, &camera, &s.del_tokens, &render).expect("features");
+        let want =
+            mesh_vertex_features(&s.strokes, &camera, &s.mesh, &s.del_tokens).expect("features");
         assert_eq!(s.del_features, want);
         for (k, (&t, f)) in s.del_tokens.iter().zip(&s.del_features).enumerate() {
             if t == SPLIT {

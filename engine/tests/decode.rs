@@ -279,27 +279,20 @@ fn deletion_scores_every_vertex_occurrence() {
             found: 14
         })
     ));
-    let mut big = counts.clone();
-    big[4][0] = 4;
-    assert!(matches!(
-        model.predict(&sketch, Some(view(0)), &body, Some(&big)),
-        Err(DecodeError::VertexCountRange {
-            position: 4,
-            feature: 0,
-            ..
-        })
-    ));
-    let mut big = counts.clone();
-    big[2][8] = 2;
-    assert!(matches!(
-        model.predict(&sketch, Some(view(0)), &body, Some(&big)),
-        Err(DecodeError::VertexCountRange {
-            position: 2,
-            feature: 8,
-            max: 1,
-            ..
-        })
-    ));
+    // A value above its maximum, in a window count and in the hidden flag.
+    for (position, feature, value, max) in [(4, 0, 4, 3), (2, 8, 2, 1)] {
+        let mut big = counts.clone();
+        big[position][feature] = value;
+        assert_eq!(
+            model.predict(&sketch, Some(view(0)), &body, Some(&big)),
+            Err(DecodeError::VertexCountRange {
+                position,
+                feature,
+                count: value,
+                max
+            })
+        );
+    }
     let nan = ViewAngles {
         azimuth_deg: f32::NAN,
         elevation_deg: 30.0,
