@@ -252,8 +252,8 @@ pub fn build_sample(
             crop.strokes
         };
         let del_labels = deletion_labels(&crop.mesh, &crop.mesh_tokens, &crop.edited);
-        // Derived from the final sketch and the view alone: no draw from `rng`, so adding the
-        // features left every earlier field of every sample unchanged.
+        // Derived from the final sketch, the view and M's render alone: no draw from `rng`, so
+        // adding the features left every earlier field of every sample unchanged.
         let del_features = vertex_features(
             &strokes,
             &ctx.camera,
