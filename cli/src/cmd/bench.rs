@@ -172,16 +172,17 @@ fn request(cfg: &Config, seed: u64, use_speculator: bool, tokens: usize) -> Addi
     }
 }
 
-/// Decodes `n` requests in one batch until each has `tokens` tokens; returns aggregate
-/// tokens/s over the decode steps.
+/// Decodes `n` requests in `batch` (empty, with room for them) until each has `tokens`
+/// tokens; returns aggregate tokens/s over the decode steps. The batch is reused from round
+/// to round, as a service keeps one batch for its whole life: its cache slots and scratch
+/// are in memory already from the second round on.
 fn decode_rate(
-    model: &Arc<AdditionModel<CpuBackend>>,
+    batch: &mut DecodeBatch<CpuBackend>,
     n: usize,
     spec: bool,
     tokens: usize,
 ) -> anyhow::Result<f64> {
-    let cfg = model.config().clone();
-    let mut batch = DecodeBatch::new(Arc::clone(model), n);
+    let cfg = batch.model().config().clone();
     let mut counts = Vec::with_capacity(n);
     for i in 0..n {
         let id = batch.add(&request(&cfg, i as u64, spec, tokens))?;
@@ -251,10 +252,15 @@ impl Rounds {
         tokens: usize,
     ) -> anyhow::Result<Self> {
         let mut r = Rounds::default();
+        let mut one = DecodeBatch::new(Arc::clone(model), 1);
+        let mut eight = DecodeBatch::new(Arc::clone(model), 8);
+        // Warm-up: page in the weights and both batches' cache slots, spin up the pool.
+        decode_rate(&mut one, 1, true, tokens)?;
+        decode_rate(&mut eight, 8, true, tokens)?;
         for _ in 0..rounds {
-            r.spec.push(decode_rate(model, 1, true, tokens)?);
-            r.no_spec.push(decode_rate(model, 1, false, tokens)?);
-            r.batch8.push(decode_rate(model, 8, true, tokens)?);
+            r.spec.push(decode_rate(&mut one, 1, true, tokens)?);
+            r.no_spec.push(decode_rate(&mut one, 1, false, tokens)?);
+            r.batch8.push(decode_rate(&mut eight, 8, true, tokens)?);
         }
         Ok(r)
     }
@@ -356,13 +362,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 cfg.max_seq_len
             );
         }
-        // Warm-up: page in the weights, spin up the pool.
-        decode_rate(&model, 1, true, args.tokens.min(30))?;
-        let prefill_ms = median_ms(5, || {
-            let mut b = DecodeBatch::new(Arc::clone(&model), 1);
-            b.add(&request(&cfg, 0, true, 0))?;
+        // Prefill into a batch's warm cache slot (a service's steady state); the first add
+        // pages the slot and the weights in and is not timed.
+        let mut pb = DecodeBatch::new(Arc::clone(&model), 1);
+        let mut prefill = || -> anyhow::Result<()> {
+            let id = pb.add(&request(&cfg, 0, true, 0))?;
+            pb.remove(id)?;
             Ok(())
-        })?;
+        };
+        prefill()?;
+        let prefill_ms = median_ms(5, prefill)?;
         let rounds = Rounds::measure(&model, args.repeat, args.tokens)?;
         let spec = median(rounds.spec.clone());
         let no_spec = median(rounds.no_spec.clone());

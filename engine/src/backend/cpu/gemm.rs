@@ -26,6 +26,7 @@ use super::amx::{self, Amx};
 use super::dispatch::{isa_entry, Isa};
 use super::pool::ThreadPool;
 use super::simd::{gelu_scalar, Simd, LANES};
+use super::slab::Packed;
 
 /// Output columns per panel.
 pub const NR: usize = LANES;
@@ -41,11 +42,11 @@ pub enum Act {
 
 #[derive(Debug, Clone, PartialEq)]
 enum Panels {
-    F32(Vec<f32>),
-    Bf16(Vec<u16>),
+    F32(Packed<f32>),
+    Bf16(Packed<u16>),
     /// bf16 in the AMX tile layout (`amx.rs`); built only where AMX was detected.
     #[cfg(target_arch = "x86_64")]
-    AmxBf16(Vec<u16>),
+    AmxBf16(Packed<u16>),
 }
 
 /// A weight matrix `[n, k]` (PyTorch `[out, in]`) repacked into column panels.
@@ -80,7 +81,7 @@ impl PackedMatrix {
             n,
             k,
             panels,
-            data: Panels::F32(data),
+            data: Panels::F32(Packed::new(&data)),
         }
     }
 
@@ -98,7 +99,7 @@ impl PackedMatrix {
             n,
             k,
             panels,
-            data: Panels::Bf16(data),
+            data: Panels::Bf16(Packed::new(&data)),
         }
     }
 
@@ -110,7 +111,7 @@ impl PackedMatrix {
             n,
             k,
             panels: n.div_ceil(NR),
-            data: Panels::AmxBf16(amx::pack(w, n, k)),
+            data: Panels::AmxBf16(Packed::new(&amx::pack(w, n, k))),
         }
     }
 

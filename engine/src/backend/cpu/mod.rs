@@ -13,6 +13,7 @@ pub mod huge;
 pub mod norm;
 pub mod pool;
 pub mod simd;
+pub mod slab;
 
 use std::sync::Arc;
 
