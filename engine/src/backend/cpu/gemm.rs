@@ -475,6 +475,56 @@ mod tests {
         }
     }
 
+    /// GELU's tanh saturates: the vector form clamps its argument (so that no intermediate
+    /// is subnormal, which only costs time) and must still match the formula far into both
+    /// tails.
+    #[test]
+    fn gelu_epilogue_matches_the_formula_at_large_inputs() {
+        let pool = ThreadPool::new(1);
+        let (m, n) = (4usize, 32usize);
+        // Identity weights (exact in bf16): the output is gelu(x) of the input itself.
+        let wf: Vec<f32> = (0..n * n)
+            .map(|i| if i / n == i % n { 1.0 } else { 0.0 })
+            .collect();
+        let wb: Vec<u16> = wf.iter().map(|v| (v.to_bits() >> 16) as u16).collect();
+        // The integers -64 ..= 63: exact in bf16, so the hi/lo split is exact too.
+        let x: Vec<f32> = (0..m * n).map(|i| i as f32 - 64.0).collect();
+        let mut mats = vec![
+            PackedMatrix::from_f32(&wf, n, n),
+            PackedMatrix::from_bf16(&wb, n, n),
+        ];
+        #[cfg(target_arch = "x86_64")]
+        if let Some(t) = Amx::detect() {
+            mats.push(PackedMatrix::from_bf16_amx(t, &wb, n, n));
+        }
+        for w in &mats {
+            let args = GemmArgs {
+                x: &x,
+                m,
+                w,
+                bias: None,
+                act: Act::Gelu,
+            };
+            for isa in Isa::available() {
+                let mut got = vec![f32::NAN; m * n];
+                gemm(isa, &pool, &args, &mut got);
+                for (&g, &xi) in got.iter().zip(&x) {
+                    let want = gelu_scalar(xi);
+                    assert!(
+                        (g - want).abs() <= 1e-6 * want.abs().max(1.0),
+                        "{}: gelu({xi}) = {g}, want {want}",
+                        isa.name()
+                    );
+                    assert!(
+                        g == 0.0 || g.is_normal(),
+                        "{}: gelu({xi}) = {g}",
+                        isa.name()
+                    );
+                }
+            }
+        }
+    }
+
     #[test]
     fn a_row_does_not_depend_on_its_batch() {
         let pool = ThreadPool::new(2);

@@ -39,6 +39,8 @@ pub trait Simd: Copy + Send + Sync + 'static {
     fn div(self, a: Self::V, b: Self::V) -> Self::V;
     /// Lane-wise maximum.
     fn max(self, a: Self::V, b: Self::V) -> Self::V;
+    /// Lane-wise minimum.
+    fn min(self, a: Self::V, b: Self::V) -> Self::V;
     /// Lanes at index `>= n` replaced by `fill`.
     fn mask_tail(self, v: Self::V, n: usize, fill: f32) -> Self::V;
     /// Sum of all lanes.
@@ -83,16 +85,23 @@ pub trait Simd: Copy + Send + Sync + 'static {
     /// GELU, tanh approximation (MODEL_SPEC.md section 3).
     #[inline(always)]
     fn gelu(self, x: Self::V) -> Self::V {
-        // tanh(u) = 1 - 2 / (1 + e^{2u}); exp saturates cleanly at both ends.
+        // tanh(u) = 1 - 2 / (1 + e^{2u}). `u` is clamped to [-9, 9], where tanh is +-1 to
+        // within 3e-8: past it e^{2u} reaches 1e38 and 2 / (1 + e^{2u}) is subnormal, and
+        // every subnormal operand costs a microcode assist (measured: a GEMM epilogue over
+        // large pre-activations ran 3.5x slower than over small ones).
         let c = self.splat(0.797_884_6); // sqrt(2 / pi)
         let x3 = self.mul(self.mul(x, x), x);
         let u = self.mul(c, self.fma(self.splat(0.044_715), x3, x));
+        let u = self.min(self.max(u, self.splat(-GELU_U_MAX)), self.splat(GELU_U_MAX));
         let e = self.exp(self.add(u, u));
         let one = self.splat(1.0);
         let t = self.sub(one, self.div(self.splat(2.0), self.add(one, e)));
         self.mul(self.mul(self.splat(0.5), x), self.add(one, t))
     }
 }
+
+/// Where the vector GELU's tanh argument is clamped.
+const GELU_U_MAX: f32 = 9.0;
 
 /// Scalar GELU with the same formula, for tails and the reference kernels.
 pub fn gelu_scalar(x: f32) -> f32 {
@@ -152,6 +161,10 @@ impl Simd for Scalar {
     #[inline(always)]
     fn max(self, a: Self::V, b: Self::V) -> Self::V {
         std::array::from_fn(|i| a[i].max(b[i]))
+    }
+    #[inline(always)]
+    fn min(self, a: Self::V, b: Self::V) -> Self::V {
+        std::array::from_fn(|i| a[i].min(b[i]))
     }
     #[inline(always)]
     fn mask_tail(self, v: Self::V, n: usize, fill: f32) -> Self::V {
@@ -315,6 +328,11 @@ mod x86 {
         fn max(self, a: Self::V, b: Self::V) -> Self::V {
             // SAFETY: see the impl comment.
             unsafe { [_mm512_max_ps(a[0], b[0]), _mm512_max_ps(a[1], b[1])] }
+        }
+        #[inline(always)]
+        fn min(self, a: Self::V, b: Self::V) -> Self::V {
+            // SAFETY: see the impl comment.
+            unsafe { [_mm512_min_ps(a[0], b[0]), _mm512_min_ps(a[1], b[1])] }
         }
         #[inline(always)]
         fn mask_tail(self, v: Self::V, n: usize, fill: f32) -> Self::V {
@@ -482,6 +500,11 @@ mod x86 {
         fn max(self, a: Self::V, b: Self::V) -> Self::V {
             // SAFETY: see the impl comment.
             map4(|i| unsafe { _mm256_max_ps(a[i], b[i]) })
+        }
+        #[inline(always)]
+        fn min(self, a: Self::V, b: Self::V) -> Self::V {
+            // SAFETY: see the impl comment.
+            map4(|i| unsafe { _mm256_min_ps(a[i], b[i]) })
         }
         #[inline(always)]
         fn mask_tail(self, v: Self::V, n: usize, fill: f32) -> Self::V {
