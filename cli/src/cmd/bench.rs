@@ -6,7 +6,11 @@
 //! (prefill is `prefill_ms`). One such measurement lasts tens of milliseconds, shorter than the
 //! scheduling noise of a shared machine, so `--repeat` rounds each time the three modes one
 //! after another (speculator, one token per step, batch 8); the figures are the medians over
-//! rounds and the ratios the medians of each round's own ratio, side by side in time. `eos` is masked until that many tokens exist (the request's
+//! rounds and the ratios the medians of each round's own ratio, side by side in time. One
+//! batch of capacity 1 and one of capacity 8 serve every round (after a warm-up round of
+//! each), as a service keeps its batch, so the rounds time decoding, not first-touch page
+//! faults of fresh caches; `prefill_ms` is a prefill into a warm slot of such a batch.
+//! `eos` is masked until that many tokens exist (the request's
 //! `min_new_tokens`), which is how the reference forces past `eos` too (it takes the best
 //! non-`eos` token). Batch 8 runs eight such requests (different sketches) in one batch and
 //! reports the aggregate.
