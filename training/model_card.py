@@ -16,7 +16,7 @@ import shutil
 from pathlib import Path
 
 ADDITION_KEYS = ["samples", "cd_1e3", "cd_1e3_single", "retrieval_cd_1e3", "cd_1e3_no_spec",
-                 "valid_fraction", "sketch_cd_1e3", "addition_cd_1e3",
+                 "valid_fraction", "sketch_cd_1e3", "addition_samples", "addition_cd_1e3",
                  "kept_faces_preserved_fraction", "tokens_per_s", "tokens_per_s_no_spec"]
 DELETION_KEYS = ["deletion_samples", "deletion_vertex_precision", "deletion_vertex_recall",
                  "deletion_vertex_f1", "deletion_face_f1"]

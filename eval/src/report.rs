@@ -205,7 +205,7 @@ pub struct Report {
     pub cd_reduction_vs_retrieval: Option<f64>,
     /// `cd_1e3 / cd_1e3_no_spec - 1` (the done criterion wants <= 0.10).
     pub speculator_cd_cost: Option<f64>,
-    /// Editing samples evaluated by addition (the first `deletion_samples`).
+    /// Editing samples evaluated by addition (the first of the `deletion_samples`).
     pub addition_samples: usize,
     /// Editing samples the deletion metrics pool.
     pub deletion_samples: usize,

@@ -34,9 +34,12 @@ use crate::testset::{clean_config, editing_samples, scratch_items};
 pub struct EvalConfig {
     /// Directory holding `addition/` and `deletion/`.
     pub models: PathBuf,
-    /// Generation samples, and at most this many editing samples for addition.
+    /// Generation samples.
     pub limit: usize,
-    /// Editing samples the deletion metrics pool (at least `limit`): deletion is one
+    /// Editing samples for addition (`None`: `limit`). Addition CD over a few dozen samples
+    /// moves by +-20% between models, so a stable figure wants more than generation needs.
+    pub addition_limit: Option<usize>,
+    /// Editing samples the deletion metrics pool (at least the addition ones): deletion is one
     /// forward pass per sample, so it affords a sample count whose F1 is not noise.
     pub deletion_limit: usize,
     /// The settings `cd_1e3` measures (normally [`GenerationSettings::shipped_default`]).
@@ -56,11 +59,23 @@ pub struct EvalConfig {
 }
 
 impl EvalConfig {
+    /// Editing samples the addition metrics use.
+    pub fn addition_samples(&self) -> usize {
+        self.addition_limit.unwrap_or(self.limit)
+    }
+
+    /// Editing samples the deletion metrics pool: the addition ones first, at least
+    /// `deletion_limit`.
+    pub fn deletion_samples(&self) -> usize {
+        self.deletion_limit.max(self.addition_samples())
+    }
+
     /// The defaults of `meshpad eval` for `models`.
     pub fn new(models: PathBuf) -> EvalConfig {
         EvalConfig {
             models,
             limit: 100,
+            addition_limit: None,
             deletion_limit: 300,
             settings: GenerationSettings::shipped_default(),
             retrieval_size: 3000,
@@ -138,10 +153,13 @@ fn method_notes(cfg: &EvalConfig) -> Vec<String> {
             cfg.retrieval_size, cfg.train_seed
         ),
         "tokens/s: generated tokens of all candidates over the wall time of decoding (prefill included), batched.".to_owned(),
-        "Editing: the first test samples with a non-empty M_k, clean strokes in their own view. Addition: the shipped settings with M_k as the kept prefix, reranked against all strokes; CD of the added part against M_r in the sample's own frame (no renormalisation, so misplacement counts), same sample count and seed; kept faces preserved = kept faces found with identical grid positions after ops::merge, over valid additions.".to_owned(),
+        format!(
+            "Editing: the first test samples with a non-empty M_k, clean strokes in their own view. Addition: the first {} of them, the shipped settings with M_k as the kept prefix, reranked against all strokes; CD of the added part against M_r in the sample's own frame (no renormalisation, so misplacement counts), test seed as for generation; kept faces preserved = kept faces found with identical grid positions after ops::merge, over valid additions.",
+            cfg.addition_samples()
+        ),
         format!(
             "Deletion: the deletion model on (M, strokes, the sample's view, the vertex features of meshpad_sketch::mesh_vertex_features) with the config's threshold, on the first {} editing samples (the addition ones first); a vertex is truly deleted when its tokens carry label 1 (a vertex of an M_r face); a face is truly deleted when any of its vertices is (paper eq. 1, so a perfect vertex predictor scores face F1 = 1). Precision/recall/F1 pooled over samples.",
-            cfg.deletion_limit.max(cfg.limit)
+            cfg.deletion_samples()
         ),
         "Topology: meshpad_mesh::metrics::topology of valid outputs, retrieved shapes and the test meshes M_c, averaged.".to_owned(),
     ]
@@ -178,13 +196,10 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
     // Test set.
     let t = Instant::now();
     let items = scratch_items(cfg.test_seed, cfg.limit, &sample_config)?;
-    // The first `limit` editing samples serve addition, all of them deletion (same order).
-    let del_edits = editing_samples(
-        cfg.test_seed,
-        cfg.deletion_limit.max(cfg.limit),
-        &sample_config,
-    )?;
-    let edits = &del_edits[..cfg.limit.min(del_edits.len())];
+    // The first `addition_samples()` editing samples serve addition, all of them deletion
+    // (same order).
+    let del_edits = editing_samples(cfg.test_seed, cfg.deletion_samples(), &sample_config)?;
+    let edits = &del_edits[..cfg.addition_samples().min(del_edits.len())];
     timings.test_set_s = t.elapsed().as_secs_f64();
     progress(&format!(
         "test set: {} generation samples, {} editing samples ({} for deletion) ({:.1} s)",

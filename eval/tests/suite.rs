@@ -13,6 +13,7 @@ fn evaluates_random_models_end_to_end() {
     write_random_models(&models, 11, true).unwrap();
     let mut cfg = EvalConfig::new(models);
     cfg.limit = 3;
+    cfg.addition_limit = Some(4);
     cfg.deletion_limit = 5;
     cfg.retrieval_size = 24;
     cfg.threads = 2;
@@ -25,7 +26,9 @@ fn evaluates_random_models_end_to_end() {
     assert_eq!(r.samples, 3);
     assert_eq!(r.per_sample.len(), 3);
     assert_eq!(r.retrieval_size, 24);
-    assert!(r.addition_samples > 0 && r.editing.len() == r.addition_samples);
+    // Addition decodes its own sample count, independent of the generation limit.
+    assert_eq!(r.addition_samples, 4);
+    assert_eq!(r.editing.len(), 4);
     // Deletion pools more editing samples than addition decodes.
     assert_eq!(r.deletion_samples, 5);
     // Retrieval always answers.

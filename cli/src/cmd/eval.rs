@@ -24,10 +24,15 @@ pub struct Args {
     /// Print report.json on stdout.
     #[arg(long)]
     pub json: bool,
-    /// Generation samples (and at most this many editing samples) to evaluate.
+    /// Generation samples to evaluate (and editing samples for addition, unless
+    /// --addition-limit says otherwise).
     #[arg(long, default_value_t = 100)]
     pub limit: usize,
-    /// Editing samples for the deletion metrics (at least --limit; deletion is cheap).
+    /// Editing samples for the addition metrics (default: --limit).
+    #[arg(long)]
+    pub addition_limit: Option<usize>,
+    /// Editing samples for the deletion metrics (at least the addition ones; deletion is
+    /// cheap).
     #[arg(long, default_value_t = 300)]
     pub deletion_limit: usize,
     /// Candidates per request (default: the shipped settings').
@@ -68,6 +73,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let mut cfg = EvalConfig::new(args.models.unwrap_or_else(default_models_dir));
     cfg.limit = args.limit;
+    cfg.addition_limit = args.addition_limit;
     cfg.deletion_limit = args.deletion_limit;
     cfg.settings = settings;
     cfg.retrieval_size = args.retrieval_size;
