@@ -423,6 +423,20 @@ mod tests {
         ((*seed >> 40) as f32 / (1u64 << 24) as f32) - 0.5
     }
 
+    /// `wf` packed as f32, as bf16 (truncated) and, where the CPU has AMX, in the tile layout.
+    fn every_packing(wf: &[f32], n: usize, k: usize) -> Vec<PackedMatrix> {
+        let wb: Vec<u16> = wf.iter().map(|v| (v.to_bits() >> 16) as u16).collect();
+        let mut mats = vec![
+            PackedMatrix::from_f32(wf, n, k),
+            PackedMatrix::from_bf16(&wb, n, k),
+        ];
+        #[cfg(target_arch = "x86_64")]
+        if let Some(t) = Amx::detect() {
+            mats.push(PackedMatrix::from_bf16_amx(t, &wb, n, k));
+        }
+        mats
+    }
+
     #[test]
     fn every_isa_matches_the_reference_on_odd_shapes() {
         let pool = ThreadPool::new(2);
@@ -438,16 +452,8 @@ mod tests {
         ] {
             let x: Vec<f32> = (0..m * k).map(|_| lcg(&mut seed)).collect();
             let wf: Vec<f32> = (0..n * k).map(|_| lcg(&mut seed)).collect();
-            let wb: Vec<u16> = wf.iter().map(|v| (v.to_bits() >> 16) as u16).collect();
             let bias: Vec<f32> = (0..n).map(|_| lcg(&mut seed)).collect();
-            let mut mats = vec![
-                PackedMatrix::from_f32(&wf, n, k),
-                PackedMatrix::from_bf16(&wb, n, k),
-            ];
-            #[cfg(target_arch = "x86_64")]
-            if let Some(t) = Amx::detect() {
-                mats.push(PackedMatrix::from_bf16_amx(t, &wb, n, k));
-            }
+            let mats = every_packing(&wf, n, k);
             for w in mats {
                 for act in [Act::Identity, Act::Gelu] {
                     let args = GemmArgs {
@@ -486,18 +492,9 @@ mod tests {
         let wf: Vec<f32> = (0..n * n)
             .map(|i| if i / n == i % n { 1.0 } else { 0.0 })
             .collect();
-        let wb: Vec<u16> = wf.iter().map(|v| (v.to_bits() >> 16) as u16).collect();
         // The integers -64 ..= 63: exact in bf16, so the hi/lo split is exact too.
         let x: Vec<f32> = (0..m * n).map(|i| i as f32 - 64.0).collect();
-        let mut mats = vec![
-            PackedMatrix::from_f32(&wf, n, n),
-            PackedMatrix::from_bf16(&wb, n, n),
-        ];
-        #[cfg(target_arch = "x86_64")]
-        if let Some(t) = Amx::detect() {
-            mats.push(PackedMatrix::from_bf16_amx(t, &wb, n, n));
-        }
-        for w in &mats {
+        for w in &every_packing(&wf, n, n) {
             let args = GemmArgs {
                 x: &x,
                 m,
