@@ -11,7 +11,8 @@
 use std::fmt;
 use std::ops::{Deref, DerefMut};
 
-const HUGE: usize = 2 << 20;
+/// Bytes of a huge page (x86-64 transparent huge pages).
+pub(super) const HUGE: usize = 2 << 20;
 
 /// A zero-initialised `[T]` of fixed length, 2 MiB-aligned and huge-page advised when it is
 /// at least 2 MiB long.

@@ -17,7 +17,7 @@ use std::fmt;
 use std::ops::Deref;
 use std::sync::{Arc, Mutex, PoisonError};
 
-use super::huge::HugeBuf;
+use super::huge::{HugeBuf, HUGE};
 
 /// Bytes of a fresh slab (a default addition model's weights fill about one and a half).
 const SLAB: usize = 8 << 20;
@@ -71,7 +71,7 @@ impl<T: Copy> Packed<T> {
             .as_ref()
             .is_some_and(|(s, used)| used.next_multiple_of(ALIGN) + bytes <= s.cap);
         if !fits {
-            let cap = SLAB.max(bytes.next_multiple_of(2 << 20));
+            let cap = SLAB.max(bytes.next_multiple_of(HUGE));
             let mut buf = HugeBuf::<u8>::zeroed(cap);
             let base = buf.as_mut_ptr();
             *arena = Some((
