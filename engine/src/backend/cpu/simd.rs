@@ -449,9 +449,33 @@ mod x86 {
         }
     }
 
-    #[inline(always)]
-    fn map4(f: impl Fn(usize) -> __m256) -> [__m256; 4] {
-        [f(0), f(1), f(2), f(3)]
+    /// `[e(0), e(1), e(2), e(3)]` for an expression `e` of the index, expanded in place.
+    ///
+    /// A macro, not a function taking a closure: a closure is its own function, compiled
+    /// without the caller's `#[target_feature]`s, so every intrinsic inside it became a real
+    /// call (measured: `_mm256_fmadd_ps` and `exp` showed up as separate symbols in a profile
+    /// of the AVX2 GEMM).
+    macro_rules! map4 {
+        (|$i:ident| $e:expr) => {
+            [
+                {
+                    let $i = 0;
+                    $e
+                },
+                {
+                    let $i = 1;
+                    $e
+                },
+                {
+                    let $i = 2;
+                    $e
+                },
+                {
+                    let $i = 3;
+                    $e
+                },
+            ]
+        };
     }
 
     // All value operations below: SAFETY: an `Avx2` value exists only after `detect`
@@ -474,37 +498,37 @@ mod x86 {
         #[inline(always)]
         fn fma(self, a: Self::V, b: Self::V, c: Self::V) -> Self::V {
             // SAFETY: see the impl comment.
-            map4(|i| unsafe { _mm256_fmadd_ps(a[i], b[i], c[i]) })
+            map4!(|i| unsafe { _mm256_fmadd_ps(a[i], b[i], c[i]) })
         }
         #[inline(always)]
         fn add(self, a: Self::V, b: Self::V) -> Self::V {
             // SAFETY: see the impl comment.
-            map4(|i| unsafe { _mm256_add_ps(a[i], b[i]) })
+            map4!(|i| unsafe { _mm256_add_ps(a[i], b[i]) })
         }
         #[inline(always)]
         fn sub(self, a: Self::V, b: Self::V) -> Self::V {
             // SAFETY: see the impl comment.
-            map4(|i| unsafe { _mm256_sub_ps(a[i], b[i]) })
+            map4!(|i| unsafe { _mm256_sub_ps(a[i], b[i]) })
         }
         #[inline(always)]
         fn mul(self, a: Self::V, b: Self::V) -> Self::V {
             // SAFETY: see the impl comment.
-            map4(|i| unsafe { _mm256_mul_ps(a[i], b[i]) })
+            map4!(|i| unsafe { _mm256_mul_ps(a[i], b[i]) })
         }
         #[inline(always)]
         fn div(self, a: Self::V, b: Self::V) -> Self::V {
             // SAFETY: see the impl comment.
-            map4(|i| unsafe { _mm256_div_ps(a[i], b[i]) })
+            map4!(|i| unsafe { _mm256_div_ps(a[i], b[i]) })
         }
         #[inline(always)]
         fn max(self, a: Self::V, b: Self::V) -> Self::V {
             // SAFETY: see the impl comment.
-            map4(|i| unsafe { _mm256_max_ps(a[i], b[i]) })
+            map4!(|i| unsafe { _mm256_max_ps(a[i], b[i]) })
         }
         #[inline(always)]
         fn min(self, a: Self::V, b: Self::V) -> Self::V {
             // SAFETY: see the impl comment.
-            map4(|i| unsafe { _mm256_min_ps(a[i], b[i]) })
+            map4!(|i| unsafe { _mm256_min_ps(a[i], b[i]) })
         }
         #[inline(always)]
         fn mask_tail(self, v: Self::V, n: usize, fill: f32) -> Self::V {
@@ -573,12 +597,12 @@ mod x86 {
                     _mm256_andnot_ps(under, y)
                 }
             }
-            map4(|i| one(x[i]))
+            map4!(|i| one(x[i]))
         }
         #[inline(always)]
         unsafe fn load(self, p: *const f32) -> Self::V {
             // SAFETY: the caller guarantees 32 readable values; unaligned loads.
-            map4(|i| unsafe { _mm256_loadu_ps(p.add(8 * i)) })
+            map4!(|i| unsafe { _mm256_loadu_ps(p.add(8 * i)) })
         }
         #[inline(always)]
         unsafe fn load_partial(self, p: *const f32, n: usize) -> Self::V {
@@ -622,7 +646,7 @@ mod x86 {
         #[inline(always)]
         unsafe fn load_f16(self, p: *const u16) -> Self::V {
             // SAFETY: the caller guarantees 64 readable bytes.
-            map4(|i| unsafe { _mm256_cvtph_ps(_mm_loadu_si128(p.add(8 * i).cast())) })
+            map4!(|i| unsafe { _mm256_cvtph_ps(_mm_loadu_si128(p.add(8 * i).cast())) })
         }
     }
 }
