@@ -17,12 +17,17 @@
 //! every row count of those matrices runs there (same batch independence, ~2^-18 relative
 //! input rounding); f32 weights keep this kernel.
 //!
+//! With AVX2 (16 registers, where a 32-lane vector is four of them), f32 and bf16 panels
+//! run in `avx2.rs` instead, on half panels, with bit-identical results.
+//!
 //! Threads split the panels (each reads a disjoint slice of the weights); the row loop is
 //! inside, so a panel stays in L1/L2 while every row block passes over it.
 #![allow(unsafe_code)]
 
 #[cfg(target_arch = "x86_64")]
 use super::amx::{self, Amx};
+#[cfg(target_arch = "x86_64")]
+use super::avx2;
 use super::dispatch::{isa_entry, Isa};
 use super::pool::ThreadPool;
 use super::simd::{gelu_scalar, Simd, LANES};
@@ -219,6 +224,30 @@ pub fn gemm(isa: Isa, pool: &ThreadPool, a: &GemmArgs<'_>, out: &mut [f32]) {
                 p1: panels * (i + 1) / tasks,
             };
             amx::run(t, &task);
+        });
+        return;
+    }
+    #[cfg(target_arch = "x86_64")]
+    if let Isa::Avx2(t) = isa {
+        let w = match &a.w.data {
+            Panels::F32(w) => avx2::Weights::F32(w),
+            Panels::Bf16(w) => avx2::Weights::Bf16(w),
+            Panels::AmxBf16(_) => unreachable!("handled above"),
+        };
+        pool.run(tasks, &|i| {
+            let task = avx2::Avx2Task {
+                x: a.x,
+                m,
+                n,
+                k,
+                w,
+                bias: a.bias,
+                act: a.act,
+                out: out_ptr.get(),
+                p0: panels * i / tasks,
+                p1: panels * (i + 1) / tasks,
+            };
+            avx2::run(t, &task);
         });
         return;
     }
@@ -529,8 +558,15 @@ mod tests {
         let mut seed = 3;
         let x: Vec<f32> = (0..24 * k).map(|_| lcg(&mut seed)).collect();
         let wf: Vec<f32> = (0..n * k).map(|_| lcg(&mut seed)).collect();
-        let w = PackedMatrix::from_f32(&wf, n, k);
-        let isa = Isa::detect();
+        for w in every_packing(&wf, n, k) {
+            for isa in Isa::available() {
+                rows_match_the_full_batch(&pool, isa, &w, &x);
+            }
+        }
+    }
+
+    fn rows_match_the_full_batch(pool: &ThreadPool, isa: Isa, w: &PackedMatrix, x: &[f32]) {
+        let n = w.rows();
         let run = |m: usize| {
             let mut out = vec![0.0; m * n];
             gemm(
@@ -550,7 +586,62 @@ mod tests {
         let full = run(24);
         for m in [1, 2, 3, 5, 8, 13] {
             let part = run(m);
-            assert_eq!(&full[..m * n], &part[..], "m = {m}");
+            assert_eq!(&full[..m * n], &part[..], "{} m = {m}", isa.name());
+        }
+    }
+
+    /// The AVX2 kernel (`avx2.rs`) gives bit for bit what the generic kernel compiled for
+    /// AVX2 gives, for every row count, tail and activation.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx2_kernel_is_bit_identical_to_the_generic_kernel() {
+        let Some(t) = super::super::simd::Avx2::detect() else {
+            return;
+        };
+        let pool = ThreadPool::new(2);
+        let mut seed = 11;
+        for &(n, k) in &[(132, 64), (70, 33), (256, 96), (33, 1030), (1, 5)] {
+            let wf: Vec<f32> = (0..n * k).map(|_| 4.0 * lcg(&mut seed)).collect();
+            let bias: Vec<f32> = (0..n).map(|_| lcg(&mut seed)).collect();
+            // The AMX layout never reaches either kernel.
+            let mats = every_packing(&wf, n, k);
+            for w in mats
+                .iter()
+                .filter(|w| !matches!(w.data, Panels::AmxBf16(_)))
+            {
+                let kind = if matches!(w.data, Panels::F32(_)) {
+                    "f32"
+                } else {
+                    "bf16"
+                };
+                for m in 1..=14 {
+                    let x: Vec<f32> = (0..m * k).map(|_| lcg(&mut seed)).collect();
+                    for (act, b) in [(Act::Identity, None), (Act::Gelu, Some(&bias[..]))] {
+                        let args = GemmArgs {
+                            x: &x,
+                            m,
+                            w,
+                            bias: b,
+                            act,
+                        };
+                        let mut got = vec![f32::NAN; m * n];
+                        gemm(Isa::Avx2(t), &pool, &args, &mut got);
+                        let mut want = vec![f32::NAN; m * n];
+                        let task = Task {
+                            a: &args,
+                            out: OutPtr(want.as_mut_ptr()),
+                            p0: 0,
+                            p1: w.panels,
+                        };
+                        gemm_task(Isa::Avx2(t), &task);
+                        let same = got
+                            .iter()
+                            .zip(&want)
+                            .all(|(a, b)| a.to_bits() == b.to_bits());
+                        assert!(same, "n {n} k {k} m {m} {act:?} {kind}");
+                    }
+                }
+            }
         }
     }
 

@@ -1,12 +1,14 @@
 //! The CPU backend: hand-written SIMD kernels (AVX-512, AVX2+FMA, portable) on one persistent
 //! thread pool.
 //!
-//! Kernel modules (`simd`, `gemm`, `amx`, `attention`, `huge`, `slab`, `norm`, `pool`, `dispatch`) hold
+//! Kernel modules (`simd`, `gemm`, `amx`, `avx2`, `attention`, `huge`, `slab`, `norm`, `pool`, `dispatch`) hold
 //! all of the crate's `unsafe`; this file is safe code that checks sizes and calls them.
 
 #[cfg(target_arch = "x86_64")]
 pub mod amx;
 pub mod attention;
+#[cfg(target_arch = "x86_64")]
+pub mod avx2;
 pub mod dispatch;
 pub mod gemm;
 pub mod huge;
