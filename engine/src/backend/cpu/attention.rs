@@ -363,15 +363,24 @@ fn attend_group<S: Simd, E: KvElem>(
     cap: usize,
     ts: usize,
 ) {
+    // Rows attend together, sharing each key and value load, as far as their score and
+    // accumulator vectors fit the registers: four rows with AVX-512's 32, two with AVX2's
+    // 16 (a 32-lane vector is four AVX2 registers; three rows spilled every accumulator).
+    let per_pass = if S::MR_MAX >= 4 { 4 } else { 2 };
     macro_rules! go {
-        ($nc:literal) => {
-            match nr {
-                1 => attend::<S, E, $nc, 1>(s, g, dh, kt, v, cap, ts),
-                2 => attend::<S, E, $nc, 2>(s, g, dh, kt, v, cap, ts),
-                3 => attend::<S, E, $nc, 3>(s, g, dh, kt, v, cap, ts),
-                _ => attend::<S, E, $nc, 4>(s, g, dh, kt, v, cap, ts),
+        ($nc:literal) => {{
+            let mut r0 = 0;
+            while r0 < nr {
+                let rows = (nr - r0).min(per_pass);
+                match rows {
+                    1 => attend::<S, E, $nc, 1>(s, g, r0, dh, kt, v, cap, ts),
+                    2 => attend::<S, E, $nc, 2>(s, g, r0, dh, kt, v, cap, ts),
+                    3 => attend::<S, E, $nc, 3>(s, g, r0, dh, kt, v, cap, ts),
+                    _ => attend::<S, E, $nc, 4>(s, g, r0, dh, kt, v, cap, ts),
+                }
+                r0 += rows;
             }
-        };
+        }};
     }
     match dh.div_ceil(LANES) {
         1 => go!(1),
@@ -444,19 +453,27 @@ fn prefetch<T>(buf: &[T], i: usize) {
     let _ = (buf, i);
 }
 
-/// Softmax attention of `R` pre-scaled queries over their visible cached keys, one pass over
-/// the keys for all of them (online softmax per row); `NC` 32-lane chunks cover `dh`.
+/// Softmax attention of the `R` pre-scaled queries `r0..r0 + R` of the group over their
+/// visible cached keys, one pass over the keys for all of them (online softmax per row);
+/// `NC` 32-lane chunks cover `dh`.
+#[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn attend<S: Simd, E: KvElem, const NC: usize, const R: usize>(
     s: S,
     g: &Group,
+    r0: usize,
     dh: usize,
     kt: &[E],
     v: &[E],
     cap: usize,
     ts: usize,
 ) {
-    let n_max = g.visible[..R].iter().copied().max().unwrap_or(0).min(cap);
+    let n_max = g.visible[r0..r0 + R]
+        .iter()
+        .copied()
+        .max()
+        .unwrap_or(0)
+        .min(cap);
     let mut acc = [[s.zero(); NC]; R];
     let mut m = [f32::NEG_INFINITY; R];
     let mut l = [0.0f32; R];
@@ -483,12 +500,12 @@ fn attend<S: Simd, E: KvElem, const NC: usize, const R: usize>(
             // (b / 32) * ts + jq * 32, lie inside kt ((cap / 32 - 1) * ts + dh * 32 values).
             let kv = unsafe { E::load(s, kt.as_ptr().add(tb + jq * LANES)) };
             for r in 0..R {
-                sc[r] = s.fma(s.splat(g.q[r][jq]), kv, sc[r]);
+                sc[r] = s.fma(s.splat(g.q[r0 + r][jq]), kv, sc[r]);
             }
         }
         for r in 0..R {
             // Lanes past this row's visible keys (or past n_max) do not count.
-            let valid = g.visible[r].saturating_sub(b).min(LANES);
+            let valid = g.visible[r0 + r].saturating_sub(b).min(LANES);
             let scr = if valid < LANES {
                 s.mask_tail(sc[r], valid, f32::NEG_INFINITY)
             } else {
@@ -511,14 +528,16 @@ fn attend<S: Simd, E: KvElem, const NC: usize, const R: usize>(
             unsafe { s.store(p[r].as_mut_ptr(), e) };
             m[r] = m_new;
         }
-        for t in 0..nb {
-            let row = tb + t * dh;
-            for c in 0..NC {
-                let c0 = c * LANES;
-                if c0 >= dh {
-                    break;
-                }
-                let valid = (dh - c0).min(LANES);
+        // Chunk by chunk, so that only one chunk's accumulators are live (R x 4 registers
+        // on AVX2); each accumulator still sums over the keys in order.
+        for c in 0..NC {
+            let c0 = c * LANES;
+            if c0 >= dh {
+                break;
+            }
+            let valid = (dh - c0).min(LANES);
+            for t in 0..nb {
+                let row = tb + t * dh;
                 // SAFETY: t < 32 and b / 32 < cap / 32, so row + c0 + valid <= tb + 32 * dh
                 // <= (cap / 32 - 1) * ts + 32 * dh = v.len().
                 let vv = unsafe {
@@ -544,7 +563,7 @@ fn attend<S: Simd, E: KvElem, const NC: usize, const R: usize>(
             }
             let valid = (dh - c0).min(LANES);
             // SAFETY: `g.out[r]` is valid for dh values (set by the task for this row).
-            unsafe { s.store_partial(g.out[r].add(c0), s.mul(*a, inv), valid) };
+            unsafe { s.store_partial(g.out[r0 + r].add(c0), s.mul(*a, inv), valid) };
         }
     }
 }
