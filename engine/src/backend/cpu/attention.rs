@@ -478,6 +478,11 @@ fn attend<S: Simd, E: KvElem, const NC: usize, const R: usize>(
     let mut m = [f32::NEG_INFINITY; R];
     let mut l = [0.0f32; R];
     let mut p = [[0.0f32; LANES]; R];
+    // The queries cut to `dh`, so that the key loop's index needs no bounds check.
+    let mut q: [&[f32]; R] = [&[]; R];
+    for r in 0..R {
+        q[r] = &g.q[r0 + r][..dh];
+    }
     let mut b = 0;
     while b < n_max {
         let nb = (n_max - b).min(LANES);
@@ -487,20 +492,24 @@ fn attend<S: Simd, E: KvElem, const NC: usize, const R: usize>(
         let tb = (b / LANES) * ts;
         let next = (b + LANES < n_max).then_some(tb + ts);
         let mut sc = [s.zero(); R];
+        // One prefetch per cache line: 32 values are two lines in f32, one in f16.
+        let wide = std::mem::size_of::<E>() > 2;
         for jq in 0..dh {
             if let Some(o) = next {
                 let o = o + jq * LANES;
                 prefetch(kt, o);
-                prefetch(kt, o + 16);
                 prefetch(v, o);
-                prefetch(v, o + 16);
+                if wide {
+                    prefetch(kt, o + 16);
+                    prefetch(v, o + 16);
+                }
             }
             // SAFETY: jq < dh and b / 32 < cap / 32 (cap and b are multiples of 32 and
             // b < n_max <= cap), so the 32 keys of tile b / 32 at row jq, offset
             // (b / 32) * ts + jq * 32, lie inside kt ((cap / 32 - 1) * ts + dh * 32 values).
             let kv = unsafe { E::load(s, kt.as_ptr().add(tb + jq * LANES)) };
             for r in 0..R {
-                sc[r] = s.fma(s.splat(g.q[r0 + r][jq]), kv, sc[r]);
+                sc[r] = s.fma(s.splat(q[r][jq]), kv, sc[r]);
             }
         }
         for r in 0..R {
