@@ -33,7 +33,7 @@ const MR_MAX: usize = 6;
 
 /// Packed weights of one matrix, as `gemm.rs` lays them out.
 #[derive(Debug, Clone, Copy)]
-pub enum Weights<'a> {
+pub(super) enum Weights<'a> {
     /// f32 panels.
     F32(&'a [f32]),
     /// Interleaved bf16 panels.
@@ -42,34 +42,34 @@ pub enum Weights<'a> {
 
 /// One thread's share of a GEMM: panels `p0..p1` for all `m` rows.
 #[derive(Debug)]
-pub struct Avx2Task<'a> {
+pub(super) struct Avx2Task<'a> {
     /// Input rows `[m, k]`.
-    pub x: &'a [f32],
+    pub(super) x: &'a [f32],
     /// Row count.
-    pub m: usize,
+    pub(super) m: usize,
     /// Output size.
-    pub n: usize,
+    pub(super) n: usize,
     /// Input size.
-    pub k: usize,
+    pub(super) k: usize,
     /// Packed weights (`panels * k * 32` values).
-    pub w: Weights<'a>,
+    pub(super) w: Weights<'a>,
     /// Optional bias `[n]`.
-    pub bias: Option<&'a [f32]>,
+    pub(super) bias: Option<&'a [f32]>,
     /// Activation.
-    pub act: Act,
+    pub(super) act: Act,
     /// Output `[m, n]`; this task writes only columns of its panels.
-    pub out: *mut f32,
+    pub(super) out: *mut f32,
     /// First panel.
-    pub p0: usize,
+    pub(super) p0: usize,
     /// One past the last panel.
-    pub p1: usize,
+    pub(super) p1: usize,
 }
 
-/// Runs one task.
+/// Runs one task. Crate-internal: `out` is a raw pointer the caller (`gemm`) vouches for.
 ///
 /// # Panics
 /// If `x`, the weights or the bias are shorter than the sizes say (the caller checks).
-pub fn run(t: Avx2, task: &Avx2Task<'_>) {
+pub(super) fn run(t: Avx2, task: &Avx2Task<'_>) {
     let panels = task.n.div_ceil(LANES);
     let need_w = panels * task.k * LANES;
     let w_len = match task.w {
@@ -210,6 +210,8 @@ impl GroupElem for u16 {
 /// `p`, through an empty `asm!` the optimiser cannot see into, so loads through it are not
 /// merged with loads through `p`.
 #[inline(always)]
+// The asm only passes the pointer's value through a register; it never dereferences it.
+#[allow(clippy::pointers_in_nomem_asm_block)]
 fn opaque(mut p: *const f32) -> *const f32 {
     // SAFETY: the asm is empty: it reads and writes only the register holding `p`.
     unsafe { std::arch::asm!("/* {0} */", inout(reg) p, options(pure, nomem, nostack)) };
@@ -228,8 +230,8 @@ unsafe fn block<E: GroupElem, const MR: usize, const G: usize>(
     g: usize,
 ) {
     let (n, k) = (t.n, t.k);
-    // SAFETY (whole body): every pointer below is inside `x` (m * k), the weights or `out`
-    // (m * n), by the contract above; this task owns the columns of its groups.
+    // SAFETY: (the whole body) every pointer below is inside `x` (m * k), the weights or
+    // `out` (m * n), by the contract above; this task owns the columns of its groups.
     unsafe {
         let mut acc = [[[_mm256_setzero_ps(); 2]; G]; MR];
         let x = t.x.as_ptr().add(row * k);

@@ -571,11 +571,11 @@ mod tests {
             let mut out = vec![0.0; m * n];
             gemm(
                 isa,
-                &pool,
+                pool,
                 &GemmArgs {
-                    x: &x,
+                    x,
                     m,
-                    w: &w,
+                    w,
                     bias: None,
                     act: Act::Identity,
                 },

@@ -8,7 +8,7 @@
 pub mod amx;
 pub mod attention;
 #[cfg(target_arch = "x86_64")]
-pub mod avx2;
+mod avx2;
 pub mod dispatch;
 pub mod gemm;
 pub mod huge;
