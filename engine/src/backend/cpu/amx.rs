@@ -110,7 +110,7 @@ fn k_blocks(k: usize) -> usize {
 }
 
 /// Packs row-major bf16 `w[n * k]` into the tile layout (see the module docs).
-pub fn pack(w: &[u16], n: usize, k: usize) -> Vec<u16> {
+pub(super) fn pack(w: &[u16], n: usize, k: usize) -> Vec<u16> {
     let panels = n.div_ceil(LANES);
     let kb_n = k_blocks(k);
     let mut data = vec![0u16; panels * kb_n * 2 * 512];
@@ -126,7 +126,7 @@ pub fn pack(w: &[u16], n: usize, k: usize) -> Vec<u16> {
 }
 
 /// Weight `(row, col)` of a packed matrix.
-pub fn get(data: &[u16], k: usize, row: usize, col: usize) -> u16 {
+pub(super) fn get(data: &[u16], k: usize, row: usize, col: usize) -> u16 {
     let kb_n = k_blocks(k);
     let (p, c) = (row / LANES, row % LANES);
     let (h, c) = (c / 16, c % 16);
@@ -136,27 +136,27 @@ pub fn get(data: &[u16], k: usize, row: usize, col: usize) -> u16 {
 
 /// One task of a GEMM: panels `p0..p1` of `out = act(x W^T + b)` for all `m` rows.
 #[derive(Debug)]
-pub struct AmxTask<'a> {
+pub(super) struct AmxTask<'a> {
     /// Input rows `[m, k]`.
-    pub x: &'a [f32],
+    pub(super) x: &'a [f32],
     /// Row count.
-    pub m: usize,
+    pub(super) m: usize,
     /// Output width.
-    pub n: usize,
+    pub(super) n: usize,
     /// Input width.
-    pub k: usize,
+    pub(super) k: usize,
     /// Packed weights ([`pack`]).
-    pub w: &'a [u16],
+    pub(super) w: &'a [u16],
     /// Optional bias `[n]`.
-    pub bias: Option<&'a [f32]>,
+    pub(super) bias: Option<&'a [f32]>,
     /// Activation.
-    pub act: Act,
+    pub(super) act: Act,
     /// Output `[m, n]`; this task writes only the columns of its panels.
-    pub out: *mut f32,
+    pub(super) out: *mut f32,
     /// First panel.
-    pub p0: usize,
+    pub(super) p0: usize,
     /// One past the last panel.
-    pub p1: usize,
+    pub(super) p1: usize,
 }
 
 thread_local! {
@@ -165,7 +165,7 @@ thread_local! {
 }
 
 /// Runs one task. Panics only on inconsistent sizes (checked by `gemm::gemm`).
-pub fn run(t: Amx, task: &AmxTask<'_>) {
+pub(super) fn run(t: Amx, task: &AmxTask<'_>) {
     assert!(task.x.len() >= task.m * task.k && task.w.len() >= k_blocks(task.k) * 1024 * task.p1);
     assert!(task.bias.is_none_or(|b| b.len() >= task.n));
     PARTS.with(|parts| {
