@@ -545,19 +545,34 @@ fn attend<S: Simd, E: KvElem, const NC: usize, const R: usize>(
                 break;
             }
             let valid = (dh - c0).min(LANES);
-            for t in 0..nb {
-                let row = tb + t * dh;
-                // SAFETY: t < 32 and b / 32 < cap / 32, so row + c0 + valid <= tb + 32 * dh
-                // <= (cap / 32 - 1) * ts + 32 * dh = v.len().
-                let vv = unsafe {
-                    if valid == LANES {
-                        E::load(s, v.as_ptr().add(row + c0))
-                    } else {
-                        E::load_partial(s, v.as_ptr().add(row + c0), valid)
-                    }
-                };
+            // The full-width case gets a loop of its own: a partial load may call `memcpy`,
+            // and a call in the loop made LLVM keep the accumulators on the stack, a store
+            // per FMA (seen in the AVX2 profile).
+            if valid == LANES {
+                // Accumulated in a local indexed by constants only, so that it can live in
+                // registers (indexed by the runtime chunk it stayed in memory).
+                let mut a = [s.zero(); R];
                 for r in 0..R {
-                    acc[r][c] = s.fma(s.splat(p[r][t]), vv, acc[r][c]);
+                    a[r] = acc[r][c];
+                }
+                for t in 0..nb {
+                    // SAFETY: t < 32 and b / 32 < cap / 32, so row + c0 + 32 <= tb + 32 * dh
+                    // <= (cap / 32 - 1) * ts + 32 * dh = v.len().
+                    let vv = unsafe { E::load(s, v.as_ptr().add(tb + t * dh + c0)) };
+                    for r in 0..R {
+                        a[r] = s.fma(s.splat(p[r][t]), vv, a[r]);
+                    }
+                }
+                for r in 0..R {
+                    acc[r][c] = a[r];
+                }
+            } else {
+                for t in 0..nb {
+                    // SAFETY: as above, with `valid` values.
+                    let vv = unsafe { E::load_partial(s, v.as_ptr().add(tb + t * dh + c0), valid) };
+                    for r in 0..R {
+                        acc[r][c] = s.fma(s.splat(p[r][t]), vv, acc[r][c]);
+                    }
                 }
             }
         }
