@@ -30,7 +30,7 @@ use std::arch::x86_64::*;
 use std::cell::RefCell;
 use std::sync::OnceLock;
 
-use super::gemm::Act;
+use super::gemm::{Act, PanelTask};
 use super::simd::{Avx512, Simd, LANES};
 
 /// Data rows per tile block: their two parts fill at most two 16-row tiles.
@@ -134,30 +134,8 @@ pub(super) fn get(data: &[u16], k: usize, row: usize, col: usize) -> u16 {
     data[((p * kb_n + kb) * 2 + h) * 512 + i * 32 + c * 2 + e]
 }
 
-/// One task of a GEMM: panels `p0..p1` of `out = act(x W^T + b)` for all `m` rows.
-#[derive(Debug)]
-pub(super) struct AmxTask<'a> {
-    /// Input rows `[m, k]`.
-    pub(super) x: &'a [f32],
-    /// Row count.
-    pub(super) m: usize,
-    /// Output width.
-    pub(super) n: usize,
-    /// Input width.
-    pub(super) k: usize,
-    /// Packed weights ([`pack`]).
-    pub(super) w: &'a [u16],
-    /// Optional bias `[n]`.
-    pub(super) bias: Option<&'a [f32]>,
-    /// Activation.
-    pub(super) act: Act,
-    /// Output `[m, n]`; this task writes only the columns of its panels.
-    pub(super) out: *mut f32,
-    /// First panel.
-    pub(super) p0: usize,
-    /// One past the last panel.
-    pub(super) p1: usize,
-}
+/// One task of the AMX GEMM; its weights are [`pack`]ed.
+pub(super) type AmxTask<'a> = PanelTask<'a, &'a [u16]>;
 
 thread_local! {
     /// Per-thread bf16 part rows of the current row group.

@@ -23,7 +23,7 @@
 
 use std::arch::x86_64::*;
 
-use super::gemm::Act;
+use super::gemm::{Act, PanelTask};
 use super::simd::{Avx2, Simd, LANES};
 
 /// Columns of one group.
@@ -40,30 +40,8 @@ pub(super) enum Weights<'a> {
     Bf16(&'a [u16]),
 }
 
-/// One thread's share of a GEMM: panels `p0..p1` for all `m` rows.
-#[derive(Debug)]
-pub(super) struct Avx2Task<'a> {
-    /// Input rows `[m, k]`.
-    pub(super) x: &'a [f32],
-    /// Row count.
-    pub(super) m: usize,
-    /// Output size.
-    pub(super) n: usize,
-    /// Input size.
-    pub(super) k: usize,
-    /// Packed weights (`panels * k * 32` values).
-    pub(super) w: Weights<'a>,
-    /// Optional bias `[n]`.
-    pub(super) bias: Option<&'a [f32]>,
-    /// Activation.
-    pub(super) act: Act,
-    /// Output `[m, n]`; this task writes only columns of its panels.
-    pub(super) out: *mut f32,
-    /// First panel.
-    pub(super) p0: usize,
-    /// One past the last panel.
-    pub(super) p1: usize,
-}
+/// One task of the AVX2 GEMM.
+pub(super) type Avx2Task<'a> = PanelTask<'a, Weights<'a>>;
 
 /// Runs one task. Crate-internal: `out` is a raw pointer the caller (`gemm`) vouches for.
 ///

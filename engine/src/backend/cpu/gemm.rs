@@ -210,21 +210,7 @@ pub fn gemm(isa: Isa, pool: &ThreadPool, a: &GemmArgs<'_>, out: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     if let Panels::AmxBf16(w) = &a.w.data {
         let t = Amx::detect().expect("AMX-packed weights exist only where AMX was detected");
-        pool.run(tasks, &|i| {
-            let task = amx::AmxTask {
-                x: a.x,
-                m,
-                n,
-                k,
-                w,
-                bias: a.bias,
-                act: a.act,
-                out: out_ptr.get(),
-                p0: panels * i / tasks,
-                p1: panels * (i + 1) / tasks,
-            };
-            amx::run(t, &task);
-        });
+        run_panel_tasks(pool, tasks, a, &w[..], out_ptr, &|task| amx::run(t, task));
         return;
     }
     #[cfg(target_arch = "x86_64")]
@@ -234,21 +220,7 @@ pub fn gemm(isa: Isa, pool: &ThreadPool, a: &GemmArgs<'_>, out: &mut [f32]) {
             Panels::Bf16(w) => avx2::Weights::Bf16(w),
             Panels::AmxBf16(_) => unreachable!("handled above"),
         };
-        pool.run(tasks, &|i| {
-            let task = avx2::Avx2Task {
-                x: a.x,
-                m,
-                n,
-                k,
-                w,
-                bias: a.bias,
-                act: a.act,
-                out: out_ptr.get(),
-                p0: panels * i / tasks,
-                p1: panels * (i + 1) / tasks,
-            };
-            avx2::run(t, &task);
-        });
+        run_panel_tasks(pool, tasks, a, w, out_ptr, &|task| avx2::run(t, task));
         return;
     }
     pool.run(tasks, &|t| {
@@ -261,6 +233,59 @@ pub fn gemm(isa: Isa, pool: &ThreadPool, a: &GemmArgs<'_>, out: &mut [f32]) {
             p1,
         };
         gemm_task(isa, &task);
+    });
+}
+
+/// One thread's share of a GEMM for the ISA-specific kernels (`amx.rs`, `avx2.rs`), over
+/// their weight view `W`: panels `p0..p1` of `out = act(x W^T + b)` for all `m` rows.
+#[derive(Debug)]
+pub(super) struct PanelTask<'a, W> {
+    /// Input rows `[m, k]`.
+    pub(super) x: &'a [f32],
+    /// Row count.
+    pub(super) m: usize,
+    /// Output width.
+    pub(super) n: usize,
+    /// Input width.
+    pub(super) k: usize,
+    /// Packed weights, in the kernel's layout.
+    pub(super) w: W,
+    /// Optional bias `[n]`.
+    pub(super) bias: Option<&'a [f32]>,
+    /// Activation.
+    pub(super) act: Act,
+    /// Output `[m, n]`; this task writes only the columns of its panels.
+    pub(super) out: *mut f32,
+    /// First panel.
+    pub(super) p0: usize,
+    /// One past the last panel.
+    pub(super) p1: usize,
+}
+
+/// Splits the panels of `a` into `tasks` equal ranges and runs `kernel` on each on the pool.
+#[cfg(target_arch = "x86_64")]
+fn run_panel_tasks<W: Copy + Sync>(
+    pool: &ThreadPool,
+    tasks: usize,
+    a: &GemmArgs<'_>,
+    w: W,
+    out: OutPtr,
+    kernel: &(dyn Fn(&PanelTask<'_, W>) + Sync),
+) {
+    let panels = a.w.panels;
+    pool.run(tasks, &|i| {
+        kernel(&PanelTask {
+            x: a.x,
+            m: a.m,
+            n: a.w.n,
+            k: a.w.k,
+            w,
+            bias: a.bias,
+            act: a.act,
+            out: out.get(),
+            p0: panels * i / tasks,
+            p1: panels * (i + 1) / tasks,
+        });
     });
 }
 
