@@ -556,8 +556,9 @@ fn attend<S: Simd, E: KvElem, const NC: usize, const R: usize>(
                     a[r] = acc[r][c];
                 }
                 for t in 0..nb {
-                    // SAFETY: t < 32 and b / 32 < cap / 32, so row + c0 + 32 <= tb + 32 * dh
-                    // <= (cap / 32 - 1) * ts + 32 * dh = v.len().
+                    // SAFETY: t < 32, c0 + 32 <= dh and b / 32 < cap / 32, so
+                    // tb + t * dh + c0 + 32 <= tb + 32 * dh <= (cap / 32 - 1) * ts + 32 * dh
+                    // = v.len().
                     let vv = unsafe { E::load(s, v.as_ptr().add(tb + t * dh + c0)) };
                     for r in 0..R {
                         a[r] = s.fma(s.splat(p[r][t]), vv, a[r]);
