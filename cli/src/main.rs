@@ -38,8 +38,16 @@ enum Command {
     Bench(cmd::bench::Args),
     /// Evaluate the shipped models on the held-out test split.
     Eval(cmd::eval::Args),
-    /// Generate a mesh from a sketch PNG with the shipped addition model.
+    /// Generate a mesh from a sketch PNG (or a photo) with the shipped models.
     Generate(cmd::generate::Args),
+    /// Edit a mesh: erased strokes delete, drawn strokes add; the rest is kept exactly.
+    Edit(cmd::edit::Args),
+    /// Add to a mesh with an explicit sketch (black kept strokes, red new strokes).
+    Add(cmd::split::Args),
+    /// Delete from a mesh with an explicit sketch (black remaining strokes, red erased strokes).
+    Delete(cmd::split::Args),
+    /// Apply a manifest of edit steps in order.
+    Sequence(cmd::sequence::Args),
 }
 
 fn main() -> ExitCode {
@@ -55,6 +63,10 @@ fn main() -> ExitCode {
         Command::Bench(a) => cmd::bench::run(a),
         Command::Eval(a) => cmd::eval::run(a),
         Command::Generate(a) => cmd::generate::run(a),
+        Command::Edit(a) => cmd::edit::run(a),
+        Command::Add(a) => cmd::split::run(a, cmd::split::Kind::Add),
+        Command::Delete(a) => cmd::split::run(a, cmd::split::Kind::Delete),
+        Command::Sequence(a) => cmd::sequence::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -3,11 +3,12 @@
 //! Owns: the networks of `MODEL_SPEC.md` (the [sketch encoder](models::sketch_encoder), the
 //! [`AdditionModel`] with its vertex-aligned [speculator](models::speculator), the
 //! [`DeletionModel`]), their conditioning inputs ([`conditioning`]: the sketch's camera
-//! [`ViewAngles`] and the deletion vertex counts), loading them from a model directory ([`config`], [`weights`]), the
-//! [`Backend`] seam with its [CPU implementation](CpuBackend), and decoding: grammar mask,
-//! sampling, the step-level [`DecodeBatch`] for continuous batching and the blocking
-//! [`generate`]. Does not own: tokenization and meshes (`meshpad-mesh`), sketches
-//! (`meshpad-sketch`), serving.
+//! [`ViewAngles`] and the deletion vertex counts), loading them from a model directory
+//! ([`config`], [`weights`]), the [`Backend`] seam with its [CPU implementation](CpuBackend),
+//! and decoding: grammar mask, sampling, the step-level [`DecodeBatch`] for continuous
+//! batching, the one loop driving it ([`decode_all`]) and the blocking [`generate`]. Does not
+//! own: tokenization and meshes (`meshpad-mesh`), sketches (`meshpad-sketch`), what a request
+//! does (`meshpad-pipeline`), serving.
 //!
 //! ```no_run
 //! use std::sync::Arc;
@@ -54,6 +55,7 @@ pub use config::{Config, ModelType, RawConfig};
 pub use decode::batch::{AdditionRequest, DecodeBatch, SeqEvent, SeqId};
 pub use decode::generate::{generate, CancelToken, Generation};
 pub use decode::grammar::{Face, FinishReason};
+pub use decode::queue::{decode_all, DecodeStats, Decoded};
 pub use decode::sampling::SamplingParams;
 pub use error::{DecodeError, LoadError};
 pub use models::addition::AdditionModel;

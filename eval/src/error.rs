@@ -64,10 +64,7 @@ pub enum EvalError {
         /// What is wrong with it.
         reason: String,
     },
-    /// No candidate of a generation decoded to a valid mesh.
-    #[error("none of the {candidates} candidate(s) decoded to a non-empty mesh")]
-    NoValidCandidate {
-        /// How many candidates were sampled.
-        candidates: usize,
-    },
+    /// The pipeline (generation, deletion, model loading) failed.
+    #[error(transparent)]
+    Pipeline(#[from] meshpad_pipeline::PipelineError),
 }

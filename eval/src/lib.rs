@@ -1,17 +1,16 @@
-//! `meshpad-eval`: the evaluation harness of MeshPad and the generation recipe it measures.
+//! `meshpad-eval`: the evaluation harness of MeshPad. It measures the product's recipe, the
+//! one `meshpad-pipeline` owns ([`GenerationSettings`], candidates reranked by sketch
+//! alignment, the in-process deleter and adder), and owns none of it.
 //!
-//! Owns the shipped generation settings ([`GenerationSettings::shipped_default`], the one
-//! place candidates, temperature and top-k are set), generation with sampled candidates
-//! reranked by sketch alignment ([`candidates::generate_jobs`], batched through the engine's
-//! `DecodeBatch` by [`decode::decode_all`]), the metric functions ([`metrics`]: 2D sketch
-//! Chamfer, in-frame 3D Chamfer, precision/recall/F1, kept-face preservation), the
-//! nearest-neighbour [`retrieval`] baseline, the held-out [`testset`], the evaluation run
-//! ([`suite::evaluate`]) and its [`report`] (JSON, markdown, PNG gallery), plus finding,
-//! loading and faking model directories ([`models`]).
+//! Owns the metric functions ([`metrics`]: in-frame 3D Chamfer, precision/recall/F1,
+//! kept-face preservation), the nearest-neighbour [`retrieval`] baseline, the held-out
+//! [`testset`], the evaluation run ([`suite::evaluate`]) and its [`report`] (JSON, markdown,
+//! PNG gallery), plus random model directories for tests ([`models`]).
 //!
-//! It does not own the networks or decoding (`meshpad-engine`), meshes, the tokenizer or the
-//! unit-cube Chamfer distance (`meshpad-mesh`), rendering and edge maps (`meshpad-sketch`),
-//! the corpus (`meshpad-data`), or the command line (`meshpad-cli`'s `eval` and `generate`).
+//! It does not own the networks or decoding (`meshpad-engine`), the recipe and finding the
+//! shipped models (`meshpad-pipeline`), meshes, the tokenizer or the unit-cube Chamfer
+//! distance (`meshpad-mesh`), rendering, edge maps and the 2D sketch Chamfer distance
+//! (`meshpad-sketch`), the corpus (`meshpad-data`), or the command line (`meshpad-cli`).
 //!
 //! ```
 //! use meshpad_eval::metrics::{sketch_chamfer_1e3, Confusion};
@@ -34,20 +33,15 @@
 #![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
-pub mod candidates;
-pub mod decode;
 pub mod error;
 pub mod metrics;
 pub mod models;
 pub mod render;
 pub mod report;
 pub mod retrieval;
-pub mod settings;
 pub mod suite;
 pub mod testset;
 
-pub use candidates::{generate_jobs, Job, Outcome};
-pub use decode::view_angles;
 pub use error::EvalError;
-pub use settings::GenerationSettings;
+pub use meshpad_pipeline::{GenerationSettings, Job, Outcome};
 pub use suite::{evaluate, EvalConfig, Evaluation};

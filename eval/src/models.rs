@@ -1,71 +1,18 @@
-//! Finding and loading the shipped models (`models/addition`, `models/deletion`), and writing
-//! randomly initialised stand-ins for tests while none are shipped.
+//! Randomly initialised stand-ins for the shipped models, for tests; finding and loading the
+//! real ones is the pipeline's ([`meshpad_pipeline::local`], re-exported here).
 
-use std::path::{Path, PathBuf};
-use std::sync::Arc;
+use std::path::Path;
 
 use meshpad_engine::config::Config;
 use meshpad_engine::random::write_random_model;
 use meshpad_engine::weights::WeightDtype;
-use meshpad_engine::{AdditionModel, CpuBackend, DeletionModel, ModelType};
+use meshpad_engine::ModelType;
+pub use meshpad_pipeline::local::{
+    default_models_dir, load_addition, load_deletion, models_present, ADDITION_DIR, DELETION_DIR,
+};
+use meshpad_pipeline::PipelineError;
 
 use crate::error::EvalError;
-
-/// Sub-directory of the addition model.
-pub const ADDITION_DIR: &str = "addition";
-/// Sub-directory of the deletion model.
-pub const DELETION_DIR: &str = "deletion";
-
-/// The models directory used when none is given: `./models` when the working directory has
-/// one, else the repository's `models/` (the one this binary was built from).
-pub fn default_models_dir() -> PathBuf {
-    let local = PathBuf::from("models");
-    if local.join(ADDITION_DIR).join("config.json").is_file() {
-        return local;
-    }
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("..")
-        .join("models")
-}
-
-/// Whether `models` holds both shipped models (a `config.json` in each sub-directory).
-pub fn models_present(models: &Path) -> bool {
-    [ADDITION_DIR, DELETION_DIR]
-        .iter()
-        .all(|d| models.join(d).join("config.json").is_file())
-}
-
-fn check_dir(dir: &Path) -> Result<(), EvalError> {
-    if dir.join("config.json").is_file() {
-        Ok(())
-    } else {
-        Err(EvalError::MissingModel {
-            dir: dir.to_owned(),
-        })
-    }
-}
-
-/// Loads `models/addition`.
-pub fn load_addition(
-    models: &Path,
-    backend: Arc<CpuBackend>,
-) -> Result<Arc<AdditionModel<CpuBackend>>, EvalError> {
-    let dir = models.join(ADDITION_DIR);
-    check_dir(&dir)?;
-    AdditionModel::load(&dir, backend)
-        .map(Arc::new)
-        .map_err(|source| EvalError::Load { dir, source })
-}
-
-/// Loads `models/deletion`.
-pub fn load_deletion(
-    models: &Path,
-    backend: Arc<CpuBackend>,
-) -> Result<DeletionModel<CpuBackend>, EvalError> {
-    let dir = models.join(DELETION_DIR);
-    check_dir(&dir)?;
-    DeletionModel::load(&dir, backend).map_err(|source| EvalError::Load { dir, source })
-}
 
 /// Writes seeded random addition and deletion models into `models/{addition,deletion}`.
 ///
@@ -91,7 +38,7 @@ pub fn write_random_models(models: &Path, seed: u64, small: bool) -> Result<(), 
         }
         let dir = models.join(sub);
         write_random_model(&dir, &raw, seed.wrapping_add(i as u64), WeightDtype::F32)
-            .map_err(|source| EvalError::Load { dir, source })?;
+            .map_err(|source| PipelineError::Load { dir, source })?;
     }
     Ok(())
 }
@@ -99,6 +46,8 @@ pub fn write_random_models(models: &Path, seed: u64, small: bool) -> Result<(), 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use meshpad_engine::CpuBackend;
+    use std::sync::Arc;
 
     #[test]
     fn random_models_load_and_missing_ones_are_named() {
@@ -106,7 +55,7 @@ mod tests {
         let be = Arc::new(CpuBackend::new(1));
         assert!(matches!(
             load_addition(&dir, Arc::clone(&be)),
-            Err(EvalError::MissingModel { .. })
+            Err(PipelineError::MissingModel { .. })
         ));
         write_random_models(&dir, 3, true).unwrap();
         assert!(models_present(&dir));

@@ -1,30 +1,13 @@
-//! Rendering meshes for the evaluation: edge maps (what a sketch of the output looks like,
-//! for reranking and sketch alignment) and normal-shaded tiles (for the gallery), both with
-//! the sketch crate's deterministic CPU renderer.
+//! Normal-shaded tiles of meshes for the gallery, with the sketch crate's deterministic CPU
+//! renderer. Edge maps (sketches of meshes) are the pipeline's ([`edge_sketch`]).
 
 use image::{Rgb, RgbImage};
-use meshpad_mesh::{QuantizedMesh, Vec3};
-use meshpad_sketch::{edge_map, Bitmap, Camera, CpuRenderer, Renderer};
+use meshpad_mesh::QuantizedMesh;
+pub use meshpad_pipeline::render::grid_edge_sketch as edge_sketch;
+use meshpad_pipeline::render::positions;
+use meshpad_sketch::{Camera, CpuRenderer, Renderer};
 
 use crate::error::EvalError;
-
-/// Dequantized vertex positions: the frame the data crate renders sketches in (the complete
-/// mesh's unit cube), so an output rendered here lines up with its input sketch.
-pub fn positions(mesh: &QuantizedMesh) -> Vec<Vec3> {
-    (0..mesh.vertices().len() as u32)
-        .map(|i| mesh.vertex_position(i))
-        .collect()
-}
-
-/// The edge map (Canny on depth and normals) of `mesh` seen by `camera`, `size x size`: the
-/// clean sketch the data crate would draw of it. An empty mesh gives an empty bitmap.
-pub fn edge_sketch(mesh: &QuantizedMesh, camera: &Camera, size: u32) -> Result<Bitmap, EvalError> {
-    if mesh.is_empty() {
-        return Ok(Bitmap::new(size, size));
-    }
-    let buffers = CpuRenderer.render(&positions(mesh), mesh.faces(), camera, size)?;
-    Ok(edge_map(&buffers))
-}
 
 /// `mesh` seen by `camera`, each pixel coloured by its view-space normal (`(n + 1) / 2` as
 /// RGB) on white: the shading MeshGPT-style galleries use.

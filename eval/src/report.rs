@@ -9,7 +9,7 @@ use meshpad_mesh::metrics::TopologyStats;
 use serde::Serialize;
 
 use crate::error::EvalError;
-use crate::settings::GenerationSettings;
+use meshpad_pipeline::GenerationSettings;
 
 /// Mean topology statistics of a set of meshes (the paper's appendix table).
 #[derive(Debug, Clone, PartialEq, Serialize, Default)]

@@ -7,14 +7,17 @@ use std::time::Instant;
 
 use image::RgbImage;
 use meshpad_data::shard::LABEL_DELETE;
-use meshpad_engine::CpuBackend;
+use meshpad_engine::{CancelToken, CpuBackend};
 use meshpad_mesh::metrics::{chamfer_1e3, topology, TopologyStats};
 use meshpad_mesh::{io, tokenizer, QuantizedMesh};
-use meshpad_sketch::{mesh_vertex_features, Camera};
+use meshpad_pipeline::local::DEFAULT_MAX_BATCH;
+use meshpad_pipeline::{
+    generate_jobs, DeleteRequest, Deleter, GenerationSettings, Job, LocalAdder, LocalDeleter,
+    Outcome,
+};
+use meshpad_sketch::Camera;
 use rayon::prelude::*;
 
-use crate::candidates::{generate_jobs, Job, Outcome, DEFAULT_MAX_BATCH};
-use crate::decode::view_angles;
 use crate::error::EvalError;
 use crate::metrics::{
     chamfer_in_frame_1e3, kept_faces_preserved, Confusion, Mean, CD_SAMPLES, CD_SEED,
@@ -26,7 +29,6 @@ use crate::report::{
     TopologySummary, TopologyTable,
 };
 use crate::retrieval::{RetrievalIndex, Retrieved};
-use crate::settings::GenerationSettings;
 use crate::testset::{clean_config, editing_samples, scratch_items};
 
 /// What to evaluate and how.
@@ -190,6 +192,10 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
     let deletion = load_deletion(&cfg.models, Arc::clone(&backend))?;
     let acfg = addition.config().clone();
     let dcfg = deletion.config().clone();
+    // The product's own deleter and adder: what is measured is what is shipped.
+    let adder = LocalAdder::new(addition, cfg.max_batch);
+    let deleter = LocalDeleter::new(deletion);
+    let cancel = CancelToken::new();
     let size = acfg.image_size as u32;
     let sample_config = clean_config(size, acfg.max_seq_len.min(dcfg.max_seq_len));
 
@@ -215,7 +221,7 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
         .map(|it| Job::scratch(&it.strokes, Camera::view(it.view), it.index))
         .collect();
     let t = Instant::now();
-    let (gen, gen_stats) = generate_jobs(&addition, &jobs, &cfg.settings, cfg.max_batch)?;
+    let (gen, gen_stats) = generate_jobs(&adder, &jobs, &cfg.settings, &cancel, &mut |_| {})?;
     timings.generation_s = t.elapsed().as_secs_f64();
     progress(&format!(
         "generation: {} sequences, {:.0} tokens/s ({:.1} s)",
@@ -225,10 +231,11 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
     ));
     let t = Instant::now();
     let (nospec, nospec_stats) = generate_jobs(
-        &addition,
+        &adder,
         &jobs,
         &cfg.settings.without_speculator(),
-        cfg.max_batch,
+        &cancel,
+        &mut |_| {},
     )?;
     timings.generation_no_spec_s = t.elapsed().as_secs_f64();
     progress(&format!(
@@ -264,7 +271,8 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
             })
         })
         .collect::<Result<_, EvalError>>()?;
-    let (added, add_stats) = generate_jobs(&addition, &edit_jobs, &cfg.settings, cfg.max_batch)?;
+    let (added, add_stats) =
+        generate_jobs(&adder, &edit_jobs, &cfg.settings, &cancel, &mut |_| {})?;
     timings.addition_s = t.elapsed().as_secs_f64();
     progress(&format!(
         "addition: {} samples ({:.1} s)",
@@ -282,14 +290,16 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
         // The sample's own camera: the model's view input and the projection of the vertex
         // features (engine/MODEL_SPEC.md sections 2.3-2.4).
         let camera = Camera::new(s.azimuth_deg, s.elevation_deg)?;
-        let counts = mesh_vertex_features(&s.strokes, &camera, &s.mesh, &tokens.tokens)?;
-        let mask = deletion.faces_to_delete(
-            &s.strokes.to_model_input(),
-            Some(view_angles(&camera)),
-            &s.mesh,
-            &tokens,
-            Some(&counts),
-        )?;
+        let mask = deleter
+            .delete(
+                &DeleteRequest {
+                    mesh: &s.mesh,
+                    strokes: &s.strokes,
+                    camera,
+                },
+                &cancel,
+            )
+            .map_err(meshpad_pipeline::PipelineError::Deletion)?;
         let mut truth = vec![false; s.mesh.vertices().len()];
         for (v, &label) in tokens.vertex_of_token.iter().zip(&s.del_labels) {
             if let Some(slot) = v.and_then(|v| truth.get_mut(v as usize)) {

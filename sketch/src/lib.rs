@@ -6,7 +6,7 @@
 //! ([`edge_map`]: Canny on depth and normals), stroke sets ([`StrokeSet`]: kept strokes `I_k`
 //! in black, edit strokes `I_r` in red, their PNG form and the model's `[2, S, S]` input),
 //! reading user sketches of any size and colour ([`StrokeSet::from_png`]), the sketch
-//! [`diff`], the training [`augment`]ations and image conditioning ([`photo_to_sketch`]), and
+//! [`diff`], the 2D sketch Chamfer [`distance`], the training [`augment`]ations and image conditioning ([`photo_to_sketch`]), and
 //! the deletion model's per-vertex features ([`vertex_features()`]).
 //!
 //! It does not own meshes or mesh files (`meshpad-mesh`), the corpus or sample generation
@@ -35,6 +35,7 @@ mod bitmap;
 mod buffers;
 pub mod camera;
 pub mod diff;
+pub mod distance;
 mod edges;
 mod error;
 mod gpu;

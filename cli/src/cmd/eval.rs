@@ -57,7 +57,7 @@ pub struct Args {
     #[arg(long, default_value_t = 1)]
     pub train_seed: u64,
     /// Sequences decoded together.
-    #[arg(long, default_value_t = meshpad_eval::candidates::DEFAULT_MAX_BATCH)]
+    #[arg(long, default_value_t = meshpad_pipeline::local::DEFAULT_MAX_BATCH)]
     pub max_batch: usize,
     /// No progress lines on stderr.
     #[arg(long, short)]

@@ -2,11 +2,15 @@
 
 pub mod bench;
 pub mod chamfer;
+pub mod common;
 pub mod dataset;
 pub mod detokenize;
+pub mod edit;
 pub mod eval;
 pub mod generate;
 pub mod import;
+pub mod sequence;
 pub mod sketch;
+pub mod split;
 pub mod stats;
 pub mod tokenize;

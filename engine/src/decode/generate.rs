@@ -1,12 +1,13 @@
-//! Blocking generation of one request on top of [`DecodeBatch`], with cancellation checked
+//! Blocking generation of one request through [`decode_all`], with cancellation checked
 //! between steps.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 use crate::backend::Backend;
-use crate::decode::batch::{AdditionRequest, DecodeBatch, SeqEvent};
+use crate::decode::batch::{AdditionRequest, SeqEvent};
 use crate::decode::grammar::FinishReason;
+use crate::decode::queue::decode_all;
 use crate::error::DecodeError;
 use crate::models::addition::AdditionModel;
 
@@ -50,28 +51,24 @@ pub fn generate<B: Backend>(
     cancel: &CancelToken,
     mut on_event: impl FnMut(&SeqEvent),
 ) -> Result<Generation, DecodeError> {
-    let mut batch = DecodeBatch::new(Arc::clone(model), 1);
-    let id = batch.add(request)?;
-    let mut tokens = Vec::with_capacity(model.config().max_seq_len);
-    let mut faces = 0;
-    loop {
-        if cancel.is_cancelled() {
-            batch.remove(id)?;
-            return Err(DecodeError::Cancelled);
-        }
-        let events = batch.step();
-        let Some(ev) = events.iter().find(|e| e.id == id) else {
-            return Err(DecodeError::UnknownSequence(id));
-        };
-        tokens.extend_from_slice(ev.tokens());
-        faces += usize::from(ev.face.is_some());
-        on_event(ev);
-        if let Some(finish) = ev.finished {
-            return Ok(Generation {
-                tokens,
-                faces,
-                finish,
-            });
-        }
+    let (mut out, _) = decode_all(
+        model,
+        1,
+        |_| request.clone(),
+        1,
+        cancel,
+        |_, ev| on_event(ev),
+    );
+    let d = out.pop().unwrap_or_default();
+    if let Some(e) = d.error {
+        return Err(e);
+    }
+    match d.finish {
+        Some(finish) => Ok(Generation {
+            tokens: d.tokens,
+            faces: d.faces,
+            finish,
+        }),
+        None => Err(DecodeError::Cancelled),
     }
 }

@@ -1,16 +1,20 @@
-//! The shipped generation settings: one place that `meshpad generate`, the services and the
-//! `cd_1e3` metric of `meshpad eval` all read, so what is measured is what is shipped.
+//! The shipped generation settings: one place that every operation of the pipeline (and so
+//! `meshpad generate`, the services and the `cd_1e3` metric of `meshpad eval`) reads, so what
+//! is measured is what is shipped.
 
 use meshpad_engine::SamplingParams;
 use serde::Serialize;
 
-use crate::error::EvalError;
+use crate::error::PipelineError;
+
+/// The largest face budget a request may ask for (far above what fits the models' sequence).
+pub const MAX_FACE_BUDGET: usize = 4096;
 
 /// How a mesh is generated from a sketch: sampling, candidates and reranking.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct GenerationSettings {
     /// Candidates sampled per request; the one whose render matches the input sketch best
-    /// (2D Chamfer of edge maps, see [`crate::metrics::SketchDistance`]) is returned. 1
+    /// (2D Chamfer of edge maps, see [`meshpad_sketch::distance::SketchDistance`]) is returned. 1
     /// disables reranking.
     pub candidates: usize,
     /// Sampling temperature (0: greedy, every candidate identical).
@@ -21,7 +25,7 @@ pub struct GenerationSettings {
     pub top_p: f32,
     /// Decode with the vertex-aligned speculator (one vertex per step) or one token per step.
     pub use_speculator: bool,
-    /// Most faces per generated part.
+    /// The face budget: most faces per generated part.
     pub max_faces: usize,
 }
 
@@ -48,6 +52,11 @@ impl GenerationSettings {
         Self { candidates, ..self }
     }
 
+    /// The same settings with a face budget of `max_faces`.
+    pub fn with_max_faces(self, max_faces: usize) -> Self {
+        Self { max_faces, ..self }
+    }
+
     /// The same settings decoded one token per step (the no-speculator ablation).
     pub fn without_speculator(self) -> Self {
         Self {
@@ -67,11 +76,8 @@ impl GenerationSettings {
     }
 
     /// Checks the ranges (the engine checks the sampling parameters again per request).
-    pub fn validate(&self) -> Result<(), EvalError> {
-        let bad = |name, reason: &str| EvalError::InvalidSetting {
-            name,
-            reason: reason.to_owned(),
-        };
+    pub fn validate(&self) -> Result<(), PipelineError> {
+        let bad = |name, reason: &str| PipelineError::invalid(name, reason);
         if self.candidates == 0 || self.candidates > 256 {
             return Err(bad("candidates", "must lie in 1..=256"));
         }
@@ -81,8 +87,8 @@ impl GenerationSettings {
         if !(self.top_p > 0.0 && self.top_p <= 1.0) {
             return Err(bad("top_p", "must lie in (0, 1]"));
         }
-        if self.max_faces == 0 {
-            return Err(bad("max_faces", "must be positive"));
+        if self.max_faces == 0 || self.max_faces > MAX_FACE_BUDGET {
+            return Err(bad("max_faces", "must lie in 1..=4096"));
         }
         Ok(())
     }

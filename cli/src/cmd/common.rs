@@ -1,0 +1,185 @@
+//! What the model-running subcommands share: building the in-process pipeline, reading
+//! meshes and sketches, writing results and their summaries.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use anyhow::{bail, Context as _};
+use meshpad_engine::CpuBackend;
+use meshpad_mesh::io::{self, Format};
+use meshpad_mesh::Mesh;
+use meshpad_pipeline::input::{self, SketchKind};
+use meshpad_pipeline::local::{
+    default_models_dir, load_addition, load_deletion, DEFAULT_MAX_BATCH,
+};
+use meshpad_pipeline::{EditOutcome, LocalAdder, LocalDeleter, Options, OutputFrame, Pipeline};
+use meshpad_sketch::{Camera, StrokeSet};
+
+/// Where the models are and how many threads run them.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ModelArgs {
+    /// Directory holding addition/ and deletion/ (default: ./models, else the repository's).
+    #[arg(long, env = "MESHPAD_MODELS")]
+    pub models: Option<PathBuf>,
+    /// Threads (0: one per core).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+}
+
+impl ModelArgs {
+    /// The pipeline over the engine in this process.
+    pub fn pipeline(&self) -> anyhow::Result<Pipeline> {
+        let models = self.models.clone().unwrap_or_else(default_models_dir);
+        let backend = Arc::new(CpuBackend::new(self.threads));
+        let adder = LocalAdder::new(
+            load_addition(&models, Arc::clone(&backend))?,
+            DEFAULT_MAX_BATCH,
+        );
+        let deleter = LocalDeleter::new(load_deletion(&models, backend)?);
+        Ok(Pipeline::new(Arc::new(deleter), Arc::new(adder))?)
+    }
+}
+
+/// Sampling and output options of the generating subcommands.
+#[derive(Debug, Clone, clap::Args)]
+pub struct GenArgs {
+    /// Seed of the first candidate.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Candidates sampled and reranked (default: the shipped settings').
+    #[arg(long)]
+    pub candidates: Option<usize>,
+    /// Face budget of what is added (default: the shipped settings').
+    #[arg(long)]
+    pub max_faces: Option<usize>,
+    /// Write the result in the models' unit-cube frame instead of the input's.
+    #[arg(long)]
+    pub normalized: bool,
+}
+
+impl GenArgs {
+    /// The pipeline's options.
+    pub fn options(&self) -> Options {
+        Options {
+            seed: self.seed,
+            candidates: self.candidates,
+            max_faces: self.max_faces,
+            frame: if self.normalized {
+                OutputFrame::Normalized
+            } else {
+                OutputFrame::Client
+            },
+        }
+    }
+}
+
+/// The view argument's help, shared.
+pub const VIEW_HELP: &str = "The view the sketch is drawn in: a name (top-left, top-front-left, top-front, top-front-right, top-right) or AZIMUTH,ELEVATION in degrees (azimuth -90..90, elevation 0..60)";
+
+/// Parses `--view`.
+pub fn view(text: &str) -> anyhow::Result<Camera> {
+    Ok(input::parse_view(text)?)
+}
+
+/// Fails unless `path` ends in an extension a mesh can be written as.
+pub fn check_mesh_output(path: &Path) -> anyhow::Result<()> {
+    let ext = extension(path);
+    if !["glb", "obj", "ply", "stl"].contains(&ext.as_str()) {
+        bail!(
+            "output {} must end in .glb, .obj, .ply or .stl",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
+fn extension(path: &Path) -> String {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+        .unwrap_or_default()
+}
+
+/// Reads a mesh file in any supported format (its extension picks the parser).
+pub fn read_mesh(path: &Path) -> anyhow::Result<Mesh> {
+    let ext = extension(path);
+    let Some(format) = Format::from_extension(&ext) else {
+        bail!("{}: unknown mesh format {ext:?}", path.display());
+    };
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    input::mesh_from_file(&bytes, format, "mesh")
+        .with_context(|| format!("importing {}", path.display()))
+}
+
+/// Reads a sketch PNG (or, with `kind` Image, a photo) at the pipeline's size.
+pub fn read_sketch(path: &Path, kind: SketchKind, size: u32) -> anyhow::Result<StrokeSet> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    input::read_sketch(&bytes, kind, size, "sketch")
+        .with_context(|| format!("reading the sketch {}", path.display()))
+}
+
+/// Writes `bytes` to `path` through a temporary file in the same directory, so a reader
+/// never sees half a file.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("out");
+    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
+    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
+
+/// Writes a mesh; the extension picks the format.
+pub fn write_mesh(mesh: &Mesh, path: &Path) -> anyhow::Result<()> {
+    let bytes = io::export_bytes(mesh, &extension(path))
+        .with_context(|| format!("encoding {}", path.display()))?;
+    write_atomic(path, &bytes)
+}
+
+/// Writes the result mesh, its regenerated sketch if asked, and prints the summary (one line,
+/// or the JSON of stats and timings).
+pub fn finish(
+    out: &EditOutcome,
+    output: &Path,
+    sketch_out: Option<&Path>,
+    json: bool,
+) -> anyhow::Result<()> {
+    write_mesh(&out.mesh, output)?;
+    if let Some(p) = sketch_out {
+        write_atomic(p, &out.sketch_png())?;
+    }
+    if json {
+        let v = serde_json::json!({
+            "output": output.display().to_string(),
+            "sketch": sketch_out.map(|p| p.display().to_string()),
+            "removed_faces": out.removed_faces,
+            "kept_faces": out.kept_faces,
+            "stats": out.stats,
+            "timings_ms": out.timings.stages,
+        });
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        let s = &out.stats;
+        let stages: Vec<String> = out
+            .timings
+            .stages
+            .iter()
+            .map(|st| format!("{} {:.0}", st.name, st.ms))
+            .collect();
+        println!(
+            "{}: {} faces, {} vertices ({} in, {} removed, {} added); {} tokens; ms: {}",
+            output.display(),
+            s.faces,
+            s.vertices,
+            s.faces_in,
+            s.faces_removed,
+            s.faces_added,
+            s.tokens,
+            stages.join(", ")
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,649 @@
+//! The operations of the paper (Sec. 3), written once against [`Deleter`] and [`Adder`]:
+//! generate, edit (diff, delete, add), add and delete with an explicit stroke split, import,
+//! and sequences of edits.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use meshpad_engine::{CancelToken, DecodeStats};
+use meshpad_mesh::{Mesh, QuantizedMesh};
+use meshpad_sketch::diff::{diff_with, DiffOptions};
+use meshpad_sketch::{Bitmap, Camera, StrokeSet};
+use serde::Serialize;
+
+use crate::assemble::{assemble, Assembled};
+use crate::error::PipelineError;
+use crate::frame::{Frame, ModelCopy};
+use crate::input::check_mesh;
+use crate::models::{Adder, DeleteRequest, Deleter, FaceEvent};
+use crate::recipe::{generate_jobs, Job};
+use crate::render::mesh_sketch;
+use crate::settings::GenerationSettings;
+
+/// Which frame result meshes are returned in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OutputFrame {
+    /// The client's own coordinates: kept vertices exactly as given, new ones mapped back.
+    #[default]
+    Client,
+    /// The unit-cube frame the models saw (the input mesh centred and scaled to extent 1);
+    /// generated vertices are exactly their grid bins' centres there.
+    Normalized,
+}
+
+/// Per-request generation options; unset ones come from the shipped settings.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Options {
+    /// Seed of the first candidate.
+    pub seed: u64,
+    /// Candidates sampled and reranked.
+    pub candidates: Option<usize>,
+    /// The face budget of what is added.
+    pub max_faces: Option<usize>,
+    /// The frame of the result.
+    pub frame: OutputFrame,
+}
+
+/// The time one stage of a request took.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Stage {
+    /// `diff`, `deletion`, `addition`, `assemble`, `sketch`, ...
+    pub name: &'static str,
+    /// Milliseconds of wall time.
+    pub ms: f64,
+}
+
+/// Stage timings in the order the stages ran.
+#[derive(Debug, Clone, PartialEq, Default, Serialize)]
+pub struct Timings {
+    /// The stages.
+    pub stages: Vec<Stage>,
+}
+
+impl Timings {
+    fn time<T>(&mut self, name: &'static str, f: impl FnOnce() -> T) -> T {
+        let t = Instant::now();
+        let out = f();
+        self.stages.push(Stage {
+            name,
+            ms: t.elapsed().as_secs_f64() * 1000.0,
+        });
+        out
+    }
+
+    /// Milliseconds of stage `name` (0 when it did not run).
+    pub fn ms(&self, name: &str) -> f64 {
+        self.stages
+            .iter()
+            .filter(|s| s.name == name)
+            .map(|s| s.ms)
+            .sum()
+    }
+
+    /// Milliseconds of all stages.
+    pub fn total_ms(&self) -> f64 {
+        self.stages.iter().map(|s| s.ms).sum()
+    }
+}
+
+/// Counts describing a result.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct Stats {
+    /// Faces of the input mesh.
+    pub faces_in: usize,
+    /// Input faces the deletion removed.
+    pub faces_removed: usize,
+    /// Faces generated and added.
+    pub faces_added: usize,
+    /// Faces of the result.
+    pub faces: usize,
+    /// Vertices of the result.
+    pub vertices: usize,
+    /// Erased stroke pixels the diff found (model resolution).
+    pub erased_px: usize,
+    /// Added stroke pixels the diff found.
+    pub added_px: usize,
+    /// Tokens generated over all candidates.
+    pub tokens: usize,
+    /// Candidates sampled (0 when nothing was added).
+    pub candidates: usize,
+    /// Candidates that decoded to a mesh.
+    pub valid_candidates: usize,
+    /// Index of the chosen candidate.
+    pub chosen: Option<usize>,
+    /// Sketch Chamfer x1e-3 of the chosen candidate against its strokes.
+    pub sketch_cd_1e3: Option<f64>,
+    /// Milliseconds to the first generated face.
+    pub first_face_ms: Option<f64>,
+}
+
+/// The result of any operation: the new mesh, what changed, and the sketch for the next edit.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EditOutcome {
+    /// The new mesh: the input's remaining faces first, in their order and winding, then the
+    /// generated faces.
+    pub mesh: Mesh,
+    /// Input faces removed, ascending.
+    pub removed_faces: Vec<u32>,
+    /// `mesh.faces()[..kept_faces]` are the input's remaining faces.
+    pub kept_faces: usize,
+    /// For each input vertex, its index in `mesh` (`None`: removed with its faces).
+    pub vertex_map: Vec<Option<u32>>,
+    /// Deletion probability of each input vertex (empty when no deletion ran; 0 for a
+    /// vertex the models could not see because its faces collapse on the grid).
+    pub vertex_delete_prob: Vec<f32>,
+    /// The sketch of `mesh` in the request's view, ready to be the next edit's old sketch.
+    pub sketch: Bitmap,
+    /// The view of `sketch`.
+    pub camera: Camera,
+    /// Counts.
+    pub stats: Stats,
+    /// Stage timings.
+    pub timings: Timings,
+}
+
+impl EditOutcome {
+    /// The generated faces (the last ones of `mesh`).
+    pub fn added_faces(&self) -> &[[u32; 3]] {
+        &self.mesh.faces()[self.kept_faces..]
+    }
+
+    /// The regenerated sketch as PNG bytes (black strokes on white).
+    pub fn sketch_png(&self) -> Vec<u8> {
+        StrokeSet::keep_only(self.sketch.clone()).to_png()
+    }
+}
+
+/// An imported mesh and its sketch.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Imported {
+    /// The mesh as the file has it (or normalised, if asked).
+    pub mesh: Mesh,
+    /// Its sketch in the requested view.
+    pub sketch: Bitmap,
+    /// Faces left on the grid after clean-up (what the models will see).
+    pub grid_faces: usize,
+}
+
+/// What an edit does to a mesh: strokes to delete with and strokes to add with, both at the
+/// models' resolution (`keep` the black strokes, `edit` the red ones).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Change {
+    /// Deletion input: remaining strokes and erased strokes.
+    pub delete: Option<StrokeSet>,
+    /// Addition input: kept strokes and new strokes.
+    pub add: Option<StrokeSet>,
+}
+
+/// One step of a sequence.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Step {
+    /// A new mesh from a sketch, replacing the current one.
+    Generate {
+        /// The sketch (all strokes are new strokes).
+        sketch: StrokeSet,
+    },
+    /// The user's edited sketch; the old one is the current mesh's sketch in the step's view
+    /// unless given.
+    Edit {
+        /// The sketch before the edit (`None`: regenerated from the current mesh).
+        old: Option<Bitmap>,
+        /// The sketch after the edit.
+        new: Bitmap,
+    },
+    /// Addition with an explicit split (black kept, red new).
+    Add {
+        /// The strokes.
+        strokes: StrokeSet,
+    },
+    /// Deletion with an explicit split (black remaining, red erased).
+    Delete {
+        /// The strokes.
+        strokes: StrokeSet,
+    },
+}
+
+/// A step with its view and options.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SequenceStep {
+    /// What to do.
+    pub step: Step,
+    /// The view the sketches are in.
+    pub camera: Camera,
+    /// Seed, candidates, face budget, frame.
+    pub options: Options,
+}
+
+/// The pipeline: the shipped recipe over a deleter and an adder. Holds no state between
+/// calls; cheap to share.
+#[derive(Clone)]
+pub struct Pipeline {
+    deleter: Arc<dyn Deleter>,
+    adder: Arc<dyn Adder>,
+    settings: GenerationSettings,
+    diff: DiffOptions,
+}
+
+impl std::fmt::Debug for Pipeline {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Pipeline")
+            .field("settings", &self.settings)
+            .field("image_size", &self.image_size())
+            .finish_non_exhaustive()
+    }
+}
+
+impl Pipeline {
+    /// A pipeline with the shipped settings. The two models must read sketches of one size.
+    pub fn new(
+        deleter: Arc<dyn Deleter>,
+        adder: Arc<dyn Adder>,
+    ) -> Result<Pipeline, PipelineError> {
+        if deleter.image_size() != adder.image_size() {
+            return Err(PipelineError::invalid(
+                "models",
+                format!(
+                    "the deletion model reads {} px sketches, the addition model {} px",
+                    deleter.image_size(),
+                    adder.image_size()
+                ),
+            ));
+        }
+        Ok(Pipeline {
+            deleter,
+            adder,
+            settings: GenerationSettings::shipped_default(),
+            diff: DiffOptions::default(),
+        })
+    }
+
+    /// The same pipeline with other default settings.
+    pub fn with_settings(mut self, settings: GenerationSettings) -> Pipeline {
+        self.settings = settings;
+        self
+    }
+
+    /// The side of the square sketches the models read; inputs are read at this size.
+    pub fn image_size(&self) -> u32 {
+        self.adder.image_size()
+    }
+
+    /// The default settings.
+    pub fn settings(&self) -> &GenerationSettings {
+        &self.settings
+    }
+
+    fn settings_for(&self, o: &Options) -> Result<GenerationSettings, PipelineError> {
+        let mut s = self.settings;
+        if let Some(c) = o.candidates {
+            s = s.with_candidates(c);
+        }
+        if let Some(m) = o.max_faces {
+            s = s.with_max_faces(m);
+        }
+        s.validate()?;
+        Ok(s)
+    }
+
+    fn check_strokes(&self, s: &StrokeSet, field: &'static str) -> Result<(), PipelineError> {
+        let size = self.image_size();
+        if s.dimensions() != (size, size) {
+            return Err(PipelineError::invalid(
+                field,
+                format!(
+                    "is {}x{}, the models read {size}x{size}",
+                    s.dimensions().0,
+                    s.dimensions().1
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Generate: a mesh from a sketch (every stroke is new), `candidates` sampled and
+    /// reranked; the result is in the unit-cube frame.
+    pub fn generate(
+        &self,
+        sketch: &StrokeSet,
+        camera: Camera,
+        options: &Options,
+        cancel: &CancelToken,
+        on_face: &mut (dyn FnMut(FaceEvent) + Send),
+    ) -> Result<EditOutcome, PipelineError> {
+        self.check_strokes(sketch, "sketch")?;
+        if sketch.all().is_empty() {
+            return Err(PipelineError::invalid(
+                "sketch",
+                "the sketch has no strokes",
+            ));
+        }
+        let job = Job::scratch(sketch, camera, options.seed);
+        let change = Change {
+            delete: None,
+            add: Some(job.strokes),
+        };
+        self.apply(&Mesh::default(), camera, &change, options, cancel, on_face)
+    }
+
+    /// Edit: the diff of `old` and `new` (both in `camera`'s view of `mesh`) gives the erased
+    /// and the added strokes; erased strokes delete, then added strokes add to what remains.
+    /// No difference returns `mesh` unchanged.
+    #[allow(clippy::too_many_arguments)]
+    pub fn edit(
+        &self,
+        mesh: &Mesh,
+        camera: Camera,
+        old: &Bitmap,
+        new: &Bitmap,
+        options: &Options,
+        cancel: &CancelToken,
+        on_face: &mut (dyn FnMut(FaceEvent) + Send),
+    ) -> Result<EditOutcome, PipelineError> {
+        let size = self.image_size();
+        for (b, field) in [(old, "old_sketch"), (new, "new_sketch")] {
+            if (b.width(), b.height()) != (size, size) {
+                return Err(PipelineError::invalid(
+                    field,
+                    format!(
+                        "is {}x{}, the models read {size}x{size}",
+                        b.width(),
+                        b.height()
+                    ),
+                ));
+            }
+        }
+        let t = Instant::now();
+        let d = diff_with(old, new, &self.diff);
+        let diff_ms = t.elapsed().as_secs_f64() * 1000.0;
+        let change = Change {
+            delete: (!d.erased.is_empty() && !mesh.is_empty()).then(|| d.deletion_strokes()),
+            add: (!d.added.is_empty()).then(|| d.addition_strokes()),
+        };
+        let mut out = self.apply(mesh, camera, &change, options, cancel, on_face)?;
+        out.timings.stages.insert(
+            0,
+            Stage {
+                name: "diff",
+                ms: diff_ms,
+            },
+        );
+        out.stats.erased_px = d.erased.count();
+        out.stats.added_px = d.added.count();
+        Ok(out)
+    }
+
+    /// Add with an explicit split: black strokes are kept (`I_k`), red strokes new (`I_r`).
+    pub fn add(
+        &self,
+        mesh: &Mesh,
+        camera: Camera,
+        strokes: &StrokeSet,
+        options: &Options,
+        cancel: &CancelToken,
+        on_face: &mut (dyn FnMut(FaceEvent) + Send),
+    ) -> Result<EditOutcome, PipelineError> {
+        self.check_strokes(strokes, "sketch")?;
+        if strokes.edit.is_empty() {
+            return Err(PipelineError::invalid(
+                "sketch",
+                "no red (new) strokes: nothing to add",
+            ));
+        }
+        let change = Change {
+            delete: None,
+            add: Some(strokes.clone()),
+        };
+        self.apply(mesh, camera, &change, options, cancel, on_face)
+    }
+
+    /// Delete with an explicit split: black strokes remain (`I_k`), red strokes are erased
+    /// (`I_r`).
+    pub fn delete(
+        &self,
+        mesh: &Mesh,
+        camera: Camera,
+        strokes: &StrokeSet,
+        options: &Options,
+        cancel: &CancelToken,
+    ) -> Result<EditOutcome, PipelineError> {
+        self.check_strokes(strokes, "sketch")?;
+        if strokes.edit.is_empty() {
+            return Err(PipelineError::invalid(
+                "sketch",
+                "no red (erased) strokes: nothing to delete",
+            ));
+        }
+        if mesh.is_empty() {
+            return Err(PipelineError::invalid(
+                "mesh",
+                "the mesh has no faces to delete",
+            ));
+        }
+        let change = Change {
+            delete: Some(strokes.clone()),
+            add: None,
+        };
+        self.apply(mesh, camera, &change, options, cancel, &mut |_| {})
+    }
+
+    /// Import: a mesh file's mesh and its sketch in `camera`'s view.
+    pub fn import(
+        &self,
+        mesh: Mesh,
+        camera: Camera,
+        frame: OutputFrame,
+    ) -> Result<Imported, PipelineError> {
+        check_mesh(&mesh, "mesh")?;
+        let sketch = mesh_sketch(&mesh, &camera, self.image_size())?;
+        let grid_faces = QuantizedMesh::from_mesh(&mesh).faces().len();
+        let mesh = match frame {
+            OutputFrame::Client => mesh,
+            OutputFrame::Normalized => mesh.normalized(),
+        };
+        Ok(Imported {
+            mesh,
+            sketch,
+            grid_faces,
+        })
+    }
+
+    /// The sketch of `mesh` in `camera`'s view, as an edit reads it.
+    pub fn render_sketch(&self, mesh: &Mesh, camera: Camera) -> Result<Bitmap, PipelineError> {
+        check_mesh(mesh, "mesh")?;
+        mesh_sketch(mesh, &camera, self.image_size())
+    }
+
+    /// Applies `steps` in order from `start` (empty: from nothing); each step's result is the
+    /// next step's mesh, and its regenerated sketch the next edit's old sketch. `on_step`
+    /// sees each result as it is made; a failing step stops the sequence with its index.
+    pub fn sequence(
+        &self,
+        start: &Mesh,
+        steps: &[SequenceStep],
+        cancel: &CancelToken,
+        on_step: &mut dyn FnMut(usize, &EditOutcome),
+    ) -> Result<Vec<EditOutcome>, (usize, PipelineError)> {
+        let mut mesh = start.clone();
+        let mut last_sketch: Option<(Camera, Bitmap)> = None;
+        let mut out: Vec<EditOutcome> = Vec::with_capacity(steps.len());
+        for (i, s) in steps.iter().enumerate() {
+            let mut noop = |_: FaceEvent| {};
+            let r = match &s.step {
+                Step::Generate { sketch } => {
+                    self.generate(sketch, s.camera, &s.options, cancel, &mut noop)
+                }
+                Step::Edit { old, new } => {
+                    let old = match (old, &last_sketch) {
+                        (Some(o), _) => Ok(o.clone()),
+                        (None, Some((c, b))) if *c == s.camera => Ok(b.clone()),
+                        (None, _) => self.render_sketch(&mesh, s.camera),
+                    };
+                    old.and_then(|old| {
+                        self.edit(&mesh, s.camera, &old, new, &s.options, cancel, &mut noop)
+                    })
+                }
+                Step::Add { strokes } => {
+                    self.add(&mesh, s.camera, strokes, &s.options, cancel, &mut noop)
+                }
+                Step::Delete { strokes } => {
+                    self.delete(&mesh, s.camera, strokes, &s.options, cancel)
+                }
+            };
+            let r = r.map_err(|e| (i, e))?;
+            on_step(i, &r);
+            mesh = r.mesh.clone();
+            last_sketch = Some((r.camera, r.sketch.clone()));
+            out.push(r);
+        }
+        Ok(out)
+    }
+
+    /// Deletion (if `change.delete`), then addition on the remaining mesh (if
+    /// `change.add`), both in the frame of `mesh`, the frame its sketches were drawn in.
+    pub fn apply(
+        &self,
+        mesh: &Mesh,
+        camera: Camera,
+        change: &Change,
+        options: &Options,
+        cancel: &CancelToken,
+        on_face: &mut (dyn FnMut(FaceEvent) + Send),
+    ) -> Result<EditOutcome, PipelineError> {
+        check_mesh(mesh, "mesh")?;
+        let settings = self.settings_for(options)?;
+        let mut timings = Timings::default();
+        let mut stats = Stats {
+            faces_in: mesh.faces().len(),
+            ..Stats::default()
+        };
+        let frame = Frame::of(mesh);
+        let nv = mesh.vertices().len();
+
+        let mut removed = vec![false; mesh.faces().len()];
+        let mut vertex_delete_prob = Vec::new();
+        if let Some(strokes) = change.delete.as_ref().filter(|_| !mesh.is_empty()) {
+            self.check_strokes(strokes, "sketch")?;
+            let copy = timings.time("quantize", || ModelCopy::new(mesh, frame));
+            let deletion = timings.time("deletion", || {
+                self.deleter.delete(
+                    &DeleteRequest {
+                        mesh: copy.grid(),
+                        strokes,
+                        camera,
+                    },
+                    cancel,
+                )
+            });
+            let deletion = deletion.map_err(PipelineError::Deletion)?;
+            let n = copy.grid().vertices().len();
+            if deletion.vertex_deleted.len() != n || deletion.vertex_prob.len() != n {
+                return Err(PipelineError::Deletion(crate::ModelError::Internal(
+                    format!("{} flags for {n} vertices", deletion.vertex_deleted.len()),
+                )));
+            }
+            let deleted: Vec<bool> = (0..nv as u32)
+                .map(|v| {
+                    copy.grid_vertex(v)
+                        .is_some_and(|g| deletion.vertex_deleted[g as usize])
+                })
+                .collect();
+            vertex_delete_prob = (0..nv as u32)
+                .map(|v| {
+                    copy.grid_vertex(v)
+                        .map_or(0.0, |g| deletion.vertex_prob[g as usize])
+                })
+                .collect();
+            for (r, f) in removed.iter_mut().zip(mesh.faces()) {
+                *r = f.iter().any(|&v| deleted[v as usize]);
+            }
+        }
+        let removed_faces: Vec<u32> = removed
+            .iter()
+            .enumerate()
+            .filter(|(_, &r)| r)
+            .map(|(i, _)| i as u32)
+            .collect();
+        stats.faces_removed = removed_faces.len();
+
+        let mut added = None;
+        if let Some(strokes) = &change.add {
+            self.check_strokes(strokes, "sketch")?;
+            // The remaining mesh, in the same frame as the input (its sketch's frame).
+            let remaining = assemble(mesh, &removed, None, frame).mesh;
+            let kept = timings.time("quantize", || ModelCopy::new(&remaining, frame));
+            let job = Job {
+                strokes: strokes.clone(),
+                camera,
+                kept: kept.grid().clone(),
+                seed: options.seed,
+            };
+            let t = Instant::now();
+            let (mut outcomes, decode): (_, DecodeStats) = generate_jobs(
+                &*self.adder,
+                std::slice::from_ref(&job),
+                &settings,
+                cancel,
+                on_face,
+            )?;
+            let ms = t.elapsed().as_secs_f64() * 1000.0;
+            let decode_ms = decode.seconds * 1000.0;
+            timings.stages.push(Stage {
+                name: "addition",
+                ms: decode_ms.min(ms),
+            });
+            timings.stages.push(Stage {
+                name: "rerank",
+                ms: (ms - decode_ms).max(0.0),
+            });
+            let outcome = outcomes.pop().ok_or(PipelineError::NoValidCandidate {
+                candidates: settings.candidates,
+            })?;
+            stats.tokens = decode.tokens;
+            stats.candidates = outcome.candidates.len();
+            stats.valid_candidates = outcome.candidates.iter().filter(|c| c.is_valid()).count();
+            stats.chosen = outcome.chosen;
+            stats.first_face_ms =
+                (decode.first_face_seconds > 0.0).then_some(decode.first_face_seconds * 1000.0);
+            let best = outcome.best().ok_or(PipelineError::NoValidCandidate {
+                candidates: settings.candidates,
+            })?;
+            stats.sketch_cd_1e3 = best.sketch_cd_1e3;
+            added = best.added.clone();
+        }
+
+        let Assembled {
+            mesh: result,
+            kept_faces,
+            added_faces,
+            vertex_map,
+        } = timings.time("assemble", || {
+            assemble(mesh, &removed, added.as_ref(), frame)
+        });
+        stats.faces_added = added_faces;
+        stats.faces = result.faces().len();
+        stats.vertices = result.vertices().len();
+        let sketch = timings.time("sketch", || {
+            mesh_sketch(&result, &camera, self.image_size())
+        })?;
+        let result = match options.frame {
+            OutputFrame::Client => result,
+            OutputFrame::Normalized => {
+                let (v, f) = result.into_parts();
+                Mesh::new(v.into_iter().map(|p| frame.to_model(p)).collect(), f)
+                    .map_err(|e| PipelineError::invalid("mesh", e.to_string()))?
+            }
+        };
+        Ok(EditOutcome {
+            mesh: result,
+            removed_faces,
+            kept_faces,
+            vertex_map,
+            vertex_delete_prob,
+            sketch,
+            camera,
+            stats,
+            timings,
+        })
+    }
+}

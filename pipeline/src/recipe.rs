@@ -1,0 +1,189 @@
+//! The shipped generation recipe (MeshPad's inference as the pilot measured it): for every
+//! job, `candidates` sequences are sampled with distinct seeds, each valid candidate is merged
+//! with the kept mesh, rendered in the job's view and compared with the input strokes
+//! ([`SketchDistance`]), and the closest is chosen. Every operation that adds geometry, and
+//! the evaluation, goes through [`generate_jobs`].
+
+use meshpad_engine::{CancelToken, DecodeStats, FinishReason};
+use meshpad_mesh::{ops, tokenizer, QuantizedMesh};
+use meshpad_sketch::distance::SketchDistance;
+use meshpad_sketch::{Bitmap, Camera, StrokeSet};
+use rayon::prelude::*;
+
+use crate::error::PipelineError;
+use crate::models::{AddRequest, Adder, CandidateTokens, FaceEvent};
+use crate::render::grid_edge_sketch;
+use crate::settings::GenerationSettings;
+
+/// Tokens of the smallest addition: one triangle, three vertices of three coordinates.
+pub const MIN_NEW_TOKENS: usize = 9;
+
+/// One generation request in the model frame: a sketch in a view, the mesh kept (empty for
+/// generation from scratch) and a seed. The view both conditions the model and renders the
+/// candidates for reranking.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Job {
+    /// Kept strokes (`I_k`, channel 0) and new strokes (`I_r`, channel 1), at the model's
+    /// image size.
+    pub strokes: StrokeSet,
+    /// The view the sketch was drawn in.
+    pub camera: Camera,
+    /// `M_k`, on the grid of the sketch's frame.
+    pub kept: QuantizedMesh,
+    /// Seed of candidate 0 (see [`crate::settings::candidate_seed`]).
+    pub seed: u64,
+}
+
+impl Job {
+    /// Generation from scratch: every stroke is a new stroke (channel 1), as the training
+    /// samples of generation from scratch have it, whatever colour the user drew in.
+    pub fn scratch(strokes: &StrokeSet, camera: Camera, seed: u64) -> Job {
+        let (w, h) = strokes.dimensions();
+        Job {
+            strokes: StrokeSet {
+                keep: Bitmap::new(w, h),
+                edit: strokes.all(),
+            },
+            camera,
+            kept: QuantizedMesh::empty(),
+            seed,
+        }
+    }
+}
+
+/// One sampled candidate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Candidate {
+    /// Generated tokens.
+    pub tokens: Vec<u16>,
+    /// Why decoding stopped (`None`: the model refused the request).
+    pub finish: Option<FinishReason>,
+    /// The generated part `M_r`, `None` when the tokens do not decode to a non-empty mesh
+    /// (an invalid output).
+    pub added: Option<QuantizedMesh>,
+    /// `merge(M_k, added)`, `None` when invalid.
+    pub merged: Option<QuantizedMesh>,
+    /// 2D Chamfer x1e-3 between the input strokes and the edge map of `merged` in the job's
+    /// view; `None` when invalid.
+    pub sketch_cd_1e3: Option<f64>,
+}
+
+impl Candidate {
+    /// Whether the candidate decoded to a non-empty mesh.
+    pub fn is_valid(&self) -> bool {
+        self.added.is_some()
+    }
+}
+
+/// The candidates of one job and the one chosen.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Outcome {
+    /// In seed order: candidate 0 is what a one-candidate request gives.
+    pub candidates: Vec<Candidate>,
+    /// Index of the valid candidate closest to the sketch; `None` when none is valid.
+    pub chosen: Option<usize>,
+}
+
+impl Outcome {
+    /// The chosen candidate, if any is valid.
+    pub fn best(&self) -> Option<&Candidate> {
+        self.chosen.and_then(|i| self.candidates.get(i))
+    }
+
+    /// Candidate 0: the single-sample result.
+    pub fn first(&self) -> Option<&Candidate> {
+        self.candidates.first()
+    }
+}
+
+/// The addition request of `job` under `settings`.
+pub fn add_request(job: &Job, settings: &GenerationSettings) -> AddRequest {
+    AddRequest {
+        kept: job.kept.clone(),
+        strokes: job.strokes.clone(),
+        camera: job.camera,
+        candidates: (0..settings.candidates)
+            .map(|c| settings.sampling(job.seed, c))
+            .collect(),
+        use_speculator: settings.use_speculator,
+        max_faces: settings.max_faces,
+        // An addition is only asked for with non-empty new strokes (paper Sec. 3.1), so an
+        // empty result is never right: require at least one triangle (3 vertices).
+        min_new_tokens: MIN_NEW_TOKENS,
+    }
+}
+
+/// Generates every job with `settings` (candidates, sampling, speculator) through `adder`,
+/// reranks each job's candidates, and returns the outcomes in job order with the decoding
+/// totals. `on_face` sees every face as it is generated.
+pub fn generate_jobs(
+    adder: &dyn Adder,
+    jobs: &[Job],
+    settings: &GenerationSettings,
+    cancel: &CancelToken,
+    on_face: &mut (dyn FnMut(FaceEvent) + Send),
+) -> Result<(Vec<Outcome>, DecodeStats), PipelineError> {
+    settings.validate()?;
+    let size = adder.image_size();
+    for job in jobs {
+        let (w, h) = job.strokes.dimensions();
+        if w != size || h != size {
+            return Err(PipelineError::invalid(
+                "sketch",
+                format!("is {w}x{h}, the model reads {size}x{size}"),
+            ));
+        }
+    }
+    let requests: Vec<AddRequest> = jobs.iter().map(|j| add_request(j, settings)).collect();
+    let added = adder
+        .add_batch(&requests, cancel, on_face)
+        .map_err(PipelineError::Addition)?;
+    let stats = added.first().map(|a| a.stats).unwrap_or_default();
+    // Scoring renders every candidate: independent work, spread over the cores.
+    let outcomes = jobs
+        .par_iter()
+        .zip(added.into_par_iter())
+        .map(|(job, a)| rerank(job, a.candidates, size))
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok((outcomes, stats))
+}
+
+/// Decodes, merges and scores a job's candidates and picks the one closest to its strokes.
+pub fn rerank(
+    job: &Job,
+    candidates: Vec<CandidateTokens>,
+    size: u32,
+) -> Result<Outcome, PipelineError> {
+    let input = SketchDistance::new(&job.strokes.all());
+    let candidates = candidates
+        .into_iter()
+        .map(|d| {
+            let added = tokenizer::detokenize(&d.tokens)
+                .ok()
+                .filter(|m| !m.is_empty());
+            let merged = added.as_ref().map(|a| ops::merge(&job.kept, a));
+            let sketch_cd_1e3 = match &merged {
+                Some(m) => {
+                    let edges = grid_edge_sketch(m, &job.camera, size)?;
+                    Some(input.chamfer_1e3(&SketchDistance::new(&edges)))
+                }
+                None => None,
+            };
+            Ok(Candidate {
+                tokens: d.tokens,
+                finish: d.finish,
+                added,
+                merged,
+                sketch_cd_1e3,
+            })
+        })
+        .collect::<Result<Vec<_>, PipelineError>>()?;
+    let chosen = candidates
+        .iter()
+        .enumerate()
+        .filter_map(|(i, c)| c.sketch_cd_1e3.map(|d| (i, d)))
+        // Ties go to the lower seed index, so the choice is deterministic.
+        .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)))
+        .map(|(i, _)| i);
+    Ok(Outcome { candidates, chosen })
+}

@@ -1,0 +1,40 @@
+//! Sketches of meshes: the edge map (Canny on depth and normals) a mesh shows in a view, as
+//! the data crate draws the training sketches, with the deterministic CPU renderer.
+
+use meshpad_mesh::{Mesh, QuantizedMesh, Vec3};
+use meshpad_sketch::{edge_map, Bitmap, Camera, CpuRenderer, Renderer};
+
+use crate::error::PipelineError;
+
+/// Dequantized vertex positions: the frame the data crate renders sketches in (the complete
+/// mesh's unit cube), so an output rendered here lines up with its input sketch.
+pub fn positions(mesh: &QuantizedMesh) -> Vec<Vec3> {
+    (0..mesh.vertices().len() as u32)
+        .map(|i| mesh.vertex_position(i))
+        .collect()
+}
+
+/// The edge map of a grid mesh in the model frame seen by `camera`, `size x size`. An empty
+/// mesh gives an empty bitmap.
+pub fn grid_edge_sketch(
+    mesh: &QuantizedMesh,
+    camera: &Camera,
+    size: u32,
+) -> Result<Bitmap, PipelineError> {
+    if mesh.is_empty() {
+        return Ok(Bitmap::new(size, size));
+    }
+    let buffers = CpuRenderer.render(&positions(mesh), mesh.faces(), camera, size)?;
+    Ok(edge_map(&buffers))
+}
+
+/// The sketch of a client mesh: its edge map after normalising it into the unit cube (its
+/// own [`crate::Frame::of`]), the frame every edit of this mesh will read its sketches in.
+pub fn mesh_sketch(mesh: &Mesh, camera: &Camera, size: u32) -> Result<Bitmap, PipelineError> {
+    if mesh.is_empty() {
+        return Ok(Bitmap::new(size, size));
+    }
+    let n = mesh.normalized();
+    let buffers = CpuRenderer.render(n.vertices(), n.faces(), camera, size)?;
+    Ok(edge_map(&buffers))
+}
