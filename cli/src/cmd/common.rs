@@ -78,7 +78,7 @@ pub const VIEW_HELP: &str = "The view the sketch is drawn in: a name (top-left, 
 
 /// Parses `--view`.
 pub fn view(text: &str) -> anyhow::Result<Camera> {
-    Ok(input::parse_view(text)?)
+    input::parse_view(text).with_context(|| format!("--view {text}"))
 }
 
 /// Fails unless `path` ends in an extension a mesh can be written as.

@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::{bail, Context};
-use meshpad_mesh::io::{export_path, import_path, Limits};
+use meshpad_mesh::io::export_path;
 
 /// Arguments of `meshpad import`.
 #[derive(Debug, clap::Args)]
@@ -26,8 +26,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if ext != "glb" && ext != "obj" {
         bail!("output {} must end in .glb or .obj", args.output.display());
     }
-    let mesh = import_path(&args.input, &Limits::default())
-        .with_context(|| format!("importing {}", args.input.display()))?;
+    // Refuses files with no face, or whose faces all collapse on the models' grid.
+    let mesh = super::common::read_mesh(&args.input)?;
     export_path(&mesh.normalized(), &args.output)
         .with_context(|| format!("writing {}", args.output.display()))?;
     Ok(())
