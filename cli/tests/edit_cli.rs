@@ -56,6 +56,20 @@ fn far_chair(root: &Path) -> (PathBuf, Mesh) {
     (path, read)
 }
 
+/// `meshpad sketch` of `mesh` in [`VIEW`], as `old.png` in `root`.
+fn sketch_of(root: &Path, mesh: &Path) -> PathBuf {
+    let old = root.join("old.png");
+    ok(&meshpad(&[
+        "sketch",
+        p(mesh),
+        "--view",
+        VIEW,
+        "-o",
+        p(&old),
+    ]));
+    old
+}
+
 fn read_strokes(path: &Path) -> StrokeSet {
     StrokeSet::from_png(&std::fs::read(path).unwrap(), 128, &ImageLimits::default()).unwrap()
 }
@@ -110,15 +124,7 @@ fn kept_prefix(input: &Mesh, out: &Mesh, kept: usize, removed: &[u64]) {
 fn edit_add_delete_and_sequence_on_files() {
     let root = dir("edit-cli");
     let (chair, mesh) = far_chair(&root);
-    let old = root.join("old.png");
-    ok(&meshpad(&[
-        "sketch",
-        p(&chair),
-        "--view",
-        VIEW,
-        "-o",
-        p(&old),
-    ]));
+    let old = sketch_of(&root, &chair);
     let erased = root.join("erased.png");
     write_strokes(&erased, &erase_top(&read_strokes(&old), 50));
 
@@ -288,15 +294,7 @@ fn fails(o: &Output, needle: &str) {
 fn bad_input_exits_2_with_one_line() {
     let root = dir("edit-cli-errors");
     let (chair, _) = far_chair(&root);
-    let old = root.join("old.png");
-    ok(&meshpad(&[
-        "sketch",
-        p(&chair),
-        "--view",
-        VIEW,
-        "-o",
-        p(&old),
-    ]));
+    let old = sketch_of(&root, &chair);
     let out = root.join("out.obj");
     let edit = |mesh: &Path, old: &Path, new: &Path, view: &str| {
         meshpad(&[

@@ -1,9 +1,9 @@
 //! Normal-shaded tiles of meshes for the gallery, with the sketch crate's deterministic CPU
-//! renderer. Edge maps (sketches of meshes) are the pipeline's ([`edge_sketch`]).
+//! renderer. Edge maps (sketches of meshes) are the pipeline's
+//! ([`meshpad_pipeline::render::grid_edge_sketch`]).
 
 use image::{Rgb, RgbImage};
 use meshpad_mesh::QuantizedMesh;
-pub use meshpad_pipeline::render::grid_edge_sketch as edge_sketch;
 use meshpad_pipeline::render::positions;
 use meshpad_sketch::{Camera, CpuRenderer, Renderer};
 
@@ -33,6 +33,7 @@ pub fn shaded(mesh: &QuantizedMesh, camera: &Camera, size: u32) -> Result<RgbIma
 #[cfg(test)]
 mod tests {
     use super::*;
+    use meshpad_pipeline::render::grid_edge_sketch;
     use meshpad_sketch::View;
 
     fn cube_corner() -> QuantizedMesh {
@@ -46,9 +47,9 @@ mod tests {
     #[test]
     fn renders_edges_and_shading_of_a_tetrahedron() {
         let cam = Camera::view(View::TopFront);
-        let edges = edge_sketch(&cube_corner(), &cam, 64).unwrap();
+        let edges = grid_edge_sketch(&cube_corner(), &cam, 64).unwrap();
         assert!(edges.count() > 0);
-        assert!(edge_sketch(&QuantizedMesh::empty(), &cam, 64)
+        assert!(grid_edge_sketch(&QuantizedMesh::empty(), &cam, 64)
             .unwrap()
             .is_empty());
         let img = shaded(&cube_corner(), &cam, 64).unwrap();

@@ -20,7 +20,7 @@ use rayon::prelude::*;
 
 use crate::error::EvalError;
 use crate::metrics::SketchDistance;
-use crate::render::edge_sketch;
+use meshpad_pipeline::render::grid_edge_sketch;
 
 /// Cells per side of the pooled prefilter descriptor.
 pub const POOL_CELLS: usize = 16;
@@ -103,7 +103,7 @@ impl RetrievalIndex {
                 .shapes
                 .par_iter()
                 .map(|m| {
-                    let edges = edge_sketch(m, camera, size)?;
+                    let edges = grid_edge_sketch(m, camera, size)?;
                     Ok(Entry {
                         pooled: pooled(&edges, POOL_CELLS),
                         strokes: SketchDistance::pixels_only(&edges),
@@ -191,7 +191,7 @@ mod tests {
         assert_eq!(index.len(), 12);
         let cam = Camera::view(View::TopFrontLeft);
         let target = index.shapes[7].clone();
-        let sketch = edge_sketch(&target, &cam, 64).unwrap();
+        let sketch = grid_edge_sketch(&target, &cam, 64).unwrap();
         let hit = index.query(&sketch, &cam).unwrap().unwrap();
         assert_eq!(hit.sketch_cd_1e3, 0.0);
         assert_eq!(hit.mesh, target);

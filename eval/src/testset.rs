@@ -14,7 +14,7 @@ use meshpad_sketch::{Bitmap, Camera, StrokeSet, View};
 use rayon::prelude::*;
 
 use crate::error::EvalError;
-use crate::render::edge_sketch;
+use meshpad_pipeline::render::grid_edge_sketch;
 
 /// One generation-from-scratch item.
 #[derive(Debug, Clone, PartialEq)]
@@ -96,7 +96,7 @@ pub fn scratch_items(
         .into_par_iter()
         .map(|s| {
             let view = View::ALL[(s.index % View::ALL.len() as u64) as usize];
-            let edges = edge_sketch(&s.complete, &Camera::view(view), size)?;
+            let edges = grid_edge_sketch(&s.complete, &Camera::view(view), size)?;
             Ok(ScratchItem {
                 index: s.index,
                 category: s.category.name(),

@@ -1,6 +1,6 @@
 //! The validated float mesh and MeshAnything V2 normalisation.
 
-use glam::Vec3;
+use glam::{DVec3, Vec3};
 
 use crate::MeshError;
 
@@ -62,24 +62,29 @@ impl Mesh {
         )
     }
 
-    /// The mesh centred on its bounding-box centre and divided by its largest extent, as
-    /// MeshAnything V2 does: it then fits in `[-0.5, 0.5]^3` with its longest side equal to 1.
-    ///
-    /// A mesh whose extent is zero (a single point) is only centred, so the result stays finite.
-    pub fn normalized(&self) -> Mesh {
+    /// The similarity [`Mesh::normalized`] applies, as `(centre, scale)`: a position `p`
+    /// becomes `(p - centre) / scale`, computed in f64 (extents of large coordinates lose
+    /// precision in f32). A mesh without vertices gets `(0, 1)`; one whose extent is zero (a
+    /// single point) is only centred.
+    pub fn normalization(&self) -> (DVec3, f64) {
         let Some((lo, hi)) = self.bounds() else {
-            return self.clone();
+            return (DVec3::ZERO, 1.0);
         };
-        // Computed in f64: extents of large coordinates lose precision in f32.
-        let lo = lo.as_dvec3();
-        let hi = hi.as_dvec3();
-        let centre = (lo + hi) * 0.5;
+        let (lo, hi) = (lo.as_dvec3(), hi.as_dvec3());
         let extent = (hi - lo).max_element();
         let scale = if extent > 0.0 && extent.is_finite() {
             extent
         } else {
             1.0
         };
+        ((lo + hi) * 0.5, scale)
+    }
+
+    /// The mesh centred on its bounding-box centre and divided by its largest extent, as
+    /// MeshAnything V2 does: it then fits in `[-0.5, 0.5]^3` with its longest side equal to 1
+    /// (see [`Mesh::normalization`]).
+    pub fn normalized(&self) -> Mesh {
+        let (centre, scale) = self.normalization();
         let vertices = self
             .vertices
             .iter()

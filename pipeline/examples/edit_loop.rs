@@ -44,18 +44,12 @@ fn sketch_tile(b: &Bitmap) -> RgbImage {
 }
 
 fn report(what: &str, out: &EditOutcome) {
-    let stages: Vec<String> = out
-        .timings
-        .stages
-        .iter()
-        .map(|s| format!("{} {:.0} ms", s.name, s.ms))
-        .collect();
     println!(
         "{what}: {} faces in, {} removed, {} added; {}",
         out.stats.faces_in,
         out.stats.faces_removed,
         out.stats.faces_added,
-        stages.join(", ")
+        out.timings.summary()
     );
 }
 

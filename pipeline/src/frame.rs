@@ -29,19 +29,8 @@ impl Frame {
     /// The frame that normalises `mesh` exactly as [`Mesh::normalized`] does: bounding-box
     /// centre to the origin, longest extent to 1. An empty mesh gets the identity.
     pub fn of(mesh: &Mesh) -> Frame {
-        let Some((lo, hi)) = mesh.bounds() else {
-            return Frame::IDENTITY;
-        };
-        let (lo, hi) = (lo.as_dvec3(), hi.as_dvec3());
-        let extent = (hi - lo).max_element();
-        Frame {
-            centre: (lo + hi) * 0.5,
-            scale: if extent > 0.0 && extent.is_finite() {
-                extent
-            } else {
-                1.0
-            },
-        }
+        let (centre, scale) = mesh.normalization();
+        Frame { centre, scale }
     }
 
     /// A client position in the model frame.

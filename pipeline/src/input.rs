@@ -5,7 +5,9 @@ use std::str::FromStr;
 
 use meshpad_mesh::io::{self, Format, Limits};
 use meshpad_mesh::{Mesh, QuantizedMesh};
-use meshpad_sketch::{photo_to_sketch, Bitmap, Camera, ImageLimits, SketchError, StrokeSet, View};
+use meshpad_sketch::{
+    decode_image, photo_to_sketch, Camera, ImageLimits, SketchError, StrokeSet, View,
+};
 
 use crate::error::PipelineError;
 
@@ -84,39 +86,7 @@ pub fn read_sketch(
             StrokeSet::from_png(bytes, size, &limits).map_err(|e| sketch_error(field, e))
         }
         SketchKind::Image => {
-            if bytes.len() > limits.max_file_bytes {
-                return Err(PipelineError::invalid(
-                    field,
-                    format!(
-                        "{} bytes; at most {} are accepted",
-                        bytes.len(),
-                        limits.max_file_bytes
-                    ),
-                ));
-            }
-            let reader = image::ImageReader::new(std::io::Cursor::new(bytes))
-                .with_guessed_format()
-                .map_err(|e| PipelineError::invalid(field, e.to_string()))?;
-            let (w, h) = reader
-                .into_dimensions()
-                .map_err(|e| PipelineError::invalid(field, e.to_string()))?;
-            if u64::from(w) * u64::from(h) > limits.max_pixels || w == 0 || h == 0 {
-                return Err(PipelineError::invalid(
-                    field,
-                    format!("{w}x{h} pixels; at most {} are accepted", limits.max_pixels),
-                ));
-            }
-            let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes))
-                .with_guessed_format()
-                .map_err(|e| PipelineError::invalid(field, e.to_string()))?;
-            let mut decode = image::Limits::default();
-            decode.max_image_width = Some(w);
-            decode.max_image_height = Some(h);
-            decode.max_alloc = Some(u64::from(w) * u64::from(h) * 12 + (1 << 20));
-            reader.limits(decode);
-            let img = reader
-                .decode()
-                .map_err(|e| PipelineError::invalid(field, e.to_string()))?;
+            let img = decode_image(bytes, &limits).map_err(|e| sketch_error(field, e))?;
             Ok(StrokeSet::keep_only(photo_to_sketch(&img, size)))
         }
     }
@@ -232,9 +202,4 @@ pub fn error_chain(e: &dyn std::error::Error) -> String {
         cur = c.source();
     }
     s
-}
-
-/// A bitmap as a keep-only stroke set (the form a regenerated sketch travels in).
-pub fn keep_strokes(bitmap: Bitmap) -> StrokeSet {
-    StrokeSet::keep_only(bitmap)
 }

@@ -81,6 +81,16 @@ impl Timings {
             .sum()
     }
 
+    /// The stages on one line: `diff 0 ms, deletion 42 ms, ...`.
+    pub fn summary(&self) -> String {
+        let parts: Vec<String> = self
+            .stages
+            .iter()
+            .map(|s| format!("{} {:.0} ms", s.name, s.ms))
+            .collect();
+        parts.join(", ")
+    }
+
     /// Milliseconds of all stages.
     pub fn total_ms(&self) -> f64 {
         self.stages.iter().map(|s| s.ms).sum()
@@ -383,13 +393,7 @@ impl Pipeline {
         cancel: &CancelToken,
         on_face: &mut (dyn FnMut(FaceEvent) + Send),
     ) -> Result<EditOutcome, PipelineError> {
-        self.check_strokes(strokes, "sketch")?;
-        if strokes.edit.is_empty() {
-            return Err(PipelineError::invalid(
-                "sketch",
-                "no red (new) strokes: nothing to add",
-            ));
-        }
+        self.check_split(strokes, "new")?;
         let change = Change {
             delete: None,
             add: Some(strokes.clone()),
@@ -407,13 +411,7 @@ impl Pipeline {
         options: &Options,
         cancel: &CancelToken,
     ) -> Result<EditOutcome, PipelineError> {
-        self.check_strokes(strokes, "sketch")?;
-        if strokes.edit.is_empty() {
-            return Err(PipelineError::invalid(
-                "sketch",
-                "no red (erased) strokes: nothing to delete",
-            ));
-        }
+        self.check_split(strokes, "erased")?;
         if mesh.is_empty() {
             return Err(PipelineError::invalid(
                 "mesh",
@@ -425,6 +423,18 @@ impl Pipeline {
             add: None,
         };
         self.apply(mesh, camera, &change, options, cancel, &mut |_| {})
+    }
+
+    /// An explicit split must be at the models' size and have red (`what`) strokes.
+    fn check_split(&self, strokes: &StrokeSet, what: &str) -> Result<(), PipelineError> {
+        self.check_strokes(strokes, "sketch")?;
+        if strokes.edit.is_empty() {
+            return Err(PipelineError::invalid(
+                "sketch",
+                format!("no red ({what}) strokes: nothing to do"),
+            ));
+        }
+        Ok(())
     }
 
     /// Import: a mesh file's mesh and its sketch in `camera`'s view.

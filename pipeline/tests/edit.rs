@@ -88,6 +88,27 @@ fn draw_armrest(old: &Bitmap, cam: &Camera) -> Bitmap {
     old.or(&arm).unwrap()
 }
 
+/// One edit with a fresh cancellation token, which must succeed.
+fn edit(
+    p: &Pipeline,
+    mesh: &Mesh,
+    cam: Camera,
+    old: &Bitmap,
+    new: &Bitmap,
+    options: &Options,
+) -> EditOutcome {
+    p.edit(
+        mesh,
+        cam,
+        old,
+        new,
+        options,
+        &CancelToken::new(),
+        &mut |_| {},
+    )
+    .unwrap()
+}
+
 /// Every one of the first `kept_faces` output faces is the input face it came from: same
 /// corner positions, bit for bit, in the same order and winding.
 fn assert_kept_exactly(input: &Mesh, out: &EditOutcome) {
@@ -122,17 +143,7 @@ fn erasing_strokes_removes_faces_and_adds_none() {
     // The backrest is the top of the drawing.
     let new = erase_top(&old, 50);
     assert!(new.count() < old.count());
-    let out = p
-        .edit(
-            &mesh,
-            cam,
-            &old,
-            &new,
-            &opts(0),
-            &CancelToken::new(),
-            &mut |_| {},
-        )
-        .unwrap();
+    let out = edit(p, &mesh, cam, &old, &new, &opts(0));
     assert!(out.stats.erased_px > 0 && out.stats.added_px == 0);
     assert!(out.stats.faces_removed > 0, "{:?}", out.stats);
     assert_eq!(out.stats.faces_added, 0);
@@ -156,17 +167,7 @@ fn drawing_strokes_keeps_every_input_face_bit_for_bit() {
     let cam = camera();
     let old = mesh_sketch(&mesh, &cam, p.image_size()).unwrap();
     let new = draw_armrest(&old, &cam);
-    let out = p
-        .edit(
-            &mesh,
-            cam,
-            &old,
-            &new,
-            &opts(1),
-            &CancelToken::new(),
-            &mut |_| {},
-        )
-        .unwrap();
+    let out = edit(p, &mesh, cam, &old, &new, &opts(1));
     assert!(out.stats.added_px > 0 && out.stats.erased_px == 0);
     assert!(out.removed_faces.is_empty());
     assert!(out.stats.faces_added > 0, "{:?}", out.stats);
@@ -183,20 +184,17 @@ fn drawing_strokes_keeps_every_input_face_bit_for_bit() {
     );
 
     // The normalised frame, on request: the same mesh mapped into the unit cube.
-    let norm = p
-        .edit(
-            &mesh,
-            cam,
-            &old,
-            &new,
-            &Options {
-                frame: OutputFrame::Normalized,
-                ..opts(1)
-            },
-            &CancelToken::new(),
-            &mut |_| {},
-        )
-        .unwrap();
+    let norm = edit(
+        p,
+        &mesh,
+        cam,
+        &old,
+        &new,
+        &Options {
+            frame: OutputFrame::Normalized,
+            ..opts(1)
+        },
+    );
     assert_eq!(norm.mesh.faces(), out.mesh.faces());
     let (lo, hi) = norm.mesh.bounds().unwrap();
     assert!(
@@ -211,17 +209,7 @@ fn an_edit_with_no_difference_is_the_identity() {
     let mesh = far_chair();
     let cam = camera();
     let old = mesh_sketch(&mesh, &cam, p.image_size()).unwrap();
-    let out = p
-        .edit(
-            &mesh,
-            cam,
-            &old,
-            &old,
-            &opts(0),
-            &CancelToken::new(),
-            &mut |_| {},
-        )
-        .unwrap();
+    let out = edit(p, &mesh, cam, &old, &old, &opts(0));
     assert_eq!(out.mesh, mesh);
     assert!(out.removed_faces.is_empty());
     assert_eq!(out.stats.faces_added, 0);
@@ -237,29 +225,9 @@ fn a_sequence_equals_its_single_edits_and_seeds_fix_results() {
     let cancel = CancelToken::new();
     // Single edits, each from the previous result and its regenerated sketch.
     let s0 = mesh_sketch(&mesh, &cam, size).unwrap();
-    let e1 = p
-        .edit(
-            &mesh,
-            cam,
-            &s0,
-            &erase_top(&s0, 50),
-            &opts(5),
-            &cancel,
-            &mut |_| {},
-        )
-        .unwrap();
+    let e1 = edit(p, &mesh, cam, &s0, &erase_top(&s0, 50), &opts(5));
     let new2 = draw_armrest(&e1.sketch, &cam);
-    let e2 = p
-        .edit(
-            &e1.mesh,
-            cam,
-            &e1.sketch,
-            &new2,
-            &opts(6),
-            &cancel,
-            &mut |_| {},
-        )
-        .unwrap();
+    let e2 = edit(p, &e1.mesh, cam, &e1.sketch, &new2, &opts(6));
     // Step 3: the other armrest, split explicitly (black kept, red new).
     let arm = box_strokes(
         &cam,
@@ -320,17 +288,7 @@ fn a_sequence_equals_its_single_edits_and_seeds_fix_results() {
     }
 
     // The same seed gives the same mesh; generation included.
-    let again = p
-        .edit(
-            &e1.mesh,
-            cam,
-            &e1.sketch,
-            &new2,
-            &opts(6),
-            &cancel,
-            &mut |_| {},
-        )
-        .unwrap();
+    let again = edit(p, &e1.mesh, cam, &e1.sketch, &new2, &opts(6));
     assert_eq!(again.mesh, e2.mesh);
     let sketch = StrokeSet::keep_only(s0.clone());
     let g1 = p
@@ -448,34 +406,13 @@ fn a_real_file_is_imported_sketched_and_edited() {
     // Import keeps the file's own coordinates and order.
     assert_eq!(imported.mesh, mesh);
     assert!(imported.sketch.count() > 0 && imported.grid_faces > 0);
-    let cancel = CancelToken::new();
     let old = imported.sketch.clone();
-    let erased = p
-        .edit(
-            &mesh,
-            cam,
-            &old,
-            &erase_top(&old, 64),
-            &opts(2),
-            &cancel,
-            &mut |_| {},
-        )
-        .unwrap();
+    let erased = edit(p, &mesh, cam, &old, &erase_top(&old, 64), &opts(2));
     assert!(erased.stats.faces_removed > 0, "{:?}", erased.stats);
     assert_eq!(erased.stats.faces_added, 0);
     assert_kept_exactly(&mesh, &erased);
     let drawn = draw_armrest(&erased.sketch, &cam);
-    let added = p
-        .edit(
-            &erased.mesh,
-            cam,
-            &erased.sketch,
-            &drawn,
-            &opts(3),
-            &cancel,
-            &mut |_| {},
-        )
-        .unwrap();
+    let added = edit(p, &erased.mesh, cam, &erased.sketch, &drawn, &opts(3));
     assert!(added.removed_faces.is_empty() && added.stats.faces_added > 0);
     assert_kept_exactly(&erased.mesh, &added);
 }

@@ -57,7 +57,7 @@ pub use raster::CpuRenderer;
 pub use strokes::{
     split_strokes, visibility_mask, StrokeSet, EDIT_RGB, KEEP_RGB, MASK_DILATION_PX,
 };
-pub use user::{png_dimensions, ImageLimits};
+pub use user::{decode_image, png_dimensions, ImageLimits};
 pub use vertex_features::{
     mesh_vertex_features, vertex_features, HIDDEN_DEPTH_TOLERANCE, STROKE_DISTANCE_MAX,
     VERTEX_FEATURES, VERTEX_FEATURE_DIVISORS, VERTEX_FEATURE_RADII,

@@ -56,17 +56,26 @@ pub fn png_dimensions(bytes: &[u8], limits: &ImageLimits) -> Result<(u32, u32), 
         return Err(SketchError::NotPng);
     }
     let be = |i: usize| u32::from_be_bytes([bytes[i], bytes[i + 1], bytes[i + 2], bytes[i + 3]]);
-    let (width, height) = (be(16), be(20));
+    check_dimensions(be(16), be(20), bytes.len(), limits)?;
+    Ok((be(16), be(20)))
+}
+
+fn check_dimensions(
+    width: u32,
+    height: u32,
+    file_bytes: usize,
+    limits: &ImageLimits,
+) -> Result<(), SketchError> {
     if width == 0 || height == 0 {
         return Err(SketchError::EmptyImage { width, height });
     }
     let too_large = |limit: String| SketchError::ImageTooLarge {
         width,
         height,
-        bytes: bytes.len(),
+        bytes: file_bytes,
         limit,
     };
-    if bytes.len() > limits.max_file_bytes {
+    if file_bytes > limits.max_file_bytes {
         return Err(too_large(format!(
             "{} bytes per file",
             limits.max_file_bytes
@@ -78,7 +87,44 @@ pub fn png_dimensions(bytes: &[u8], limits: &ImageLimits) -> Result<(u32, u32), 
     if u64::from(width) * u64::from(height) > limits.max_pixels {
         return Err(too_large(format!("{} pixels", limits.max_pixels)));
     }
-    Ok((width, height))
+    Ok(())
+}
+
+/// Decodes `bytes` (of `format`, or guessed from its signature when `None`) after checking the
+/// header's size against `limits`, with the `image` crate's allocation limits as a second
+/// guard.
+fn decode_limited(
+    bytes: &[u8],
+    format: Option<image::ImageFormat>,
+    limits: &ImageLimits,
+) -> Result<DynamicImage, SketchError> {
+    let reader = |bytes| -> Result<ImageReader<Cursor<&[u8]>>, SketchError> {
+        match format {
+            Some(f) => Ok(ImageReader::with_format(Cursor::new(bytes), f)),
+            None => ImageReader::new(Cursor::new(bytes))
+                .with_guessed_format()
+                .map_err(|e| SketchError::Decode(image::ImageError::IoError(e))),
+        }
+    };
+    let (width, height) = reader(bytes)?
+        .into_dimensions()
+        .map_err(SketchError::Decode)?;
+    check_dimensions(width, height, bytes.len(), limits)?;
+    let mut reader = reader(bytes)?;
+    let mut decode_limits = image::Limits::default();
+    decode_limits.max_image_width = Some(width);
+    decode_limits.max_image_height = Some(height);
+    // RGBA at 16 bits per channel is the widest decoded form, plus the 8-bit copy.
+    decode_limits.max_alloc = Some(u64::from(width) * u64::from(height) * 12 + (1 << 20));
+    reader.limits(decode_limits);
+    reader.decode().map_err(SketchError::Decode)
+}
+
+/// Decodes an image of any format the sketch crate reads (PNG, JPEG), its header checked
+/// against `limits` before any pixel is decoded: the input of image conditioning
+/// ([`crate::photo_to_sketch`]).
+pub fn decode_image(bytes: &[u8], limits: &ImageLimits) -> Result<DynamicImage, SketchError> {
+    decode_limited(bytes, None, limits)
 }
 
 impl StrokeSet {
@@ -90,15 +136,8 @@ impl StrokeSet {
         limits: &ImageLimits,
     ) -> Result<StrokeSet, SketchError> {
         check_size(size)?;
-        let (width, height) = png_dimensions(bytes, limits)?;
-        let mut reader = ImageReader::with_format(Cursor::new(bytes), image::ImageFormat::Png);
-        let mut decode_limits = image::Limits::default();
-        decode_limits.max_image_width = Some(width);
-        decode_limits.max_image_height = Some(height);
-        // RGBA at 16 bits per channel is the widest decoded form, plus the 8-bit copy.
-        decode_limits.max_alloc = Some(u64::from(width) * u64::from(height) * 12 + (1 << 20));
-        reader.limits(decode_limits);
-        let img = reader.decode().map_err(SketchError::Decode)?;
+        png_dimensions(bytes, limits)?;
+        let img = decode_limited(bytes, Some(image::ImageFormat::Png), limits)?;
         Ok(StrokeSet::from_image(&img, size))
     }
 

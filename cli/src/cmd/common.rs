@@ -73,8 +73,44 @@ impl GenArgs {
     }
 }
 
-/// The view argument's help, shared.
-pub const VIEW_HELP: &str = "The view the sketch is drawn in: a name (top-left, top-front-left, top-front, top-front-right, top-right) or AZIMUTH,ELEVATION in degrees (azimuth -90..90, elevation 0..60)";
+/// What every model-running subcommand takes besides its inputs: the view, where the result
+/// goes, sampling options and the models.
+#[derive(Debug, Clone, clap::Args)]
+pub struct RunArgs {
+    /// The view the sketch is drawn in: a name (top-left, top-front-left, top-front,
+    /// top-front-right, top-right) or AZIMUTH,ELEVATION in degrees (azimuth -90..90,
+    /// elevation 0..60).
+    #[arg(long, allow_hyphen_values = true)]
+    pub view: String,
+    /// Output mesh (.glb, .obj, .ply or .stl).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Also write the sketch of the result, ready to be the next edit's old sketch.
+    #[arg(long)]
+    pub sketch_out: Option<PathBuf>,
+    /// Print stats and per-stage timings as JSON.
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub gen: GenArgs,
+    #[command(flatten)]
+    pub model: ModelArgs,
+}
+
+impl RunArgs {
+    /// Checks the view and the output's extension before any work; returns the camera and
+    /// the pipeline.
+    pub fn prepare(&self) -> anyhow::Result<(Camera, Pipeline)> {
+        let camera = view(&self.view)?;
+        check_mesh_output(&self.output)?;
+        Ok((camera, self.model.pipeline()?))
+    }
+
+    /// Writes the result and prints its summary (see [`finish`]).
+    pub fn finish(&self, out: &EditOutcome) -> anyhow::Result<()> {
+        finish(out, &self.output, self.sketch_out.as_deref(), self.json)
+    }
+}
 
 /// Parses `--view`.
 pub fn view(text: &str) -> anyhow::Result<Camera> {
@@ -163,14 +199,8 @@ pub fn finish(
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         let s = &out.stats;
-        let stages: Vec<String> = out
-            .timings
-            .stages
-            .iter()
-            .map(|st| format!("{} {:.0}", st.name, st.ms))
-            .collect();
         println!(
-            "{}: {} faces, {} vertices ({} in, {} removed, {} added); {} tokens; ms: {}",
+            "{}: {} faces, {} vertices ({} in, {} removed, {} added); {} tokens; {}",
             output.display(),
             s.faces,
             s.vertices,
@@ -178,7 +208,7 @@ pub fn finish(
             s.faces_removed,
             s.faces_added,
             s.tokens,
-            stages.join(", ")
+            out.timings.summary()
         );
     }
     Ok(())

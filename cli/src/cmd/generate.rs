@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use meshpad_engine::CancelToken;
 use meshpad_pipeline::input::SketchKind;
 
-use super::common::{self, GenArgs, ModelArgs};
+use super::common::{self, RunArgs};
 
 /// Arguments of `meshpad generate`.
 #[derive(Debug, clap::Args)]
@@ -15,31 +15,16 @@ pub struct Args {
     /// The sketch: a PNG line drawing (dark strokes on white, any size), or with --image a
     /// photo or render (PNG or JPEG) whose edges become the strokes.
     pub sketch: PathBuf,
-    /// Output mesh (.glb, .obj, .ply or .stl).
-    #[arg(short, long)]
-    pub output: PathBuf,
-    #[arg(long, allow_hyphen_values = true, help = common::VIEW_HELP)]
-    pub view: String,
     /// The input is a photo or render, not a line drawing.
     #[arg(long)]
     pub image: bool,
-    /// Also write the sketch of the result (the next edit's old sketch).
-    #[arg(long)]
-    pub sketch_out: Option<PathBuf>,
-    /// Print stats and per-stage timings as JSON.
-    #[arg(long)]
-    pub json: bool,
     #[command(flatten)]
-    pub gen: GenArgs,
-    #[command(flatten)]
-    pub model: ModelArgs,
+    pub run: RunArgs,
 }
 
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let camera = common::view(&args.view)?;
-    common::check_mesh_output(&args.output)?;
-    let pipeline = args.model.pipeline()?;
+    let (camera, pipeline) = args.run.prepare()?;
     let kind = if args.image {
         SketchKind::Image
     } else {
@@ -49,9 +34,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let out = pipeline.generate(
         &sketch,
         camera,
-        &args.gen.options(),
+        &args.run.gen.options(),
         &CancelToken::new(),
         &mut |_| {},
     )?;
-    common::finish(&out, &args.output, args.sketch_out.as_deref(), args.json)
+    args.run.finish(&out)
 }
