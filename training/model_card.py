@@ -5,6 +5,11 @@
 
 The card's facts come from the run's ``summary.json``, ``val.csv`` and ``log.csv`` and, when
 given, the evaluation's ``report.json``; nothing in it is typed by hand except ``--data-note``.
+
+    python3 training/model_card.py --evaluation-only models/addition --report eval-report/report.json
+
+rewrites only the evaluation section of a shipped card (after re-running the evaluation on the
+same weights).
 """
 
 from __future__ import annotations
@@ -30,13 +35,48 @@ def last_row(path: Path) -> dict:
     return rows[-1] if rows else {}
 
 
+EVALUATION_HEADING = "## Evaluation (held-out test split)"
+
+
+def evaluation_section(rep: dict, kind: str) -> list[str]:
+    keys = ADDITION_KEYS if kind == "addition" else DELETION_KEYS
+    lines = [EVALUATION_HEADING, "",
+             f"`meshpad eval` report: {rep.get('command', '(see eval report)')}", "",
+             "| metric | value |", "| --- | --- |"]
+    for k in keys:
+        if k in rep:
+            v = rep[k]
+            lines.append(f"| `{k}` | {v:.4g} |" if isinstance(v, float) else f"| `{k}` | {v} |")
+    lines.append("")
+    return lines
+
+
+def update_evaluation(card_dir: Path, report: Path) -> None:
+    kind = json.loads((card_dir / "config.json").read_text())["model_type"]
+    card = (card_dir / "MODEL_CARD.md").read_text()
+    head = card.split(EVALUATION_HEADING)[0].rstrip("\n")
+    rep = json.loads(report.read_text())
+    (card_dir / "MODEL_CARD.md").write_text(
+        head + "\n\n" + "\n".join(evaluation_section(rep, kind)) + "\n")
+    print(f"updated {card_dir / 'MODEL_CARD.md'}")
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("run", type=Path)
-    ap.add_argument("out", type=Path)
+    ap.add_argument("--evaluation-only", type=Path, metavar="MODEL_DIR",
+                    help="rewrite only the evaluation section of MODEL_DIR/MODEL_CARD.md")
+    ap.add_argument("run", type=Path, nargs="?")
+    ap.add_argument("out", type=Path, nargs="?")
     ap.add_argument("--report", type=Path)
     ap.add_argument("--data-note", default="")
     a = ap.parse_args(argv)
+    if a.evaluation_only:
+        if not a.report:
+            ap.error("--evaluation-only needs --report")
+        update_evaluation(a.evaluation_only, a.report)
+        return
+    if a.run is None or a.out is None:
+        ap.error("RUN_DIR and OUT are required")
 
     summary = json.loads((a.run / "summary.json").read_text())
     kind = summary["model_type"]
@@ -108,16 +148,7 @@ def main(argv=None) -> None:
         "",
     ]
     if a.report and a.report.exists():
-        rep = json.loads(a.report.read_text())
-        keys = ADDITION_KEYS if kind == "addition" else DELETION_KEYS
-        lines += ["## Evaluation (held-out test split)", "",
-                  f"`meshpad eval` report: {rep.get('command', '(see eval report)')}", "",
-                  "| metric | value |", "| --- | --- |"]
-        for k in keys:
-            if k in rep:
-                v = rep[k]
-                lines.append(f"| `{k}` | {v:.4g} |" if isinstance(v, float) else f"| `{k}` | {v} |")
-        lines.append("")
+        lines += evaluation_section(json.loads(a.report.read_text()), summary["model_type"])
     (a.out / "MODEL_CARD.md").write_text("\n".join(lines) + "\n")
     print(f"wrote {a.out}")
 

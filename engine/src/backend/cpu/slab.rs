@@ -2,10 +2,8 @@
 //! back in 2 MiB-aligned slabs ([`HugeBuf`]) shared by every matrix of the process.
 //!
 //! Why: a decode step streams every weight panel from L3, and on 4 KiB pages the 6.8 MB of
-//! a default model are ~1,700 TLB entries per pass; on 2 MiB pages they are four. Measured
-//! on the shipped model (2 threads, steady-state decode steps, 6 alternating runs, medians):
-//! batch 8 677 -> 556 us per step, batch 1 239 -> 215 us (engine/README.md, session 5).
-//! Packing each matrix into a huge buffer of its own would round every matrix up to 2 MiB of
+//! a default model are ~1,700 TLB entries per pass; on 2 MiB pages they are four, and the
+//! measured decode steps are faster for it (git log has the side-by-side figures). Packing each matrix into a huge buffer of its own would round every matrix up to 2 MiB of
 //! memory, so small matrices share slabs instead.
 //!
 //! A slab lives as long as any matrix placed in it ([`Arc`]); the open slab that takes the
