@@ -110,6 +110,12 @@ pub fn read_nonempty_sketch(
 /// faces, something left on the grid after clean-up (a mesh whose faces are all degenerate
 /// cannot be seen by the models). An empty mesh is accepted: it is the start of a creation.
 pub fn check_mesh(mesh: &Mesh, field: &'static str) -> Result<(), PipelineError> {
+    check_mesh_size(mesh, field)?;
+    check_grid(mesh, &QuantizedMesh::from_mesh(mesh), field)
+}
+
+/// The size half of [`check_mesh`].
+pub fn check_mesh_size(mesh: &Mesh, field: &'static str) -> Result<(), PipelineError> {
     if mesh.faces().len() > MAX_INPUT_FACES || mesh.vertices().len() > 3 * MAX_INPUT_FACES {
         return Err(PipelineError::invalid(
             field,
@@ -120,7 +126,16 @@ pub fn check_mesh(mesh: &Mesh, field: &'static str) -> Result<(), PipelineError>
             ),
         ));
     }
-    if !mesh.is_empty() && QuantizedMesh::from_mesh(mesh).is_empty() {
+    Ok(())
+}
+
+/// The grid half of [`check_mesh`], given the mesh's quantized copy.
+pub fn check_grid(
+    mesh: &Mesh,
+    grid: &QuantizedMesh,
+    field: &'static str,
+) -> Result<(), PipelineError> {
+    if !mesh.is_empty() && grid.is_empty() {
         return Err(PipelineError::invalid(
             field,
             format!(

@@ -14,7 +14,7 @@ use serde::Serialize;
 use crate::assemble::{assemble, Assembled};
 use crate::error::PipelineError;
 use crate::frame::{Frame, ModelCopy};
-use crate::input::check_mesh;
+use crate::input::{check_grid, check_mesh, check_mesh_size};
 use crate::models::{Adder, DeleteRequest, Deleter, FaceEvent};
 use crate::recipe::{generate_jobs, Job};
 use crate::render::mesh_sketch;
@@ -520,7 +520,7 @@ impl Pipeline {
         cancel: &CancelToken,
         on_face: &mut (dyn FnMut(FaceEvent) + Send),
     ) -> Result<EditOutcome, PipelineError> {
-        check_mesh(mesh, "mesh")?;
+        check_mesh_size(mesh, "mesh")?;
         let settings = self.settings_for(options)?;
         let mut timings = Timings::default();
         let mut stats = Stats {
@@ -529,12 +529,16 @@ impl Pipeline {
         };
         let frame = Frame::of(mesh);
         let nv = mesh.vertices().len();
+        // The one quantized copy of the request: the deletion reads it, the addition reads
+        // what the deletion keeps of it.
+        let copy = timings.time("quantize", || ModelCopy::new(mesh, frame));
+        check_grid(mesh, copy.grid(), "mesh")?;
 
         let mut removed = vec![false; mesh.faces().len()];
         let mut vertex_delete_prob = Vec::new();
+        let mut kept_grid = None;
         if let Some(strokes) = change.delete.as_ref().filter(|_| !mesh.is_empty()) {
             self.check_strokes(strokes, "sketch")?;
-            let copy = timings.time("quantize", || ModelCopy::new(mesh, frame));
             let deletion = timings.time("deletion", || {
                 self.deleter.delete(
                     &DeleteRequest {
@@ -567,6 +571,15 @@ impl Pipeline {
             for (r, f) in removed.iter_mut().zip(mesh.faces()) {
                 *r = f.iter().any(|&v| deleted[v as usize]);
             }
+            // The same rule on the grid: every client face on a grid face shares its bins, so
+            // the grid faces kept are exactly those of the client faces kept.
+            let grid_keep: Vec<bool> = copy
+                .grid()
+                .faces()
+                .iter()
+                .map(|f| !f.iter().any(|&g| deletion.vertex_deleted[g as usize]))
+                .collect();
+            kept_grid = Some(copy.grid().select_faces(&grid_keep));
         }
         let removed_faces: Vec<u32> = removed
             .iter()
@@ -579,13 +592,11 @@ impl Pipeline {
         let mut added = None;
         if let Some(strokes) = &change.add {
             self.check_strokes(strokes, "sketch")?;
-            // The remaining mesh, in the same frame as the input (its sketch's frame).
-            let remaining = assemble(mesh, &removed, None, frame).mesh;
-            let kept = timings.time("quantize", || ModelCopy::new(&remaining, frame));
             let job = Job {
                 strokes: strokes.clone(),
                 camera,
-                kept: kept.grid().clone(),
+                // The remaining mesh, in the same frame as the input (its sketch's frame).
+                kept: kept_grid.unwrap_or_else(|| copy.grid().clone()),
                 seed: options.seed,
             };
             let t = Instant::now();
