@@ -62,7 +62,6 @@ impl Frame {
 /// What the models see of a client mesh, and how to find the client's vertices again.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ModelCopy {
-    frame: Frame,
     /// The grid bin of every client vertex.
     bins: Vec<[u8; 3]>,
     grid: QuantizedMesh,
@@ -84,16 +83,10 @@ impl ModelCopy {
             .map(|(i, &b)| (b, i as u32))
             .collect();
         ModelCopy {
-            frame,
             bins,
             grid,
             grid_index,
         }
-    }
-
-    /// The frame of the copy.
-    pub fn frame(&self) -> Frame {
-        self.frame
     }
 
     /// The quantized, cleaned, canonically ordered mesh the models read.

@@ -76,7 +76,8 @@ pub struct CandidateTokens {
 pub struct Added {
     /// One per requested candidate.
     pub candidates: Vec<CandidateTokens>,
-    /// Tokens, steps and time of decoding.
+    /// Tokens, steps and time of decoding: the totals of the whole batch the request was
+    /// decoded in (every request of one [`Adder::add_batch`] call carries the same).
     pub stats: DecodeStats,
 }
 

@@ -5,7 +5,7 @@
 use std::sync::Arc;
 use std::time::Instant;
 
-use meshpad_engine::{CancelToken, DecodeStats};
+use meshpad_engine::CancelToken;
 use meshpad_mesh::{Mesh, QuantizedMesh};
 use meshpad_sketch::diff::{diff_with, DiffOptions};
 use meshpad_sketch::{Bitmap, Camera, StrokeSet};
@@ -70,15 +70,6 @@ impl Timings {
             ms: t.elapsed().as_secs_f64() * 1000.0,
         });
         out
-    }
-
-    /// Milliseconds of stage `name` (0 when it did not run).
-    pub fn ms(&self, name: &str) -> f64 {
-        self.stages
-            .iter()
-            .filter(|s| s.name == name)
-            .map(|s| s.ms)
-            .sum()
     }
 
     /// The stages on one line: `diff 0 ms, deletion 42 ms, ...`.
@@ -154,11 +145,6 @@ pub struct EditOutcome {
 }
 
 impl EditOutcome {
-    /// The generated faces (the last ones of `mesh`).
-    pub fn added_faces(&self) -> &[[u32; 3]] {
-        &self.mesh.faces()[self.kept_faces..]
-    }
-
     /// The regenerated sketch as PNG bytes (black strokes on white).
     pub fn sketch_png(&self) -> Vec<u8> {
         StrokeSet::keep_only(self.sketch.clone()).to_png()
@@ -600,7 +586,7 @@ impl Pipeline {
                 seed: options.seed,
             };
             let t = Instant::now();
-            let (mut outcomes, decode): (_, DecodeStats) = generate_jobs(
+            let (mut outcomes, decode) = generate_jobs(
                 &*self.adder,
                 std::slice::from_ref(&job),
                 &settings,
@@ -617,7 +603,7 @@ impl Pipeline {
                 name: "rerank",
                 ms: (ms - decode_ms).max(0.0),
             });
-            let outcome = outcomes.pop().ok_or(PipelineError::NoValidCandidate {
+            let mut outcome = outcomes.pop().ok_or(PipelineError::NoValidCandidate {
                 candidates: settings.candidates,
             })?;
             stats.tokens = decode.tokens;
@@ -626,11 +612,11 @@ impl Pipeline {
             stats.chosen = outcome.chosen;
             stats.first_face_ms =
                 (decode.first_face_seconds > 0.0).then_some(decode.first_face_seconds * 1000.0);
-            let best = outcome.best().ok_or(PipelineError::NoValidCandidate {
+            let chosen = outcome.chosen.ok_or(PipelineError::NoValidCandidate {
                 candidates: settings.candidates,
             })?;
-            stats.sketch_cd_1e3 = best.sketch_cd_1e3;
-            added = best.added.clone();
+            stats.sketch_cd_1e3 = outcome.candidates[chosen].sketch_cd_1e3;
+            added = outcome.candidates.swap_remove(chosen).added;
         }
 
         let Assembled {

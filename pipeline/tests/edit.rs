@@ -378,6 +378,37 @@ fn bad_inputs_are_named_errors() {
     assert!(err.is_invalid_argument());
 }
 
+#[test]
+fn meshes_past_the_limits_are_refused() {
+    let p = pipeline();
+    let cam = camera();
+    // Past the input limit: refused before any mesh is built.
+    let indices = vec![0u32; 3 * (input::MAX_INPUT_FACES + 1)];
+    let err = input::mesh_from_buffers(&[0.0; 9], &indices, "mesh").unwrap_err();
+    assert!(
+        matches!(err, PipelineError::InvalidArgument { field: "mesh", .. }),
+        "{err}"
+    );
+    // Within it, but longer on the grid than the models' sequence: the model refuses it, a
+    // fault of the request, not of the service.
+    let (v, f) = shapes::uv_sphere(64, 32);
+    let big = Mesh::new(v, f).unwrap();
+    let old = mesh_sketch(&big, &cam, p.image_size()).unwrap();
+    let err = p
+        .edit(
+            &big,
+            cam,
+            &old,
+            &erase_top(&old, 64),
+            &opts(0),
+            &CancelToken::new(),
+            &mut |_| {},
+        )
+        .unwrap_err();
+    assert!(err.is_invalid_argument(), "{err}");
+    assert!(err.to_string().contains("deletion"), "{err}");
+}
+
 fn assimp_file(rel: &str) -> Option<PathBuf> {
     let root = std::env::var_os("MESHPAD_ASSIMP_MODELS")
         .map(PathBuf::from)
