@@ -1,8 +1,10 @@
 //! The `meshpad` command: local tools over the mesh core, sketches, corpus, engine and evaluation.
 //!
 //! Every subcommand lives in its own module under `cmd/` with a clap `Args` struct and a
-//! `run(args) -> anyhow::Result<()>`. Exit codes: 0 on success, 2 with a one-line message on
-//! stderr for any error (bad input, unreadable file, ...). Clap's own usage errors also exit 2.
+//! `run(args) -> anyhow::Result<()>`. Exit codes: 0 on success; 2 with a one-line message on
+//! stderr for bad input (a local error or the server's INVALID_ARGUMENT); 3 when the server is
+//! unreachable, overloaded or past the deadline; 1 for other server errors. Clap's own usage
+//! errors also exit 2.
 
 use std::process::ExitCode;
 
@@ -48,6 +50,12 @@ enum Command {
     Delete(cmd::split::Args),
     /// Apply a manifest of edit steps in order.
     Sequence(cmd::sequence::Args),
+    /// Run the three services (addition, deletion, orchestrator) on loopback for development.
+    Serve(cmd::serve::ServeArgs),
+    /// Exit 0 when an orchestrator and the model services behind it serve.
+    Health(cmd::serve::HealthArgs),
+    /// Start the services and run a scripted generate, erase, draw sequence through gRPC.
+    Demo(cmd::serve::DemoArgs),
 }
 
 fn main() -> ExitCode {
@@ -67,13 +75,16 @@ fn main() -> ExitCode {
         Command::Add(a) => cmd::split::run(a, cmd::split::Kind::Add),
         Command::Delete(a) => cmd::split::run(a, cmd::split::Kind::Delete),
         Command::Sequence(a) => cmd::sequence::run(a),
+        Command::Serve(a) => cmd::serve::serve(a),
+        Command::Health(a) => cmd::serve::health(a),
+        Command::Demo(a) => cmd::serve::demo(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) => {
             // One line: the chain of causes joined, never a backtrace.
             eprintln!("meshpad: {}", format!("{err:#}").replace('\n', " "));
-            ExitCode::from(2)
+            ExitCode::from(cmd::remote::exit_code(&err))
         }
     }
 }

@@ -21,21 +21,7 @@ use meshpad_sketch::{edge_map, shapes, Bitmap, Camera, CpuRenderer, Renderer, St
 const TILE: u32 = 256;
 
 fn shaded(mesh: &Mesh, cam: &Camera) -> RgbImage {
-    let mut img = RgbImage::from_pixel(TILE, TILE, Rgb([255, 255, 255]));
-    if mesh.is_empty() {
-        return img;
-    }
-    let n = mesh.normalized();
-    let Ok(b) = CpuRenderer.render(n.vertices(), n.faces(), cam, TILE) else {
-        return img;
-    };
-    for ((p, nrm), f) in img.pixels_mut().zip(b.normal()).zip(b.face_id()) {
-        if f.is_some() {
-            let c = |v: f32| ((v + 1.0) * 0.5 * 255.0).round().clamp(0.0, 255.0) as u8;
-            *p = Rgb([c(nrm.x), c(nrm.y), c(nrm.z)]);
-        }
-    }
-    img
+    meshpad_pipeline::render::shaded(mesh, cam, TILE)
 }
 
 fn sketch_tile(b: &Bitmap) -> RgbImage {

@@ -56,8 +56,8 @@ pub use frame::{Frame, ModelCopy};
 pub use local::{LocalAdder, LocalDeleter};
 pub use models::{AddRequest, Added, Adder, CandidateTokens, DeleteRequest, Deleter, Deletion};
 pub use ops::{
-    Change, EditOutcome, Imported, Options, OutputFrame, Pipeline, SequenceStep, Stage, Stats,
-    Step, Timings,
+    Change, EditOutcome, Imported, Options, OutputFrame, Pipeline, SequenceState, SequenceStep,
+    Stage, Stats, Step, Timings,
 };
 pub use recipe::{generate_jobs, Candidate, Job, Outcome};
 pub use settings::GenerationSettings;

@@ -38,3 +38,23 @@ pub fn mesh_sketch(mesh: &Mesh, camera: &Camera, size: u32) -> Result<Bitmap, Pi
     let buffers = CpuRenderer.render(n.vertices(), n.faces(), camera, size)?;
     Ok(edge_map(&buffers))
 }
+
+/// A normal-shaded picture of `mesh` in `camera`'s view on white, `size` pixels square: a
+/// preview for people (the models never see it).
+pub fn shaded(mesh: &Mesh, camera: &Camera, size: u32) -> image::RgbImage {
+    let mut img = image::RgbImage::from_pixel(size, size, image::Rgb([255, 255, 255]));
+    if mesh.is_empty() {
+        return img;
+    }
+    let n = mesh.normalized();
+    let Ok(b) = CpuRenderer.render(n.vertices(), n.faces(), camera, size) else {
+        return img;
+    };
+    for ((p, nrm), f) in img.pixels_mut().zip(b.normal()).zip(b.face_id()) {
+        if f.is_some() {
+            let c = |v: f32| ((v + 1.0) * 0.5 * 255.0).round().clamp(0.0, 255.0) as u8;
+            *p = image::Rgb([c(nrm.x), c(nrm.y), c(nrm.z)]);
+        }
+    }
+    img
+}

@@ -95,9 +95,22 @@ pub struct RunArgs {
     pub gen: GenArgs,
     #[command(flatten)]
     pub model: ModelArgs,
+    /// Do the work on this orchestrator (http://HOST:PORT) instead of in this process.
+    #[arg(long, env = "MESHPAD_SERVER")]
+    pub server: Option<String>,
 }
 
 impl RunArgs {
+    /// With `--server`: checks the view and the output's extension and connects.
+    pub fn remote(&self) -> anyhow::Result<Option<(Camera, super::remote::Remote)>> {
+        let Some(url) = &self.server else {
+            return Ok(None);
+        };
+        let camera = view(&self.view)?;
+        check_mesh_output(&self.output)?;
+        Ok(Some((camera, super::remote::Remote::connect(url)?)))
+    }
+
     /// Checks the view and the output's extension before any work; returns the camera and
     /// the pipeline.
     pub fn prepare(&self) -> anyhow::Result<(Camera, Pipeline)> {

@@ -27,6 +27,14 @@ pub struct Args {
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let mesh = common::read_mesh(&args.mesh)?;
+    if let Some((camera, remote)) = args.run.remote()? {
+        let (old, new) = (
+            super::remote::read(&args.old)?,
+            super::remote::read(&args.new)?,
+        );
+        let out = remote.edit(&mesh, &camera, old, new, &args.run.gen.options())?;
+        return args.run.finish(&out);
+    }
     let (camera, pipeline) = args.run.prepare()?;
     let size = pipeline.image_size();
     let old = common::read_sketch(&args.old, SketchKind::Drawing, size)?.all();

@@ -24,6 +24,11 @@ pub struct Args {
 
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    if let Some((camera, remote)) = args.run.remote()? {
+        let png = super::remote::read(&args.sketch)?;
+        let out = remote.generate(png, args.image, &camera, &args.run.gen.options())?;
+        return args.run.finish(&out);
+    }
     let (camera, pipeline) = args.run.prepare()?;
     let kind = if args.image {
         SketchKind::Image

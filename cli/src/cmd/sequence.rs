@@ -4,8 +4,12 @@
 use std::path::PathBuf;
 
 use anyhow::Context as _;
+use meshpad_api::pb::sequence_step::Op;
+use meshpad_api::{convert, pb};
 use meshpad_engine::CancelToken;
-use meshpad_pipeline::manifest::Manifest;
+use meshpad_pipeline::manifest::{Manifest, StepOp};
+use meshpad_pipeline::EditOutcome;
+use std::path::Path;
 
 use super::common::{self, ModelArgs};
 
@@ -23,6 +27,76 @@ pub struct Args {
     pub format: String,
     #[command(flatten)]
     pub model: ModelArgs,
+    /// Apply the steps on this orchestrator (http://HOST:PORT) instead of in this process.
+    #[arg(long, env = "MESHPAD_SERVER")]
+    pub server: Option<String>,
+}
+
+/// The manifest's steps as `ApplySequence` messages, the files' bytes as they are.
+fn remote_steps(manifest: &Manifest, base: &Path) -> anyhow::Result<Vec<pb::SequenceStep>> {
+    let start = match &manifest.mesh {
+        Some(p) => Some(convert::mesh_pb(&common::read_mesh(&base.join(p))?)),
+        None => None,
+    };
+    let mut out = Vec::with_capacity(manifest.steps.len());
+    for (i, s) in manifest.steps.iter().enumerate() {
+        let view = s
+            .view
+            .as_ref()
+            .or(manifest.view.as_ref())
+            .with_context(|| format!("step {i} has no view"))?;
+        let view = convert::view(&common::view(view)?);
+        let file = |p: &Option<PathBuf>, what: &str| -> anyhow::Result<Vec<u8>> {
+            let p = p
+                .as_ref()
+                .with_context(|| format!("step {i} ({:?}) needs \"{what}\"", s.op))?;
+            super::remote::read(&base.join(p))
+        };
+        let sketch = |png: Vec<u8>, kind: pb::SketchKind| pb::Sketch {
+            png,
+            view: Some(view),
+            kind: kind as i32,
+        };
+        let op = match s.op {
+            StepOp::Generate => Op::Generate(sketch(
+                file(&s.sketch, "sketch")?,
+                if s.image {
+                    pb::SketchKind::Image
+                } else {
+                    pb::SketchKind::Drawing
+                },
+            )),
+            StepOp::Edit => Op::Edit(pb::EditSketches {
+                old_sketch: if s.old.is_some() {
+                    file(&s.old, "old")?
+                } else {
+                    Vec::new()
+                },
+                new_sketch: file(&s.new, "new")?,
+            }),
+            StepOp::Add => Op::Add(sketch(file(&s.sketch, "sketch")?, pb::SketchKind::Drawing)),
+            StepOp::Delete => {
+                Op::Delete(sketch(file(&s.sketch, "sketch")?, pb::SketchKind::Drawing))
+            }
+        };
+        let (sampling, output) = convert::options_pb(
+            &meshpad_pipeline::Options {
+                seed: s.seed.unwrap_or(i as u64),
+                candidates: s.candidates,
+                max_faces: s.max_faces,
+                ..Default::default()
+            },
+            false,
+        );
+        out.push(pb::SequenceStep {
+            start: if i == 0 { start.clone() } else { None },
+            view: Some(view),
+            sampling: Some(sampling),
+            output: Some(output),
+            op: Some(op),
+        });
+    }
+    Ok(out)
 }
 
 /// Runs the subcommand.
@@ -31,14 +105,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .with_context(|| format!("reading {}", args.manifest.display()))?;
     let manifest = Manifest::parse(&text)?;
     common::check_mesh_output(&PathBuf::from(format!("x.{}", args.format)))?;
-    let pipeline = args.model.pipeline()?;
     let base = args.manifest.parent().unwrap_or(std::path::Path::new("."));
-    let seq = manifest.load(base, pipeline.image_size())?;
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
     let mut written = Vec::new();
     let mut failure = None;
-    let result = pipeline.sequence(&seq.mesh, &seq.steps, &CancelToken::new(), &mut |i, out| {
+    let mut write_step = |i: usize, out: &EditOutcome| {
         let mesh = args.out.join(format!("step-{i:02}.{}", args.format));
         let sketch = args.out.join(format!("step-{i:02}-sketch.png"));
         let r = common::write_mesh(&out.mesh, &mesh)
@@ -61,7 +131,25 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "stats": out.stats,
             "timings_ms": out.timings.stages,
         }));
-    });
+    };
+    let result = if let Some(url) = &args.server {
+        let steps = remote_steps(&manifest, base)?;
+        std::fs::create_dir_all(&args.out)
+            .with_context(|| format!("creating {}", args.out.display()))?;
+        super::remote::Remote::connect(url)?.sequence(steps, &mut |i, out| {
+            write_step(i, out);
+            Ok(())
+        })
+    } else {
+        let pipeline = args.model.pipeline()?;
+        let seq = manifest.load(base, pipeline.image_size())?;
+        std::fs::create_dir_all(&args.out)
+            .with_context(|| format!("creating {}", args.out.display()))?;
+        pipeline
+            .sequence(&seq.mesh, &seq.steps, &CancelToken::new(), &mut write_step)
+            .map(|_| ())
+            .map_err(|(i, e)| anyhow::Error::new(e).context(format!("step {i}")))
+    };
     if let Some(e) = failure {
         return Err(e);
     }
@@ -70,6 +158,5 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &args.out.join("summary.json"),
         serde_json::to_string_pretty(&summary)?.as_bytes(),
     )?;
-    result.map_err(|(i, e)| anyhow::Error::new(e).context(format!("step {i}")))?;
-    Ok(())
+    result
 }

@@ -31,6 +31,17 @@ pub enum Kind {
 /// Runs `meshpad add` or `meshpad delete`.
 pub fn run(args: Args, kind: Kind) -> anyhow::Result<()> {
     let mesh = common::read_mesh(&args.mesh)?;
+    if let Some((camera, remote)) = args.run.remote()? {
+        let png = super::remote::read(&args.sketch)?;
+        let out = remote.split(
+            kind == Kind::Add,
+            &mesh,
+            &camera,
+            png,
+            &args.run.gen.options(),
+        )?;
+        return args.run.finish(&out);
+    }
     let (camera, pipeline) = args.run.prepare()?;
     let strokes = common::read_sketch(&args.sketch, SketchKind::Drawing, pipeline.image_size())?;
     let cancel = CancelToken::new();

@@ -1,0 +1,196 @@
+//! `meshpad-orchestrator`: the public `meshpad.v1.Orchestrator` API.
+//!
+//! Owns the service over the model services: it runs `meshpad-pipeline`'s operations (sketch
+//! diff, deletion, addition, merge in the client's frame, the regenerated sketch) with the
+//! pipeline's seams implemented over gRPC ([`remote`]), holds no state between calls, balances
+//! over every address the model services' names resolve to, retries idempotent calls on
+//! UNAVAILABLE, and passes deadlines and request ids on. Its health is SERVING only while both
+//! model services are. It does not own any model or the plumbing (`meshpad-server`).
+
+#![deny(missing_docs)]
+#![forbid(unsafe_code)]
+
+pub mod remote;
+pub mod service;
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+use meshpad_api::pb;
+use meshpad_server::{client, Admission, CommonArgs, Drain, Health};
+use tonic::transport::Channel;
+use tonic_health::pb::health_check_response::ServingStatus;
+use tonic_health::pb::health_client::HealthClient;
+use tonic_health::pb::HealthCheckRequest;
+
+pub use service::{Backends, OrchestratorService};
+
+/// The full name of the service, as health reports it.
+pub const SERVICE: &str = "meshpad.v1.Orchestrator";
+
+/// The orchestrator's flags.
+#[derive(Debug, Clone, clap::Parser)]
+#[command(
+    name = "meshpad-orchestrator",
+    version,
+    about = "The stateless MeshPad orchestrator (gRPC)"
+)]
+pub struct Args {
+    /// Address to serve gRPC on.
+    #[arg(long, env = "MESHPAD_LISTEN", default_value = "127.0.0.1:50050")]
+    pub listen: SocketAddr,
+    /// The addition service; every address its host resolves to is used (a headless Service).
+    #[arg(
+        long,
+        env = "MESHPAD_ADDITION_URL",
+        default_value = "http://127.0.0.1:50051"
+    )]
+    pub addition: String,
+    /// The deletion service, resolved the same way.
+    #[arg(
+        long,
+        env = "MESHPAD_DELETION_URL",
+        default_value = "http://127.0.0.1:50052"
+    )]
+    pub deletion: String,
+    /// PEM CA certificate to verify the model services' TLS certificates (https:// URLs).
+    #[arg(long, env = "MESHPAD_TLS_CA")]
+    pub tls_ca: Option<PathBuf>,
+    #[command(flatten)]
+    #[allow(missing_docs)]
+    pub common: CommonArgs,
+}
+
+async fn model_info(channel: &Channel, name: &str) -> Result<pb::ModelInfo, tonic::Status> {
+    let mut r = tonic::Request::new(pb::ModelInfoRequest {});
+    r.set_timeout(Duration::from_secs(5));
+    if name == "addition" {
+        pb::addition_client::AdditionClient::new(channel.clone())
+            .info(r)
+            .await
+    } else {
+        pb::deletion_client::DeletionClient::new(channel.clone())
+            .info(r)
+            .await
+    }
+    .map(tonic::Response::into_inner)
+}
+
+async fn serving(channel: &Channel, service: &str) -> bool {
+    let mut r = tonic::Request::new(HealthCheckRequest {
+        service: service.to_owned(),
+    });
+    r.set_timeout(Duration::from_secs(2));
+    HealthClient::new(channel.clone())
+        .check(r)
+        .await
+        .is_ok_and(|s| s.into_inner().status() == ServingStatus::Serving)
+}
+
+/// Waits until both model services answer and agree, then keeps `health` following theirs.
+async fn watch_backends(
+    addition: Channel,
+    deletion: Channel,
+    backends: Arc<tokio::sync::OnceCell<Backends>>,
+    health: Health,
+    drain: Drain,
+) -> anyhow::Result<()> {
+    let (a, d) = loop {
+        match (
+            model_info(&addition, "addition").await,
+            model_info(&deletion, "deletion").await,
+        ) {
+            (Ok(a), Ok(d)) => break (a, d),
+            (a, d) => {
+                let why = [a.err(), d.err()]
+                    .into_iter()
+                    .flatten()
+                    .map(|s| s.message().to_owned())
+                    .collect::<Vec<_>>()
+                    .join("; ");
+                tracing::info!(why, "waiting for the model services");
+                tokio::time::sleep(Duration::from_millis(500)).await;
+            }
+        }
+    };
+    if a.image_size != d.image_size || a.layout != d.layout {
+        anyhow::bail!(
+            "the models disagree: addition reads {} px sketches ({}), deletion {} px ({})",
+            a.image_size,
+            a.layout,
+            d.image_size,
+            d.layout
+        );
+    }
+    tracing::info!(
+        image_size = a.image_size,
+        addition = a.weights,
+        deletion = d.weights,
+        "model services found"
+    );
+    let _ = backends.set(Backends {
+        addition: addition.clone(),
+        deletion: deletion.clone(),
+        image_size: a.image_size,
+    });
+    let mut last = None;
+    loop {
+        let ok = serving(&addition, "meshpad.v1.Addition").await
+            && serving(&deletion, "meshpad.v1.Deletion").await;
+        if last != Some(ok) {
+            tracing::info!(serving = ok, "model services' health");
+            last = Some(ok);
+        }
+        if ok {
+            drain.ready(&health).await;
+        } else {
+            health.set(false).await;
+        }
+        tokio::time::sleep(Duration::from_secs(1)).await;
+    }
+}
+
+/// Serves on `listener` until `drain` fires; NOT_SERVING until both model services serve.
+pub async fn run(
+    args: Args,
+    listener: tokio::net::TcpListener,
+    drain: Drain,
+) -> anyhow::Result<()> {
+    let (health, health_service) = Health::new(&[SERVICE]).await;
+    drain.watch(&health);
+    let tls = client::tls(args.tls_ca.as_deref())?;
+    let addition = client::balanced(&args.addition, tls.clone())?;
+    let deletion = client::balanced(&args.deletion, tls)?;
+    let backends = Arc::new(tokio::sync::OnceCell::new());
+    let max = args.common.max_message_bytes();
+    let service = OrchestratorService::new(
+        Arc::clone(&backends),
+        Admission::new(args.common.max_concurrent, args.common.max_queue),
+        max,
+    );
+    let routes = meshpad_server::serve::builder(&args.common)?
+        .add_service(health_service)
+        .add_service(meshpad_server::health::reflection()?)
+        .add_service(
+            pb::orchestrator_server::OrchestratorServer::new(service)
+                .max_decoding_message_size(max)
+                .max_encoding_message_size(max),
+        );
+    let watching = tokio::spawn(watch_backends(
+        addition,
+        deletion,
+        backends,
+        health,
+        drain.clone(),
+    ));
+    meshpad_server::serve::run_with_startup(
+        routes,
+        listener,
+        &drain,
+        args.common.drain_timeout(),
+        watching,
+    )
+    .await
+}

@@ -1,0 +1,460 @@
+//! `meshpad.v1.Orchestrator`: each call validates its request, is admitted, and runs the
+//! pipeline on a blocking thread over [`RemoteDeleter`] and [`RemoteAdder`] bound to the
+//! call's deadline and request id. Nothing is kept between calls.
+
+use std::pin::Pin;
+use std::sync::Arc;
+use std::time::Instant;
+
+use meshpad_api::{convert, pb, status};
+use meshpad_engine::CancelToken;
+use meshpad_mesh::io::Format;
+use meshpad_pipeline::input::{self, SketchKind};
+use meshpad_pipeline::{
+    EditOutcome, OutputFrame, Pipeline, PipelineError, SequenceState, SequenceStep, Step,
+};
+use meshpad_server::metrics::{observe, record_request};
+use meshpad_server::{deadline, request_id, Admission};
+use meshpad_sketch::Camera;
+use tokio::sync::mpsc;
+use tokio_stream::{Stream, StreamExt};
+use tonic::transport::Channel;
+use tonic::{Request, Response, Status, Streaming};
+
+use crate::remote::{CallContext, RemoteAdder, RemoteDeleter};
+
+/// The model services and the sizes they agreed on.
+#[derive(Debug, Clone)]
+pub struct Backends {
+    /// Channel to the addition service(s).
+    pub addition: Channel,
+    /// Channel to the deletion service(s).
+    pub deletion: Channel,
+    /// The sketch size both models read.
+    pub image_size: u32,
+}
+
+/// The `meshpad.v1.Orchestrator` implementation.
+#[derive(Debug, Clone)]
+pub struct OrchestratorService {
+    backends: Arc<tokio::sync::OnceCell<Backends>>,
+    admission: Admission,
+    max_message_bytes: usize,
+}
+
+struct Call {
+    pipeline: Pipeline,
+    deadline: Option<Instant>,
+}
+
+/// Cancels the pipeline when the call's future is dropped (caller gone, deadline passed).
+struct CancelOnDrop(CancelToken);
+
+impl Drop for CancelOnDrop {
+    fn drop(&mut self) {
+        self.0.cancel();
+    }
+}
+
+fn invalid(e: PipelineError) -> Status {
+    status::from_pipeline(&e)
+}
+
+type ResultStream = Pin<Box<dyn Stream<Item = Result<pb::SequenceResult, Status>> + Send>>;
+
+impl OrchestratorService {
+    /// A service that answers UNAVAILABLE until `backends` is set.
+    pub fn new(
+        backends: Arc<tokio::sync::OnceCell<Backends>>,
+        admission: Admission,
+        max_message_bytes: usize,
+    ) -> OrchestratorService {
+        OrchestratorService {
+            backends,
+            admission,
+            max_message_bytes,
+        }
+    }
+
+    fn call<T>(&self, req: &Request<T>) -> Result<Call, Status> {
+        let b = self
+            .backends
+            .get()
+            .ok_or_else(|| Status::unavailable("the model services are not reachable yet"))?;
+        let deadline = deadline::of(req.metadata());
+        let ctx = Arc::new(CallContext {
+            runtime: tokio::runtime::Handle::current(),
+            deadline,
+            request_id: request_id::of(req.metadata()),
+            max_message_bytes: self.max_message_bytes,
+        });
+        let pipeline = Pipeline::new(
+            Arc::new(RemoteDeleter {
+                channel: b.deletion.clone(),
+                image_size: b.image_size,
+                ctx: Arc::clone(&ctx),
+            }),
+            Arc::new(RemoteAdder {
+                channel: b.addition.clone(),
+                image_size: b.image_size,
+                ctx,
+            }),
+        )
+        .map_err(invalid)?;
+        Ok(Call { pipeline, deadline })
+    }
+
+    /// Admits the call and runs `work` on a blocking thread within its deadline.
+    async fn run<T: Send + 'static>(
+        &self,
+        deadline: Option<Instant>,
+        work: impl FnOnce(&CancelToken) -> Result<T, Status> + Send + 'static,
+    ) -> Result<T, Status> {
+        deadline::within(deadline, async {
+            let _permit = self.admission.admit().await?;
+            let cancel = CancelToken::new();
+            let _guard = CancelOnDrop(cancel.clone());
+            let span = tracing::Span::current();
+            tokio::task::spawn_blocking(move || {
+                let _enter = span.enter();
+                work(&cancel)
+            })
+            .await
+            .map_err(|e| Status::internal(format!("the request's worker failed: {e}")))?
+        })
+        .await
+    }
+}
+
+fn outcome(out: &EditOutcome, glb: bool) -> Result<pb::EditResult, Status> {
+    tracing::info!(
+        faces = out.mesh.faces().len(),
+        removed = out.removed_faces.len(),
+        added = out.stats.faces_added,
+        timings = out.timings.summary(),
+        "done"
+    );
+    convert::edit_result(out, glb).map_err(invalid)
+}
+
+fn wants_glb(o: Option<&pb::OutputOptions>) -> bool {
+    o.is_some_and(|o| o.glb)
+}
+
+/// A public sketch: its strokes at the models' size and its camera (`field` prefixes the
+/// names of its parts).
+fn sketch(
+    s: Option<&pb::Sketch>,
+    size: u32,
+    nonempty: bool,
+) -> Result<(meshpad_sketch::StrokeSet, Camera), PipelineError> {
+    let s = s.ok_or_else(|| PipelineError::invalid("sketch", "is required"))?;
+    let camera = convert::camera(s.view.as_ref(), "sketch.view").map_err(|e| match e {
+        PipelineError::InvalidArgument { field, reason } => PipelineError::invalid(
+            match field {
+                "view.azimuth_deg" => "sketch.view.azimuth_deg",
+                "view.elevation_deg" => "sketch.view.elevation_deg",
+                _ => "sketch.view",
+            },
+            reason,
+        ),
+        e => e,
+    })?;
+    let kind = convert::sketch_kind(s.kind)?;
+    let strokes = if nonempty {
+        input::read_nonempty_sketch(&s.png, kind, size, "sketch.png")?
+    } else {
+        input::read_sketch(&s.png, kind, size, "sketch.png")?
+    };
+    Ok((strokes, camera))
+}
+
+fn drawing(
+    png: &[u8],
+    size: u32,
+    field: &'static str,
+) -> Result<meshpad_sketch::Bitmap, PipelineError> {
+    Ok(input::read_sketch(png, SketchKind::Drawing, size, field)?.all())
+}
+
+/// One step of a sequence from the wire.
+fn sequence_step(s: &pb::SequenceStep, size: u32) -> Result<SequenceStep, PipelineError> {
+    let options = convert::options(s.sampling.as_ref(), s.output.as_ref());
+    let op = s.op.as_ref().ok_or_else(|| {
+        PipelineError::invalid("op", "one of generate, edit, add, delete is required")
+    })?;
+    let (step, camera) = match op {
+        pb::sequence_step::Op::Generate(sk) => {
+            let (sketch, camera) = sketch(Some(sk), size, true)?;
+            (Step::Generate { sketch }, camera)
+        }
+        pb::sequence_step::Op::Edit(e) => (
+            Step::Edit {
+                old: if e.old_sketch.is_empty() {
+                    None
+                } else {
+                    Some(drawing(&e.old_sketch, size, "edit.old_sketch")?)
+                },
+                new: drawing(&e.new_sketch, size, "edit.new_sketch")?,
+            },
+            convert::camera(s.view.as_ref(), "view")?,
+        ),
+        pb::sequence_step::Op::Add(sk) => {
+            let (strokes, camera) = sketch(Some(sk), size, true)?;
+            (Step::Add { strokes }, camera)
+        }
+        pb::sequence_step::Op::Delete(sk) => {
+            let (strokes, camera) = sketch(Some(sk), size, true)?;
+            (Step::Delete { strokes }, camera)
+        }
+    };
+    Ok(SequenceStep {
+        step,
+        camera,
+        options,
+    })
+}
+
+#[tonic::async_trait]
+impl pb::orchestrator_server::Orchestrator for OrchestratorService {
+    async fn generate(
+        &self,
+        req: Request<pb::GenerateRequest>,
+    ) -> Result<Response<pb::EditResult>, Status> {
+        observe("Orchestrator/Generate", async {
+            let call = self.call(&req)?;
+            let r = req.into_inner();
+            let glb = wants_glb(r.output.as_ref());
+            let options = convert::options(r.sampling.as_ref(), r.output.as_ref());
+            let p = call.pipeline;
+            self.run(call.deadline, move |cancel| {
+                let (strokes, camera) =
+                    sketch(r.sketch.as_ref(), p.image_size(), true).map_err(invalid)?;
+                let out = p
+                    .generate(&strokes, camera, &options, cancel, &mut |_| {})
+                    .map_err(invalid)?;
+                outcome(&out, glb)
+            })
+            .await
+            .map(Response::new)
+        })
+        .await
+    }
+
+    async fn edit(
+        &self,
+        req: Request<pb::EditRequest>,
+    ) -> Result<Response<pb::EditResult>, Status> {
+        observe("Orchestrator/Edit", async {
+            let call = self.call(&req)?;
+            let r = req.into_inner();
+            let glb = wants_glb(r.output.as_ref());
+            let options = convert::options(r.sampling.as_ref(), r.output.as_ref());
+            let p = call.pipeline;
+            self.run(call.deadline, move |cancel| {
+                let size = p.image_size();
+                let mesh = convert::mesh(r.mesh.as_ref(), "mesh").map_err(invalid)?;
+                let camera = convert::camera(r.view.as_ref(), "view").map_err(invalid)?;
+                let new = drawing(&r.new_sketch, size, "new_sketch").map_err(invalid)?;
+                let old = if r.old_sketch.is_empty() {
+                    p.render_sketch(&mesh, camera)
+                } else {
+                    drawing(&r.old_sketch, size, "old_sketch")
+                }
+                .map_err(invalid)?;
+                let out = p
+                    .edit(&mesh, camera, &old, &new, &options, cancel, &mut |_| {})
+                    .map_err(invalid)?;
+                outcome(&out, glb)
+            })
+            .await
+            .map(Response::new)
+        })
+        .await
+    }
+
+    async fn add(&self, req: Request<pb::AddRequest>) -> Result<Response<pb::EditResult>, Status> {
+        observe("Orchestrator/Add", async {
+            let call = self.call(&req)?;
+            let r = req.into_inner();
+            let glb = wants_glb(r.output.as_ref());
+            let options = convert::options(r.sampling.as_ref(), r.output.as_ref());
+            let p = call.pipeline;
+            self.run(call.deadline, move |cancel| {
+                let mesh = convert::mesh(r.mesh.as_ref(), "mesh").map_err(invalid)?;
+                let (strokes, camera) =
+                    sketch(r.sketch.as_ref(), p.image_size(), true).map_err(invalid)?;
+                let out = p
+                    .add(&mesh, camera, &strokes, &options, cancel, &mut |_| {})
+                    .map_err(invalid)?;
+                outcome(&out, glb)
+            })
+            .await
+            .map(Response::new)
+        })
+        .await
+    }
+
+    async fn delete(
+        &self,
+        req: Request<pb::DeleteRequest>,
+    ) -> Result<Response<pb::EditResult>, Status> {
+        observe("Orchestrator/Delete", async {
+            let call = self.call(&req)?;
+            let r = req.into_inner();
+            let glb = wants_glb(r.output.as_ref());
+            let options = convert::options(None, r.output.as_ref());
+            let p = call.pipeline;
+            self.run(call.deadline, move |cancel| {
+                let mesh = convert::mesh(r.mesh.as_ref(), "mesh").map_err(invalid)?;
+                let (strokes, camera) =
+                    sketch(r.sketch.as_ref(), p.image_size(), true).map_err(invalid)?;
+                let out = p
+                    .delete(&mesh, camera, &strokes, &options, cancel)
+                    .map_err(invalid)?;
+                outcome(&out, glb)
+            })
+            .await
+            .map(Response::new)
+        })
+        .await
+    }
+
+    async fn render_sketch(
+        &self,
+        req: Request<pb::RenderSketchRequest>,
+    ) -> Result<Response<pb::Sketch>, Status> {
+        observe("Orchestrator/RenderSketch", async {
+            let call = self.call(&req)?;
+            let r = req.into_inner();
+            let p = call.pipeline;
+            self.run(call.deadline, move |_| {
+                let mesh = convert::mesh(r.mesh.as_ref(), "mesh").map_err(invalid)?;
+                let camera = convert::camera(r.view.as_ref(), "view").map_err(invalid)?;
+                let b = p.render_sketch(&mesh, camera).map_err(invalid)?;
+                Ok(convert::sketch_pb(&b, &camera))
+            })
+            .await
+            .map(Response::new)
+        })
+        .await
+    }
+
+    async fn import(
+        &self,
+        req: Request<pb::ImportRequest>,
+    ) -> Result<Response<pb::ImportResponse>, Status> {
+        observe("Orchestrator/Import", async {
+            let call = self.call(&req)?;
+            let r = req.into_inner();
+            let p = call.pipeline;
+            self.run(call.deadline, move |_| {
+                let ext = r.format.rsplit('.').next().unwrap_or_default();
+                let format = Format::from_extension(ext).ok_or_else(|| {
+                    status::invalid_argument(
+                        "format",
+                        &format!("{:?} is not one of obj, ply, stl, off, gltf, glb", r.format),
+                    )
+                })?;
+                let camera = convert::camera(r.view.as_ref(), "view").map_err(invalid)?;
+                let frame = match r.frame() {
+                    pb::Frame::Client => OutputFrame::Client,
+                    pb::Frame::Normalized => OutputFrame::Normalized,
+                };
+                let mesh = input::mesh_from_file(&r.data, format, "data").map_err(invalid)?;
+                let imported = p.import(mesh, camera, frame).map_err(invalid)?;
+                Ok(pb::ImportResponse {
+                    mesh: Some(convert::mesh_pb(&imported.mesh)),
+                    sketch: Some(convert::sketch_pb(&imported.sketch, &camera)),
+                    grid_faces: imported.grid_faces as u32,
+                })
+            })
+            .await
+            .map(Response::new)
+        })
+        .await
+    }
+
+    type ApplySequenceStream = ResultStream;
+
+    async fn apply_sequence(
+        &self,
+        req: Request<Streaming<pb::SequenceStep>>,
+    ) -> Result<Response<ResultStream>, Status> {
+        let started = Instant::now();
+        let call = match self.call(&req) {
+            Ok(c) => c,
+            Err(s) => {
+                record_request("Orchestrator/ApplySequence", s.code(), started.elapsed());
+                return Err(s);
+            }
+        };
+        let mut steps = req.into_inner();
+        let (tx, rx) = mpsc::channel::<Result<pb::SequenceResult, Status>>(4);
+        let this = self.clone();
+        let span = tracing::Span::current();
+        tokio::spawn(async move {
+            let p = call.pipeline;
+            let work = async {
+                let mut state: Option<SequenceState> = None;
+                let mut index: u32 = 0;
+                while let Some(msg) = steps.next().await {
+                    let msg = msg?;
+                    let st = match state.take() {
+                        Some(s) => s,
+                        None => SequenceState::new(
+                            convert::mesh(msg.start.as_ref(), "start").map_err(invalid)?,
+                        ),
+                    };
+                    let p = p.clone();
+                    let glb = wants_glb(msg.output.as_ref());
+                    let i = index;
+                    let (st, result) = this
+                        .run(None, move |cancel| {
+                            let mut st = st;
+                            let step = sequence_step(&msg, p.image_size()).map_err(|e| {
+                                let s = invalid(e);
+                                Status::with_details(
+                                    s.code(),
+                                    format!("step {i}: {}", s.message()),
+                                    s.details().to_vec().into(),
+                                )
+                            })?;
+                            let out = p.step(&mut st, &step, cancel).map_err(|e| {
+                                let s = invalid(e);
+                                Status::with_details(
+                                    s.code(),
+                                    format!("step {i}: {}", s.message()),
+                                    s.details().to_vec().into(),
+                                )
+                            })?;
+                            Ok((st, outcome(&out, glb)?))
+                        })
+                        .await?;
+                    state = Some(st);
+                    if tx
+                        .send(Ok(pb::SequenceResult {
+                            index,
+                            result: Some(result),
+                        }))
+                        .await
+                        .is_err()
+                    {
+                        return Err(Status::cancelled("caller gone"));
+                    }
+                    index += 1;
+                }
+                Ok(())
+            };
+            let r = deadline::within(call.deadline, work).await;
+            let code = r.as_ref().map_or_else(|s| s.code(), |()| tonic::Code::Ok);
+            span.in_scope(|| record_request("Orchestrator/ApplySequence", code, started.elapsed()));
+            if let Err(s) = r {
+                let _ = tx.send(Err(s)).await;
+            }
+        });
+        Ok(Response::new(Box::pin(
+            tokio_stream::wrappers::ReceiverStream::new(rx),
+        )))
+    }
+}

@@ -1,0 +1,75 @@
+//! Flags (and their environment variables) every service takes.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// Log line format.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum LogFormat {
+    /// One JSON object per line (for log collectors).
+    Json,
+    /// Human-readable lines.
+    Text,
+}
+
+/// Telemetry, limits, TLS and shutdown: the flags shared by every service.
+#[derive(Debug, Clone, clap::Args)]
+pub struct CommonArgs {
+    /// Serve Prometheus metrics on this address (`/metrics`); none: no exporter.
+    #[arg(long, env = "MESHPAD_METRICS_LISTEN")]
+    pub metrics_listen: Option<SocketAddr>,
+    /// Requests worked on at once; more wait in the queue.
+    #[arg(long, env = "MESHPAD_MAX_CONCURRENT", default_value_t = 8)]
+    pub max_concurrent: usize,
+    /// Requests that may wait for a place; past it, RESOURCE_EXHAUSTED at once.
+    #[arg(long, env = "MESHPAD_MAX_QUEUE", default_value_t = 32)]
+    pub max_queue: usize,
+    /// Largest request or response message, MiB.
+    #[arg(long, env = "MESHPAD_MAX_MESSAGE_MIB", default_value_t = 64)]
+    pub max_message_mib: usize,
+    /// PEM certificate chain; with --tls-key, serve TLS.
+    #[arg(long, env = "MESHPAD_TLS_CERT", requires = "tls_key")]
+    pub tls_cert: Option<PathBuf>,
+    /// PEM private key of --tls-cert.
+    #[arg(long, env = "MESHPAD_TLS_KEY", requires = "tls_cert")]
+    pub tls_key: Option<PathBuf>,
+    /// Log format.
+    #[arg(long, env = "MESHPAD_LOG_FORMAT", value_enum, default_value_t = LogFormat::Json)]
+    pub log_format: LogFormat,
+    /// On SIGTERM, seconds to report NOT_SERVING before refusing new connections, so load
+    /// balancers stop sending first.
+    #[arg(long, env = "MESHPAD_DRAIN_GRACE_SECS", default_value_t = 0.0)]
+    pub drain_grace_secs: f64,
+    /// On SIGTERM, seconds in-flight requests get to finish before the process exits anyway.
+    #[arg(long, env = "MESHPAD_DRAIN_TIMEOUT_SECS", default_value_t = 60.0)]
+    pub drain_timeout_secs: f64,
+}
+
+impl CommonArgs {
+    /// The message size limit in bytes.
+    pub fn max_message_bytes(&self) -> usize {
+        self.max_message_mib.saturating_mul(1 << 20)
+    }
+
+    /// The drain grace period.
+    pub fn drain_grace(&self) -> Duration {
+        Duration::from_secs_f64(self.drain_grace_secs.max(0.0))
+    }
+
+    /// The drain time limit.
+    pub fn drain_timeout(&self) -> Duration {
+        Duration::from_secs_f64(self.drain_timeout_secs.max(0.0))
+    }
+}
+
+/// Where a model service finds its weights and how many threads it runs them on.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ModelArgs {
+    /// Models directory (holding addition/ and deletion/); default: the shipped models/.
+    #[arg(long, env = "MESHPAD_MODELS")]
+    pub models: Option<PathBuf>,
+    /// Engine threads (0: one per core).
+    #[arg(long, env = "MESHPAD_THREADS", default_value_t = 0)]
+    pub threads: usize,
+}

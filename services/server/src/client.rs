@@ -1,0 +1,157 @@
+//! Channels to other services: every address a name resolves to (a Kubernetes headless
+//! Service resolves to its pods), re-resolved periodically and balanced per request; optional
+//! TLS; and retries of idempotent calls on UNAVAILABLE with exponential backoff inside the
+//! caller's deadline.
+
+use std::collections::HashSet;
+use std::net::SocketAddr;
+use std::time::{Duration, Instant};
+
+use tonic::transport::channel::Change;
+use tonic::transport::{Certificate, Channel, ClientTlsConfig, Endpoint};
+
+/// How often names are resolved again.
+pub const RESOLVE_INTERVAL: Duration = Duration::from_secs(5);
+
+/// TLS for a client: the CA that signed the server's certificate.
+pub fn tls(ca_pem: Option<&std::path::Path>) -> anyhow::Result<Option<ClientTlsConfig>> {
+    let Some(path) = ca_pem else { return Ok(None) };
+    let pem =
+        std::fs::read(path).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", path.display()))?;
+    Ok(Some(
+        ClientTlsConfig::new().ca_certificate(Certificate::from_pem(pem)),
+    ))
+}
+
+fn endpoint(uri: String, tls: Option<&ClientTlsConfig>) -> anyhow::Result<Endpoint> {
+    let mut e = Endpoint::from_shared(uri)?
+        .connect_timeout(Duration::from_secs(2))
+        .tcp_nodelay(true)
+        .http2_keep_alive_interval(Duration::from_secs(30));
+    if let Some(t) = tls {
+        e = e.tls_config(t.clone())?;
+    }
+    Ok(e)
+}
+
+/// A channel to one address, connected lazily (the caller sees UNAVAILABLE while it is down).
+pub fn single(url: &str, tls: Option<&ClientTlsConfig>) -> anyhow::Result<Channel> {
+    Ok(endpoint(url.to_owned(), tls)?.connect_lazy())
+}
+
+/// A channel balancing over every address `url`'s host resolves to. Must run inside a Tokio
+/// runtime; the resolver task ends when the channel is dropped.
+pub fn balanced(url: &str, tls: Option<ClientTlsConfig>) -> anyhow::Result<Channel> {
+    let uri: http::Uri = url.parse()?;
+    let scheme = uri.scheme_str().unwrap_or("http").to_owned();
+    let host = uri
+        .host()
+        .ok_or_else(|| anyhow::anyhow!("{url}: no host"))?
+        .trim_matches(|c| c == '[' || c == ']')
+        .to_owned();
+    let port = uri
+        .port_u16()
+        .unwrap_or(if scheme == "https" { 443 } else { 80 });
+    let tls = tls.map(|t| t.domain_name(host.clone()));
+    // Fail on a malformed URL now, not in the resolver task.
+    endpoint(format!("{scheme}://{host}:{port}"), tls.as_ref())?;
+    let (channel, tx) = Channel::balance_channel::<SocketAddr>(64);
+    tokio::spawn(async move {
+        let mut known: HashSet<SocketAddr> = HashSet::new();
+        loop {
+            match tokio::net::lookup_host((host.as_str(), port)).await {
+                Ok(addrs) => {
+                    let now: HashSet<SocketAddr> = addrs.collect();
+                    for &a in now.difference(&known) {
+                        let Ok(ep) = endpoint(format!("{scheme}://{a}"), tls.as_ref()) else {
+                            continue;
+                        };
+                        if tx.send(Change::Insert(a, ep)).await.is_err() {
+                            return;
+                        }
+                        tracing::info!(%a, host, "endpoint added");
+                    }
+                    for &a in known.difference(&now) {
+                        if tx.send(Change::Remove(a)).await.is_err() {
+                            return;
+                        }
+                        tracing::info!(%a, host, "endpoint removed");
+                    }
+                    known = now;
+                }
+                Err(e) => tracing::warn!(host, error = %e, "cannot resolve"),
+            }
+            tokio::time::sleep(RESOLVE_INTERVAL).await;
+            if tx.is_closed() {
+                return;
+            }
+        }
+    });
+    Ok(channel)
+}
+
+/// Calls `call` until it gives something other than UNAVAILABLE, at most `attempts` times,
+/// backing off 50 ms, 100 ms, 200 ms, ... while `deadline` leaves room. Only for idempotent
+/// calls.
+pub async fn retry<T, F, Fut>(
+    attempts: usize,
+    deadline: Option<Instant>,
+    mut call: F,
+) -> Result<T, tonic::Status>
+where
+    F: FnMut() -> Fut,
+    Fut: std::future::Future<Output = Result<T, tonic::Status>>,
+{
+    let mut delay = Duration::from_millis(50);
+    let mut attempt = 1;
+    loop {
+        match call().await {
+            Err(s) if s.code() == tonic::Code::Unavailable && attempt < attempts => {
+                if deadline.is_some_and(|d| Instant::now() + delay >= d) {
+                    return Err(s);
+                }
+                tracing::info!(
+                    attempt,
+                    ?delay,
+                    message = s.message(),
+                    "unavailable; retrying"
+                );
+                tokio::time::sleep(delay).await;
+                delay = (delay * 2).min(Duration::from_secs(2));
+                attempt += 1;
+            }
+            r => return r,
+        }
+    }
+}
+
+/// The time left until `deadline`, for the `grpc-timeout` of a call made on its behalf.
+pub fn remaining(deadline: Option<Instant>) -> Option<Duration> {
+    deadline.map(|d| d.saturating_duration_since(Instant::now()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+
+    #[tokio::test]
+    async fn retries_only_unavailable() {
+        let calls = AtomicUsize::new(0);
+        let r: Result<(), _> = retry(3, None, || async {
+            calls.fetch_add(1, Ordering::SeqCst);
+            Err(tonic::Status::unavailable("down"))
+        })
+        .await;
+        assert_eq!(r.unwrap_err().code(), tonic::Code::Unavailable);
+        assert_eq!(calls.load(Ordering::SeqCst), 3);
+        calls.store(0, Ordering::SeqCst);
+        let r: Result<(), _> = retry(3, None, || async {
+            calls.fetch_add(1, Ordering::SeqCst);
+            Err(tonic::Status::invalid_argument("bad"))
+        })
+        .await;
+        assert_eq!(r.unwrap_err().code(), tonic::Code::InvalidArgument);
+        assert_eq!(calls.load(Ordering::SeqCst), 1);
+    }
+}

@@ -1,0 +1,68 @@
+//! The caller's deadline, from the `grpc-timeout` header every gRPC client sends when it has
+//! one, so a service stops working for a caller that has given up and passes what is left of
+//! the deadline on to the services it calls.
+
+use std::time::{Duration, Instant};
+
+use tonic::metadata::MetadataMap;
+
+/// The deadline of a request that arrived now, if its caller set one.
+pub fn of(metadata: &MetadataMap) -> Option<Instant> {
+    timeout(metadata).map(|t| Instant::now() + t)
+}
+
+/// The `grpc-timeout` of a request (`<digits><unit>`, unit one of H M S m u n).
+pub fn timeout(metadata: &MetadataMap) -> Option<Duration> {
+    let v = metadata.get("grpc-timeout")?.to_str().ok()?;
+    if v.len() < 2 || v.len() > 9 {
+        return None;
+    }
+    let (digits, unit) = v.split_at(v.len() - 1);
+    let n: u64 = digits.parse().ok()?;
+    Some(match unit {
+        "H" => Duration::from_secs(n.saturating_mul(3600)),
+        "M" => Duration::from_secs(n.saturating_mul(60)),
+        "S" => Duration::from_secs(n),
+        "m" => Duration::from_millis(n),
+        "u" => Duration::from_micros(n),
+        "n" => Duration::from_nanos(n),
+        _ => return None,
+    })
+}
+
+/// Runs `work` until `deadline`; past it, DEADLINE_EXCEEDED (and `work` is dropped, which
+/// cancels whatever it was waiting on).
+pub async fn within<T>(
+    deadline: Option<Instant>,
+    work: impl std::future::Future<Output = Result<T, tonic::Status>>,
+) -> Result<T, tonic::Status> {
+    match deadline {
+        None => work.await,
+        Some(d) => tokio::time::timeout_at(d.into(), work)
+            .await
+            .unwrap_or_else(|_| Err(tonic::Status::deadline_exceeded("deadline exceeded"))),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_every_unit_and_refuses_garbage() {
+        let mut m = MetadataMap::new();
+        for (v, d) in [
+            ("2S", Duration::from_secs(2)),
+            ("1500m", Duration::from_millis(1500)),
+            ("3M", Duration::from_secs(180)),
+            ("7u", Duration::from_micros(7)),
+        ] {
+            m.insert("grpc-timeout", v.parse().unwrap());
+            assert_eq!(timeout(&m), Some(d), "{v}");
+        }
+        for v in ["", "S", "12x", "1234567890S", "-1S"] {
+            m.insert("grpc-timeout", v.parse().unwrap());
+            assert_eq!(timeout(&m), None, "{v}");
+        }
+    }
+}
