@@ -433,7 +433,6 @@ pub fn addition_response_pb(a: &Added) -> pb::AdditionResponse {
             .map(|c| pb::Candidate {
                 tokens: c.tokens.iter().map(|&t| u32::from(t)).collect(),
                 finish: finish_pb(c.finish) as i32,
-                faces: 0,
             })
             .collect(),
         stats: Some(decode_stats_pb(&a.stats)),

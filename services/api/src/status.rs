@@ -32,6 +32,14 @@ pub fn overloaded(message: impl Into<String>, retry_after: Duration) -> Status {
 pub fn from_pipeline(e: &PipelineError) -> Status {
     match e {
         PipelineError::InvalidArgument { field, reason } => invalid_argument(field, reason),
+        // What a model refuses in a valid request is the mesh it was given (too long for the
+        // model's sequence, typically).
+        PipelineError::Deletion(ModelError::Rejected(r)) => {
+            invalid_argument("mesh", &format!("the deletion model cannot take it: {r}"))
+        }
+        PipelineError::Addition(ModelError::Rejected(r)) => {
+            invalid_argument("mesh", &format!("the addition model cannot take it: {r}"))
+        }
         PipelineError::Deletion(m) => from_model(m, "deletion"),
         PipelineError::Addition(m) => from_model(m, "addition"),
         PipelineError::NoValidCandidate { .. } => Status::failed_precondition(format!(
@@ -56,7 +64,11 @@ pub fn from_model(e: &ModelError, model: &str) -> Status {
 
 /// A model service's status as the pipeline's model error.
 pub fn to_model(s: &Status) -> ModelError {
-    let msg = s.message().to_owned();
+    // A refusal's own reason, without the service's "invalid FIELD:" prefix.
+    let msg = s
+        .get_details_bad_request()
+        .and_then(|b| b.field_violations.first().map(|v| v.description.clone()))
+        .unwrap_or_else(|| s.message().to_owned());
     match s.code() {
         Code::Cancelled => ModelError::Cancelled,
         Code::DeadlineExceeded => ModelError::DeadlineExceeded,
