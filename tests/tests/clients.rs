@@ -157,3 +157,57 @@ fn the_cli_as_a_client_writes_what_it_writes_in_process() {
     let o = meshpad(&["health", "--server", &nowhere]);
     assert_eq!(o.status.code(), Some(3));
 }
+
+#[test]
+fn serve_reports_ready_and_drains_on_sigterm() {
+    use std::io::BufRead as _;
+    let port = free_port().unwrap();
+    let listen = format!("127.0.0.1:{port}");
+    let mut child = Command::new(binary("meshpad").unwrap())
+        .args(["serve", "--listen", &listen, "--threads", "1"])
+        .current_dir(repo())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let stdout = child.stdout.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stdout).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    let mut lines = Vec::new();
+    while !lines.iter().any(|l| l == "ready") {
+        match rx.recv_timeout(std::time::Duration::from_secs(120)) {
+            Ok(l) => lines.push(l),
+            Err(e) => {
+                let _ = child.kill();
+                panic!("no `ready` ({e}); got {lines:?}");
+            }
+        }
+    }
+    for name in ["addition http://127.0.0.1:", "deletion http://127.0.0.1:", "orchestrator http://"] {
+        assert!(lines.iter().any(|l| l.starts_with(name)), "{name} not listed: {lines:?}");
+    }
+    ok(&meshpad(&["health", "--server", &format!("http://{listen}")]));
+    assert!(Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap().success());
+    let status = child.wait().unwrap();
+    assert!(status.success(), "{status}");
+}
+
+#[test]
+fn the_demo_runs_the_edit_loop_through_the_api() {
+    let dir = repo().join("target/tmp/e2e/demo");
+    let _ = std::fs::remove_dir_all(&dir);
+    let o = meshpad(&["demo", "--out", &dir.display().to_string(), "--threads", "1"]);
+    ok(&o);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    for step in ["1-generate", "2-erase", "3-draw"] {
+        assert!(stdout.contains(&format!("{step}: ")), "{stdout}");
+        for suffix in [".glb", "-sketch.png", "-preview.png"] {
+            let f = dir.join(format!("{step}{suffix}"));
+            assert!(std::fs::metadata(&f).is_ok_and(|m| m.len() > 0), "{} missing", f.display());
+        }
+    }
+}
