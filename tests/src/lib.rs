@@ -61,11 +61,21 @@ pub struct Service {
 }
 
 impl Service {
-    fn spawn(name: &'static str, args: Vec<String>, log: PathBuf) -> anyhow::Result<Service> {
+    fn spawn(
+        name: &'static str,
+        args: Vec<String>,
+        log: PathBuf,
+        tls: bool,
+    ) -> anyhow::Result<Service> {
         let port = free_port()?;
         let metrics = free_port()?;
+        let url = if tls {
+            format!("https://localhost:{port}")
+        } else {
+            format!("http://127.0.0.1:{port}")
+        };
         let mut s = Service {
-            url: format!("http://127.0.0.1:{port}"),
+            url,
             metrics: format!("127.0.0.1:{metrics}"),
             child: Command::new("true").spawn()?,
             name,
@@ -166,11 +176,16 @@ pub struct Cluster {
     pub orchestrator: Service,
     /// Where the logs are.
     pub dir: PathBuf,
+    /// The CA clients verify the services with, when they serve TLS.
+    pub ca: Option<Vec<u8>>,
 }
 
 /// Extra flags per service.
 #[derive(Debug, Clone, Default)]
 pub struct Flags {
+    /// Serve TLS everywhere with this PEM certificate (valid for `localhost`) and key; the
+    /// orchestrator verifies the model services against the certificate.
+    pub tls: Option<(PathBuf, PathBuf)>,
     /// For the addition service.
     pub addition: Vec<String>,
     /// For the deletion service.
@@ -186,33 +201,55 @@ impl Cluster {
         let dir = repo().join("target/tmp/e2e").join(name);
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir)?;
+        let tls: Vec<String> = match &flags.tls {
+            Some((cert, key)) => vec![
+                "--tls-cert".into(),
+                cert.display().to_string(),
+                "--tls-key".into(),
+                key.display().to_string(),
+            ],
+            None => Vec::new(),
+        };
         let model = |mut extra: Vec<String>| {
             extra.extend(["--threads".into(), "1".into()]);
+            extra.extend(tls.iter().cloned());
             extra
         };
+        let on = flags.tls.is_some();
         let addition = Service::spawn(
             "meshpad-addition",
             model(flags.addition),
             dir.join("addition.log"),
+            on,
         )?;
         let deletion = Service::spawn(
             "meshpad-deletion",
             model(flags.deletion),
             dir.join("deletion.log"),
+            on,
         )?;
-        let mut o = vec![
+        let mut o = tls.clone();
+        if let Some((cert, _)) = &flags.tls {
+            o.extend(["--tls-ca".into(), cert.display().to_string()]);
+        }
+        o.extend([
             "--addition".to_owned(),
             addition.url.clone(),
             "--deletion".to_owned(),
             deletion.url.clone(),
-        ];
+        ]);
         o.extend(flags.orchestrator);
-        let orchestrator = Service::spawn("meshpad-orchestrator", o, dir.join("orchestrator.log"))?;
+        let orchestrator =
+            Service::spawn("meshpad-orchestrator", o, dir.join("orchestrator.log"), on)?;
         let c = Cluster {
             addition,
             deletion,
             orchestrator,
             dir,
+            ca: match &flags.tls {
+                Some((cert, _)) => Some(std::fs::read(cert)?),
+                None => None,
+            },
         };
         c.wait_serving(Duration::from_secs(120))?;
         Ok(c)
@@ -223,7 +260,9 @@ impl Cluster {
         let end = Instant::now() + limit;
         let rt = runtime();
         loop {
-            if rt.block_on(health(&self.orchestrator.url, ""))? == Some(ServingStatus::Serving) {
+            let status =
+                rt.block_on(health_with(&self.orchestrator.url, "", self.ca.as_deref()))?;
+            if status == Some(ServingStatus::Serving) {
                 return Ok(());
             }
             if Instant::now() > end {
@@ -248,11 +287,28 @@ pub fn runtime() -> tokio::runtime::Runtime {
 
 /// The health status of `service` at `url`; `None` when it cannot be reached.
 pub async fn health(url: &str, service: &str) -> anyhow::Result<Option<ServingStatus>> {
-    let channel = match Channel::from_shared(url.to_owned())?
-        .connect_timeout(Duration::from_secs(1))
-        .connect()
-        .await
-    {
+    health_with(url, service, None).await
+}
+
+/// A channel to `url`, verifying its TLS certificate against `ca` when given.
+pub async fn connect(url: &str, ca: Option<&[u8]>) -> anyhow::Result<Channel> {
+    let mut e = Channel::from_shared(url.to_owned())?.connect_timeout(Duration::from_secs(1));
+    if let Some(ca) = ca {
+        e = e.tls_config(
+            tonic::transport::ClientTlsConfig::new()
+                .ca_certificate(tonic::transport::Certificate::from_pem(ca)),
+        )?;
+    }
+    Ok(e.connect().await?)
+}
+
+/// [`health`] over TLS verified against `ca` when given.
+pub async fn health_with(
+    url: &str,
+    service: &str,
+    ca: Option<&[u8]>,
+) -> anyhow::Result<Option<ServingStatus>> {
+    let channel = match connect(url, ca).await {
         Ok(c) => c,
         Err(_) => return Ok(None),
     };

@@ -173,7 +173,10 @@ fn serve_reports_ready_and_drains_on_sigterm() {
     let stdout = child.stdout.take().unwrap();
     let (tx, rx) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
-        for line in std::io::BufReader::new(stdout).lines().map_while(Result::ok) {
+        for line in std::io::BufReader::new(stdout)
+            .lines()
+            .map_while(Result::ok)
+        {
             let _ = tx.send(line);
         }
     });
@@ -187,11 +190,26 @@ fn serve_reports_ready_and_drains_on_sigterm() {
             }
         }
     }
-    for name in ["addition http://127.0.0.1:", "deletion http://127.0.0.1:", "orchestrator http://"] {
-        assert!(lines.iter().any(|l| l.starts_with(name)), "{name} not listed: {lines:?}");
+    for name in [
+        "addition http://127.0.0.1:",
+        "deletion http://127.0.0.1:",
+        "orchestrator http://",
+    ] {
+        assert!(
+            lines.iter().any(|l| l.starts_with(name)),
+            "{name} not listed: {lines:?}"
+        );
     }
-    ok(&meshpad(&["health", "--server", &format!("http://{listen}")]));
-    assert!(Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap().success());
+    ok(&meshpad(&[
+        "health",
+        "--server",
+        &format!("http://{listen}"),
+    ]));
+    assert!(Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap()
+        .success());
     let status = child.wait().unwrap();
     assert!(status.success(), "{status}");
 }
@@ -200,14 +218,24 @@ fn serve_reports_ready_and_drains_on_sigterm() {
 fn the_demo_runs_the_edit_loop_through_the_api() {
     let dir = repo().join("target/tmp/e2e/demo");
     let _ = std::fs::remove_dir_all(&dir);
-    let o = meshpad(&["demo", "--out", &dir.display().to_string(), "--threads", "1"]);
+    let o = meshpad(&[
+        "demo",
+        "--out",
+        &dir.display().to_string(),
+        "--threads",
+        "1",
+    ]);
     ok(&o);
     let stdout = String::from_utf8_lossy(&o.stdout);
     for step in ["1-generate", "2-erase", "3-draw"] {
         assert!(stdout.contains(&format!("{step}: ")), "{stdout}");
         for suffix in [".glb", "-sketch.png", "-preview.png"] {
             let f = dir.join(format!("{step}{suffix}"));
-            assert!(std::fs::metadata(&f).is_ok_and(|m| m.len() > 0), "{} missing", f.display());
+            assert!(
+                std::fs::metadata(&f).is_ok_and(|m| m.len() > 0),
+                "{} missing",
+                f.display()
+            );
         }
     }
 }

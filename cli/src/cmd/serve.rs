@@ -167,7 +167,7 @@ fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
 
 /// Runs `meshpad serve`.
 pub fn serve(args: ServeArgs) -> anyhow::Result<()> {
-    telemetry::init("meshpad serve", LogFormat::Text);
+    telemetry::init("meshpad serve", LogFormat::Text, None)?;
     runtime()?.block_on(async {
         let mut s = start(args.listen, &args.model).await?;
         s.ready().await?;
@@ -204,7 +204,7 @@ fn png(img: &image::RgbImage) -> anyhow::Result<Vec<u8>> {
 
 /// Runs `meshpad demo`.
 pub fn demo(args: DemoArgs) -> anyhow::Result<()> {
-    telemetry::init_with("meshpad demo", LogFormat::Text, "warn");
+    telemetry::init_with("meshpad demo", LogFormat::Text, None, "warn")?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let loopback: SocketAddr = "127.0.0.1:0".parse()?;

@@ -2,16 +2,13 @@
 
 use clap::Parser;
 use meshpad_orchestrator::{run, Args};
-use meshpad_server::{metrics, telemetry, Drain};
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     let args = Args::parse();
-    telemetry::init("meshpad-orchestrator", args.common.log_format);
-    if let Some(addr) = args.common.metrics_listen {
-        metrics::install(addr)?;
-    }
-    let listener = tokio::net::TcpListener::bind(args.listen).await?;
-    let drain = Drain::on_signal(args.common.drain_grace());
-    run(args, listener, drain).await
+    let (listen, common) = (args.listen, args.common.clone());
+    meshpad_server::serve::main("meshpad-orchestrator", listen, &common, |l, d| {
+        run(args, l, d)
+    })
+    .await
 }

@@ -37,6 +37,9 @@ pub struct CommonArgs {
     /// Log format.
     #[arg(long, env = "MESHPAD_LOG_FORMAT", value_enum, default_value_t = LogFormat::Json)]
     pub log_format: LogFormat,
+    /// Export traces to this OpenTelemetry collector (OTLP over gRPC, http://HOST:4317).
+    #[arg(long, env = "OTEL_EXPORTER_OTLP_ENDPOINT")]
+    pub otlp_endpoint: Option<String>,
     /// On SIGTERM, seconds to report NOT_SERVING before refusing new connections, so load
     /// balancers stop sending first.
     #[arg(long, env = "MESHPAD_DRAIN_GRACE_SECS", default_value_t = 0.0)]

@@ -196,3 +196,27 @@ pub async fn run_with_startup(
     }
     serving.await
 }
+
+/// The whole life of a service binary: telemetry and metrics per `common`, the listener on
+/// `listen`, `run` until drained on SIGTERM or Ctrl-C, the trace exporter flushed.
+pub async fn main<F, Fut>(
+    name: &str,
+    listen: std::net::SocketAddr,
+    common: &CommonArgs,
+    run: F,
+) -> anyhow::Result<()>
+where
+    F: FnOnce(tokio::net::TcpListener, Drain) -> Fut,
+    Fut: Future<Output = anyhow::Result<()>>,
+{
+    crate::telemetry::init(name, common.log_format, common.otlp_endpoint.as_deref())?;
+    if let Some(addr) = common.metrics_listen {
+        crate::metrics::install(addr)?;
+    }
+    let listener = tokio::net::TcpListener::bind(listen)
+        .await
+        .map_err(|e| anyhow::anyhow!("cannot listen on {listen}: {e}"))?;
+    let r = run(listener, Drain::on_signal(common.drain_grace())).await;
+    crate::telemetry::shutdown();
+    r
+}
