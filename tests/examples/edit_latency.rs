@@ -79,7 +79,14 @@ fn main() -> anyhow::Result<()> {
     let view = Some(convert::view(&camera));
     let chair = std::fs::read(repo().join("examples/sketches/chair.png"))?;
 
-    let cluster = Cluster::start("edit-latency", Flags::default())?;
+    // The model services use every core, as the in-process pipeline below does.
+    let cluster = Cluster::start(
+        "edit-latency",
+        Flags {
+            threads: Some(0),
+            ..Flags::default()
+        },
+    )?;
     let rt = runtime();
     let url = cluster.orchestrator.url.clone();
     let g = rt

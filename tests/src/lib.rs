@@ -186,6 +186,9 @@ pub struct Flags {
     /// Serve TLS everywhere with this PEM certificate (valid for `localhost`) and key; the
     /// orchestrator verifies the model services against the certificate.
     pub tls: Option<(PathBuf, PathBuf)>,
+    /// Engine threads of each model service (`None`: 1, so tests running side by side share
+    /// the cores; 0: one per core).
+    pub threads: Option<usize>,
     /// For the addition service.
     pub addition: Vec<String>,
     /// For the deletion service.
@@ -211,7 +214,7 @@ impl Cluster {
             None => Vec::new(),
         };
         let model = |mut extra: Vec<String>| {
-            extra.extend(["--threads".into(), "1".into()]);
+            extra.extend(["--threads".into(), flags.threads.unwrap_or(1).to_string()]);
             extra.extend(tls.iter().cloned());
             extra
         };
