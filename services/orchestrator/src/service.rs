@@ -11,7 +11,7 @@ use meshpad_engine::CancelToken;
 use meshpad_mesh::io::Format;
 use meshpad_pipeline::input::{self, SketchKind};
 use meshpad_pipeline::{
-    EditOutcome, OutputFrame, Pipeline, PipelineError, SequenceState, SequenceStep, Step,
+    EditOutcome, Options, OutputFrame, Pipeline, PipelineError, SequenceState, SequenceStep, Step,
 };
 use meshpad_server::metrics::{observe, record_request};
 use meshpad_server::{deadline, request_id, Admission};
@@ -215,109 +215,155 @@ fn sequence_step(s: &pb::SequenceStep, size: u32) -> Result<SequenceStep, Pipeli
     })
 }
 
+/// A request answered with an [`pb::EditResult`]: what it asks of the pipeline.
+trait Operation: Send + 'static {
+    /// The metrics' name of the method.
+    const METHOD: &'static str;
+    fn sampling(&self) -> Option<&pb::Sampling>;
+    fn output(&self) -> Option<&pb::OutputOptions>;
+    /// Reads the request's parts (on the worker thread: PNG decoding is work) and runs it.
+    fn apply(
+        self,
+        p: &Pipeline,
+        options: &Options,
+        cancel: &CancelToken,
+    ) -> Result<EditOutcome, PipelineError>;
+}
+
+impl Operation for pb::GenerateRequest {
+    const METHOD: &'static str = "Orchestrator/Generate";
+    fn sampling(&self) -> Option<&pb::Sampling> {
+        self.sampling.as_ref()
+    }
+    fn output(&self) -> Option<&pb::OutputOptions> {
+        self.output.as_ref()
+    }
+    fn apply(
+        self,
+        p: &Pipeline,
+        o: &Options,
+        cancel: &CancelToken,
+    ) -> Result<EditOutcome, PipelineError> {
+        let (strokes, camera) = sketch(self.sketch.as_ref(), p.image_size(), true)?;
+        p.generate(&strokes, camera, o, cancel, &mut |_| {})
+    }
+}
+
+impl Operation for pb::EditRequest {
+    const METHOD: &'static str = "Orchestrator/Edit";
+    fn sampling(&self) -> Option<&pb::Sampling> {
+        self.sampling.as_ref()
+    }
+    fn output(&self) -> Option<&pb::OutputOptions> {
+        self.output.as_ref()
+    }
+    fn apply(
+        self,
+        p: &Pipeline,
+        o: &Options,
+        cancel: &CancelToken,
+    ) -> Result<EditOutcome, PipelineError> {
+        let size = p.image_size();
+        let mesh = convert::mesh(self.mesh.as_ref(), "mesh")?;
+        let camera = convert::camera(self.view.as_ref(), "view")?;
+        let new = drawing(&self.new_sketch, size, "new_sketch")?;
+        let old = if self.old_sketch.is_empty() {
+            p.render_sketch(&mesh, camera)?
+        } else {
+            drawing(&self.old_sketch, size, "old_sketch")?
+        };
+        p.edit(&mesh, camera, &old, &new, o, cancel, &mut |_| {})
+    }
+}
+
+impl Operation for pb::AddRequest {
+    const METHOD: &'static str = "Orchestrator/Add";
+    fn sampling(&self) -> Option<&pb::Sampling> {
+        self.sampling.as_ref()
+    }
+    fn output(&self) -> Option<&pb::OutputOptions> {
+        self.output.as_ref()
+    }
+    fn apply(
+        self,
+        p: &Pipeline,
+        o: &Options,
+        cancel: &CancelToken,
+    ) -> Result<EditOutcome, PipelineError> {
+        let mesh = convert::mesh(self.mesh.as_ref(), "mesh")?;
+        let (strokes, camera) = sketch(self.sketch.as_ref(), p.image_size(), true)?;
+        p.add(&mesh, camera, &strokes, o, cancel, &mut |_| {})
+    }
+}
+
+impl Operation for pb::DeleteRequest {
+    const METHOD: &'static str = "Orchestrator/Delete";
+    fn sampling(&self) -> Option<&pb::Sampling> {
+        None
+    }
+    fn output(&self) -> Option<&pb::OutputOptions> {
+        self.output.as_ref()
+    }
+    fn apply(
+        self,
+        p: &Pipeline,
+        o: &Options,
+        cancel: &CancelToken,
+    ) -> Result<EditOutcome, PipelineError> {
+        let mesh = convert::mesh(self.mesh.as_ref(), "mesh")?;
+        let (strokes, camera) = sketch(self.sketch.as_ref(), p.image_size(), true)?;
+        p.delete(&mesh, camera, &strokes, o, cancel)
+    }
+}
+
+impl OrchestratorService {
+    /// Generate, Edit, Add and Delete: admitted, run on a worker within the deadline, timed.
+    async fn operation<R: Operation>(
+        &self,
+        req: Request<R>,
+    ) -> Result<Response<pb::EditResult>, Status> {
+        observe(R::METHOD, async {
+            let call = self.call(&req)?;
+            let r = req.into_inner();
+            let glb = wants_glb(r.output());
+            let options = convert::options(r.sampling(), r.output());
+            let p = call.pipeline;
+            self.run(call.deadline, move |cancel| {
+                let out = r.apply(&p, &options, cancel).map_err(invalid)?;
+                outcome(&out, glb)
+            })
+            .await
+            .map(Response::new)
+        })
+        .await
+    }
+}
+
 #[tonic::async_trait]
 impl pb::orchestrator_server::Orchestrator for OrchestratorService {
     async fn generate(
         &self,
         req: Request<pb::GenerateRequest>,
     ) -> Result<Response<pb::EditResult>, Status> {
-        observe("Orchestrator/Generate", async {
-            let call = self.call(&req)?;
-            let r = req.into_inner();
-            let glb = wants_glb(r.output.as_ref());
-            let options = convert::options(r.sampling.as_ref(), r.output.as_ref());
-            let p = call.pipeline;
-            self.run(call.deadline, move |cancel| {
-                let (strokes, camera) =
-                    sketch(r.sketch.as_ref(), p.image_size(), true).map_err(invalid)?;
-                let out = p
-                    .generate(&strokes, camera, &options, cancel, &mut |_| {})
-                    .map_err(invalid)?;
-                outcome(&out, glb)
-            })
-            .await
-            .map(Response::new)
-        })
-        .await
+        self.operation(req).await
     }
 
     async fn edit(
         &self,
         req: Request<pb::EditRequest>,
     ) -> Result<Response<pb::EditResult>, Status> {
-        observe("Orchestrator/Edit", async {
-            let call = self.call(&req)?;
-            let r = req.into_inner();
-            let glb = wants_glb(r.output.as_ref());
-            let options = convert::options(r.sampling.as_ref(), r.output.as_ref());
-            let p = call.pipeline;
-            self.run(call.deadline, move |cancel| {
-                let size = p.image_size();
-                let mesh = convert::mesh(r.mesh.as_ref(), "mesh").map_err(invalid)?;
-                let camera = convert::camera(r.view.as_ref(), "view").map_err(invalid)?;
-                let new = drawing(&r.new_sketch, size, "new_sketch").map_err(invalid)?;
-                let old = if r.old_sketch.is_empty() {
-                    p.render_sketch(&mesh, camera)
-                } else {
-                    drawing(&r.old_sketch, size, "old_sketch")
-                }
-                .map_err(invalid)?;
-                let out = p
-                    .edit(&mesh, camera, &old, &new, &options, cancel, &mut |_| {})
-                    .map_err(invalid)?;
-                outcome(&out, glb)
-            })
-            .await
-            .map(Response::new)
-        })
-        .await
+        self.operation(req).await
     }
 
     async fn add(&self, req: Request<pb::AddRequest>) -> Result<Response<pb::EditResult>, Status> {
-        observe("Orchestrator/Add", async {
-            let call = self.call(&req)?;
-            let r = req.into_inner();
-            let glb = wants_glb(r.output.as_ref());
-            let options = convert::options(r.sampling.as_ref(), r.output.as_ref());
-            let p = call.pipeline;
-            self.run(call.deadline, move |cancel| {
-                let mesh = convert::mesh(r.mesh.as_ref(), "mesh").map_err(invalid)?;
-                let (strokes, camera) =
-                    sketch(r.sketch.as_ref(), p.image_size(), true).map_err(invalid)?;
-                let out = p
-                    .add(&mesh, camera, &strokes, &options, cancel, &mut |_| {})
-                    .map_err(invalid)?;
-                outcome(&out, glb)
-            })
-            .await
-            .map(Response::new)
-        })
-        .await
+        self.operation(req).await
     }
 
     async fn delete(
         &self,
         req: Request<pb::DeleteRequest>,
     ) -> Result<Response<pb::EditResult>, Status> {
-        observe("Orchestrator/Delete", async {
-            let call = self.call(&req)?;
-            let r = req.into_inner();
-            let glb = wants_glb(r.output.as_ref());
-            let options = convert::options(None, r.output.as_ref());
-            let p = call.pipeline;
-            self.run(call.deadline, move |cancel| {
-                let mesh = convert::mesh(r.mesh.as_ref(), "mesh").map_err(invalid)?;
-                let (strokes, camera) =
-                    sketch(r.sketch.as_ref(), p.image_size(), true).map_err(invalid)?;
-                let out = p
-                    .delete(&mesh, camera, &strokes, &options, cancel)
-                    .map_err(invalid)?;
-                outcome(&out, glb)
-            })
-            .await
-            .map(Response::new)
-        })
-        .await
+        self.operation(req).await
     }
 
     async fn render_sketch(

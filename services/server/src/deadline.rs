@@ -6,9 +6,12 @@ use std::time::{Duration, Instant};
 
 use tonic::metadata::MetadataMap;
 
-/// The deadline of a request that arrived now, if its caller set one.
+/// The deadline of a request that arrived now, if its caller set one: a tenth (at most
+/// 100 ms) before the caller's own, so the caller gets this service's DEADLINE_EXCEEDED
+/// rather than the CANCELLED that tonic's transport sends when the caller's deadline itself
+/// passes first.
 pub fn of(metadata: &MetadataMap) -> Option<Instant> {
-    timeout(metadata).map(|t| Instant::now() + t)
+    timeout(metadata).map(|t| Instant::now() + t - (t / 10).min(Duration::from_millis(100)))
 }
 
 /// The `grpc-timeout` of a request (`<digits><unit>`, unit one of H M S m u n).
