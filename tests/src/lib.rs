@@ -3,7 +3,8 @@
 //! them when dropped; the tests in `tests/` drive them over gRPC like any client would.
 //!
 //! The binaries are the ones `cargo test --workspace` builds next to the test executable
-//! (`target/<profile>/`); the harness says which one is missing rather than building it.
+//! (`target/<profile>/`: each service crate has integration tests of its binary, so cargo
+//! builds it); the harness says which one is missing rather than building it.
 
 #![deny(missing_docs)]
 #![forbid(unsafe_code)]

@@ -812,6 +812,9 @@ fn deadlines_admission_and_drain_on_sigterm() {
             }
         }
         assert!(ok >= 1 && refused >= 1, "{ok} ok, {refused} refused");
+        let m = metrics(&cluster.orchestrator.metrics).await.unwrap();
+        assert!(m.contains("meshpad_admission_rejections_total"), "{m}");
+        assert!(m.contains("code=\"RESOURCE_EXHAUSTED\""), "{m}");
     });
     let log = cluster.addition.log();
     assert!(

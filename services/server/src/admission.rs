@@ -63,7 +63,7 @@ impl Admission {
                         self.retry_after,
                     ));
                 }
-                ::metrics::gauge!(metrics::QUEUE_SIZE).increment(1.0);
+                ::metrics::gauge!(metrics::ADMISSION_WAITING).increment(1.0);
                 let _gauge = QueueGauge;
                 Arc::clone(&self.running)
                     .acquire_owned()
@@ -98,7 +98,7 @@ struct QueueGauge;
 
 impl Drop for QueueGauge {
     fn drop(&mut self) {
-        ::metrics::gauge!(metrics::QUEUE_SIZE).decrement(1.0);
+        ::metrics::gauge!(metrics::ADMISSION_WAITING).decrement(1.0);
     }
 }
 

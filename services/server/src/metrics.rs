@@ -11,8 +11,10 @@ use metrics_exporter_prometheus::{Matcher, PrometheusBuilder};
 pub const REQUEST_COUNT: &str = "meshpad_request_count";
 /// Request latency in seconds, by `method` and `code`.
 pub const REQUEST_DURATION: &str = "meshpad_request_duration_seconds";
-/// Requests (or sequences) waiting for a place.
+/// Sequences waiting to join the decode batch (the addition service's queue).
 pub const QUEUE_SIZE: &str = "meshpad_queue_size";
+/// Requests admitted to wait for a place to run (admission control's queue).
+pub const ADMISSION_WAITING: &str = "meshpad_admission_waiting";
 /// Requests being worked on.
 pub const REQUESTS_RUNNING: &str = "meshpad_requests_running";
 /// Sequences in the running decode batch.
@@ -60,7 +62,8 @@ fn describe() {
     use metrics::{describe_counter, describe_gauge, describe_histogram, Unit};
     describe_counter!(REQUEST_COUNT, "Requests finished, by method and gRPC code");
     describe_histogram!(REQUEST_DURATION, Unit::Seconds, "Request latency");
-    describe_gauge!(QUEUE_SIZE, "Requests or sequences waiting for a place");
+    describe_gauge!(QUEUE_SIZE, "Sequences waiting to join the decode batch");
+    describe_gauge!(ADMISSION_WAITING, "Requests waiting for a place to run");
     describe_gauge!(REQUESTS_RUNNING, "Requests being worked on");
     describe_gauge!(BATCH_SIZE, "Sequences in the running decode batch");
     describe_counter!(
