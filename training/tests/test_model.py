@@ -72,7 +72,7 @@ def test_config_inputs_of_schema_2():
     add, dele = mm.MeshPadConfig.default("addition"), mm.MeshPadConfig.default("deletion")
     assert (add.view_features, add.vertex_features) == (8, 0)
     assert (dele.view_features, dele.vertex_features) == (8, 9)
-    # the session-3 width (window counts only) still loads
+    # a 6-feature deletion config (window counts only) still loads
     assert mm.MeshPadConfig.default("deletion", vertex_features=6).vertex_features == 6
     for k, v in (("view_features", 7), ("vertex_features", 5)):
         with pytest.raises(ValueError, match=k):
