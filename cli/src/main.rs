@@ -50,6 +50,8 @@ enum Command {
     Delete(cmd::split::Args),
     /// Apply a manifest of edit steps in order.
     Sequence(cmd::sequence::Args),
+    /// Apply a JSONL manifest of edit sequences through an orchestrator, one shard per process.
+    Batch(cmd::batch::Args),
     /// Run the three services (addition, deletion, orchestrator) on loopback for development.
     Serve(cmd::serve::ServeArgs),
     /// Exit 0 when an orchestrator and the model services behind it serve.
@@ -75,6 +77,7 @@ fn main() -> ExitCode {
         Command::Add(a) => cmd::split::run(a, cmd::split::Kind::Add),
         Command::Delete(a) => cmd::split::run(a, cmd::split::Kind::Delete),
         Command::Sequence(a) => cmd::sequence::run(a),
+        Command::Batch(a) => cmd::batch::run(a),
         Command::Serve(a) => cmd::serve::serve(a),
         Command::Health(a) => cmd::serve::health(a),
         Command::Demo(a) => cmd::serve::demo(a),

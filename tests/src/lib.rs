@@ -15,7 +15,10 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context as _};
+
+mod slow_link;
 use meshpad_api::pb::orchestrator_client::OrchestratorClient;
+pub use slow_link::SlowLink;
 use tonic::transport::Channel;
 use tonic_health::pb::health_check_response::ServingStatus;
 use tonic_health::pb::health_client::HealthClient;
@@ -149,6 +152,22 @@ impl Service {
         }
     }
 
+    /// Its process id.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// Its peak resident memory so far (VmHWM), in bytes.
+    pub fn peak_rss(&self) -> anyhow::Result<u64> {
+        let status = std::fs::read_to_string(format!("/proc/{}/status", self.child.id()))?;
+        let kib = status
+            .lines()
+            .find_map(|l| l.strip_prefix("VmHWM:"))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
+            .context("no VmHWM in /proc/PID/status")?;
+        Ok(kib << 10)
+    }
+
     /// True while the process runs.
     pub fn running(&mut self) -> bool {
         matches!(self.child.try_wait(), Ok(None))
@@ -179,6 +198,8 @@ pub struct Cluster {
     pub dir: PathBuf,
     /// The CA clients verify the services with, when they serve TLS.
     pub ca: Option<Vec<u8>>,
+    /// The relay the orchestrator reaches deletion through, with [`Flags::slow_deletion`].
+    pub deletion_link: Option<SlowLink>,
 }
 
 /// Extra flags per service.
@@ -196,6 +217,8 @@ pub struct Flags {
     pub deletion: Vec<String>,
     /// For the orchestrator.
     pub orchestrator: Vec<String>,
+    /// Put a [`SlowLink`] between the orchestrator and the deletion service.
+    pub slow_deletion: bool,
 }
 
 impl Cluster {
@@ -236,11 +259,19 @@ impl Cluster {
         if let Some((cert, _)) = &flags.tls {
             o.extend(["--tls-ca".into(), cert.display().to_string()]);
         }
+        let deletion_link = if flags.slow_deletion {
+            let port = Service::port(&deletion.url);
+            Some(SlowLink::start(([127, 0, 0, 1], port).into())?)
+        } else {
+            None
+        };
         o.extend([
             "--addition".to_owned(),
             addition.url.clone(),
             "--deletion".to_owned(),
-            deletion.url.clone(),
+            deletion_link
+                .as_ref()
+                .map_or(deletion.url.clone(), |l| l.url.clone()),
         ]);
         o.extend(flags.orchestrator);
         let orchestrator =
@@ -250,6 +281,7 @@ impl Cluster {
             deletion,
             orchestrator,
             dir,
+            deletion_link,
             ca: match &flags.tls {
                 Some((cert, _)) => Some(std::fs::read(cert)?),
                 None => None,
@@ -332,6 +364,20 @@ pub async fn orchestrator(url: &str) -> anyhow::Result<OrchestratorClient<Channe
     Ok(OrchestratorClient::new(channel)
         .max_decoding_message_size(64 << 20)
         .max_encoding_message_size(64 << 20))
+}
+
+/// The sum of a metric's samples (every label set) in a Prometheus text exposition; 0 when
+/// absent.
+pub fn metric_sum(exposition: &str, name: &str) -> f64 {
+    exposition
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .filter(|l| {
+            l.strip_prefix(name)
+                .is_some_and(|rest| rest.starts_with('{') || rest.starts_with(' '))
+        })
+        .filter_map(|l| l.rsplit(' ').next()?.parse::<f64>().ok())
+        .sum()
 }
 
 /// `GET /metrics` of a service.

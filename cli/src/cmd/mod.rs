@@ -1,5 +1,6 @@
 //! One module per subcommand; each owns its `Args` and `run`.
 
+pub mod batch;
 pub mod bench;
 pub mod chamfer;
 pub mod common;

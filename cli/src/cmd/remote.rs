@@ -204,6 +204,9 @@ impl std::error::Error for ServerError {}
 /// The exit code for an error: 2 for a bad request, 3 when the server is unreachable or
 /// overloaded, 1 for anything else the server refused; 2 for local errors.
 pub fn exit_code(err: &anyhow::Error) -> u8 {
+    if let Some(f) = err.downcast_ref::<super::batch::Failed>() {
+        return f.code;
+    }
     match err.chain().find_map(|e| e.downcast_ref::<ServerError>()) {
         None => 2,
         Some(s) => match s.code {

@@ -33,7 +33,10 @@ pub struct Args {
 }
 
 /// The manifest's steps as `ApplySequence` messages, the files' bytes as they are.
-fn remote_steps(manifest: &Manifest, base: &Path) -> anyhow::Result<Vec<pb::SequenceStep>> {
+pub(super) fn remote_steps(
+    manifest: &Manifest,
+    base: &Path,
+) -> anyhow::Result<Vec<pb::SequenceStep>> {
     let start = match &manifest.mesh {
         Some(p) => Some(convert::mesh_pb(&common::read_mesh(&base.join(p))?)),
         None => None,
@@ -99,31 +102,47 @@ fn remote_steps(manifest: &Manifest, base: &Path) -> anyhow::Result<Vec<pb::Sequ
     Ok(out)
 }
 
-/// Runs the subcommand.
-pub fn run(args: Args) -> anyhow::Result<()> {
-    let text = std::fs::read_to_string(&args.manifest)
-        .with_context(|| format!("reading {}", args.manifest.display()))?;
-    let manifest = Manifest::parse(&text)?;
-    common::check_mesh_output(&PathBuf::from(format!("x.{}", args.format)))?;
-    let base = args.manifest.parent().unwrap_or(std::path::Path::new("."));
-    let mut written = Vec::new();
-    let mut failure = None;
-    let mut write_step = |i: usize, out: &EditOutcome| {
-        let mesh = args.out.join(format!("step-{i:02}.{}", args.format));
-        let sketch = args.out.join(format!("step-{i:02}-sketch.png"));
+/// Writes a sequence's results into one directory as they arrive: `step-NN.EXT`,
+/// `step-NN-sketch.png`, and at the end `summary.json`.
+pub(super) struct StepWriter {
+    dir: PathBuf,
+    format: String,
+    steps: Vec<serde_json::Value>,
+    failure: Option<anyhow::Error>,
+    quiet: bool,
+}
+
+impl StepWriter {
+    /// Writes into `dir` (which must exist); `quiet` leaves out the line per step.
+    pub(super) fn new(dir: &Path, format: &str, quiet: bool) -> StepWriter {
+        StepWriter {
+            dir: dir.to_owned(),
+            format: format.to_owned(),
+            steps: Vec::new(),
+            failure: None,
+            quiet,
+        }
+    }
+
+    /// One step's files; the first failure is kept and returned by `finish`.
+    pub(super) fn step(&mut self, i: usize, out: &EditOutcome) {
+        let mesh = self.dir.join(format!("step-{i:02}.{}", self.format));
+        let sketch = self.dir.join(format!("step-{i:02}-sketch.png"));
         let r = common::write_mesh(&out.mesh, &mesh)
             .and_then(|()| common::write_atomic(&sketch, &out.sketch_png()));
         if let Err(e) = r {
-            failure.get_or_insert(e);
+            self.failure.get_or_insert(e);
         }
-        println!(
-            "step {i}: {} faces ({} removed, {} added), {:.0} ms",
-            out.stats.faces,
-            out.stats.faces_removed,
-            out.stats.faces_added,
-            out.timings.total_ms()
-        );
-        written.push(serde_json::json!({
+        if !self.quiet {
+            println!(
+                "step {i}: {} faces ({} removed, {} added), {:.0} ms",
+                out.stats.faces,
+                out.stats.faces_removed,
+                out.stats.faces_added,
+                out.timings.total_ms()
+            );
+        }
+        self.steps.push(serde_json::json!({
             "step": i,
             "mesh": mesh.file_name().map(|n| n.to_string_lossy().into_owned()),
             "sketch": sketch.file_name().map(|n| n.to_string_lossy().into_owned()),
@@ -131,13 +150,35 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "stats": out.stats,
             "timings_ms": out.timings.stages,
         }));
-    };
+    }
+
+    /// `summary.json` of the steps written so far, unless a step's files could not be written.
+    pub(super) fn finish(self) -> anyhow::Result<()> {
+        if let Some(e) = self.failure {
+            return Err(e);
+        }
+        let summary = serde_json::json!({ "steps": self.steps });
+        common::write_atomic(
+            &self.dir.join("summary.json"),
+            serde_json::to_string_pretty(&summary)?.as_bytes(),
+        )
+    }
+}
+
+/// Runs the subcommand.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(&args.manifest)
+        .with_context(|| format!("reading {}", args.manifest.display()))?;
+    let manifest = Manifest::parse(&text)?;
+    common::check_mesh_output(&PathBuf::from(format!("x.{}", args.format)))?;
+    let base = args.manifest.parent().unwrap_or(std::path::Path::new("."));
+    let mut writer = StepWriter::new(&args.out, &args.format, false);
     let result = if let Some(url) = &args.server {
         let steps = remote_steps(&manifest, base)?;
         std::fs::create_dir_all(&args.out)
             .with_context(|| format!("creating {}", args.out.display()))?;
         super::remote::Remote::connect(url)?.sequence(steps, &mut |i, out| {
-            write_step(i, out);
+            writer.step(i, out);
             Ok(())
         })
     } else {
@@ -146,17 +187,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         std::fs::create_dir_all(&args.out)
             .with_context(|| format!("creating {}", args.out.display()))?;
         pipeline
-            .sequence(&seq.mesh, &seq.steps, &CancelToken::new(), &mut write_step)
+            .sequence(&seq.mesh, &seq.steps, &CancelToken::new(), &mut |i, out| {
+                writer.step(i, out)
+            })
             .map(|_| ())
             .map_err(|(i, e)| anyhow::Error::new(e).context(format!("step {i}")))
     };
-    if let Some(e) = failure {
-        return Err(e);
-    }
-    let summary = serde_json::json!({ "steps": written });
-    common::write_atomic(
-        &args.out.join("summary.json"),
-        serde_json::to_string_pretty(&summary)?.as_bytes(),
-    )?;
+    // A failing step still leaves the summary of the steps before it.
+    writer.finish()?;
     result
 }

@@ -11,13 +11,32 @@ use meshpad_pipeline::{ModelError, PipelineError};
 use tonic::{Code, Status};
 use tonic_types::{ErrorDetails, StatusExt};
 
+/// The longest message (and field description) a status carries, in bytes. Statuses travel
+/// in HTTP/2 headers, whose size peers bound (hyper's default is 16 KiB for all of them): a
+/// parser's report on a large broken file would otherwise reach the caller as a transport
+/// error instead of the status.
+pub const MAX_MESSAGE_BYTES: usize = 1024;
+
+/// `text` cut to [`MAX_MESSAGE_BYTES`] at a character boundary, saying how much was cut.
+pub fn bounded(text: &str) -> String {
+    if text.len() <= MAX_MESSAGE_BYTES {
+        return text.to_owned();
+    }
+    let mut end = MAX_MESSAGE_BYTES;
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    format!("{}... ({} more bytes)", &text[..end], text.len() - end)
+}
+
 /// INVALID_ARGUMENT naming `field`.
 pub fn invalid_argument(field: &str, reason: &str) -> Status {
+    let reason = bounded(reason);
     let mut details = ErrorDetails::new();
-    details.add_bad_request_violation(field, reason);
+    details.add_bad_request_violation(bounded(field), reason.clone());
     Status::with_error_details(
         Code::InvalidArgument,
-        format!("invalid {field}: {reason}"),
+        bounded(&format!("invalid {field}: {reason}")),
         details,
     )
 }
@@ -25,7 +44,7 @@ pub fn invalid_argument(field: &str, reason: &str) -> Status {
 /// RESOURCE_EXHAUSTED asking the caller to retry after `retry_after`.
 pub fn overloaded(message: impl Into<String>, retry_after: Duration) -> Status {
     let details = ErrorDetails::with_retry_info(Some(retry_after));
-    Status::with_error_details(Code::ResourceExhausted, message, details)
+    Status::with_error_details(Code::ResourceExhausted, bounded(&message.into()), details)
 }
 
 /// The status a pipeline error answers with.
@@ -42,16 +61,16 @@ pub fn from_pipeline(e: &PipelineError) -> Status {
         }
         PipelineError::Deletion(m) => from_model(m, "deletion"),
         PipelineError::Addition(m) => from_model(m, "addition"),
-        PipelineError::NoValidCandidate { .. } => Status::failed_precondition(format!(
+        PipelineError::NoValidCandidate { .. } => Status::failed_precondition(bounded(&format!(
             "{e}; another seed, more candidates or a clearer sketch may succeed"
-        )),
-        _ => Status::internal(meshpad_pipeline::input::error_chain(e)),
+        ))),
+        _ => Status::internal(bounded(&meshpad_pipeline::input::error_chain(e))),
     }
 }
 
 /// The status a model error answers with; `model` names the model in the message.
 pub fn from_model(e: &ModelError, model: &str) -> Status {
-    let msg = format!("{model}: {e}");
+    let msg = bounded(&format!("{model}: {e}"));
     match e {
         ModelError::Cancelled => Status::cancelled(msg),
         ModelError::DeadlineExceeded => Status::deadline_exceeded(msg),
@@ -60,6 +79,15 @@ pub fn from_model(e: &ModelError, model: &str) -> Status {
         ModelError::Unavailable(_) => Status::unavailable(msg),
         _ => Status::internal(msg),
     }
+}
+
+/// Whether a call failed because the connection did: UNAVAILABLE, or an error the transport
+/// made on this side (a peer that died mid-stream shows as UNKNOWN or INTERNAL with the
+/// HTTP/2 error as its source; a status the peer sent has no source).
+pub fn is_unavailable(s: &Status) -> bool {
+    s.code() == Code::Unavailable
+        || (matches!(s.code(), Code::Unknown | Code::Internal)
+            && std::error::Error::source(s).is_some())
 }
 
 /// A model service's status as the pipeline's model error.
@@ -76,7 +104,7 @@ pub fn to_model(s: &Status) -> ModelError {
             ModelError::Rejected(msg)
         }
         Code::ResourceExhausted => ModelError::Overloaded(msg),
-        Code::Unavailable => ModelError::Unavailable(msg),
+        _ if is_unavailable(s) => ModelError::Unavailable(msg),
         _ => ModelError::Internal(format!("{}: {msg}", s.code())),
     }
 }
@@ -95,6 +123,23 @@ pub fn retry_after(s: &Status) -> Option<Duration> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn long_reasons_are_cut_to_fit_a_header() {
+        let reason = "accessors[0].bufferView: Missing data; ".repeat(2000);
+        let s = invalid_argument("data", &reason);
+        assert!(
+            s.message().len() <= MAX_MESSAGE_BYTES + 32,
+            "{}",
+            s.message().len()
+        );
+        assert!(s.message().ends_with("more bytes)"));
+        assert_eq!(bad_request_field(&s).as_deref(), Some("data"));
+        // A multi-byte character at the cut is not split.
+        let cut = bounded(&"é".repeat(MAX_MESSAGE_BYTES));
+        assert!(cut.starts_with('é') && cut.len() < 2 * MAX_MESSAGE_BYTES);
+        assert_eq!(bounded("short"), "short");
+    }
 
     #[test]
     fn invalid_argument_names_the_field() {

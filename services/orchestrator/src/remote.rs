@@ -176,7 +176,7 @@ impl Adder for RemoteAdder {
                     let mut forwarded = false;
                     match self.stream_one(i, &msg, on_face, &mut forwarded).await {
                         Err(s)
-                            if s.code() == tonic::Code::Unavailable
+                            if status::is_unavailable(&s)
                                 && !forwarded
                                 && attempt < ATTEMPTS
                                 && ctx.deadline.is_none_or(|d| Instant::now() + delay < d) =>

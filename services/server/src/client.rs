@@ -90,7 +90,8 @@ pub fn balanced(url: &str, tls: Option<ClientTlsConfig>) -> anyhow::Result<Chann
     Ok(channel)
 }
 
-/// Calls `call` until it gives something other than UNAVAILABLE, at most `attempts` times,
+/// Calls `call` until it gives something other than UNAVAILABLE or a broken connection
+/// ([`meshpad_api::status::is_unavailable`]), at most `attempts` times,
 /// backing off 50 ms, 100 ms, 200 ms, ... while `deadline` leaves room. Only for idempotent
 /// calls.
 pub async fn retry<T, F, Fut>(
@@ -106,7 +107,7 @@ where
     let mut attempt = 1;
     loop {
         match call().await {
-            Err(s) if s.code() == tonic::Code::Unavailable && attempt < attempts => {
+            Err(s) if meshpad_api::status::is_unavailable(&s) && attempt < attempts => {
                 if deadline.is_some_and(|d| Instant::now() + delay >= d) {
                     return Err(s);
                 }

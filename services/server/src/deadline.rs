@@ -35,21 +35,54 @@ pub fn timeout(metadata: &MetadataMap) -> Option<Duration> {
 
 /// Runs `work` until `deadline`; past it, DEADLINE_EXCEEDED (and `work` is dropped, which
 /// cancels whatever it was waiting on).
+///
+/// Calls `work` makes downstream carry the same deadline, so they may end a moment before
+/// this timer does, as CANCELLED (tonic's client timeout) or DEADLINE_EXCEEDED from the
+/// callee: at the deadline, either is this call's DEADLINE_EXCEEDED.
 pub async fn within<T>(
     deadline: Option<Instant>,
     work: impl std::future::Future<Output = Result<T, tonic::Status>>,
 ) -> Result<T, tonic::Status> {
+    let exceeded = || tonic::Status::deadline_exceeded("deadline exceeded");
     match deadline {
         None => work.await,
-        Some(d) => tokio::time::timeout_at(d.into(), work)
-            .await
-            .unwrap_or_else(|_| Err(tonic::Status::deadline_exceeded("deadline exceeded"))),
+        Some(d) => match tokio::time::timeout_at(d.into(), work).await {
+            Err(_) => Err(exceeded()),
+            Ok(Err(s))
+                if matches!(
+                    s.code(),
+                    tonic::Code::Cancelled | tonic::Code::DeadlineExceeded
+                ) && Instant::now() + SLACK >= d =>
+            {
+                Err(exceeded())
+            }
+            Ok(r) => r,
+        },
     }
 }
+
+/// How close to the deadline a downstream cancellation counts as the deadline's.
+const SLACK: Duration = Duration::from_millis(20);
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[tokio::test]
+    async fn a_downstream_cancellation_at_the_deadline_is_deadline_exceeded() {
+        let d = Instant::now() + Duration::from_millis(50);
+        let r: Result<(), _> = within(Some(d), async {
+            tokio::time::sleep_until((d - Duration::from_millis(5)).into()).await;
+            Err(tonic::Status::cancelled("Timeout expired"))
+        })
+        .await;
+        assert_eq!(r.unwrap_err().code(), tonic::Code::DeadlineExceeded);
+        // Long before the deadline, a cancellation is what it says.
+        let d = Instant::now() + Duration::from_secs(60);
+        let r: Result<(), _> =
+            within(Some(d), async { Err(tonic::Status::cancelled("gone")) }).await;
+        assert_eq!(r.unwrap_err().code(), tonic::Code::Cancelled);
+    }
 
     #[test]
     fn parses_every_unit_and_refuses_garbage() {
