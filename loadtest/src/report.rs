@@ -41,14 +41,18 @@ pub fn code_name(code: tonic::Code) -> &'static str {
 #[derive(Debug, Clone)]
 pub struct Stats {
     latency_us: Histogram<u64>,
+    /// The OK answers alone: under overload, what admitted requests saw.
+    ok_us: Histogram<u64>,
     ok: u64,
     errors: BTreeMap<&'static str, u64>,
 }
 
 impl Default for Stats {
     fn default() -> Stats {
+        let h = || Histogram::new_with_bounds(1, MAX_US, 3).expect("valid histogram bounds");
         Stats {
-            latency_us: Histogram::new_with_bounds(1, MAX_US, 3).expect("valid histogram bounds"),
+            latency_us: h(),
+            ok_us: h(),
             ok: 0,
             errors: BTreeMap::new(),
         }
@@ -62,6 +66,7 @@ impl Stats {
             .max(1);
         self.latency_us.saturating_record(us);
         if code == tonic::Code::Ok {
+            self.ok_us.saturating_record(us);
             self.ok += 1;
         } else {
             *self.errors.entry(code_name(code)).or_default() += 1;
@@ -101,7 +106,23 @@ impl Stats {
             m.insert(name.into(), json!(self.quantile_ms(q).map(round3)));
         }
         m.insert("max_ms".into(), json!(self.max_ms().map(round3)));
+        let ok = (self.ok > 0).then_some(&self.ok_us);
+        for (name, q) in QUANTILES {
+            m.insert(
+                format!("ok_{name}"),
+                json!(ok.map(|h| round3(h.value_at_quantile(q) as f64 / 1000.0))),
+            );
+        }
+        m.insert(
+            "ok_max_ms".into(),
+            json!(ok.map(|h| round3(h.max() as f64 / 1000.0))),
+        );
         m
+    }
+
+    /// The latency of the OK answers at `q` in milliseconds; `None` before any.
+    pub fn ok_quantile_ms(&self, q: f64) -> Option<f64> {
+        (self.ok > 0).then(|| self.ok_us.value_at_quantile(q) as f64 / 1000.0)
     }
 }
 
@@ -213,8 +234,17 @@ pub fn table(rec: &Recorder, info: &RunInfo) -> String {
     );
     let _ = writeln!(
         out,
-        "\n{:<10} {:>8} {:>8} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9}",
-        "operation", "requests", "ok", "errors", "req/s", "p50 ms", "p95 ms", "p99 ms", "max ms"
+        "\n{:<10} {:>8} {:>8} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}",
+        "operation",
+        "requests",
+        "ok",
+        "errors",
+        "req/s",
+        "p50 ms",
+        "p95 ms",
+        "p99 ms",
+        "max ms",
+        "ok p99"
     );
     let rows = rec
         .ops
@@ -224,7 +254,7 @@ pub fn table(rec: &Recorder, info: &RunInfo) -> String {
     for (name, s) in rows {
         let _ = writeln!(
             out,
-            "{:<10} {:>8} {:>8} {:>8} {:>9.2} {:>9} {:>9} {:>9} {:>9}",
+            "{:<10} {:>8} {:>8} {:>8} {:>9.2} {:>9} {:>9} {:>9} {:>9} {:>9}",
             name,
             s.requests(),
             s.ok,
@@ -234,6 +264,7 @@ pub fn table(rec: &Recorder, info: &RunInfo) -> String {
             ms(s.quantile_ms(0.95)),
             ms(s.quantile_ms(0.99)),
             ms(s.max_ms()),
+            ms(s.ok_quantile_ms(0.99)),
         );
     }
     let _ = writeln!(out, "\nstatus codes:");
@@ -243,7 +274,7 @@ pub fn table(rec: &Recorder, info: &RunInfo) -> String {
     }
     let _ = write!(
         out,
-        "\nlatency: every answer, errors included{}",
+        "\nlatency: every answer, errors included (ok p99: the OK answers alone){}",
         if info.rate.is_some() {
             ", from each request's scheduled send time"
         } else {
@@ -297,6 +328,10 @@ mod tests {
         assert!((p("p99_ms") - 99.0).abs() < 0.1, "{g}");
         assert!(p("p50_ms") <= p("p95_ms") && p("p95_ms") <= p("p99_ms"));
         assert!(p("p99_ms") <= p("max_ms"));
+        // The fast refusal does not pull the OK answers' percentiles down.
+        let e = &j["operations"]["edit"];
+        assert!((e["ok_p50_ms"].as_f64().unwrap() - 7.0).abs() < 0.01, "{e}");
+        assert!(e["p50_ms"].as_f64().unwrap() < 7.0, "{e}");
         assert_eq!(j["operations"]["edit"]["errors"]["RESOURCE_EXHAUSTED"], 1);
         assert_eq!(j["operations"]["render"]["requests"], 0);
         assert!(j["operations"]["render"]["p50_ms"].is_null());

@@ -30,14 +30,6 @@ use serde_json::Value;
 /// the newest the validator knows.
 const KUBERNETES_VERSIONS: &[&str] = &["1.32.0", "1.37.0"];
 
-/// `MESHPAD_*` variables set ahead of the binaries that will read them, with the reason. A name
-/// here is accepted while no binary lists it; every other `MESHPAD_*` name must be in `--help`.
-const PENDING_ENV: &[(&str, &str)] = &[(
-    "MESHPAD_BACKEND",
-    "the gpu overlay asks for the Vulkan engine backend, which the services do not take yet \
-     (they run the CPU engine until then)",
-)];
-
 /// The model each model service loads from `--models`.
 const MODEL_OF: &[(&str, &str)] = &[
     ("meshpad-addition", "addition"),
@@ -338,16 +330,9 @@ fn all_env(bin: &str) -> Result<BTreeSet<String>> {
     Ok(env)
 }
 
-/// Whether a `MESHPAD_*` variable is read by `known`, or set ahead of its reader on purpose.
+/// Whether a `MESHPAD_*` variable is read by `known`.
 fn env_known(name: &str, known: &BTreeSet<String>) -> bool {
-    if known.contains(name) {
-        return true;
-    }
-    if let Some((_, why)) = PENDING_ENV.iter().find(|(n, _)| *n == name) {
-        eprintln!("note: {name} is set but no binary reads it yet: {why}");
-        return true;
-    }
-    false
+    known.contains(name)
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -2083,9 +2068,6 @@ fn the_gpu_overlay_puts_the_model_services_on_gpus_and_the_cpu_overlay_does_not(
                             .any(|t| text(t, "/key") == "nvidia.com/gpu"),
                         || format!("{who}: no toleration of nvidia.com/gpu"),
                     );
-                    p.check(env("MESHPAD_BACKEND").as_deref() == Some("vulkan"), || {
-                        format!("{who}: MESHPAD_BACKEND is not vulkan")
-                    });
                     let caps = env("NVIDIA_DRIVER_CAPABILITIES").unwrap_or_default();
                     p.check(caps.is_empty() || (caps.contains("graphics") && caps.contains("compute")), || {
                         format!("{who}: NVIDIA_DRIVER_CAPABILITIES {caps} lacks graphics or compute (Vulkan needs both)")

@@ -15,10 +15,6 @@ spec:
       containers:
         - name: addition
           env:
-            # The engine's Vulkan backend; the services do not read this yet and run the CPU
-            # kernels until it lands (tests/tests/deploy.rs lists it as pending).
-            - name: MESHPAD_BACKEND
-              value: vulkan
             - name: NVIDIA_DRIVER_CAPABILITIES
               value: compute,graphics,utility
           resources:
