@@ -71,8 +71,8 @@ impl Service {
         log: PathBuf,
         tls: bool,
     ) -> anyhow::Result<Service> {
-        let port = free_port()?;
-        let metrics = free_port()?;
+        let mut port = free_port()?;
+        let mut metrics = free_port()?;
         let url = if tls {
             format!("https://localhost:{port}")
         } else {
@@ -87,7 +87,40 @@ impl Service {
             log,
         };
         s.child = s.start(port, metrics)?;
-        Ok(s)
+        // A port free when picked may be taken before the service binds it (another test,
+        // any process's bind to port 0): then try others.
+        for _ in 0..3 {
+            if s.listening(port)? {
+                return Ok(s);
+            }
+            if !s.log().contains("Address already in use") {
+                break;
+            }
+            (port, metrics) = (free_port()?, free_port()?);
+            s.url = format!("{}:{port}", s.url.rsplit_once(':').map_or("", |(h, _)| h));
+            s.metrics = format!("127.0.0.1:{metrics}");
+            s.child = s.start(port, metrics)?;
+        }
+        bail!("{} did not start:\n{}", s.name, s.log())
+    }
+
+    /// Waits until the process accepts connections on `port` (true) or exits (false).
+    fn listening(&mut self, port: u16) -> anyhow::Result<bool> {
+        let end = Instant::now() + Duration::from_secs(60);
+        while Instant::now() < end {
+            if std::net::TcpStream::connect(("127.0.0.1", port)).is_ok() {
+                return Ok(true);
+            }
+            if self.child.try_wait()?.is_some() {
+                return Ok(false);
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        bail!(
+            "{} did not listen on {port} within 60 s:\n{}",
+            self.name,
+            self.log()
+        )
     }
 
     fn start(&self, port: u16, metrics: u16) -> anyhow::Result<Child> {

@@ -151,4 +151,19 @@ fn every_hop_can_run_over_tls() {
         };
         assert!(refused, "plain text was served on a TLS port");
     });
+    // The command line as a client: it verifies the server with --tls-ca, and without it a
+    // self-signed server is unreachable (exit 3), not trusted.
+    let health = |ca: Option<&std::path::Path>| {
+        let mut c = std::process::Command::new(meshpad_e2e::binary("meshpad").unwrap());
+        c.args(["health", "--server", &cluster.orchestrator.url])
+            .env_remove("MESHPAD_TLS_CA");
+        if let Some(ca) = ca {
+            c.arg("--tls-ca").arg(ca);
+        }
+        c.output().unwrap()
+    };
+    let ok = health(Some(&dir.join("cert.pem")));
+    assert!(ok.status.success(), "{ok:?}");
+    let untrusted = health(None);
+    assert_eq!(untrusted.status.code(), Some(3), "{untrusted:?}");
 }

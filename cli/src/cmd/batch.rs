@@ -37,6 +37,9 @@ pub struct Args {
     /// The orchestrator (http://HOST:PORT or https://...).
     #[arg(long, env = "MESHPAD_SERVER")]
     pub server: String,
+    /// With an https:// server: the CA certificate (PEM) to verify it against.
+    #[arg(long, env = "MESHPAD_TLS_CA")]
+    pub tls_ca: Option<PathBuf>,
     /// Output directory: OUT/<id>/ per sequence, OUT/batch-<I>-of-<N>.json per shard.
     #[arg(long, env = "MESHPAD_BATCH_OUT")]
     pub out: PathBuf,
@@ -199,7 +202,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .build()?;
     let channel = {
         let _enter = runtime.enter();
-        meshpad_server::client::single(&args.server, None)
+        let tls = meshpad_server::client::tls(args.tls_ca.as_deref())?;
+        meshpad_server::client::single(&args.server, tls.as_ref())
             .with_context(|| format!("--server {}", args.server))?
     };
     let base = args

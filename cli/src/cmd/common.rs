@@ -98,6 +98,9 @@ pub struct RunArgs {
     /// Do the work on this orchestrator (http://HOST:PORT) instead of in this process.
     #[arg(long, env = "MESHPAD_SERVER")]
     pub server: Option<String>,
+    /// With an https:// server: the CA certificate (PEM) to verify it against.
+    #[arg(long, env = "MESHPAD_TLS_CA", requires = "server")]
+    pub tls_ca: Option<PathBuf>,
 }
 
 impl RunArgs {
@@ -108,7 +111,10 @@ impl RunArgs {
         };
         let camera = view(&self.view)?;
         check_mesh_output(&self.output)?;
-        Ok(Some((camera, super::remote::Remote::connect(url)?)))
+        Ok(Some((
+            camera,
+            super::remote::Remote::connect(url, self.tls_ca.as_deref())?,
+        )))
     }
 
     /// Checks the view and the output's extension before any work; returns the camera and

@@ -26,15 +26,18 @@ pub struct Remote {
 }
 
 impl Remote {
-    /// Connects (lazily: an unreachable server shows on the first call).
-    pub fn connect(url: &str) -> anyhow::Result<Remote> {
+    /// Connects (lazily: an unreachable server shows on the first call), verifying an
+    /// https:// server against `ca` (PEM) when given.
+    pub fn connect(url: &str, ca: Option<&Path>) -> anyhow::Result<Remote> {
+        let tls = meshpad_server::client::tls(ca)?;
         let runtime = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(2)
             .enable_all()
             .build()?;
         let channel = {
             let _enter = runtime.enter();
-            meshpad_server::client::single(url, None).with_context(|| format!("--server {url}"))?
+            meshpad_server::client::single(url, tls.as_ref())
+                .with_context(|| format!("--server {url}"))?
         };
         Ok(Remote { runtime, channel })
     }

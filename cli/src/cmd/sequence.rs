@@ -30,6 +30,9 @@ pub struct Args {
     /// Apply the steps on this orchestrator (http://HOST:PORT) instead of in this process.
     #[arg(long, env = "MESHPAD_SERVER")]
     pub server: Option<String>,
+    /// With an https:// server: the CA certificate (PEM) to verify it against.
+    #[arg(long, env = "MESHPAD_TLS_CA", requires = "server")]
+    pub tls_ca: Option<PathBuf>,
 }
 
 /// The manifest's steps as `ApplySequence` messages, the files' bytes as they are.
@@ -177,10 +180,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let steps = remote_steps(&manifest, base)?;
         std::fs::create_dir_all(&args.out)
             .with_context(|| format!("creating {}", args.out.display()))?;
-        super::remote::Remote::connect(url)?.sequence(steps, &mut |i, out| {
-            writer.step(i, out);
-            Ok(())
-        })
+        super::remote::Remote::connect(url, args.tls_ca.as_deref())?.sequence(
+            steps,
+            &mut |i, out| {
+                writer.step(i, out);
+                Ok(())
+            },
+        )
     } else {
         let pipeline = args.model.pipeline()?;
         let seq = manifest.load(base, pipeline.image_size())?;

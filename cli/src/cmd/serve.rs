@@ -36,6 +36,9 @@ pub struct HealthArgs {
     /// The orchestrator (http://HOST:PORT).
     #[arg(long, env = "MESHPAD_SERVER")]
     pub server: String,
+    /// With an https:// server: the CA certificate (PEM) to verify it against.
+    #[arg(long, env = "MESHPAD_TLS_CA")]
+    pub tls_ca: Option<std::path::PathBuf>,
     /// Seconds to wait for an answer.
     #[arg(long, default_value_t = 5.0)]
     pub timeout: f64,
@@ -179,7 +182,7 @@ pub fn serve(args: ServeArgs) -> anyhow::Result<()> {
 
 /// Runs `meshpad health`.
 pub fn health(args: HealthArgs) -> anyhow::Result<()> {
-    let remote = Remote::connect(&args.server)?;
+    let remote = Remote::connect(&args.server, args.tls_ca.as_deref())?;
     match remote.serving(Duration::from_secs_f64(args.timeout.max(0.1))) {
         Ok(true) => {
             println!("SERVING");

@@ -233,7 +233,7 @@ fn load(args: &Args) -> anyhow::Result<Loaded> {
         max_seq_len: cfg.max_seq_len as u32,
         weights: dir.join("addition").display().to_string(),
     };
-    let scheduler = Scheduler::start(model, args.max_batch);
+    let scheduler = Scheduler::start(model, args.max_batch)?;
     Ok(Loaded { scheduler, info })
 }
 
@@ -302,8 +302,18 @@ pub async fn run(
             seconds = start.elapsed().as_secs_f64(),
             "model loaded and warmed up"
         );
+        let scheduler = l.scheduler.clone();
         let _ = loaded.set(l);
         d.ready(&h).await;
+        // Without its batching thread the service can only fail: say so to the probes (a
+        // liveness probe then restarts the process) and to new calls.
+        tokio::spawn(async move {
+            while scheduler.is_running() {
+                tokio::time::sleep(std::time::Duration::from_millis(500)).await;
+            }
+            tracing::error!("the batching thread has stopped; reporting NOT_SERVING");
+            h.set(false).await;
+        });
         anyhow::Ok(())
     });
     meshpad_server::serve::run_with_startup(

@@ -56,19 +56,32 @@ pub struct Job {
 pub struct Scheduler {
     tx: mpsc::Sender<Job>,
     waiting: Arc<AtomicUsize>,
+    thread: Arc<std::thread::JoinHandle<()>>,
 }
 
 impl Scheduler {
     /// Starts the batching thread over `model`, decoding up to `max_batch` sequences at once.
-    pub fn start(model: Arc<AdditionModel<CpuBackend>>, max_batch: usize) -> Scheduler {
+    pub fn start(
+        model: Arc<AdditionModel<CpuBackend>>,
+        max_batch: usize,
+    ) -> std::io::Result<Scheduler> {
         let (tx, rx) = mpsc::channel();
         let waiting = Arc::new(AtomicUsize::new(0));
         let w = Arc::clone(&waiting);
-        std::thread::Builder::new()
+        let thread = std::thread::Builder::new()
             .name("addition-batch".into())
-            .spawn(move || Loop::new(model, max_batch.max(1), w).run(&rx))
-            .expect("spawning the batching thread");
-        Scheduler { tx, waiting }
+            .spawn(move || Loop::new(model, max_batch.max(1), w).run(&rx))?;
+        Ok(Scheduler {
+            tx,
+            waiting,
+            thread: Arc::new(thread),
+        })
+    }
+
+    /// False once the batching thread has ended (it only does on a bug): the service can no
+    /// longer generate and must stop reporting SERVING.
+    pub fn is_running(&self) -> bool {
+        !self.thread.is_finished()
     }
 
     /// Queues a job; its events arrive on the job's channel.

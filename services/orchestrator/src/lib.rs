@@ -168,6 +168,11 @@ pub async fn run(
     let service = OrchestratorService::new(
         Arc::clone(&backends),
         Admission::new(args.common.max_concurrent, args.common.max_queue),
+        // Rendering and importing run on this process's cores alone: one call per core.
+        Admission::new(
+            std::thread::available_parallelism().map_or(2, |n| n.get()),
+            args.common.max_queue,
+        ),
         max,
     );
     let routes = meshpad_server::serve::builder(&args.common)?

@@ -38,7 +38,11 @@ pub struct Backends {
 #[derive(Debug, Clone)]
 pub struct OrchestratorService {
     backends: Arc<tokio::sync::OnceCell<Backends>>,
+    /// Calls that use the models: Generate, Edit, Add, Delete, ApplySequence.
     admission: Admission,
+    /// Calls this process does alone (RenderSketch, Import), so they never queue behind
+    /// generations that take seconds.
+    local: Admission,
     max_message_bytes: usize,
 }
 
@@ -63,15 +67,18 @@ fn invalid(e: PipelineError) -> Status {
 type ResultStream = Pin<Box<dyn Stream<Item = Result<pb::SequenceResult, Status>> + Send>>;
 
 impl OrchestratorService {
-    /// A service that answers UNAVAILABLE until `backends` is set.
+    /// A service that answers UNAVAILABLE until `backends` is set; `admission` bounds the
+    /// calls that use the models, `local` those that do not.
     pub fn new(
         backends: Arc<tokio::sync::OnceCell<Backends>>,
         admission: Admission,
+        local: Admission,
         max_message_bytes: usize,
     ) -> OrchestratorService {
         OrchestratorService {
             backends,
             admission,
+            local,
             max_message_bytes,
         }
     }
@@ -104,14 +111,16 @@ impl OrchestratorService {
         Ok(Call { pipeline, deadline })
     }
 
-    /// Admits the call and runs `work` on a blocking thread within its deadline.
+    /// Admits the call through `admission` and runs `work` on a blocking thread within its
+    /// deadline.
     async fn run<T: Send + 'static>(
         &self,
+        admission: &Admission,
         deadline: Option<Instant>,
         work: impl FnOnce(&CancelToken) -> Result<T, Status> + Send + 'static,
     ) -> Result<T, Status> {
         deadline::within(deadline, async {
-            let _permit = self.admission.admit().await?;
+            let _permit = admission.admit().await?;
             let cancel = CancelToken::new();
             let _guard = CancelOnDrop(cancel.clone());
             let span = tracing::Span::current();
@@ -328,7 +337,7 @@ impl OrchestratorService {
             let glb = wants_glb(r.output());
             let options = convert::options(r.sampling(), r.output());
             let p = call.pipeline;
-            self.run(call.deadline, move |cancel| {
+            self.run(&self.admission, call.deadline, move |cancel| {
                 let out = r.apply(&p, &options, cancel).map_err(invalid)?;
                 outcome(&out, glb)
             })
@@ -374,7 +383,7 @@ impl pb::orchestrator_server::Orchestrator for OrchestratorService {
             let call = self.call(&req)?;
             let r = req.into_inner();
             let p = call.pipeline;
-            self.run(call.deadline, move |_| {
+            self.run(&self.local, call.deadline, move |_| {
                 let mesh = convert::mesh(r.mesh.as_ref(), "mesh").map_err(invalid)?;
                 let camera = convert::camera(r.view.as_ref(), "view").map_err(invalid)?;
                 let b = p.render_sketch(&mesh, camera).map_err(invalid)?;
@@ -394,7 +403,7 @@ impl pb::orchestrator_server::Orchestrator for OrchestratorService {
             let call = self.call(&req)?;
             let r = req.into_inner();
             let p = call.pipeline;
-            self.run(call.deadline, move |_| {
+            self.run(&self.local, call.deadline, move |_| {
                 let ext = r.format.rsplit('.').next().unwrap_or_default();
                 let format = Format::from_extension(ext).ok_or_else(|| {
                     status::invalid_argument(
@@ -456,7 +465,7 @@ impl pb::orchestrator_server::Orchestrator for OrchestratorService {
                     let glb = wants_glb(msg.output.as_ref());
                     let i = index;
                     let (st, result) = this
-                        .run(None, move |cancel| {
+                        .run(&this.admission, None, move |cancel| {
                             let mut st = st;
                             let step = sequence_step(&msg, p.image_size()).map_err(|e| {
                                 let s = invalid(e);
