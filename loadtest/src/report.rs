@@ -13,29 +13,7 @@ use crate::args::Op;
 /// The longest latency a histogram tells apart (longer ones are recorded as this): 1 hour.
 const MAX_US: u64 = 3_600_000_000;
 
-/// The canonical gRPC name of `code`, e.g. `RESOURCE_EXHAUSTED`.
-pub fn code_name(code: tonic::Code) -> &'static str {
-    use tonic::Code as C;
-    match code {
-        C::Ok => "OK",
-        C::Cancelled => "CANCELLED",
-        C::Unknown => "UNKNOWN",
-        C::InvalidArgument => "INVALID_ARGUMENT",
-        C::DeadlineExceeded => "DEADLINE_EXCEEDED",
-        C::NotFound => "NOT_FOUND",
-        C::AlreadyExists => "ALREADY_EXISTS",
-        C::PermissionDenied => "PERMISSION_DENIED",
-        C::ResourceExhausted => "RESOURCE_EXHAUSTED",
-        C::FailedPrecondition => "FAILED_PRECONDITION",
-        C::Aborted => "ABORTED",
-        C::OutOfRange => "OUT_OF_RANGE",
-        C::Unimplemented => "UNIMPLEMENTED",
-        C::Internal => "INTERNAL",
-        C::Unavailable => "UNAVAILABLE",
-        C::DataLoss => "DATA_LOSS",
-        C::Unauthenticated => "UNAUTHENTICATED",
-    }
-}
+pub use meshpad_server::metrics::code_name;
 
 /// Latencies and status counts of one set of requests.
 #[derive(Debug, Clone)]
@@ -338,14 +316,5 @@ mod tests {
         let t = table(&r, &info());
         assert!(t.contains("RESOURCE_EXHAUSTED"), "{t}");
         assert!(t.lines().any(|l| l.starts_with("render")), "{t}");
-    }
-
-    #[test]
-    fn code_names_are_the_canonical_ones() {
-        assert_eq!(
-            code_name(tonic::Code::DeadlineExceeded),
-            "DEADLINE_EXCEEDED"
-        );
-        assert_eq!(code_name(tonic::Code::Unavailable), "UNAVAILABLE");
     }
 }

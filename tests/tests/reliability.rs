@@ -201,8 +201,8 @@ fn addition_killed_mid_stream_then_back_gives_the_same_mesh() {
     let mut cluster = Cluster::start("kill-addition", Flags::default()).unwrap();
     let rt = runtime();
     let url = cluster.orchestrator.url.clone();
-    let reference = rt
-        .block_on(async {
+    let chair = || {
+        rt.block_on(async {
             orchestrator(&url)
                 .await
                 .unwrap()
@@ -210,7 +210,9 @@ fn addition_killed_mid_stream_then_back_gives_the_same_mesh() {
                 .await
         })
         .unwrap()
-        .into_inner();
+        .into_inner()
+    };
+    let reference = chair();
 
     // Generations in flight; the addition service dies once it is decoding them.
     let inflight: Vec<_> = ["table.png", "house.png", "chair.png", "table.png"]
@@ -264,16 +266,7 @@ fn addition_killed_mid_stream_then_back_gives_the_same_mesh() {
     assert!(down, "health still SERVING with the addition service gone");
     cluster.addition.restart().unwrap();
     cluster.wait_serving(Duration::from_secs(120)).unwrap();
-    let again = rt
-        .block_on(async {
-            orchestrator(&url)
-                .await
-                .unwrap()
-                .generate(generate(example("chair.png"), 7, 120))
-                .await
-        })
-        .unwrap()
-        .into_inner();
+    let again = chair();
     let (a, b) = (reference.mesh.unwrap(), again.mesh.unwrap());
     assert_eq!(a.positions, b.positions, "same seed, different mesh");
     assert_eq!(a.indices, b.indices, "same seed, different mesh");

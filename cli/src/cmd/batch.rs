@@ -196,16 +196,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let partial = args.out.join(".partial");
     std::fs::create_dir_all(&partial).with_context(|| format!("creating {}", partial.display()))?;
 
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()?;
-    let channel = {
-        let _enter = runtime.enter();
-        let tls = meshpad_server::client::tls(args.tls_ca.as_deref())?;
-        meshpad_server::client::single(&args.server, tls.as_ref())
-            .with_context(|| format!("--server {}", args.server))?
-    };
+    let remote = super::remote::Remote::connect(&args.server, args.tls_ca.as_deref())?;
     let base = args
         .manifest
         .parent()
@@ -215,7 +206,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let started = Instant::now();
     let progress = Progress::new(entries.len() as u64);
     let job = Arc::new(Job {
-        channel,
+        channel: remote.channel(),
         base,
         out: args.out.clone(),
         format: args.format.clone(),
@@ -223,7 +214,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         timeout: Duration::from_secs(args.timeout_secs),
         progress,
     });
-    let outcomes = runtime.block_on(async {
+    let outcomes = remote.block_on(async {
         let gate = Arc::new(tokio::sync::Semaphore::new(args.concurrency));
         let mut tasks = tokio::task::JoinSet::new();
         for (k, entry) in entries.into_iter().enumerate() {

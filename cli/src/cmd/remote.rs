@@ -42,6 +42,16 @@ impl Remote {
         Ok(Remote { runtime, channel })
     }
 
+    /// The channel to the orchestrator, for calls of the caller's own.
+    pub fn channel(&self) -> Channel {
+        self.channel.clone()
+    }
+
+    /// Runs `f` on the connection's runtime.
+    pub fn block_on<F: std::future::Future>(&self, f: F) -> F::Output {
+        self.runtime.block_on(f)
+    }
+
     fn client(&self) -> OrchestratorClient<Channel> {
         OrchestratorClient::new(self.channel.clone())
             .max_decoding_message_size(MAX_MESSAGE)
