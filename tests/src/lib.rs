@@ -16,6 +16,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context as _};
 
+pub mod binary_checks;
 mod slow_link;
 use meshpad_api::pb::orchestrator_client::OrchestratorClient;
 pub use slow_link::SlowLink;
