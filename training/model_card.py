@@ -61,6 +61,15 @@ def update_evaluation(card_dir: Path, report: Path) -> None:
     print(f"updated {card_dir / 'MODEL_CARD.md'}")
 
 
+def schedule(args: dict) -> str:
+    """The learning-rate schedule of a run's arguments, in words."""
+    if args.get("total_tokens"):
+        return (f"warm-up over {args['warmup_tokens']:,} supervised tokens then cosine to "
+                f"{args['min_lr_ratio']}x at {args['total_tokens']:,}")
+    return (f"warm-up {args['warmup_frac']} of the time budget then cosine to "
+            f"{args['min_lr_ratio']}x")
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--evaluation-only", type=Path, metavar="MODEL_DIR",
@@ -129,12 +138,14 @@ def main(argv=None) -> None:
         f"| weights | `model.safetensors`, {summary['args'].get('export_dtype', 'bf16')}, "
         f"{size_mb:.1f} MB |",
         f"| steps | {summary['steps']:,} |",
-        f"| tokens seen | {summary['tokens_seen']:,} (incl. the 64 sketch positions and padding) |",
+        f"| tokens seen | {summary['tokens_seen']:,} (the layouts' tokens, without the sketch "
+        f"prefix and padding)"
+        + (f"; {summary['target_tokens_seen']:,} supervised" if "target_tokens_seen" in summary
+           else "") + " |",
         f"| wall time | {summary['wall_time_s'] / 60:.1f} min |",
         f"| hardware | {summary['hardware']}, {summary['device']}, {summary['threads']} torch threads "
         f"at the end, bf16 autocast {summary['bf16_autocast']}, torch {summary['torch']} |",
-        f"| optimiser | AdamW lr {summary['args']['lr']}, warm-up {summary['args']['warmup_frac']}"
-        f" of the time budget then cosine to {summary['args']['min_lr_ratio']}x, clip "
+        f"| optimiser | AdamW lr {summary['args']['lr']}, {schedule(summary['args'])}, clip "
         f"{summary['args']['clip']}, {summary['args']['batch_tokens']} tokens per batch |",
         f"| data | {a.data_note or summary['train_samples']} |",
         "",

@@ -181,7 +181,7 @@ def test_cli_trains_checkpoints_resumes_and_exports(synth_dir, tmp_path):
     args = ["--model", "addition", "--data", str(synth_dir), "--val", str(synth_dir),
             "--out", str(run), "--log-every", "1", "--val-samples", "16",
             "--batch-tokens", "2048", "--threads", "1", "--d-model", "32", "--n-heads", "4",
-            "--d-ff", "64", "--layers", "1", "--sketch-layers", "1"]
+            "--d-ff", "64", "--layers", "1", "--sketch-layers", "1", "--total-tokens", "20000"]
     train.main([*args, "--max-steps", "3"])
     for f in ("checkpoint.pt", "log.csv", "val.csv", "loss.png", "summary.json",
               "export/config.json", "export/model.safetensors"):
@@ -338,7 +338,7 @@ def test_cli_warm_starts_a_deletion_run_on_v2_shards(synth_v2_dir, tmp_path):
     train.main(["--model", "deletion", "--data", str(synth_v2_dir), "--val", str(synth_v2_dir),
                 "--out", str(run), "--log-every", "1", "--val-samples", "8",
                 "--batch-tokens", "2048", "--threads", "1", "--max-steps", "2",
-                "--init-from", str(tmp_path / "v1")])
+                "--total-tokens", "5000", "--init-from", str(tmp_path / "v1")])
     summary = json.loads((run / "summary.json").read_text())
     assert summary["init_from"]["config"]["schema_version"] == 1
     assert "embed.vertex.weight" in summary["init_from"]["new"]
