@@ -7,11 +7,11 @@
 //! `cargo bench -p meshpad-engine --bench kernels`
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use meshpad_engine::backend::cpu::attention::{attention, AttnSeq, KvPrecision, KvStore};
-use meshpad_engine::backend::cpu::dispatch::Isa;
-use meshpad_engine::backend::cpu::gemm::{gemm, Act, GemmArgs, PackedMatrix};
-use meshpad_engine::backend::cpu::norm::{row_norm, NormArgs, NormOp};
-use meshpad_engine::backend::cpu::pool::ThreadPool;
+use meshpad_engine::backend::cpu::kernels::{
+    attention, gemm, row_norm, GemmArgs, KvStore, NormArgs, NormOp, PackedMatrix, ThreadPool,
+};
+use meshpad_engine::backend::cpu::{Isa, KvPrecision};
+use meshpad_engine::backend::{Act, AttnSeq};
 
 fn values(n: usize, seed: u64) -> Vec<f32> {
     let mut s = seed;
@@ -38,7 +38,7 @@ fn bench_gemm(c: &mut Criterion) {
         ];
         // What the backend packs bf16 weights as where AMX-BF16 is available.
         #[cfg(target_arch = "x86_64")]
-        if let Some(t) = meshpad_engine::backend::cpu::amx::Amx::detect() {
+        if let Some(t) = meshpad_engine::backend::cpu::kernels::Amx::detect() {
             mats.insert(0, ("bf16-amx", PackedMatrix::from_bf16_amx(t, &wb, n, k)));
         }
         for (dt, w) in mats {
@@ -77,7 +77,7 @@ fn bench_gemm_stream(c: &mut Criterion) {
                 .map(|v| (v.to_bits() >> 16) as u16)
                 .collect();
             #[cfg(target_arch = "x86_64")]
-            if let Some(t) = meshpad_engine::backend::cpu::amx::Amx::detect() {
+            if let Some(t) = meshpad_engine::backend::cpu::kernels::Amx::detect() {
                 return PackedMatrix::from_bf16_amx(t, &wb, n, k);
             }
             PackedMatrix::from_bf16(&wb, n, k)

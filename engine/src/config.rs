@@ -223,12 +223,12 @@ impl Config {
         if !raw.d_model.is_multiple_of(raw.n_heads) {
             return Err(bad("n_heads", "must divide d_model"));
         }
-        if raw.d_model / raw.n_heads > crate::backend::cpu::attention::MAX_HEAD_DIM {
+        if raw.d_model / raw.n_heads > crate::backend::cpu::MAX_HEAD_DIM {
             return Err(bad(
                 "n_heads",
                 format!(
                     "head size d_model / n_heads must be at most {}",
-                    crate::backend::cpu::attention::MAX_HEAD_DIM
+                    crate::backend::cpu::MAX_HEAD_DIM
                 ),
             ));
         }

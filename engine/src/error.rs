@@ -1,7 +1,9 @@
 //! Error types, one enum per layer: loading a model ([`LoadError`]) and running it
-//! ([`DecodeError`]).
+//! ([`DecodeError`]); both carry the device failures of [`BackendError`].
 
 use std::path::PathBuf;
+
+use crate::backend::BackendError;
 
 /// Why a model directory could not be loaded.
 #[derive(Debug, thiserror::Error)]
@@ -76,6 +78,9 @@ pub enum LoadError {
         /// The tensor name.
         name: String,
     },
+    /// The backend could not hold the weights (out of device memory, device lost).
+    #[error("uploading the weights failed: {0}")]
+    Backend(#[from] BackendError),
 }
 
 /// Why a request could not be decoded.
@@ -165,4 +170,15 @@ pub enum DecodeError {
     /// The request was cancelled.
     #[error("cancelled")]
     Cancelled,
+    /// The device the model runs on failed; the request itself may be fine.
+    #[error("the backend failed: {0}")]
+    Backend(#[from] BackendError),
+}
+
+impl DecodeError {
+    /// True where the request is not at fault: a device failure that retrying (here or on
+    /// another replica) may get past.
+    pub fn is_backend(&self) -> bool {
+        matches!(self, Self::Backend(_))
+    }
 }

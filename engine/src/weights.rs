@@ -60,7 +60,7 @@ impl TensorData {
 
 /// Widens a bf16 bit pattern.
 pub fn bf16_to_f32(b: u16) -> f32 {
-    f32::from_bits(u32::from(b) << 16)
+    half::bf16::from_bits(b).to_f32()
 }
 
 /// One checked tensor.

@@ -126,7 +126,7 @@ fn same_request_and_seed_give_the_same_tokens_in_any_batch() {
         let alone = generate(&model, &request(9, spec), &CancelToken::new(), |_| {})
             .unwrap()
             .tokens;
-        let mut batch = DecodeBatch::new(Arc::clone(&model), 2);
+        let mut batch = DecodeBatch::new(Arc::clone(&model), 2).unwrap();
         let mut tokens: HashMap<u64, Vec<u16>> = HashMap::new();
         let others = [
             batch.add(&request(1, !spec)).unwrap(),
@@ -135,7 +135,7 @@ fn same_request_and_seed_give_the_same_tokens_in_any_batch() {
         let target = batch.add(&request(9, spec)).unwrap();
         let mut steps = 0;
         while !batch.is_empty() {
-            for ev in batch.step() {
+            for ev in batch.step().unwrap() {
                 tokens
                     .entry(ev.id)
                     .or_default()
@@ -175,7 +175,7 @@ fn the_view_conditions_generation_and_is_required() {
         generate(&model, &no_view, &CancelToken::new(), |_| {}),
         Err(DecodeError::MissingView)
     );
-    let mut batch = DecodeBatch::new(Arc::clone(&model), 2);
+    let mut batch = DecodeBatch::new(Arc::clone(&model), 2).unwrap();
     assert_eq!(batch.add(&no_view), Err(DecodeError::MissingView));
     assert!(batch.is_empty());
     assert_eq!(

@@ -8,7 +8,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use meshpad_engine::backend::cpu::dispatch::Isa;
+use meshpad_engine::backend::cpu::Isa;
 use meshpad_engine::backend::cpu::KvPrecision;
 use meshpad_engine::{AdditionModel, CpuBackend, DeletionModel, VertexCounts, ViewAngles};
 use safetensors::{Dtype, SafeTensors};

@@ -30,10 +30,18 @@ pub enum ModelError {
 
 impl From<meshpad_engine::DecodeError> for ModelError {
     fn from(e: meshpad_engine::DecodeError) -> Self {
+        use meshpad_engine::backend::BackendError;
         use meshpad_engine::DecodeError as D;
         match e {
             D::Cancelled => ModelError::Cancelled,
             D::NonFiniteLogits | D::UnknownSequence(_) => ModelError::Internal(e.to_string()),
+            D::Backend(ref b) => match b {
+                BackendError::OutOfMemory { .. } => ModelError::Overloaded(e.to_string()),
+                BackendError::DeviceLost(_) | BackendError::Unavailable(_) => {
+                    ModelError::Unavailable(e.to_string())
+                }
+                _ => ModelError::Internal(e.to_string()),
+            },
             other => ModelError::Rejected(other.to_string()),
         }
     }

@@ -180,8 +180,8 @@ fn request(cfg: &Config, seed: u64, use_speculator: bool, tokens: usize) -> Addi
 /// tokens; returns aggregate tokens/s over the decode steps. The batch is reused from round
 /// to round, as a service keeps one batch for its whole life: its cache slots and scratch
 /// are in memory already from the second round on.
-fn decode_rate(
-    batch: &mut DecodeBatch<CpuBackend>,
+fn decode_rate<B: Backend>(
+    batch: &mut DecodeBatch<B>,
     n: usize,
     spec: bool,
     tokens: usize,
@@ -195,7 +195,7 @@ fn decode_rate(
     let start = Instant::now();
     let mut total = 0usize;
     while !batch.is_empty() {
-        let events: Vec<_> = batch.step().to_vec();
+        let events: Vec<_> = batch.step()?.to_vec();
         let mut done = Vec::new();
         for ev in &events {
             if let Some(c) = counts.iter_mut().find(|c| c.0 == ev.id) {
@@ -250,14 +250,14 @@ struct Rounds {
 }
 
 impl Rounds {
-    fn measure(
-        model: &Arc<AdditionModel<CpuBackend>>,
+    fn measure<B: Backend>(
+        model: &Arc<AdditionModel<B>>,
         rounds: usize,
         tokens: usize,
     ) -> anyhow::Result<Self> {
         let mut r = Rounds::default();
-        let mut one = DecodeBatch::new(Arc::clone(model), 1);
-        let mut eight = DecodeBatch::new(Arc::clone(model), 8);
+        let mut one = DecodeBatch::new(Arc::clone(model), 1)?;
+        let mut eight = DecodeBatch::new(Arc::clone(model), 8)?;
         // Warm-up: page in the weights and both batches' cache slots, spin up the pool.
         decode_rate(&mut one, 1, true, tokens)?;
         decode_rate(&mut eight, 8, true, tokens)?;
@@ -337,104 +337,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.repeat == 0 {
         bail!("--repeat must be positive");
     }
-    let threads = args.threads.unwrap_or(0);
-    let backend = Arc::new(CpuBackend::new(threads).with_kv_precision(args.kv.into()));
+    let backend =
+        Arc::new(CpuBackend::new(args.threads.unwrap_or(0)).with_kv_precision(args.kv.into()));
     let threads = backend.threads();
     let tmp = std::env::temp_dir().join(format!("meshpad-bench-{}", std::process::id()));
-    let result = (|| -> anyhow::Result<Value> {
-        let add_dir = resolve(
-            args.model.as_deref(),
-            "models/addition",
-            ModelType::Addition,
-            &tmp,
-        )?;
-        let del_dir = resolve(
-            args.deletion_model.as_deref(),
-            "models/deletion",
-            ModelType::Deletion,
-            &tmp,
-        )?;
-        let model = Arc::new(
-            AdditionModel::load(&add_dir.path, Arc::clone(&backend))
-                .with_context(|| format!("loading {}", add_dir.path.display()))?,
-        );
-        let cfg = model.config().clone();
-        if args.tokens + 2 > cfg.max_seq_len {
-            bail!(
-                "--tokens {} does not fit max_seq_len {}",
-                args.tokens,
-                cfg.max_seq_len
-            );
-        }
-        // Prefill into a batch's warm cache slot (a service's steady state); the first add
-        // pages the slot and the weights in and is not timed.
-        let mut pb = DecodeBatch::new(Arc::clone(&model), 1);
-        let mut prefill = || -> anyhow::Result<()> {
-            let id = pb.add(&request(&cfg, 0, true, 0))?;
-            pb.remove(id)?;
-            Ok(())
-        };
-        prefill()?;
-        let prefill_ms = median_ms(5, prefill)?;
-        let rounds = Rounds::measure(&model, args.repeat, args.tokens)?;
-        let spec = median(rounds.spec.clone());
-        let no_spec = median(rounds.no_spec.clone());
-        let batch8 = median(rounds.batch8.clone());
-
-        let deletion = DeletionModel::load(&del_dir.path, Arc::clone(&backend))
-            .with_context(|| format!("loading {}", del_dir.path.display()))?;
-        let dcfg = deletion.config().clone();
-        let body = strip_body((args.tokens / 3).clamp(3, (dcfg.max_seq_len - 2) / 3));
-        let dstrokes = strokes(dcfg.image_size, 1);
-        let dsketch = dstrokes.to_model_input();
-        let camera = Camera::new(BENCH_VIEW.azimuth_deg, BENCH_VIEW.elevation_deg)?;
-        // The body is a synthetic strip, not a mesh with a render: features against an empty
-        // render (nothing hidden), the same cost as any other render's.
-        let render = CpuRenderer.render(&[], &[], &camera, dcfg.image_size as u32)?;
-        let counts = vertex_features(&dstrokes, &camera, &body, &render)?;
-        let view = Some(BENCH_VIEW);
-        deletion.predict(&dsketch, view, &body, Some(&counts))?;
-        let deletion_ms = median_ms(5, || {
-            deletion.predict(&dsketch, view, &body, Some(&counts))?;
-            Ok(())
-        })?;
-
-        let mut out = json!({
-            "backend": backend.name(),
-            "threads": threads,
-            "model": if add_dir.random { "random-init default config (seed 0, BF16)".to_owned() } else { add_dir.path.display().to_string() },
-            "view": format!(
-                "fixed: azimuth {}, elevation {} (top-front-left)",
-                BENCH_VIEW.azimuth_deg, BENCH_VIEW.elevation_deg
-            ),
-            "tokens": args.tokens,
-            "tokens_per_s": round(spec),
-            "tokens_per_s_no_spec": round(no_spec),
-            "tokens_per_s_batch8": round(batch8),
-            "speculator_speedup": round(Rounds::ratio(&rounds.spec, &rounds.no_spec)),
-            "batch8_speedup": round(Rounds::ratio(&rounds.batch8, &rounds.spec)),
-            "rounds": args.repeat,
-            "tokens_per_s_range": Rounds::range(&rounds.spec),
-            "tokens_per_s_no_spec_range": Rounds::range(&rounds.no_spec),
-            "tokens_per_s_batch8_range": Rounds::range(&rounds.batch8),
-            "prefill_ms": round(prefill_ms),
-            "deletion_ms": round(deletion_ms),
-            "deletion_tokens": body.len() + 2,
-        });
-        if args.with_reference {
-            let r = reference(&add_dir.path, threads, args.tokens)?;
-            let rt = r
-                .get("reference_tokens_per_s")
-                .and_then(Value::as_f64)
-                .context("reference JSON lacks reference_tokens_per_s")?;
-            out["reference_tokens_per_s"] = json!(rt);
-            out["ratio_no_spec_vs_reference"] = json!(round(no_spec / rt));
-            out["ratio_spec_vs_reference"] = json!(round(spec / rt));
-            out["ratio_batch8_vs_reference"] = json!(round(batch8 / rt));
-            out["reference"] = r;
-        }
-        Ok(out)
-    })();
+    let result = measure(&args, backend, threads, &tmp);
     // The temporary model is only for this run.
     let _ = std::fs::remove_dir_all(&tmp);
     let out = result?;
@@ -446,6 +353,107 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// Every figure of the report, on `backend` (`threads`: what the reference gets).
+fn measure<B: Backend>(
+    args: &Args,
+    backend: Arc<B>,
+    threads: usize,
+    tmp: &Path,
+) -> anyhow::Result<Value> {
+    let add_dir = resolve(
+        args.model.as_deref(),
+        "models/addition",
+        ModelType::Addition,
+        tmp,
+    )?;
+    let del_dir = resolve(
+        args.deletion_model.as_deref(),
+        "models/deletion",
+        ModelType::Deletion,
+        tmp,
+    )?;
+    let model = Arc::new(
+        AdditionModel::load(&add_dir.path, Arc::clone(&backend))
+            .with_context(|| format!("loading {}", add_dir.path.display()))?,
+    );
+    let cfg = model.config().clone();
+    if args.tokens + 2 > cfg.max_seq_len {
+        bail!(
+            "--tokens {} does not fit max_seq_len {}",
+            args.tokens,
+            cfg.max_seq_len
+        );
+    }
+    // Prefill into a batch's warm cache slot (a service's steady state); the first add
+    // pages the slot and the weights in and is not timed.
+    let mut pb = DecodeBatch::new(Arc::clone(&model), 1)?;
+    let mut prefill = || -> anyhow::Result<()> {
+        let id = pb.add(&request(&cfg, 0, true, 0))?;
+        pb.remove(id)?;
+        Ok(())
+    };
+    prefill()?;
+    let prefill_ms = median_ms(5, prefill)?;
+    let rounds = Rounds::measure(&model, args.repeat, args.tokens)?;
+    let spec = median(rounds.spec.clone());
+    let no_spec = median(rounds.no_spec.clone());
+    let batch8 = median(rounds.batch8.clone());
+
+    let deletion = DeletionModel::load(&del_dir.path, Arc::clone(&backend))
+        .with_context(|| format!("loading {}", del_dir.path.display()))?;
+    let dcfg = deletion.config().clone();
+    let body = strip_body((args.tokens / 3).clamp(3, (dcfg.max_seq_len - 2) / 3));
+    let dstrokes = strokes(dcfg.image_size, 1);
+    let dsketch = dstrokes.to_model_input();
+    let camera = Camera::new(BENCH_VIEW.azimuth_deg, BENCH_VIEW.elevation_deg)?;
+    // The body is a synthetic strip, not a mesh with a render: features against an empty
+    // render (nothing hidden), the same cost as any other render's.
+    let render = CpuRenderer.render(&[], &[], &camera, dcfg.image_size as u32)?;
+    let counts = vertex_features(&dstrokes, &camera, &body, &render)?;
+    let view = Some(BENCH_VIEW);
+    deletion.predict(&dsketch, view, &body, Some(&counts))?;
+    let deletion_ms = median_ms(5, || {
+        deletion.predict(&dsketch, view, &body, Some(&counts))?;
+        Ok(())
+    })?;
+
+    let mut out = json!({
+        "backend": backend.name(),
+        "threads": threads,
+        "model": if add_dir.random { "random-init default config (seed 0, BF16)".to_owned() } else { add_dir.path.display().to_string() },
+        "view": format!(
+            "fixed: azimuth {}, elevation {} (top-front-left)",
+            BENCH_VIEW.azimuth_deg, BENCH_VIEW.elevation_deg
+        ),
+        "tokens": args.tokens,
+        "tokens_per_s": round(spec),
+        "tokens_per_s_no_spec": round(no_spec),
+        "tokens_per_s_batch8": round(batch8),
+        "speculator_speedup": round(Rounds::ratio(&rounds.spec, &rounds.no_spec)),
+        "batch8_speedup": round(Rounds::ratio(&rounds.batch8, &rounds.spec)),
+        "rounds": args.repeat,
+        "tokens_per_s_range": Rounds::range(&rounds.spec),
+        "tokens_per_s_no_spec_range": Rounds::range(&rounds.no_spec),
+        "tokens_per_s_batch8_range": Rounds::range(&rounds.batch8),
+        "prefill_ms": round(prefill_ms),
+        "deletion_ms": round(deletion_ms),
+        "deletion_tokens": body.len() + 2,
+    });
+    if args.with_reference {
+        let r = reference(&add_dir.path, threads, args.tokens)?;
+        let rt = r
+            .get("reference_tokens_per_s")
+            .and_then(Value::as_f64)
+            .context("reference JSON lacks reference_tokens_per_s")?;
+        out["reference_tokens_per_s"] = json!(rt);
+        out["ratio_no_spec_vs_reference"] = json!(round(no_spec / rt));
+        out["ratio_spec_vs_reference"] = json!(round(spec / rt));
+        out["ratio_batch8_vs_reference"] = json!(round(batch8 / rt));
+        out["reference"] = r;
+    }
+    Ok(out)
 }
 
 fn round(x: f64) -> f64 {

@@ -7,25 +7,33 @@
 //! the kernels implement (a GEMM with its bias and activation, a residual add with the next
 //! LayerNorm, attention over the cache including the cache update). A backend keeps tensors
 //! where its kernels run; the host only writes inputs and reads logits, both through caller
-//! buffers, so a device backend (Vulkan next) implements the same trait with buffer uploads and
-//! downloads and no other change to the graphs.
+//! buffers. Two backends implement it: [`cpu`] (hand-written SIMD kernels) and [`vulkan`]
+//! (compute shaders through raw Vulkan); [`select`] picks one at run time.
+//!
+//! Every operation can fail with a [`BackendError`]: a device can be lost or run out of
+//! memory, and that reaches the caller as a value. A device backend may record operations and
+//! run them later; [`Backend::read`] (and [`Backend::finish`]) wait for everything recorded
+//! before it, so a device error may surface there rather than at the operation that caused it.
 //!
 //! Tensors carry a row capacity fixed at creation; [`Backend::set_rows`] changes the logical row
 //! count within it without allocating, which is what keeps the decode loop allocation-free.
 
+mod args;
 pub mod cpu;
+mod error;
 
 use std::fmt;
 
-pub use cpu::attention::AttnSeq;
-pub use cpu::gemm::Act;
+pub use args::{Act, AttnSeq};
+pub use error::{BackendError, BackendResult};
 
 use crate::weights::TensorData;
 
 /// Operations the model graphs run; see the module docs.
 ///
 /// Sizes passed in are checked by the model code (they follow from the config); a backend may
-/// panic on inconsistent sizes, which would be a bug in the engine, not bad input.
+/// panic on inconsistent sizes, which would be a bug in the engine, not bad input. Device
+/// failures are returned as [`BackendError`]s.
 pub trait Backend: Send + Sync + fmt::Debug + 'static {
     /// A weight matrix `[out, in]`.
     type Matrix: Send + Sync + fmt::Debug;
@@ -38,19 +46,25 @@ pub trait Backend: Send + Sync + fmt::Debug + 'static {
     fn name(&self) -> String;
 
     /// Uploads a row-major weight matrix `[rows, cols]`.
-    fn matrix(&self, rows: usize, cols: usize, data: &TensorData) -> Self::Matrix;
+    fn matrix(&self, rows: usize, cols: usize, data: &TensorData) -> BackendResult<Self::Matrix>;
     /// A zeroed tensor with room for `rows` rows.
-    fn tensor(&self, rows: usize, cols: usize) -> Self::Tensor;
+    fn tensor(&self, rows: usize, cols: usize) -> BackendResult<Self::Tensor>;
     /// A tensor holding `data` (`rows * cols` values).
-    fn tensor_from(&self, rows: usize, cols: usize, data: &[f32]) -> Self::Tensor;
+    fn tensor_from(&self, rows: usize, cols: usize, data: &[f32]) -> BackendResult<Self::Tensor>;
     /// Logical row count.
     fn rows(&self, t: &Self::Tensor) -> usize;
     /// Sets the logical row count; grows the capacity (allocating) only if needed.
-    fn set_rows(&self, t: &mut Self::Tensor, rows: usize);
+    fn set_rows(&self, t: &mut Self::Tensor, rows: usize) -> BackendResult<()>;
     /// Writes `data` into rows starting at `row0`.
-    fn write(&self, t: &mut Self::Tensor, row0: usize, data: &[f32]);
-    /// Copies rows `row0 .. row0 + out.len() / cols` into `out`.
-    fn read(&self, t: &Self::Tensor, row0: usize, out: &mut [f32]);
+    fn write(&self, t: &mut Self::Tensor, row0: usize, data: &[f32]) -> BackendResult<()>;
+    /// Copies rows `row0 .. row0 + out.len() / cols` into `out`, after everything recorded
+    /// before it has run.
+    fn read(&self, t: &Self::Tensor, row0: usize, out: &mut [f32]) -> BackendResult<()>;
+    /// Waits until everything recorded so far has run (benchmarks time with it). A backend
+    /// that runs each operation when it is called has nothing to wait for.
+    fn finish(&self) -> BackendResult<()> {
+        Ok(())
+    }
 
     /// Copies `rows` rows of `src` from `src_row0` to `dst` at `dst_row0`.
     fn copy_rows(
@@ -60,11 +74,16 @@ pub trait Backend: Send + Sync + fmt::Debug + 'static {
         rows: usize,
         dst: &mut Self::Tensor,
         dst_row0: usize,
-    );
+    ) -> BackendResult<()>;
     /// `out[r] = sum_j tables[j][ids[r * tables.len() + j]]`.
-    fn embed(&self, tables: &[&Self::Tensor], ids: &[u32], out: &mut Self::Tensor);
+    fn embed(
+        &self,
+        tables: &[&Self::Tensor],
+        ids: &[u32],
+        out: &mut Self::Tensor,
+    ) -> BackendResult<()>;
     /// `x += y`, same shape.
-    fn add(&self, x: &mut Self::Tensor, y: &Self::Tensor);
+    fn add(&self, x: &mut Self::Tensor, y: &Self::Tensor) -> BackendResult<()>;
     /// `out = act(x W^T + bias)`.
     fn linear(
         &self,
@@ -73,7 +92,7 @@ pub trait Backend: Send + Sync + fmt::Debug + 'static {
         bias: Option<&Self::Tensor>,
         act: Act,
         out: &mut Self::Tensor,
-    );
+    ) -> BackendResult<()>;
     /// `out = LN(x)`.
     fn layer_norm(
         &self,
@@ -82,7 +101,7 @@ pub trait Backend: Send + Sync + fmt::Debug + 'static {
         b: &Self::Tensor,
         eps: f32,
         out: &mut Self::Tensor,
-    );
+    ) -> BackendResult<()>;
     /// `x += delta; out = LN(x)`.
     fn add_layer_norm(
         &self,
@@ -92,7 +111,7 @@ pub trait Backend: Send + Sync + fmt::Debug + 'static {
         b: &Self::Tensor,
         eps: f32,
         out: &mut Self::Tensor,
-    );
+    ) -> BackendResult<()>;
     /// The speculator step: `out = GELU(RMSLN(x + alpha * table[ids[r]]) * w + b)`.
     #[allow(clippy::too_many_arguments)]
     fn spec_mix(
@@ -105,9 +124,15 @@ pub trait Backend: Send + Sync + fmt::Debug + 'static {
         b: &Self::Tensor,
         eps: f32,
         out: &mut Self::Tensor,
-    );
+    ) -> BackendResult<()>;
     /// `out[i] = concat(x[starts[i]], ..., x[starts[i] + width - 1])`.
-    fn gather_rows(&self, x: &Self::Tensor, starts: &[usize], width: usize, out: &mut Self::Tensor);
+    fn gather_rows(
+        &self,
+        x: &Self::Tensor,
+        starts: &[usize],
+        width: usize,
+        out: &mut Self::Tensor,
+    ) -> BackendResult<()>;
 
     /// How many independent parts of a workload [`Backend::run_parts`] runs at once (1: one
     /// after another).
@@ -120,10 +145,16 @@ pub trait Backend: Send + Sync + fmt::Debug + 'static {
     /// results do not depend on its thread split), so that a decode batch split into parts
     /// synchronises once per step instead of once per kernel. The default runs the parts one
     /// after another on `self`.
-    fn run_parts(&self, parts: usize, f: &(dyn Fn(usize, &Self) + Sync)) {
+    /// Stops at the first part that fails and returns its error (parts already running finish).
+    fn run_parts(
+        &self,
+        parts: usize,
+        f: &(dyn Fn(usize, &Self) -> BackendResult<()> + Sync),
+    ) -> BackendResult<()> {
         for i in 0..parts {
-            f(i, self);
+            f(i, self)?;
         }
+        Ok(())
     }
 
     /// A cache for `slots` sequences of up to `capacity` positions.
@@ -134,9 +165,9 @@ pub trait Backend: Send + Sync + fmt::Debug + 'static {
         head_dim: usize,
         capacity: usize,
         slots: usize,
-    ) -> Self::KvCache;
+    ) -> BackendResult<Self::KvCache>;
     /// Grows a cache to at least `slots` slots.
-    fn kv_ensure_slots(&self, cache: &mut Self::KvCache, slots: usize);
+    fn kv_ensure_slots(&self, cache: &mut Self::KvCache, slots: usize) -> BackendResult<()>;
     /// Stores the keys and values of `qkv` (`[rows, 3d]`) at each sequence's positions, then
     /// `out = softmax(q k^T / sqrt(dh) + mask) v` per head (mask from [`AttnSeq::prefix`]).
     fn attention(
@@ -146,5 +177,5 @@ pub trait Backend: Send + Sync + fmt::Debug + 'static {
         layer: usize,
         seqs: &[AttnSeq],
         out: &mut Self::Tensor,
-    );
+    ) -> BackendResult<()>;
 }

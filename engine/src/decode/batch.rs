@@ -17,10 +17,14 @@
 //! tokens of a request and seed do not depend on the batch or the part. Scratch tensors and
 //! host buffers are sized at creation for `max_batch` sequences per part; a step allocates
 //! nothing unless a part grows beyond that.
+//!
+//! A step that fails on the backend ([`DecodeError::Backend`]) ends every live sequence of
+//! the batch: their caches may be half-written, so none of them can continue. The batch stays
+//! usable for new sequences where the backend itself still is.
 
 use std::sync::{Arc, Mutex, PoisonError};
 
-use crate::backend::{Act, AttnSeq, Backend};
+use crate::backend::{Act, AttnSeq, Backend, BackendError, BackendResult};
 use crate::conditioning::ViewAngles;
 use crate::decode::grammar::{Face, FinishReason, Grammar};
 use crate::decode::sampling::{Sampler, SamplingParams};
@@ -100,28 +104,47 @@ pub struct DecodeBatch<B: Backend> {
 }
 
 /// One part of a batch: its sequences, their cache and the scratch of their steps.
+///
+/// A step's rows are every sequence's pending tokens back to back; the device tensors are
+/// sized for `3 * max_batch` such rows (or `max_batch` where there is one row per sequence).
 #[derive(Debug)]
 struct Part<B: Backend> {
+    /// Keys and values of every slot of this part.
     cache: B::KvCache,
+    /// Slots the cache holds.
     slots: usize,
-    free: Vec<usize>,
+    /// Slots no sequence uses.
+    free_slots: Vec<usize>,
     seqs: Vec<Seq>,
-    x: B::Tensor,
-    h: B::Tensor,
+    /// The decoder's residual stream over the step's rows (starts as their embeddings).
+    stream: B::Tensor,
+    /// `ln_f(stream)` after the decoder: the hidden state of every row.
+    hidden: B::Tensor,
     scratch: Scratch<B>,
-    last: B::Tensor,
+    /// The hidden state at each sequence's last row, `[seqs, d]` (the head's input).
+    last_hidden: B::Tensor,
+    /// Head or speculator logits, `[seqs, vocab]`.
     logits: B::Tensor,
-    s0: B::Tensor,
-    tmp: B::Tensor,
-    s1: B::Tensor,
-    s2: B::Tensor,
-    host: Vec<f32>,
-    ids: Vec<TokenIds>,
-    flat: Vec<u32>,
-    attn: Vec<AttnSeq>,
+    /// The speculator's input: `last_hidden` of the sequences that sampled an x coordinate.
+    spec_input: B::Tensor,
+    /// The speculator stage's projection before mixing (scratch).
+    spec_proj: B::Tensor,
+    /// The speculator's state after stage 0 (it predicts y) and after stage 1 (z).
+    spec_state_y: B::Tensor,
+    spec_state_z: B::Tensor,
+    /// Logits read back to the host for sampling.
+    host_logits: Vec<f32>,
+    /// The embedding ids of the step's rows, and the same flattened for the backend.
+    row_ids: Vec<TokenIds>,
+    flat_ids: Vec<u32>,
+    /// Each sequence's rows in the attention call.
+    attn_seqs: Vec<AttnSeq>,
+    /// Index of each sequence's last row.
     last_rows: Vec<usize>,
-    spec_rows: Vec<usize>,
-    spec_ids: Vec<u32>,
+    /// Sequences (indices into `seqs`) the speculator runs for, and the token each fed it
+    /// last (x, then y).
+    spec_seqs: Vec<usize>,
+    spec_tokens: Vec<u32>,
     events: Vec<SeqEvent>,
 }
 
@@ -131,19 +154,19 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
 
 impl<B: Backend> DecodeBatch<B> {
     /// An empty batch with scratch for `max_batch` sequences.
-    pub fn new(model: Arc<AdditionModel<B>>, max_batch: usize) -> Self {
+    pub fn new(model: Arc<AdditionModel<B>>, max_batch: usize) -> Result<Self, DecodeError> {
         let be = &**model.backend();
         let nb = max_batch.max(1);
         let n_parts = be.parallel_parts().clamp(1, nb);
         let parts = (0..n_parts)
-            .map(|_| Mutex::new(Part::new(&model, nb)))
-            .collect();
-        Self {
+            .map(|_| Part::new(&model, nb).map(Mutex::new))
+            .collect::<BackendResult<_>>()?;
+        Ok(Self {
             parts,
             next_id: 0,
             events: Vec::with_capacity(nb),
             model,
-        }
+        })
     }
 
     /// Live sequences.
@@ -183,19 +206,24 @@ impl<B: Backend> DecodeBatch<B> {
             .map(|p| p.get_mut().unwrap_or_else(PoisonError::into_inner))
             .min_by_key(|p| p.seqs.len())
             .expect("a batch has at least one part");
-        let slot = match part.free.pop() {
+        let slot = match part.free_slots.pop() {
             Some(s) => s,
             None => {
-                part.slots += 1;
                 self.model
                     .backend()
-                    .kv_ensure_slots(&mut part.cache, part.slots);
+                    .kv_ensure_slots(&mut part.cache, part.slots + 1)?;
+                part.slots += 1;
                 part.slots - 1
             }
         };
         let ids = AdditionModel::<B>::token_ids(&req.kept, &[]);
-        self.model
-            .prefill(&mut part.cache, slot, &req.sketch, req.view, &ids);
+        if let Err(e) = self
+            .model
+            .prefill(&mut part.cache, slot, &req.sketch, req.view, &ids)
+        {
+            part.free_slots.push(slot);
+            return Err(e.into());
+        }
         let id = self.next_id;
         self.next_id += 1;
         part.seqs.push(Seq {
@@ -223,15 +251,16 @@ impl<B: Backend> DecodeBatch<B> {
             let part = p.get_mut().unwrap_or_else(PoisonError::into_inner);
             if let Some(i) = part.seqs.iter().position(|s| s.id == id) {
                 let s = part.seqs.swap_remove(i);
-                part.free.push(s.slot);
+                part.free_slots.push(s.slot);
                 return Ok(());
             }
         }
         Err(DecodeError::UnknownSequence(id))
     }
 
-    /// Advances every live sequence by one step; returns one event per sequence.
-    pub fn step(&mut self) -> &[SeqEvent] {
+    /// Advances every live sequence by one step; returns one event per sequence. On a
+    /// backend error every live sequence is dropped (see the module docs).
+    pub fn step(&mut self) -> Result<&[SeqEvent], DecodeError> {
         self.events.clear();
         let model = &*self.model;
         let be = &**model.backend();
@@ -243,24 +272,33 @@ impl<B: Backend> DecodeBatch<B> {
             p.events.clear();
             busy += usize::from(!p.seqs.is_empty());
         }
-        if busy == 1 {
+        let stepped = if busy == 1 {
             // One part: its kernels use every thread.
-            if let Some(p) = parts.iter().find(|p| !lock(p).seqs.is_empty()) {
-                lock(p).step(model, be);
+            match parts.iter().find(|p| !lock(p).seqs.is_empty()) {
+                Some(p) => lock(p).step(model, be),
+                None => Ok(()),
             }
         } else if busy > 1 {
             // Several: one part per thread, kernels inline (an empty part returns at once).
-            be.run_parts(parts.len(), &|k, be_k| lock(&parts[k]).step(model, be_k));
+            be.run_parts(parts.len(), &|k, be_k| lock(&parts[k]).step(model, be_k))
+        } else {
+            Ok(())
+        };
+        if let Err(e) = stepped {
+            for p in &self.parts {
+                lock(p).drop_all();
+            }
+            return Err(DecodeError::Backend(e));
         }
         for p in &self.parts {
             self.events.extend_from_slice(&lock(p).events);
         }
-        &self.events
+        Ok(&self.events)
     }
 }
 
 impl<B: Backend> Part<B> {
-    fn new(model: &AdditionModel<B>, nb: usize) -> Self {
+    fn new(model: &AdditionModel<B>, nb: usize) -> BackendResult<Self> {
         let be = &**model.backend();
         let cfg = model.config();
         let (d, v) = (cfg.d_model, cfg.vocab);
@@ -272,57 +310,65 @@ impl<B: Backend> Part<B> {
             cfg.head_dim(),
             capacity,
             0,
-        );
-        Self {
+        )?;
+        Ok(Self {
             cache,
             slots: 0,
-            free: Vec::with_capacity(nb),
+            free_slots: Vec::with_capacity(nb),
             seqs: Vec::with_capacity(nb),
-            x: be.tensor(rows, d),
-            h: be.tensor(rows, d),
-            scratch: Scratch::new(be, cfg, rows),
-            last: be.tensor(nb, d),
-            logits: be.tensor(nb, v),
-            s0: be.tensor(nb, d),
-            tmp: be.tensor(nb, d),
-            s1: be.tensor(nb, d),
-            s2: be.tensor(nb, d),
-            host: vec![0.0; nb * v],
-            ids: Vec::with_capacity(rows),
-            flat: Vec::with_capacity(rows * 4),
-            attn: Vec::with_capacity(nb),
+            stream: be.tensor(rows, d)?,
+            hidden: be.tensor(rows, d)?,
+            scratch: Scratch::new(be, cfg, rows)?,
+            last_hidden: be.tensor(nb, d)?,
+            logits: be.tensor(nb, v)?,
+            spec_input: be.tensor(nb, d)?,
+            spec_proj: be.tensor(nb, d)?,
+            spec_state_y: be.tensor(nb, d)?,
+            spec_state_z: be.tensor(nb, d)?,
+            host_logits: vec![0.0; nb * v],
+            row_ids: Vec::with_capacity(rows),
+            flat_ids: Vec::with_capacity(rows * 4),
+            attn_seqs: Vec::with_capacity(nb),
             last_rows: Vec::with_capacity(nb),
-            spec_rows: Vec::with_capacity(nb),
-            spec_ids: Vec::with_capacity(nb),
+            spec_seqs: Vec::with_capacity(nb),
+            spec_tokens: Vec::with_capacity(nb),
             events: Vec::with_capacity(nb),
+        })
+    }
+
+    /// Ends every sequence without an event (after a failed step) and frees their slots.
+    fn drop_all(&mut self) {
+        self.events.clear();
+        for s in self.seqs.drain(..) {
+            self.free_slots.push(s.slot);
         }
     }
 
     /// One step of this part's sequences on `be`; leaves their events in `self.events`.
-    fn step(&mut self, model: &AdditionModel<B>, be: &B) {
+    fn step(&mut self, model: &AdditionModel<B>, be: &B) -> Result<(), BackendError> {
         self.events.clear();
         if self.seqs.is_empty() {
-            return;
+            return Ok(());
         }
         let cfg = model.config();
         let (p, v) = (cfg.prefix_len(), cfg.vocab);
 
         // 1. The pending rows of every sequence, in one decoder pass.
-        self.ids.clear();
-        self.attn.clear();
+        self.row_ids.clear();
+        self.attn_seqs.clear();
         self.last_rows.clear();
         let mut row = 0;
         for s in self.seqs.iter_mut() {
             for i in 0..s.n_pending {
                 let t = s.pending[i];
-                self.ids.push([
+                self.row_ids.push([
                     u32::from(t),
                     u32::from(s.run.next(t)),
                     1,
                     (s.len + i) as u32,
                 ]);
             }
-            self.attn.push(AttnSeq {
+            self.attn_seqs.push(AttnSeq {
                 slot: s.slot,
                 row0: row,
                 rows: s.n_pending,
@@ -335,38 +381,38 @@ impl<B: Backend> Part<B> {
         }
         model
             .decoder
-            .embed(be, &self.ids, &mut self.flat, &mut self.x);
-        be.set_rows(&mut self.h, row);
+            .embed(be, &self.row_ids, &mut self.flat_ids, &mut self.stream)?;
+        be.set_rows(&mut self.hidden, row)?;
         model.decoder.forward(
             be,
             &mut self.scratch,
-            &mut self.x,
-            &mut self.h,
+            &mut self.stream,
+            &mut self.hidden,
             cfg.ln_eps,
             &mut self.cache,
-            &self.attn,
-        );
+            &self.attn_seqs,
+        )?;
 
         // 2. Head logits at each sequence's last row.
         let n = self.seqs.len();
-        be.gather_rows(&self.h, &self.last_rows, 1, &mut self.last);
+        be.gather_rows(&self.hidden, &self.last_rows, 1, &mut self.last_hidden)?;
         be.linear(
-            &self.last,
+            &self.last_hidden,
             &model.head.w,
             None,
             Act::Identity,
             &mut self.logits,
-        );
-        if self.host.len() < n * v {
-            self.host.resize(n * v, 0.0);
+        )?;
+        if self.host_logits.len() < n * v {
+            self.host_logits.resize(n * v, 0.0);
         }
-        be.read(&self.logits, 0, &mut self.host[..n * v]);
+        be.read(&self.logits, 0, &mut self.host_logits[..n * v])?;
 
         // 3. Sample; queue x coordinates for the speculator.
-        self.spec_rows.clear();
-        self.spec_ids.clear();
+        self.spec_seqs.clear();
+        self.spec_tokens.clear();
         for (i, s) in self.seqs.iter_mut().enumerate() {
-            let logits = &mut self.host[i * v..(i + 1) * v];
+            let logits = &mut self.host_logits[i * v..(i + 1) * v];
             let mut ev = SeqEvent {
                 id: s.id,
                 tokens: [0; 3],
@@ -385,8 +431,8 @@ impl<B: Backend> Part<B> {
                     s.pending[0] = t;
                     s.n_pending = 1;
                     if s.use_spec && is_coordinate(t) {
-                        self.spec_rows.push(i);
-                        self.spec_ids.push(u32::from(t));
+                        self.spec_seqs.push(i);
+                        self.spec_tokens.push(u32::from(t));
                     }
                 }
             }
@@ -394,32 +440,32 @@ impl<B: Backend> Part<B> {
         }
 
         // 4. The speculator: y from (h, x), then z from (s1, y), for all queued rows at once.
-        if !self.spec_rows.is_empty() {
-            let ns = self.spec_rows.len();
-            be.gather_rows(&self.last, &self.spec_rows, 1, &mut self.s0);
+        if !self.spec_seqs.is_empty() {
+            let ns = self.spec_seqs.len();
+            be.gather_rows(&self.last_hidden, &self.spec_seqs, 1, &mut self.spec_input)?;
             for stage in 0..2 {
                 let (input, output) = if stage == 0 {
-                    (&self.s0, &mut self.s1)
+                    (&self.spec_input, &mut self.spec_state_y)
                 } else {
-                    (&self.s1, &mut self.s2)
+                    (&self.spec_state_y, &mut self.spec_state_z)
                 };
                 model.spec.stage(
                     be,
                     stage,
                     input,
-                    &self.spec_ids,
-                    &mut self.tmp,
+                    &self.spec_tokens,
+                    &mut self.spec_proj,
                     output,
                     &mut self.logits,
-                );
-                be.read(&self.logits, 0, &mut self.host[..ns * v]);
-                for (k, &i) in self.spec_rows.iter().enumerate() {
+                )?;
+                be.read(&self.logits, 0, &mut self.host_logits[..ns * v])?;
+                for (k, &i) in self.spec_seqs.iter().enumerate() {
                     let s = &mut self.seqs[i];
                     let ev = &mut self.events[i];
-                    let logits = &mut self.host[k * v..(k + 1) * v];
+                    let logits = &mut self.host_logits[k * v..(k + 1) * v];
                     if ev.finished.is_some() {
                         // Keeps the row's input valid; the result is discarded.
-                        self.spec_ids[k] = u32::from(COORD_OFFSET);
+                        self.spec_tokens[k] = u32::from(COORD_OFFSET);
                         continue;
                     }
                     s.grammar.mask(logits);
@@ -430,14 +476,14 @@ impl<B: Backend> Part<B> {
                             ev.n_tokens += 1;
                             s.pending[stage + 1] = t;
                             s.n_pending = stage + 2;
-                            self.spec_ids[k] = u32::from(t);
+                            self.spec_tokens[k] = u32::from(t);
                         }
                         // The half-sampled vertex is dropped from the event.
                         _ => {
                             ev.finished = Some(FinishReason::NonFiniteLogits);
                             ev.n_tokens = 0;
                             ev.face = None;
-                            self.spec_ids[k] = u32::from(COORD_OFFSET);
+                            self.spec_tokens[k] = u32::from(COORD_OFFSET);
                         }
                     }
                 }
@@ -454,11 +500,12 @@ impl<B: Backend> Part<B> {
                 .any(|e| e.id == id && e.finished.is_some());
             if done {
                 let s = self.seqs.swap_remove(i);
-                self.free.push(s.slot);
+                self.free_slots.push(s.slot);
             } else {
                 i += 1;
             }
         }
+        Ok(())
     }
 }
 
@@ -522,13 +569,13 @@ mod tests {
         reqs: &[AdditionRequest],
         stop: &[usize],
     ) -> Vec<Vec<u16>> {
-        let mut batch = DecodeBatch::new(Arc::clone(model), max_batch);
+        let mut batch = DecodeBatch::new(Arc::clone(model), max_batch).unwrap();
         let ids: Vec<SeqId> = reqs.iter().map(|r| batch.add(r).unwrap()).collect();
         let mut tokens: HashMap<SeqId, Vec<u16>> = HashMap::new();
         let mut live: HashSet<SeqId> = ids.iter().copied().collect();
         while !batch.is_empty() {
             assert_eq!(batch.len(), live.len());
-            let events = batch.step().to_vec();
+            let events = batch.step().unwrap().to_vec();
             // One event per live sequence, no more.
             let seen: HashSet<SeqId> = events.iter().map(|e| e.id).collect();
             assert_eq!(seen.len(), events.len(), "an id reported twice");

@@ -71,7 +71,7 @@ impl DecodeStats {
 /// `i` when it joins the batch (so thousands of queued requests do not each hold a sketch);
 /// `on_event(i, event)` sees every step's event of request `i`. Results come back in request
 /// order. A request the engine refuses is reported in its [`Decoded`] and does not stop the
-/// others. Once `cancel` fires, no further step runs: unfinished requests end with
+/// others; a failed step ends the requests in the batch with its error. Once `cancel` fires, no further step runs: unfinished requests end with
 /// [`DecodeError::Cancelled`].
 pub fn decode_all<B: Backend>(
     model: &Arc<AdditionModel<B>>,
@@ -84,10 +84,19 @@ pub fn decode_all<B: Backend>(
     let start = Instant::now();
     let max_batch = max_batch.max(1);
     let mut out: Vec<Decoded> = vec![Decoded::default(); count];
-    let mut batch = DecodeBatch::new(Arc::clone(model), max_batch.min(count).max(1));
+    let mut stats = DecodeStats::default();
+    let mut batch = match DecodeBatch::new(Arc::clone(model), max_batch.min(count).max(1)) {
+        Ok(b) => b,
+        Err(e) => {
+            for o in &mut out {
+                o.error = Some(e.clone());
+            }
+            stats.seconds = start.elapsed().as_secs_f64();
+            return (out, stats);
+        }
+    };
     let mut live: HashMap<SeqId, usize> = HashMap::new();
     let mut next = 0;
-    let mut stats = DecodeStats::default();
     loop {
         if cancel.is_cancelled() {
             for (_, i) in live.drain() {
@@ -112,7 +121,16 @@ pub fn decode_all<B: Backend>(
         if live.is_empty() {
             break;
         }
-        let events = batch.step();
+        let events = match batch.step() {
+            Ok(events) => events,
+            // The batch dropped its sequences; later requests still get their own try.
+            Err(e) => {
+                for (_, i) in live.drain() {
+                    out[i].error = Some(e.clone());
+                }
+                continue;
+            }
+        };
         stats.steps += 1;
         if events.is_empty() {
             // Cannot happen with live sequences; stop rather than spin.

@@ -9,7 +9,7 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use crate::backend::{Act, AttnSeq, Backend};
+use crate::backend::{Act, AttnSeq, Backend, BackendResult};
 use crate::conditioning::ViewAngles;
 use crate::config::{Config, ModelType};
 use crate::error::{DecodeError, LoadError};
@@ -106,22 +106,22 @@ impl<B: Backend> AdditionModel<B> {
         sketch: &[f32],
         view: Option<ViewAngles>,
         ids: &[TokenIds],
-    ) -> B::Tensor {
+    ) -> BackendResult<B::Tensor> {
         let be = &*self.be;
         let cfg = &self.cfg;
         let (p, d) = (cfg.prefix_len(), cfg.d_model);
         let rows = p + ids.len();
-        let prefix = self.sketch.forward(be, sketch, view);
-        let mut x = be.tensor(rows, d);
-        be.copy_rows(&prefix, 0, p, &mut x, 0);
+        let prefix = self.sketch.forward(be, sketch, view)?;
+        let mut x = be.tensor(rows, d)?;
+        be.copy_rows(&prefix, 0, p, &mut x, 0)?;
         if !ids.is_empty() {
-            let mut emb = be.tensor(ids.len(), d);
+            let mut emb = be.tensor(ids.len(), d)?;
             let mut flat = Vec::new();
-            self.decoder.embed(be, ids, &mut flat, &mut emb);
-            be.copy_rows(&emb, 0, ids.len(), &mut x, p);
+            self.decoder.embed(be, ids, &mut flat, &mut emb)?;
+            be.copy_rows(&emb, 0, ids.len(), &mut x, p)?;
         }
-        let mut h = be.tensor(rows, d);
-        let mut scratch = Scratch::new(be, cfg, rows);
+        let mut h = be.tensor(rows, d)?;
+        let mut scratch = Scratch::new(be, cfg, rows)?;
         let seq = AttnSeq {
             slot,
             row0: 0,
@@ -130,8 +130,8 @@ impl<B: Backend> AdditionModel<B> {
             prefix: p,
         };
         self.decoder
-            .forward(be, &mut scratch, &mut x, &mut h, cfg.ln_eps, cache, &[seq]);
-        h
+            .forward(be, &mut scratch, &mut x, &mut h, cfg.ln_eps, cache, &[seq])?;
+        Ok(h)
     }
 
     /// Checks the kept body and a generated prefix (`gen` must start with bos); the total
@@ -177,16 +177,17 @@ impl<B: Backend> AdditionModel<B> {
         let (p, d, v) = (cfg.prefix_len(), cfg.d_model, cfg.vocab);
         let ids = Self::token_ids(kept, gen);
         let t = ids.len();
-        let mut cache = be.kv_cache(self.decoder.layers(), cfg.n_heads, cfg.head_dim(), p + t, 1);
-        let h = self.prefill(&mut cache, 0, sketch, view, &ids);
+        let mut cache =
+            be.kv_cache(self.decoder.layers(), cfg.n_heads, cfg.head_dim(), p + t, 1)?;
+        let h = self.prefill(&mut cache, 0, sketch, view, &ids)?;
         let mut hidden = vec![0.0; t * d];
-        be.read(&h, p, &mut hidden);
-        let mut ht = be.tensor(t, d);
-        be.copy_rows(&h, p, t, &mut ht, 0);
-        let mut lt = be.tensor(t, v);
-        be.linear(&ht, &self.head.w, None, Act::Identity, &mut lt);
+        be.read(&h, p, &mut hidden)?;
+        let mut ht = be.tensor(t, d)?;
+        be.copy_rows(&h, p, t, &mut ht, 0)?;
+        let mut lt = be.tensor(t, v)?;
+        be.linear(&ht, &self.head.w, None, Act::Identity, &mut lt)?;
         let mut logits = vec![0.0; t * v];
-        be.read(&lt, 0, &mut logits);
+        be.read(&lt, 0, &mut logits)?;
         Ok(FullForward { hidden, logits })
     }
 
@@ -210,29 +211,31 @@ impl<B: Backend> AdditionModel<B> {
         let (p, d, v) = (cfg.prefix_len(), cfg.d_model, cfg.vocab);
         let ids = Self::token_ids(kept, gen);
         let t = ids.len();
-        let mut cache = be.kv_cache(self.decoder.layers(), cfg.n_heads, cfg.head_dim(), p + t, 1);
+        let mut cache =
+            be.kv_cache(self.decoder.layers(), cfg.n_heads, cfg.head_dim(), p + t, 1)?;
         let mut logits = vec![0.0; t * v];
-        let h = self.prefill(&mut cache, 0, sketch, view, &ids[..kept.len()]);
-        let head = |h: &B::Tensor, row0: usize, rows: usize, out: &mut [f32]| {
-            let mut ht = be.tensor(rows, d);
-            be.copy_rows(h, row0, rows, &mut ht, 0);
-            let mut lt = be.tensor(rows, v);
-            be.linear(&ht, &self.head.w, None, Act::Identity, &mut lt);
-            be.read(&lt, 0, out);
-        };
+        let h = self.prefill(&mut cache, 0, sketch, view, &ids[..kept.len()])?;
+        let head =
+            |h: &B::Tensor, row0: usize, rows: usize, out: &mut [f32]| -> BackendResult<()> {
+                let mut ht = be.tensor(rows, d)?;
+                be.copy_rows(h, row0, rows, &mut ht, 0)?;
+                let mut lt = be.tensor(rows, v)?;
+                be.linear(&ht, &self.head.w, None, Act::Identity, &mut lt)?;
+                be.read(&lt, 0, out)
+            };
         if !kept.is_empty() {
-            head(&h, p, kept.len(), &mut logits[..kept.len() * v]);
+            head(&h, p, kept.len(), &mut logits[..kept.len() * v])?;
         }
         let step = rows_per_step.max(1);
-        let mut scratch = Scratch::new(be, cfg, step);
-        let (mut x, mut hs) = (be.tensor(step, d), be.tensor(step, d));
+        let mut scratch = Scratch::new(be, cfg, step)?;
+        let (mut x, mut hs) = (be.tensor(step, d)?, be.tensor(step, d)?);
         let mut flat = Vec::new();
         let mut pos = kept.len();
         while pos < t {
             let rows = step.min(t - pos);
             self.decoder
-                .embed(be, &ids[pos..pos + rows], &mut flat, &mut x);
-            be.set_rows(&mut hs, rows);
+                .embed(be, &ids[pos..pos + rows], &mut flat, &mut x)?;
+            be.set_rows(&mut hs, rows)?;
             let seq = AttnSeq {
                 slot: 0,
                 row0: 0,
@@ -248,8 +251,8 @@ impl<B: Backend> AdditionModel<B> {
                 cfg.ln_eps,
                 &mut cache,
                 &[seq],
-            );
-            head(&hs, 0, rows, &mut logits[pos * v..(pos + rows) * v]);
+            )?;
+            head(&hs, 0, rows, &mut logits[pos * v..(pos + rows) * v])?;
             pos += rows;
         }
         Ok(logits)
@@ -282,17 +285,18 @@ impl<B: Backend> AdditionModel<B> {
                 token: u32::from(t),
             });
         }
-        let s0t = be.tensor_from(n, d, s0);
-        let (mut tmp, mut s1, mut s2) = (be.tensor(n, d), be.tensor(n, d), be.tensor(n, d));
-        let (mut ly, mut lz) = (be.tensor(n, v), be.tensor(n, v));
+        let s0t = be.tensor_from(n, d, s0)?;
+        let (mut tmp, mut s1, mut s2) = (be.tensor(n, d)?, be.tensor(n, d)?, be.tensor(n, d)?);
+        let (mut ly, mut lz) = (be.tensor(n, v)?, be.tensor(n, v)?);
         let xi: Vec<u32> = x.iter().map(|&t| u32::from(t)).collect();
         let yi: Vec<u32> = y.iter().map(|&t| u32::from(t)).collect();
         self.spec
-            .stage(be, 0, &s0t, &xi, &mut tmp, &mut s1, &mut ly);
-        self.spec.stage(be, 1, &s1, &yi, &mut tmp, &mut s2, &mut lz);
+            .stage(be, 0, &s0t, &xi, &mut tmp, &mut s1, &mut ly)?;
+        self.spec
+            .stage(be, 1, &s1, &yi, &mut tmp, &mut s2, &mut lz)?;
         let (mut oy, mut oz) = (vec![0.0; n * v], vec![0.0; n * v]);
-        be.read(&ly, 0, &mut oy);
-        be.read(&lz, 0, &mut oz);
+        be.read(&ly, 0, &mut oy)?;
+        be.read(&lz, 0, &mut oz)?;
         Ok((oy, oz))
     }
 }

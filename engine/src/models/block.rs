@@ -5,7 +5,7 @@
 //! `a = ln1(x)` and leaves `a = next(x')`, where `next` is the following block's `ln1` or the
 //! stack's `ln_f`; q, k and v are one GEMM over weights concatenated at load.
 
-use crate::backend::{Act, AttnSeq, Backend};
+use crate::backend::{Act, AttnSeq, Backend, BackendResult};
 use crate::config::Config;
 use crate::error::LoadError;
 use crate::models::{concat_rows, LayerNorm, Linear};
@@ -38,8 +38,8 @@ impl<B: Backend> Block<B> {
         Ok(Self {
             ln1: LayerNorm::load(be, &vb.pp("ln1"), d)?,
             qkv: Linear {
-                w: be.matrix(3 * d, d, &concat_rows(&ws)),
-                b: Some(be.tensor_from(1, 3 * d, &qkv_b)),
+                w: be.matrix(3 * d, d, &concat_rows(&ws))?,
+                b: Some(be.tensor_from(1, 3 * d, &qkv_b)?),
             },
             o: Linear::load(be, &attn.pp("o"), d, d, true)?,
             ln2: LayerNorm::load(be, &vb.pp("ln2"), d)?,
@@ -61,38 +61,38 @@ impl<B: Backend> Block<B> {
         cache: &mut B::KvCache,
         layer: usize,
         seqs: &[AttnSeq],
-    ) {
+    ) -> BackendResult<()> {
         be.linear(
             a,
             &self.qkv.w,
             self.qkv.b.as_ref(),
             Act::Identity,
             &mut s.qkv,
-        );
-        be.attention(&s.qkv, cache, layer, seqs, &mut s.attn);
+        )?;
+        be.attention(&s.qkv, cache, layer, seqs, &mut s.attn)?;
         be.linear(
             &s.attn,
             &self.o.w,
             self.o.b.as_ref(),
             Act::Identity,
             &mut s.delta,
-        );
-        be.add_layer_norm(x, &s.delta, &self.ln2.w, &self.ln2.b, eps, a);
+        )?;
+        be.add_layer_norm(x, &s.delta, &self.ln2.w, &self.ln2.b, eps, a)?;
         be.linear(
             a,
             &self.fc1.w,
             self.fc1.b.as_ref(),
             Act::Gelu,
             &mut s.hidden,
-        );
+        )?;
         be.linear(
             &s.hidden,
             &self.fc2.w,
             self.fc2.b.as_ref(),
             Act::Identity,
             &mut s.delta,
-        );
-        be.add_layer_norm(x, &s.delta, &next.w, &next.b, eps, a);
+        )?;
+        be.add_layer_norm(x, &s.delta, &next.w, &next.b, eps, a)
     }
 }
 
@@ -107,14 +107,14 @@ pub struct Scratch<B: Backend> {
 
 impl<B: Backend> Scratch<B> {
     /// Scratch for up to `rows` rows (more rows grow it, allocating).
-    pub fn new(be: &B, cfg: &Config, rows: usize) -> Self {
+    pub fn new(be: &B, cfg: &Config, rows: usize) -> BackendResult<Self> {
         let d = cfg.d_model;
-        Self {
-            qkv: be.tensor(rows, 3 * d),
-            attn: be.tensor(rows, d),
-            delta: be.tensor(rows, d),
-            hidden: be.tensor(rows, cfg.d_ff),
-        }
+        Ok(Self {
+            qkv: be.tensor(rows, 3 * d)?,
+            attn: be.tensor(rows, d)?,
+            delta: be.tensor(rows, d)?,
+            hidden: be.tensor(rows, cfg.d_ff)?,
+        })
     }
 }
 
@@ -165,12 +165,13 @@ impl<B: Backend> Stack<B> {
         eps: f32,
         cache: &mut B::KvCache,
         seqs: &[AttnSeq],
-    ) {
+    ) -> BackendResult<()> {
         let first = self.blocks.first().map_or(&self.ln_f, |b| &b.ln1);
-        be.layer_norm(x, &first.w, &first.b, eps, a);
+        be.layer_norm(x, &first.w, &first.b, eps, a)?;
         for (i, block) in self.blocks.iter().enumerate() {
             let next = self.blocks.get(i + 1).map_or(&self.ln_f, |b| &b.ln1);
-            block.forward(be, s, x, a, next, eps, cache, i, seqs);
+            block.forward(be, s, x, a, next, eps, cache, i, seqs)?;
         }
+        Ok(())
     }
 }

@@ -2,7 +2,7 @@
 //! embeddings (plus, for a deletion model with vertex features, `embed.vertex` of section
 //! 2.3), `layers.{i}` blocks and `ln_f`, over `concat(prefix, tokens)`.
 
-use crate::backend::{AttnSeq, Backend};
+use crate::backend::{AttnSeq, Backend, BackendResult};
 use crate::conditioning::{vertex_feature_values, VertexCounts};
 use crate::config::Config;
 use crate::error::LoadError;
@@ -30,10 +30,10 @@ impl<B: Backend> Decoder<B> {
         let (d, v) = (cfg.d_model, cfg.vocab);
         let e = root.pp("embed");
         Ok(Self {
-            token: table(be, &e.pp("token").get_self(&[v, d])?),
-            run: table(be, &e.pp("run").get_self(&[10, d])?),
-            segment: table(be, &e.pp("segment").get_self(&[2, d])?),
-            pos: table(be, &e.pp("pos").get_self(&[cfg.max_seq_len, d])?),
+            token: table(be, &e.pp("token").get_self(&[v, d])?)?,
+            run: table(be, &e.pp("run").get_self(&[10, d])?)?,
+            segment: table(be, &e.pp("segment").get_self(&[2, d])?)?,
+            pos: table(be, &e.pp("pos").get_self(&[cfg.max_seq_len, d])?)?,
             vertex: if cfg.vertex_features > 0 {
                 Some(
                     e.pp("vertex")
@@ -56,11 +56,17 @@ impl<B: Backend> Decoder<B> {
 
     /// Writes the summed embeddings of `ids` into `x` (rows set to `ids.len()`), through
     /// `flat`, a reusable buffer for the flattened ids.
-    pub fn embed(&self, be: &B, ids: &[TokenIds], flat: &mut Vec<u32>, x: &mut B::Tensor) {
+    pub fn embed(
+        &self,
+        be: &B,
+        ids: &[TokenIds],
+        flat: &mut Vec<u32>,
+        x: &mut B::Tensor,
+    ) -> BackendResult<()> {
         flat.clear();
         flat.extend(ids.iter().flatten());
-        be.set_rows(x, ids.len());
-        be.embed(&[&self.token, &self.run, &self.segment, &self.pos], flat, x);
+        be.set_rows(x, ids.len())?;
+        be.embed(&[&self.token, &self.run, &self.segment, &self.pos], flat, x)
     }
 
     /// Whether the embeddings take vertex features (`embed.vertex`).
@@ -96,7 +102,7 @@ impl<B: Backend> Decoder<B> {
         eps: f32,
         cache: &mut B::KvCache,
         seqs: &[AttnSeq],
-    ) {
-        self.stack.forward(be, s, x, h, eps, cache, seqs);
+    ) -> BackendResult<()> {
+        self.stack.forward(be, s, x, h, eps, cache, seqs)
     }
 }

@@ -120,22 +120,22 @@ impl<B: Backend> DeletionModel<B> {
         let mut ids = Vec::with_capacity(t);
         segment_ids(&seq, 0, 0, &mut ids);
         let rows = p + t;
-        let prefix = self.sketch.forward(be, sketch, view);
-        let mut x = be.tensor(rows, d);
-        be.copy_rows(&prefix, 0, p, &mut x, 0);
-        let mut emb = be.tensor(t, d);
+        let prefix = self.sketch.forward(be, sketch, view)?;
+        let mut x = be.tensor(rows, d)?;
+        be.copy_rows(&prefix, 0, p, &mut x, 0)?;
+        let mut emb = be.tensor(t, d)?;
         let mut flat = Vec::new();
-        self.decoder.embed(be, &ids, &mut flat, &mut emb);
+        self.decoder.embed(be, &ids, &mut flat, &mut emb)?;
         if let Some(v) = counts.and_then(|c| self.decoder.vertex_rows(c)) {
             // Rows of S get their vertex features; bos and eos get zero.
             let mut rows_v = vec![0.0; t * d];
             rows_v[d..(t - 1) * d].copy_from_slice(&v);
-            be.add(&mut emb, &be.tensor_from(t, d, &rows_v));
+            be.add(&mut emb, &be.tensor_from(t, d, &rows_v)?)?;
         }
-        be.copy_rows(&emb, 0, t, &mut x, p);
-        let mut h = be.tensor(rows, d);
-        let mut scratch = Scratch::new(be, cfg, rows);
-        let mut cache = be.kv_cache(self.decoder.layers(), cfg.n_heads, cfg.head_dim(), rows, 1);
+        be.copy_rows(&emb, 0, t, &mut x, p)?;
+        let mut h = be.tensor(rows, d)?;
+        let mut scratch = Scratch::new(be, cfg, rows)?;
+        let mut cache = be.kv_cache(self.decoder.layers(), cfg.n_heads, cfg.head_dim(), rows, 1)?;
         // Full bidirectional attention: every position is "prefix".
         let all = AttnSeq {
             slot: 0,
@@ -152,26 +152,26 @@ impl<B: Backend> DeletionModel<B> {
             cfg.ln_eps,
             &mut cache,
             &[all],
-        );
+        )?;
         if starts.is_empty() {
             return Ok(Vec::new());
         }
         // Body index i is row p + 1 + i (after the prefix and bos).
         let rows_at: Vec<usize> = starts.iter().map(|&s| p + 1 + s).collect();
-        let mut cat = be.tensor(starts.len(), 3 * d);
-        be.gather_rows(&h, &rows_at, 3, &mut cat);
-        let mut hid = be.tensor(starts.len(), d);
-        be.linear(&cat, &self.fc1.w, self.fc1.b.as_ref(), Act::Gelu, &mut hid);
-        let mut logit = be.tensor(starts.len(), 1);
+        let mut cat = be.tensor(starts.len(), 3 * d)?;
+        be.gather_rows(&h, &rows_at, 3, &mut cat)?;
+        let mut hid = be.tensor(starts.len(), d)?;
+        be.linear(&cat, &self.fc1.w, self.fc1.b.as_ref(), Act::Gelu, &mut hid)?;
+        let mut logit = be.tensor(starts.len(), 1)?;
         be.linear(
             &hid,
             &self.fc2.w,
             self.fc2.b.as_ref(),
             Act::Identity,
             &mut logit,
-        );
+        )?;
         let mut out = vec![0.0; starts.len()];
-        be.read(&logit, 0, &mut out);
+        be.read(&logit, 0, &mut out)?;
         Ok(out)
     }
 

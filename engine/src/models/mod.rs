@@ -13,7 +13,7 @@ pub mod deletion;
 pub mod sketch_encoder;
 pub mod speculator;
 
-use crate::backend::Backend;
+use crate::backend::{Backend, BackendResult};
 use crate::error::LoadError;
 use crate::weights::{HostTensor, TensorData, VarBuilder};
 
@@ -37,12 +37,12 @@ impl<B: Backend> Linear<B> {
     ) -> Result<Self, LoadError> {
         let w = vb.get("weight", &[out, inp])?;
         let b = if bias {
-            Some(vector(be, &vb.get("bias", &[out])?))
+            Some(vector(be, &vb.get("bias", &[out])?)?)
         } else {
             None
         };
         Ok(Self {
-            w: be.matrix(out, inp, &w.data),
+            w: be.matrix(out, inp, &w.data)?,
             b,
         })
     }
@@ -61,20 +61,20 @@ impl<B: Backend> LayerNorm<B> {
     /// Loads `{vb}.weight` and `{vb}.bias`, both `[d]`.
     pub fn load(be: &B, vb: &VarBuilder<'_>, d: usize) -> Result<Self, LoadError> {
         Ok(Self {
-            w: vector(be, &vb.get("weight", &[d])?),
-            b: vector(be, &vb.get("bias", &[d])?),
+            w: vector(be, &vb.get("weight", &[d])?)?,
+            b: vector(be, &vb.get("bias", &[d])?)?,
         })
     }
 }
 
 /// A 1-D parameter as a `[1, n]` tensor.
-pub fn vector<B: Backend>(be: &B, t: &HostTensor) -> B::Tensor {
+pub fn vector<B: Backend>(be: &B, t: &HostTensor) -> BackendResult<B::Tensor> {
     let v = t.data.to_f32();
     be.tensor_from(1, v.len(), &v)
 }
 
 /// A 2-D parameter (embedding table) as a `[rows, cols]` f32 tensor.
-pub fn table<B: Backend>(be: &B, t: &HostTensor) -> B::Tensor {
+pub fn table<B: Backend>(be: &B, t: &HostTensor) -> BackendResult<B::Tensor> {
     let v = t.data.to_f32();
     let cols = t.shape.get(1).copied().unwrap_or(1);
     be.tensor_from(t.shape[0], cols, &v)
@@ -90,7 +90,10 @@ pub fn concat_rows(parts: &[HostTensor]) -> TensorData {
                     TensorData::Bf16(v) => v.clone(),
                     // One file has one dtype (checked at open), so this does not happen; widen
                     // to stay total.
-                    TensorData::F32(v) => v.iter().map(|x| (x.to_bits() >> 16) as u16).collect(),
+                    TensorData::F32(v) => v
+                        .iter()
+                        .map(|&x| half::bf16::from_f32(x).to_bits())
+                        .collect(),
                 })
                 .collect(),
         ),

@@ -3,7 +3,7 @@
 //! linear patch embedding in place of a pretrained image encoder), conditioned on the camera
 //! view (section 2.4). Mirrors `SketchEncoder` in `training/meshpad_model.py`.
 
-use crate::backend::{Act, AttnSeq, Backend};
+use crate::backend::{Act, AttnSeq, Backend, BackendResult};
 use crate::conditioning::{view_features, ViewAngles};
 use crate::config::Config;
 use crate::error::{DecodeError, LoadError};
@@ -49,7 +49,7 @@ impl<B: Backend> SketchEncoder<B> {
         };
         Ok(Self {
             patch: Linear::load(be, &vb.pp("patch"), d, cfg.patch_values(), true)?,
-            pos: table(be, &vb.pp("pos").get_self(&[p, d])?),
+            pos: table(be, &vb.pp("pos").get_self(&[p, d])?)?,
             view,
             stack: Stack::load(be, &vb.pp("layers"), &vb.pp("ln_f"), cfg.sketch_layers, cfg)?,
             cfg: cfg.clone(),
@@ -123,27 +123,32 @@ impl<B: Backend> SketchEncoder<B> {
     /// Encodes a checked sketch and view (see [`Self::check_sketch`], [`Self::check_view`])
     /// into the `[P, d]` prefix: `e = patch(patches) + pos + view(view_features)`, then the
     /// blocks and `ln_f`.
-    pub fn forward(&self, be: &B, sketch: &[f32], view: Option<ViewAngles>) -> B::Tensor {
+    pub fn forward(
+        &self,
+        be: &B,
+        sketch: &[f32],
+        view: Option<ViewAngles>,
+    ) -> BackendResult<B::Tensor> {
         let cfg = &self.cfg;
         let (p, d) = (cfg.prefix_len(), cfg.d_model);
         let patches = Self::patches(cfg, sketch);
-        let input = be.tensor_from(p, cfg.patch_values(), &patches);
-        let mut x = be.tensor(p, d);
+        let input = be.tensor_from(p, cfg.patch_values(), &patches)?;
+        let mut x = be.tensor(p, d)?;
         be.linear(
             &input,
             &self.patch.w,
             self.patch.b.as_ref(),
             Act::Identity,
             &mut x,
-        );
-        be.add(&mut x, &self.pos);
+        )?;
+        be.add(&mut x, &self.pos)?;
         if let Some(v) = self.view_row(view) {
             let rows: Vec<f32> = (0..p).flat_map(|_| v.iter().copied()).collect();
-            be.add(&mut x, &be.tensor_from(p, d, &rows));
+            be.add(&mut x, &be.tensor_from(p, d, &rows)?)?;
         }
-        let mut a = be.tensor(p, d);
-        let mut scratch = Scratch::new(be, cfg, p);
-        let mut cache = be.kv_cache(self.stack.len(), cfg.n_heads, cfg.head_dim(), p, 1);
+        let mut a = be.tensor(p, d)?;
+        let mut scratch = Scratch::new(be, cfg, p)?;
+        let mut cache = be.kv_cache(self.stack.len(), cfg.n_heads, cfg.head_dim(), p, 1)?;
         let seq = AttnSeq {
             slot: 0,
             row0: 0,
@@ -159,7 +164,7 @@ impl<B: Backend> SketchEncoder<B> {
             cfg.ln_eps,
             &mut cache,
             &[seq],
-        );
-        a
+        )?;
+        Ok(a)
     }
 }

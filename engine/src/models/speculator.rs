@@ -3,7 +3,7 @@
 //! produced an x coordinate and the sampled x it predicts y, then from its own state and y it
 //! predicts z. Mirrors `Speculator` in `training/meshpad_model.py`.
 
-use crate::backend::{Act, Backend};
+use crate::backend::{Act, Backend, BackendResult};
 use crate::config::Config;
 use crate::error::LoadError;
 use crate::models::{table, LayerNorm, Linear};
@@ -33,7 +33,7 @@ impl<B: Backend> Speculator<B> {
         let stage = |j: usize| -> Result<Stage<B>, LoadError> {
             Ok(Stage {
                 proj: Linear::load(be, &vb.pp("proj").pp(j), d, d, false)?,
-                emb: table(be, &vb.pp("emb").pp(j).get("weight", &[v, d])?),
+                emb: table(be, &vb.pp("emb").pp(j).get("weight", &[v, d])?)?,
                 ln: LayerNorm::load(be, &vb.pp("ln").pp(j), d)?,
                 head: Linear::load(be, &vb.pp("head").pp(j), v, d, false)?,
             })
@@ -58,12 +58,12 @@ impl<B: Backend> Speculator<B> {
         tmp: &mut B::Tensor,
         state_out: &mut B::Tensor,
         logits: &mut B::Tensor,
-    ) {
+    ) -> BackendResult<()> {
         let st = &self.stages[j.min(1)];
-        be.linear(state_in, &st.proj.w, None, Act::Identity, tmp);
+        be.linear(state_in, &st.proj.w, None, Act::Identity, tmp)?;
         be.spec_mix(
             tmp, &st.emb, ids, self.alpha, &st.ln.w, &st.ln.b, self.eps, state_out,
-        );
-        be.linear(state_out, &st.head.w, None, Act::Identity, logits);
+        )?;
+        be.linear(state_out, &st.head.w, None, Act::Identity, logits)
     }
 }

@@ -10,7 +10,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{mpsc, Arc};
 use std::time::Instant;
 
-use meshpad_engine::{AdditionModel, AdditionRequest, CpuBackend, DecodeBatch, DecodeStats, Face};
+use meshpad_engine::{AdditionModel, AdditionRequest, Backend, DecodeBatch, DecodeStats, Face};
 use meshpad_mesh::tokenizer;
 use meshpad_pipeline::local::view_angles;
 use meshpad_pipeline::{AddRequest, Added, CandidateTokens, ModelError};
@@ -61,16 +61,19 @@ pub struct Scheduler {
 
 impl Scheduler {
     /// Starts the batching thread over `model`, decoding up to `max_batch` sequences at once.
-    pub fn start(
-        model: Arc<AdditionModel<CpuBackend>>,
+    /// Fails if the batch's device buffers cannot be made or the thread cannot start.
+    pub fn start<B: Backend>(
+        model: Arc<AdditionModel<B>>,
         max_batch: usize,
     ) -> std::io::Result<Scheduler> {
         let (tx, rx) = mpsc::channel();
         let waiting = Arc::new(AtomicUsize::new(0));
         let w = Arc::clone(&waiting);
+        let max_batch = max_batch.max(1);
+        let batch = DecodeBatch::new(model, max_batch).map_err(std::io::Error::other)?;
         let thread = std::thread::Builder::new()
             .name("addition-batch".into())
-            .spawn(move || Loop::new(model, max_batch.max(1), w).run(&rx))?;
+            .spawn(move || Loop::new(batch, max_batch, w).run(&rx))?;
         Ok(Scheduler {
             tx,
             waiting,
@@ -125,8 +128,8 @@ impl Active {
     }
 }
 
-struct Loop {
-    batch: DecodeBatch<CpuBackend>,
+struct Loop<B: Backend> {
+    batch: DecodeBatch<B>,
     max_batch: usize,
     waiting: Arc<AtomicUsize>,
     jobs: HashMap<u64, Active>,
@@ -135,14 +138,10 @@ struct Loop {
     live: HashMap<u64, (u64, usize, Instant)>,
 }
 
-impl Loop {
-    fn new(
-        model: Arc<AdditionModel<CpuBackend>>,
-        max_batch: usize,
-        waiting: Arc<AtomicUsize>,
-    ) -> Loop {
+impl<B: Backend> Loop<B> {
+    fn new(batch: DecodeBatch<B>, max_batch: usize, waiting: Arc<AtomicUsize>) -> Self {
         Loop {
-            batch: DecodeBatch::new(model, max_batch),
+            batch,
             max_batch,
             waiting,
             jobs: HashMap::new(),
@@ -278,7 +277,21 @@ impl Loop {
 
     fn step(&mut self) {
         let start = Instant::now();
-        let events = self.batch.step().to_vec();
+        let events = match self.batch.step() {
+            Ok(events) => events.to_vec(),
+            Err(e) => {
+                // The batch dropped every sequence: each job in it fails with the device's error.
+                tracing::error!(error = %e, "decode step failed");
+                let ids: Vec<u64> = self.live.values().map(|&(id, _, _)| id).collect();
+                self.live.clear();
+                for id in ids {
+                    if self.jobs.contains_key(&id) {
+                        self.finish_job(id, Some(Err(ModelError::from(e.clone()))));
+                    }
+                }
+                return;
+            }
+        };
         metrics::histogram!(m::DECODE_DURATION).record(start.elapsed().as_secs_f64());
         if events.is_empty() {
             // Live sequences always step; a batch that reports nothing has lost them.

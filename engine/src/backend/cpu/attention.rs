@@ -25,6 +25,7 @@ use super::dispatch::{isa_entry, Isa};
 use super::huge::HugeBuf;
 use super::pool::ThreadPool;
 use super::simd::{Simd, LANES};
+pub use crate::backend::AttnSeq;
 use half::slice::{HalfBitsSliceExt, HalfFloatSliceExt};
 
 /// Largest head width the kernel supports.
@@ -165,22 +166,6 @@ impl KvStore {
     fn tile_stride(&self) -> usize {
         self.layers * self.heads * self.dh * LANES
     }
-}
-
-/// One sequence's rows in an attention call.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct AttnSeq {
-    /// Cache slot.
-    pub slot: usize,
-    /// First row of this sequence in `qkv` / `out`.
-    pub row0: usize,
-    /// Row count.
-    pub rows: usize,
-    /// Cache position of the first row.
-    pub pos0: usize,
-    /// Positions below this are visible to every row (the bidirectional prefix); a row at
-    /// position `p >= prefix` sees positions `<= p`.
-    pub prefix: usize,
 }
 
 /// Writes the keys and values of `qkv` (`[rows, 3d]`: q, k, v) into the cache, then
@@ -593,6 +578,7 @@ fn attend<S: Simd, E: KvElem, const NC: usize, const R: usize>(
     }
 }
 
+#[cfg(test)]
 /// Plain reference for tests: the same computation with a materialised softmax.
 pub fn attention_reference(
     heads: usize,

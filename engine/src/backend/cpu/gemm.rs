@@ -30,20 +30,14 @@ use super::amx::{self, Amx};
 use super::avx2;
 use super::dispatch::{isa_entry, Isa};
 use super::pool::ThreadPool;
-use super::simd::{gelu_scalar, Simd, LANES};
+#[cfg(test)]
+use super::simd::gelu_scalar;
+use super::simd::{Simd, LANES};
 use super::slab::Packed;
+pub use crate::backend::Act;
 
 /// Output columns per panel.
 pub const NR: usize = LANES;
-
-/// Activation applied after the bias.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Act {
-    /// None.
-    Identity,
-    /// GELU (tanh approximation).
-    Gelu,
-}
 
 #[derive(Debug, Clone, PartialEq)]
 enum Panels {
@@ -146,10 +140,10 @@ impl PackedMatrix {
         match &self.data {
             Panels::F32(v) => v[(p * self.k + col) * NR + c],
             Panels::Bf16(v) => {
-                f32::from_bits(u32::from(v[(p * self.k + col) * NR + bf16_slot(c)]) << 16)
+                half::bf16::from_bits(v[(p * self.k + col) * NR + bf16_slot(c)]).to_f32()
             }
             #[cfg(target_arch = "x86_64")]
-            Panels::AmxBf16(v) => f32::from_bits(u32::from(amx::get(v, self.k, row, col)) << 16),
+            Panels::AmxBf16(v) => half::bf16::from_bits(amx::get(v, self.k, row, col)).to_f32(),
         }
     }
 }
@@ -448,6 +442,7 @@ fn block<S: Simd, E: Elem, const MR: usize, const NP: usize>(
     }
 }
 
+#[cfg(test)]
 /// Plain reference: `out = act(x W^T + b)` with f64 accumulation, for tests.
 pub fn gemm_reference(a: &GemmArgs<'_>, out: &mut [f32]) {
     let (n, k) = (a.w.n, a.w.k);

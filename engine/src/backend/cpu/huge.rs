@@ -1,15 +1,18 @@
 //! Large buffers on transparent huge pages where the kernel allows it (`madvise`
-//! `MADV_HUGEPAGE` on the 2 MiB-aligned part, before the first touch).
+//! `MADV_HUGEPAGE`, through memmap2, on the 2 MiB-aligned part of an anonymous mapping,
+//! before the first touch).
 //!
 //! A decode batch's KV caches are read from L3 every step, a 4 KiB tile per (head, 32
-//! positions); on 2 MiB pages those reads walk far fewer TLB entries. The allocation is zeroed
-//! by the allocator (fresh pages) and advised before anything touches it, so pages are
-//! faulted in, huge, only where they are used. Where the kernel refuses (or THP is off) the
-//! buffer is an ordinary one: only speed depends on it.
-#![allow(unsafe_code)]
+//! positions); on 2 MiB pages those reads walk far fewer TLB entries. An anonymous mapping is
+//! zero-filled by the kernel and advised before anything touches it, so pages are faulted
+//! in, huge, only where they are used. Where the kernel refuses (or THP is off, or the mapping
+//! fails) the buffer is an ordinary one: only speed depends on it.
 
 use std::fmt;
 use std::ops::{Deref, DerefMut};
+
+use bytemuck::Pod;
+use memmap2::MmapMut;
 
 /// Bytes of a huge page (x86-64 transparent huge pages).
 pub(super) const HUGE: usize = 2 << 20;
@@ -17,33 +20,48 @@ pub(super) const HUGE: usize = 2 << 20;
 /// A zero-initialised `[T]` of fixed length, 2 MiB-aligned and huge-page advised when it is
 /// at least 2 MiB long.
 pub struct HugeBuf<T> {
-    buf: Vec<T>,
-    off: usize,
+    store: Store<T>,
     len: usize,
 }
 
-impl<T: Copy + Default> HugeBuf<T> {
-    /// `len` default values.
+enum Store<T> {
+    Heap(Vec<T>),
+    /// `len` values from byte `off` of the mapping (a multiple of [`HUGE`] from its start).
+    Mapped {
+        map: MmapMut,
+        off: usize,
+    },
+}
+
+impl<T: Pod> HugeBuf<T> {
+    /// `len` zero values.
     pub fn zeroed(len: usize) -> Self {
-        let sz = std::mem::size_of::<T>().max(1);
-        if len * sz < HUGE {
-            return Self {
-                buf: vec![T::default(); len],
-                off: 0,
-                len,
-            };
+        let bytes = len * std::mem::size_of::<T>();
+        let store = if bytes < HUGE {
+            Store::Heap(vec![T::zeroed(); len])
+        } else {
+            match Self::mapped(bytes) {
+                Some(store) => store,
+                None => Store::Heap(vec![T::zeroed(); len]),
+            }
+        };
+        Self { store, len }
+    }
+
+    fn mapped(bytes: usize) -> Option<Store<T>> {
+        let map = MmapMut::map_anon(bytes + HUGE).ok()?;
+        let addr = map.as_ptr() as usize;
+        let off = addr.next_multiple_of(HUGE) - addr;
+        #[cfg(target_os = "linux")]
+        {
+            // Advice only: a kernel without THP leaves ordinary pages, which is fine.
+            let _ = map.advise_range(memmap2::Advice::HugePage, off, bytes / HUGE * HUGE);
         }
-        let extra = HUGE / sz;
-        // Zeroed by the allocator (fresh pages, untouched), then advised before first use.
-        let buf = vec![T::default(); len + extra];
-        let addr = buf.as_ptr() as usize;
-        let off = (addr.next_multiple_of(HUGE) - addr) / sz;
-        advise_huge(addr + off * sz, (len * sz) / HUGE * HUGE);
-        Self { buf, off, len }
+        Some(Store::Mapped { map, off })
     }
 }
 
-impl<T: Copy + Default> Clone for HugeBuf<T> {
+impl<T: Pod> Clone for HugeBuf<T> {
     fn clone(&self) -> Self {
         let mut c = Self::zeroed(self.len);
         c.copy_from_slice(self);
@@ -51,16 +69,25 @@ impl<T: Copy + Default> Clone for HugeBuf<T> {
     }
 }
 
-impl<T> Deref for HugeBuf<T> {
+impl<T: Pod> Deref for HugeBuf<T> {
     type Target = [T];
     fn deref(&self) -> &[T] {
-        &self.buf[self.off..self.off + self.len]
+        match &self.store {
+            Store::Heap(v) => v,
+            Store::Mapped { map, off } => {
+                bytemuck::cast_slice(&map[*off..*off + self.len * std::mem::size_of::<T>()])
+            }
+        }
     }
 }
 
-impl<T> DerefMut for HugeBuf<T> {
+impl<T: Pod> DerefMut for HugeBuf<T> {
     fn deref_mut(&mut self) -> &mut [T] {
-        &mut self.buf[self.off..self.off + self.len]
+        let n = self.len * std::mem::size_of::<T>();
+        match &mut self.store {
+            Store::Heap(v) => v,
+            Store::Mapped { map, off } => bytemuck::cast_slice_mut(&mut map[*off..*off + n]),
+        }
     }
 }
 
@@ -69,34 +96,6 @@ impl<T> fmt::Debug for HugeBuf<T> {
         write!(f, "HugeBuf({} values)", self.len)
     }
 }
-
-#[cfg(all(target_os = "linux", target_arch = "x86_64"))]
-fn advise_huge(addr: usize, len: usize) {
-    const SYS_MADVISE: i64 = 28;
-    const MADV_HUGEPAGE: i64 = 14;
-    if len == 0 {
-        return;
-    }
-    let _ret: i64;
-    // SAFETY: madvise(MADV_HUGEPAGE) on a range of this process's own allocation only
-    // changes how the kernel backs those pages (their contents stay zero, as untouched); it
-    // reads and writes no user memory. `syscall` clobbers rcx and r11, declared below.
-    unsafe {
-        std::arch::asm!(
-            "syscall",
-            inlateout("rax") SYS_MADVISE => _ret,
-            in("rdi") addr,
-            in("rsi") len,
-            in("rdx") MADV_HUGEPAGE,
-            lateout("rcx") _,
-            lateout("r11") _,
-            options(nostack),
-        );
-    }
-}
-
-#[cfg(not(all(target_os = "linux", target_arch = "x86_64")))]
-fn advise_huge(_addr: usize, _len: usize) {}
 
 #[cfg(test)]
 mod tests {

@@ -1,32 +1,45 @@
 //! The CPU backend: hand-written SIMD kernels (AVX-512, AVX2+FMA, portable) on one persistent
 //! thread pool.
 //!
-//! Kernel modules (`simd`, `gemm`, `amx`, `avx2`, `attention`, `huge`, `slab`, `norm`, `pool`, `dispatch`) hold
-//! all of the crate's `unsafe`; this file is safe code that checks sizes and calls them.
+//! Kernel modules (`simd`, `gemm`, `amx`, `avx2`, `attention`, `huge`, `slab`, `norm`, `pool`,
+//! `dispatch`) are private and hold the CPU backend's `unsafe`; this file is safe code that
+//! checks sizes and calls them. [`kernels`] exposes the kernel entry points to the
+//! benchmarks; everything else goes through [`Backend`].
 
 #[cfg(target_arch = "x86_64")]
-pub mod amx;
-pub mod attention;
+mod amx;
+mod attention;
 #[cfg(target_arch = "x86_64")]
 mod avx2;
-pub mod dispatch;
-pub mod gemm;
-pub mod huge;
-pub mod norm;
-pub mod pool;
-pub mod simd;
-pub mod slab;
+mod dispatch;
+mod gemm;
+mod huge;
+mod norm;
+mod pool;
+mod simd;
+mod slab;
 
 use std::sync::Arc;
 
-pub use self::attention::KvPrecision;
-use self::attention::{AttnSeq, KvStore};
-use self::dispatch::Isa;
-use self::gemm::{Act, GemmArgs, PackedMatrix};
+use self::attention::KvStore;
+pub use self::attention::{KvPrecision, MAX_HEAD_DIM};
+pub use self::dispatch::Isa;
+use self::gemm::{GemmArgs, PackedMatrix};
 use self::norm::{NormArgs, NormOp};
 use self::pool::ThreadPool;
-use super::Backend;
+use super::{Act, AttnSeq, Backend, BackendResult};
 use crate::weights::TensorData;
+
+/// The kernels behind the CPU backend's operations, for `benches/kernels.rs` (which times
+/// them apart from the model graphs).
+pub mod kernels {
+    #[cfg(target_arch = "x86_64")]
+    pub use super::amx::Amx;
+    pub use super::attention::{attention, KvStore};
+    pub use super::gemm::{gemm, GemmArgs, PackedMatrix};
+    pub use super::norm::{row_norm, NormArgs, NormOp};
+    pub use super::pool::ThreadPool;
+}
 
 /// An f32 tensor `[rows, cols]` in host memory, with spare row capacity.
 #[derive(Debug, Clone, PartialEq)]
@@ -45,6 +58,13 @@ impl CpuTensor {
     fn as_mut_slice(&mut self) -> &mut [f32] {
         let n = self.rows * self.cols;
         &mut self.data[..n]
+    }
+
+    fn set_rows(&mut self, rows: usize) {
+        if self.data.len() < rows * self.cols {
+            self.data.resize(rows * self.cols, 0.0);
+        }
+        self.rows = rows;
     }
 }
 
@@ -127,48 +147,50 @@ impl Backend for CpuBackend {
         format!("cpu-{} x{} {kv}", self.isa.name(), self.pool.threads())
     }
 
-    fn matrix(&self, rows: usize, cols: usize, data: &TensorData) -> PackedMatrix {
-        match (data, self.isa) {
+    fn matrix(&self, rows: usize, cols: usize, data: &TensorData) -> BackendResult<PackedMatrix> {
+        Ok(match (data, self.isa) {
             (TensorData::F32(v), _) => PackedMatrix::from_f32(v, rows, cols),
             #[cfg(target_arch = "x86_64")]
             (TensorData::Bf16(v), Isa::Amx(t)) => PackedMatrix::from_bf16_amx(t, v, rows, cols),
             (TensorData::Bf16(v), _) => PackedMatrix::from_bf16(v, rows, cols),
-        }
+        })
     }
 
-    fn tensor(&self, rows: usize, cols: usize) -> CpuTensor {
-        CpuTensor {
+    fn tensor(&self, rows: usize, cols: usize) -> BackendResult<CpuTensor> {
+        Ok(CpuTensor {
             data: vec![0.0; rows * cols],
             rows,
             cols,
-        }
+        })
     }
 
-    fn tensor_from(&self, rows: usize, cols: usize, data: &[f32]) -> CpuTensor {
-        let mut t = self.tensor(rows, cols);
-        t.data.copy_from_slice(&data[..rows * cols]);
-        t
+    fn tensor_from(&self, rows: usize, cols: usize, data: &[f32]) -> BackendResult<CpuTensor> {
+        Ok(CpuTensor {
+            data: data[..rows * cols].to_vec(),
+            rows,
+            cols,
+        })
     }
 
     fn rows(&self, t: &CpuTensor) -> usize {
         t.rows
     }
 
-    fn set_rows(&self, t: &mut CpuTensor, rows: usize) {
-        if t.data.len() < rows * t.cols {
-            t.data.resize(rows * t.cols, 0.0);
-        }
-        t.rows = rows;
+    fn set_rows(&self, t: &mut CpuTensor, rows: usize) -> BackendResult<()> {
+        t.set_rows(rows);
+        Ok(())
     }
 
-    fn write(&self, t: &mut CpuTensor, row0: usize, data: &[f32]) {
+    fn write(&self, t: &mut CpuTensor, row0: usize, data: &[f32]) -> BackendResult<()> {
         let start = row0 * t.cols;
         t.as_mut_slice()[start..start + data.len()].copy_from_slice(data);
+        Ok(())
     }
 
-    fn read(&self, t: &CpuTensor, row0: usize, out: &mut [f32]) {
+    fn read(&self, t: &CpuTensor, row0: usize, out: &mut [f32]) -> BackendResult<()> {
         let start = row0 * t.cols;
         out.copy_from_slice(&t.as_slice()[start..start + out.len()]);
+        Ok(())
     }
 
     fn copy_rows(
@@ -178,14 +200,15 @@ impl Backend for CpuBackend {
         rows: usize,
         dst: &mut CpuTensor,
         dst_row0: usize,
-    ) {
+    ) -> BackendResult<()> {
         let d = src.cols;
         assert_eq!(d, dst.cols, "copy_rows: width");
         dst.as_mut_slice()[dst_row0 * d..(dst_row0 + rows) * d]
             .copy_from_slice(&src.as_slice()[src_row0 * d..(src_row0 + rows) * d]);
+        Ok(())
     }
 
-    fn embed(&self, tables: &[&CpuTensor], ids: &[u32], out: &mut CpuTensor) {
+    fn embed(&self, tables: &[&CpuTensor], ids: &[u32], out: &mut CpuTensor) -> BackendResult<()> {
         let d = out.cols;
         let n = tables.len();
         let rows = out.rows;
@@ -201,12 +224,14 @@ impl Backend for CpuBackend {
                 }
             }
         }
+        Ok(())
     }
 
-    fn add(&self, x: &mut CpuTensor, y: &CpuTensor) {
+    fn add(&self, x: &mut CpuTensor, y: &CpuTensor) -> BackendResult<()> {
         for (a, b) in x.as_mut_slice().iter_mut().zip(y.as_slice()) {
             *a += b;
         }
+        Ok(())
     }
 
     fn linear(
@@ -216,11 +241,11 @@ impl Backend for CpuBackend {
         bias: Option<&CpuTensor>,
         act: Act,
         out: &mut CpuTensor,
-    ) {
+    ) -> BackendResult<()> {
         assert_eq!(x.cols, w.cols(), "linear: input width");
         assert_eq!(out.cols, w.rows(), "linear: output width");
         let m = x.rows;
-        self.set_rows(out, m);
+        out.set_rows(m);
         let args = GemmArgs {
             x: x.as_slice(),
             m,
@@ -229,6 +254,7 @@ impl Backend for CpuBackend {
             act,
         };
         gemm::gemm(self.isa, &self.pool, &args, out.as_mut_slice());
+        Ok(())
     }
 
     fn layer_norm(
@@ -238,9 +264,9 @@ impl Backend for CpuBackend {
         b: &CpuTensor,
         eps: f32,
         out: &mut CpuTensor,
-    ) {
+    ) -> BackendResult<()> {
         let rows = x.rows;
-        self.set_rows(out, rows);
+        out.set_rows(rows);
         let a = NormArgs {
             d: x.cols,
             weight: w.as_slice(),
@@ -254,6 +280,7 @@ impl Backend for CpuBackend {
             NormOp::LayerNorm { x: x.as_slice() },
             out.as_mut_slice(),
         );
+        Ok(())
     }
 
     fn add_layer_norm(
@@ -264,9 +291,9 @@ impl Backend for CpuBackend {
         b: &CpuTensor,
         eps: f32,
         out: &mut CpuTensor,
-    ) {
+    ) -> BackendResult<()> {
         let rows = x.rows;
-        self.set_rows(out, rows);
+        out.set_rows(rows);
         let a = NormArgs {
             d: x.cols,
             weight: w.as_slice(),
@@ -278,6 +305,7 @@ impl Backend for CpuBackend {
             delta: delta.as_slice(),
         };
         norm::row_norm(self.isa, rows, &a, op, out.as_mut_slice());
+        Ok(())
     }
 
     fn spec_mix(
@@ -290,9 +318,9 @@ impl Backend for CpuBackend {
         b: &CpuTensor,
         eps: f32,
         out: &mut CpuTensor,
-    ) {
+    ) -> BackendResult<()> {
         let rows = x.rows;
-        self.set_rows(out, rows);
+        out.set_rows(rows);
         let a = NormArgs {
             d: x.cols,
             weight: w.as_slice(),
@@ -306,29 +334,41 @@ impl Backend for CpuBackend {
             alpha,
         };
         norm::row_norm(self.isa, rows, &a, op, out.as_mut_slice());
+        Ok(())
     }
 
-    fn gather_rows(&self, x: &CpuTensor, starts: &[usize], width: usize, out: &mut CpuTensor) {
+    fn gather_rows(
+        &self,
+        x: &CpuTensor,
+        starts: &[usize],
+        width: usize,
+        out: &mut CpuTensor,
+    ) -> BackendResult<()> {
         let d = x.cols;
         assert_eq!(out.cols, d * width, "gather_rows: output width");
-        self.set_rows(out, starts.len());
+        out.set_rows(starts.len());
         let src = x.as_slice();
         let dst = out.as_mut_slice();
         for (i, &s) in starts.iter().enumerate() {
             dst[i * d * width..(i + 1) * d * width].copy_from_slice(&src[s * d..(s + width) * d]);
         }
+        Ok(())
     }
 
     fn parallel_parts(&self) -> usize {
         self.pool.threads()
     }
 
-    fn run_parts(&self, parts: usize, f: &(dyn Fn(usize, &Self) + Sync)) {
+    fn run_parts(
+        &self,
+        parts: usize,
+        f: &(dyn Fn(usize, &Self) -> BackendResult<()> + Sync),
+    ) -> BackendResult<()> {
         if parts <= 1 || self.pool.threads() == 1 {
             for i in 0..parts {
-                f(i, self);
+                f(i, self)?;
             }
-            return;
+            return Ok(());
         }
         // Each part runs its kernels inline on the thread that claimed it.
         let one = CpuBackend {
@@ -337,7 +377,21 @@ impl Backend for CpuBackend {
             serial: Arc::clone(&self.serial),
             kv: self.kv,
         };
-        self.pool.run(parts, &|i| f(i, &one));
+        // The CPU backend's operations do not fail; the first error (if one ever did) wins.
+        let first = std::sync::Mutex::new(Ok(()));
+        self.pool.run(parts, &|i| {
+            if let Err(e) = f(i, &one) {
+                let mut r = first
+                    .lock()
+                    .unwrap_or_else(std::sync::PoisonError::into_inner);
+                if r.is_ok() {
+                    *r = Err(e);
+                }
+            }
+        });
+        first
+            .into_inner()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 
     fn kv_cache(
@@ -347,12 +401,15 @@ impl Backend for CpuBackend {
         head_dim: usize,
         capacity: usize,
         slots: usize,
-    ) -> KvStore {
-        KvStore::new(self.kv, layers, heads, head_dim, capacity, slots)
+    ) -> BackendResult<KvStore> {
+        Ok(KvStore::new(
+            self.kv, layers, heads, head_dim, capacity, slots,
+        ))
     }
 
-    fn kv_ensure_slots(&self, cache: &mut KvStore, slots: usize) {
+    fn kv_ensure_slots(&self, cache: &mut KvStore, slots: usize) -> BackendResult<()> {
         cache.ensure_slots(slots);
+        Ok(())
     }
 
     fn attention(
@@ -362,8 +419,8 @@ impl Backend for CpuBackend {
         layer: usize,
         seqs: &[AttnSeq],
         out: &mut CpuTensor,
-    ) {
-        self.set_rows(out, qkv.rows);
+    ) -> BackendResult<()> {
+        out.set_rows(qkv.rows);
         attention::attention(
             self.isa,
             &self.pool,
@@ -373,5 +430,6 @@ impl Backend for CpuBackend {
             seqs,
             out.as_mut_slice(),
         );
+        Ok(())
     }
 }

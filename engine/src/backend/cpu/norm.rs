@@ -6,7 +6,9 @@
 #![allow(unsafe_code)]
 
 use super::dispatch::{isa_entry, Isa};
-use super::simd::{gelu_scalar, Simd, LANES};
+#[cfg(test)]
+use super::simd::gelu_scalar;
+use super::simd::{Simd, LANES};
 
 /// Arguments of the row kernels; `x` and `out` are `[rows, d]`.
 #[derive(Debug)]
@@ -195,6 +197,7 @@ fn norm_generic<S: Simd>(s: S, j: &mut Job<'_, '_>) {
     }
 }
 
+#[cfg(test)]
 /// Plain reference of [`row_norm`] for tests.
 pub fn row_norm_reference(rows: usize, a: &NormArgs<'_>, op: NormOp<'_>, out: &mut [f32]) {
     let d = a.d;

@@ -103,6 +103,7 @@ pub trait Simd: Copy + Send + Sync + 'static {
 /// Where the vector GELU's tanh argument is clamped.
 const GELU_U_MAX: f32 = 9.0;
 
+#[cfg(test)]
 /// Scalar GELU with the same formula, for tails and the reference kernels.
 pub fn gelu_scalar(x: f32) -> f32 {
     0.5 * x * (1.0 + (0.797_884_6 * (x + 0.044_715 * x * x * x)).tanh())
@@ -224,7 +225,7 @@ impl Simd for Scalar {
             } else {
                 raw[2 * (i - 16) + 1]
             };
-            f32::from_bits(u32::from(b) << 16)
+            half::bf16::from_bits(b).to_f32()
         })
     }
 

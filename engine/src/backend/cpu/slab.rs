@@ -55,12 +55,6 @@ unsafe impl<T: Sync> Sync for Packed<T> {}
 
 impl<T: Copy> Packed<T> {
     /// Copies `data` into the open slab (a new one when it does not fit).
-    ///
-    /// ```
-    /// use meshpad_engine::backend::cpu::slab::Packed;
-    /// let p = Packed::new(&[1u16, 2, 3]);
-    /// assert_eq!(&*p, &[1, 2, 3]);
-    /// ```
     pub fn new(data: &[T]) -> Self {
         assert!(std::mem::align_of::<T>() <= ALIGN);
         let bytes = std::mem::size_of_val(data);
