@@ -282,6 +282,9 @@ impl VulkanBackend {
     }
 }
 
+/// Uploaded bytes after which loading weights submits what it has recorded.
+const STAGING_FLUSH: u64 = 64 << 20;
+
 fn bytes(n: usize) -> u64 {
     (n * 4) as u64
 }
@@ -347,7 +350,13 @@ impl Backend for VulkanBackend {
                     dst_offset: 0,
                     size: host.len() as u64,
                 }],
-            )
+            )?;
+            // Loading a large model would otherwise hold a host-visible copy of every weight
+            // until the first read.
+            if k.rec.staged() > STAGING_FLUSH {
+                k.rec.flush(k.ctx)?;
+            }
+            Ok(())
         })?;
         Ok(m)
     }

@@ -60,6 +60,8 @@ pub struct Recorder {
     dirty: bool,
     arena: Option<Buffer>,
     arena_used: u64,
+    /// Bytes uploaded in this batch (arena and staging buffers).
+    staged: u64,
     readback: Option<Buffer>,
     scratch: Option<Buffer>,
     /// Buffers the current batch may still use, freed once it completes.
@@ -83,6 +85,7 @@ impl Recorder {
             dirty: false,
             arena: None,
             arena_used: 0,
+            staged: 0,
             readback: None,
             scratch: None,
             retired: Vec::new(),
@@ -299,6 +302,7 @@ impl Recorder {
     /// buffer and the byte offset (a multiple of 256).
     pub fn upload(&mut self, ctx: Ctx<'_>, bytes: &[u8]) -> BackendResult<(vk::Buffer, u64)> {
         let len = bytes.len() as u64;
+        self.staged += len;
         if len > BIG_UPLOAD {
             let mut b = ctx
                 .mem
@@ -348,6 +352,11 @@ impl Recorder {
         Ok(self.scratch.as_ref().map_or(vk::Buffer::null(), |s| s.raw))
     }
 
+    /// Bytes uploaded since the last submit: host-visible memory held until it completes.
+    pub fn staged(&self) -> u64 {
+        self.staged
+    }
+
     /// Runs everything recorded and waits for it.
     pub fn flush(&mut self, ctx: Ctx<'_>) -> BackendResult<()> {
         self.flush_inner(ctx, false)
@@ -367,6 +376,7 @@ impl Recorder {
         }
         if !keep_uploads {
             self.arena_used = 0;
+            self.staged = 0;
         }
         for b in self.retired.drain(..) {
             ctx.mem.free(ctx.dev, b);
