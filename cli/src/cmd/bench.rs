@@ -33,6 +33,7 @@ use std::time::Instant;
 
 use anyhow::{bail, Context};
 use meshpad_engine::backend::cpu::KvPrecision;
+use meshpad_engine::backend::select::{BackendKind, Selected};
 use meshpad_engine::config::Config;
 use meshpad_engine::random::write_random_model;
 use meshpad_engine::weights::WeightDtype;
@@ -73,9 +74,13 @@ pub struct Args {
     /// Rounds of the three decode measurements; medians are reported.
     #[arg(long, default_value_t = 9)]
     repeat: usize,
-    /// KV-cache storage: f16 (the engine's default) or f32 (what the parity tests check).
+    /// KV-cache storage of the CPU backend: f16 (its default) or f32 (what the parity tests
+    /// check). The Vulkan backend's cache is f32.
     #[arg(long, value_enum, default_value_t = KvArg::F16)]
     kv: KvArg,
+    /// Backend: cpu, vulkan or auto (a Vulkan GPU if there is one, else the CPU).
+    #[arg(long, env = "MESHPAD_BACKEND", default_value_t = BackendKind::Cpu)]
+    backend: BackendKind,
 }
 
 /// `--kv` values.
@@ -337,11 +342,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.repeat == 0 {
         bail!("--repeat must be positive");
     }
-    let backend =
-        Arc::new(CpuBackend::new(args.threads.unwrap_or(0)).with_kv_precision(args.kv.into()));
-    let threads = backend.threads();
+    let cpu = || CpuBackend::new(args.threads.unwrap_or(0)).with_kv_precision(args.kv.into());
+    let backend = super::common::open_backend(args.backend, cpu)?;
+    // The reference gets the threads the CPU backend has (all cores where it is not used).
+    let threads = match &backend {
+        Selected::Cpu(b) => b.threads(),
+        Selected::Vulkan(_) => args
+            .threads
+            .filter(|&t| t > 0)
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+    };
     let tmp = std::env::temp_dir().join(format!("meshpad-bench-{}", std::process::id()));
-    let result = measure(&args, backend, threads, &tmp);
+    let result = match backend {
+        Selected::Cpu(b) => measure(&args, b, threads, &tmp),
+        Selected::Vulkan(b) => measure(&args, b, threads, &tmp),
+    };
     // The temporary model is only for this run.
     let _ = std::fs::remove_dir_all(&tmp);
     let out = result?;
@@ -392,6 +407,8 @@ fn measure<B: Backend>(
     let mut prefill = || -> anyhow::Result<()> {
         let id = pb.add(&request(&cfg, 0, true, 0))?;
         pb.remove(id)?;
+        // A device backend may still be running the prefill it recorded.
+        backend.finish()?;
         Ok(())
     };
     prefill()?;

@@ -5,7 +5,8 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use anyhow::{bail, Context as _};
-use meshpad_engine::CpuBackend;
+use meshpad_engine::backend::select::{self, BackendKind, Selected};
+use meshpad_engine::{Backend, CpuBackend};
 use meshpad_mesh::io::{self, Format};
 use meshpad_mesh::Mesh;
 use meshpad_pipeline::input::{self, SketchKind};
@@ -15,29 +16,52 @@ use meshpad_pipeline::local::{
 use meshpad_pipeline::{EditOutcome, LocalAdder, LocalDeleter, Options, OutputFrame, Pipeline};
 use meshpad_sketch::{Camera, StrokeSet};
 
-/// Where the models are and how many threads run them.
+/// Where the models are and what runs them.
 #[derive(Debug, Clone, clap::Args)]
 pub struct ModelArgs {
     /// Directory holding addition/ and deletion/ (default: ./models, else the repository's).
     #[arg(long, env = "MESHPAD_MODELS")]
     pub models: Option<PathBuf>,
-    /// Threads (0: one per core).
+    /// Threads of the CPU backend (0: one per core).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
+    /// Backend: cpu, vulkan (fails without a device) or auto (a Vulkan GPU if there is one,
+    /// else the CPU). MESHPAD_VULKAN_DEVICE picks the device by index or name.
+    #[arg(long, env = "MESHPAD_BACKEND", default_value_t = BackendKind::Auto)]
+    pub backend: BackendKind,
 }
 
 impl ModelArgs {
     /// The pipeline over the engine in this process.
     pub fn pipeline(&self) -> anyhow::Result<Pipeline> {
         let models = self.models.clone().unwrap_or_else(default_models_dir);
-        let backend = Arc::new(CpuBackend::new(self.threads));
-        let adder = LocalAdder::new(
-            load_addition(&models, Arc::clone(&backend))?,
-            DEFAULT_MAX_BATCH,
-        );
-        let deleter = LocalDeleter::new(load_deletion(&models, backend)?);
-        Ok(Pipeline::new(Arc::new(deleter), Arc::new(adder))?)
+        match open_backend(self.backend, || CpuBackend::new(self.threads))? {
+            Selected::Cpu(b) => local_pipeline(&models, b),
+            Selected::Vulkan(b) => local_pipeline(&models, b),
+        }
     }
+}
+
+/// Opens the backend `kind` names; says on stderr why `auto` stayed on the CPU, if it did.
+pub fn open_backend(
+    kind: BackendKind,
+    cpu: impl FnOnce() -> CpuBackend,
+) -> anyhow::Result<Selected> {
+    let chosen =
+        select::choose(kind, cpu).with_context(|| format!("opening the {kind} backend"))?;
+    if let Some(note) = &chosen.note {
+        eprintln!("note: {note}");
+    }
+    Ok(chosen.backend)
+}
+
+fn local_pipeline<B: Backend>(models: &Path, backend: Arc<B>) -> anyhow::Result<Pipeline> {
+    let adder = LocalAdder::new(
+        load_addition(models, Arc::clone(&backend))?,
+        DEFAULT_MAX_BATCH,
+    );
+    let deleter = LocalDeleter::new(load_deletion(models, backend)?);
+    Ok(Pipeline::new(Arc::new(deleter), Arc::new(adder))?)
 }
 
 /// Sampling and output options of the generating subcommands.

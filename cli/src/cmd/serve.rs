@@ -73,6 +73,8 @@ fn model_flags(model: &common::ModelArgs) -> Vec<String> {
     let mut v = vec![
         "--threads".to_owned(),
         model.threads.to_string(),
+        "--backend".into(),
+        model.backend.to_string(),
         "--log-format".into(),
         "text".into(),
     ];

@@ -21,6 +21,7 @@
 mod args;
 pub mod cpu;
 mod error;
+pub mod select;
 pub mod vulkan;
 
 use std::fmt;

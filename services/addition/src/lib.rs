@@ -13,12 +13,14 @@
 pub mod scheduler;
 
 use std::net::SocketAddr;
+use std::path::Path;
 use std::pin::Pin;
 use std::sync::{Arc, OnceLock};
 use std::time::Instant;
 
 use meshpad_api::{convert, pb, status};
-use meshpad_engine::{CpuBackend, SamplingParams};
+use meshpad_engine::backend::select::Selected;
+use meshpad_engine::{Backend, SamplingParams};
 use meshpad_mesh::QuantizedMesh;
 use meshpad_pipeline::local::{default_models_dir, load_addition, DEFAULT_MAX_BATCH};
 use meshpad_pipeline::{AddRequest, Added};
@@ -223,8 +225,15 @@ impl pb::addition_server::Addition for AdditionService {
 
 fn load(args: &Args) -> anyhow::Result<Loaded> {
     let dir = args.model.models.clone().unwrap_or_else(default_models_dir);
-    let backend = Arc::new(CpuBackend::new(args.model.threads));
-    let model = load_addition(&dir, backend)?;
+    match args.model.open_backend()? {
+        Selected::Cpu(backend) => start(args, &dir, backend),
+        Selected::Vulkan(backend) => start(args, &dir, backend),
+    }
+}
+
+/// Loads the model onto `backend` and starts the batching thread.
+fn start<B: Backend>(args: &Args, dir: &Path, backend: Arc<B>) -> anyhow::Result<Loaded> {
+    let model = load_addition(dir, backend)?;
     let cfg = model.config().clone();
     let info = pb::ModelInfo {
         model_type: "addition".into(),

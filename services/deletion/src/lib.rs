@@ -10,11 +10,13 @@
 #![forbid(unsafe_code)]
 
 use std::net::SocketAddr;
+use std::path::Path;
 use std::sync::{Arc, OnceLock};
 use std::time::Instant;
 
 use meshpad_api::{convert, pb, status};
-use meshpad_engine::{CancelToken, CpuBackend};
+use meshpad_engine::backend::select::Selected;
+use meshpad_engine::{Backend, CancelToken};
 use meshpad_mesh::QuantizedMesh;
 use meshpad_pipeline::local::{default_models_dir, load_deletion};
 use meshpad_pipeline::{DeleteRequest, Deleter, LocalDeleter, PipelineError};
@@ -46,7 +48,7 @@ pub struct Args {
 }
 
 struct Loaded {
-    deleter: LocalDeleter<CpuBackend>,
+    deleter: Box<dyn Deleter>,
     info: pb::ModelInfo,
 }
 
@@ -158,8 +160,15 @@ impl pb::deletion_server::Deletion for DeletionService {
 
 fn load(model: &ModelArgs) -> anyhow::Result<Loaded> {
     let dir = model.models.clone().unwrap_or_else(default_models_dir);
-    let backend = Arc::new(CpuBackend::new(model.threads));
-    let m = load_deletion(&dir, backend)?;
+    match model.open_backend()? {
+        Selected::Cpu(backend) => start(&dir, backend),
+        Selected::Vulkan(backend) => start(&dir, backend),
+    }
+}
+
+/// Loads the model onto `backend` and runs it once.
+fn start<B: Backend>(dir: &Path, backend: Arc<B>) -> anyhow::Result<Loaded> {
+    let m = load_deletion(dir, backend)?;
     let cfg = m.config().clone();
     let info = pb::ModelInfo {
         model_type: "deletion".into(),
@@ -170,11 +179,14 @@ fn load(model: &ModelArgs) -> anyhow::Result<Loaded> {
     };
     let deleter = LocalDeleter::new(m);
     warm_up(&deleter, info.image_size)?;
-    Ok(Loaded { deleter, info })
+    Ok(Loaded {
+        deleter: Box::new(deleter),
+        info,
+    })
 }
 
 /// One pass on a small mesh, so the first request does not pay for first-touch costs.
-fn warm_up(deleter: &LocalDeleter<CpuBackend>, size: u32) -> anyhow::Result<()> {
+fn warm_up(deleter: &dyn Deleter, size: u32) -> anyhow::Result<()> {
     let mesh = QuantizedMesh::from_grid(
         vec![[10, 10, 10], [60, 10, 10], [10, 60, 10], [10, 10, 60]],
         vec![[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]],

@@ -4,6 +4,10 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::time::Duration;
 
+use anyhow::Context as _;
+use meshpad_engine::backend::select::{self, BackendKind, Selected};
+use meshpad_engine::CpuBackend;
+
 /// Log line format.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum LogFormat {
@@ -66,13 +70,44 @@ impl CommonArgs {
     }
 }
 
-/// Where a model service finds its weights and how many threads it runs them on.
+/// Where a model service finds its weights and what it runs them on.
 #[derive(Debug, Clone, clap::Args)]
 pub struct ModelArgs {
     /// Models directory (holding addition/ and deletion/); default: the shipped models/.
     #[arg(long, env = "MESHPAD_MODELS")]
     pub models: Option<PathBuf>,
-    /// Engine threads (0: one per core).
+    /// Engine threads of the CPU backend (0: one per core).
     #[arg(long, env = "MESHPAD_THREADS", default_value_t = 0)]
     pub threads: usize,
+    /// Backend: cpu, vulkan (fails without a device) or auto (a Vulkan GPU if there is one,
+    /// else the CPU). MESHPAD_VULKAN_DEVICE picks the device by index or name.
+    #[arg(long, env = "MESHPAD_BACKEND", default_value_t = BackendKind::Auto)]
+    pub backend: BackendKind,
+}
+
+impl ModelArgs {
+    /// Opens the backend and logs what runs the model (the device, its subgroup size and
+    /// workgroup memory; or why `auto` stayed on the CPU).
+    pub fn open_backend(&self) -> anyhow::Result<Selected> {
+        let chosen = select::choose(self.backend, || CpuBackend::new(self.threads))
+            .with_context(|| format!("opening the {} backend", self.backend))?;
+        if let Some(note) = &chosen.note {
+            tracing::info!("{note}");
+        }
+        match chosen.backend.device() {
+            Some(d) => tracing::info!(
+                backend = %chosen.backend.name(),
+                device = %d.name,
+                device_type = %d.device_type,
+                driver = %d.driver,
+                subgroup_size = d.subgroup_size,
+                shared_memory_bytes = d.max_shared_memory,
+                "running the model on Vulkan"
+            ),
+            None => {
+                tracing::info!(backend = %chosen.backend.name(), "running the model on the CPU")
+            }
+        }
+        Ok(chosen.backend)
+    }
 }

@@ -17,6 +17,10 @@ spec:
           env:
             - name: NVIDIA_DRIVER_CAPABILITIES
               value: compute,graphics,utility
+            # Vulkan or nothing: a pod that cannot open the GPU fails its start (and says
+            # why) instead of serving from the CPU of a node sized for a GPU.
+            - name: MESHPAD_BACKEND
+              value: vulkan
           resources:
             limits:
               nvidia.com/gpu: 1

@@ -82,6 +82,7 @@ fn c_str(s: Result<&CStr, std::ffi::FromBytesUntilNulError>) -> String {
 }
 
 /// One candidate physical device.
+#[derive(Clone)]
 struct Candidate {
     physical: vk::PhysicalDevice,
     props: vk::PhysicalDeviceProperties,
@@ -89,10 +90,34 @@ struct Candidate {
     queue_family: Option<u32>,
 }
 
+/// The device [`Device::new`] would open, without opening it (no logical device, no
+/// pipelines): what `auto` backend selection asks before deciding.
+pub fn probe(selector: Option<&str>) -> BackendResult<DeviceInfo> {
+    let (_entry, instance) = Device::instance()?;
+    let picked = Device::pick(&instance, selector).map(|(_, info)| info);
+    // SAFETY: nothing was created from the instance, and it is not used again.
+    unsafe { instance.destroy_instance(None) };
+    picked
+}
+
 impl Device {
     /// Loads the loader, makes an instance and opens the device `selector` names (an index
     /// or a case-insensitive part of the name), or by default the best kind there is.
     pub fn new(selector: Option<&str>) -> BackendResult<Self> {
+        let (entry, instance) = Self::instance()?;
+        match Self::open(entry, instance.clone(), selector) {
+            Ok(d) => Ok(d),
+            Err(e) => {
+                // SAFETY: nothing was created from the instance (open failed before or
+                // destroyed what it made), and it is not used again.
+                unsafe { instance.destroy_instance(None) };
+                Err(e)
+            }
+        }
+    }
+
+    /// The loader and a Vulkan 1.2 instance.
+    fn instance() -> BackendResult<(ash::Entry, ash::Instance)> {
         // SAFETY: loading libvulkan runs its initialisers; the Vulkan loader is a well-behaved
         // shared library, and the returned entry keeps it loaded for as long as it lives.
         let entry = unsafe { ash::Entry::load() }.map_err(|e| {
@@ -117,15 +142,7 @@ impl Device {
         let instance = unsafe { entry.create_instance(&create, None) }.map_err(|e| {
             BackendError::Unavailable(format!("cannot create a Vulkan instance: {e}"))
         })?;
-        match Self::open(entry, instance.clone(), selector) {
-            Ok(d) => Ok(d),
-            Err(e) => {
-                // SAFETY: nothing was created from the instance (open failed before or
-                // destroyed what it made), and it is not used again.
-                unsafe { instance.destroy_instance(None) };
-                Err(e)
-            }
-        }
+        Ok((entry, instance))
     }
 
     fn open(
@@ -133,6 +150,35 @@ impl Device {
         instance: ash::Instance,
         selector: Option<&str>,
     ) -> BackendResult<Self> {
+        let (chosen, info) = Self::pick(&instance, selector)?;
+        let queue_family = chosen.queue_family.unwrap_or(0);
+        let physical = chosen.physical;
+        let priorities = [1.0f32];
+        let queues = [vk::DeviceQueueCreateInfo::default()
+            .queue_family_index(queue_family)
+            .queue_priorities(&priorities)];
+        let create = vk::DeviceCreateInfo::default().queue_create_infos(&queues);
+        // SAFETY: `physical` belongs to this instance; `create` and its arrays outlive the call.
+        let device =
+            unsafe { instance.create_device(physical, &create, None) }.map_err(vk_error)?;
+        // SAFETY: the device was created with one queue in `queue_family`.
+        let queue = unsafe { device.get_device_queue(queue_family, 0) };
+        Ok(Self {
+            _entry: entry,
+            instance,
+            physical,
+            device,
+            queue,
+            queue_family,
+            info,
+        })
+    }
+
+    /// The physical device `selector` names (or the best kind there is) and what it is.
+    fn pick(
+        instance: &ash::Instance,
+        selector: Option<&str>,
+    ) -> BackendResult<(Candidate, DeviceInfo)> {
         // SAFETY: the instance is valid.
         let physicals = unsafe { instance.enumerate_physical_devices() }.map_err(vk_error)?;
         let candidates: Vec<Candidate> = physicals
@@ -215,7 +261,6 @@ impl Device {
                     })
                 })?,
         };
-        let queue_family = chosen.queue_family.unwrap_or(0);
         let physical = chosen.physical;
 
         let mut subgroup = vk::PhysicalDeviceSubgroupProperties::default();
@@ -247,26 +292,7 @@ impl Device {
                 info.name, info.max_shared_memory
             )));
         }
-
-        let priorities = [1.0f32];
-        let queues = [vk::DeviceQueueCreateInfo::default()
-            .queue_family_index(queue_family)
-            .queue_priorities(&priorities)];
-        let create = vk::DeviceCreateInfo::default().queue_create_infos(&queues);
-        // SAFETY: `physical` belongs to this instance; `create` and its arrays outlive the call.
-        let device =
-            unsafe { instance.create_device(physical, &create, None) }.map_err(vk_error)?;
-        // SAFETY: the device was created with one queue in `queue_family`.
-        let queue = unsafe { device.get_device_queue(queue_family, 0) };
-        Ok(Self {
-            _entry: entry,
-            instance,
-            physical,
-            device,
-            queue,
-            queue_family,
-            info,
-        })
+        Ok((chosen.clone(), info))
     }
 }
 

@@ -21,7 +21,7 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use ash::vk;
 
 use self::device::Device;
-pub use self::device::DeviceInfo;
+pub use self::device::{probe, DeviceInfo};
 use self::kernels::{KvShape, LinearShape, HEAD_VARIANTS, K};
 use self::memory::{Buffer, Memory, MemoryLocation};
 use self::pipelines::Pipelines;
@@ -205,7 +205,7 @@ impl VulkanBackend {
     /// index or name) and creates every pipeline. `Unavailable` where there is no loader or no
     /// usable device.
     pub fn new() -> BackendResult<Self> {
-        let selector = std::env::var("MESHPAD_VULKAN_DEVICE").ok();
+        let selector = std::env::var(super::select::VULKAN_DEVICE_ENV).ok();
         Self::with_device(selector.as_deref())
     }
 
