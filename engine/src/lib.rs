@@ -4,8 +4,9 @@
 //! [`AdditionModel`] with its vertex-aligned [speculator](models::speculator), the
 //! [`DeletionModel`]), their conditioning inputs ([`conditioning`]: the sketch's camera
 //! [`ViewAngles`] and the deletion vertex counts), loading them from a model directory
-//! ([`config`], [`weights`]), the [`Backend`] seam with its [CPU implementation](CpuBackend),
-//! and decoding: grammar mask, sampling, the step-level [`DecodeBatch`] for continuous
+//! ([`config`], [`weights`]), the [`Backend`] seam with its [CPU](CpuBackend) and
+//! [Vulkan](backend::vulkan::VulkanBackend) implementations and the run-time choice between
+//! them ([`backend::select`]), and decoding: grammar mask, sampling, the step-level [`DecodeBatch`] for continuous
 //! batching, the one loop driving it ([`decode_all`]) and the blocking [`generate`]. Does not
 //! own: tokenization and meshes (`meshpad-mesh`), sketches (`meshpad-sketch`), what a request
 //! does (`meshpad-pipeline`), serving.
@@ -33,8 +34,10 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 //!
-//! `unsafe` is confined to the CPU kernel modules (`backend::cpu::{simd, gemm, attention,
-//! norm, pool, dispatch}`) and the memory map of the weight file.
+//! `unsafe` is confined to the CPU kernel modules (`backend::cpu`'s private `simd`, `gemm`,
+//! `attention`, `norm`, `pool`, `dispatch`, `slab`, `amx`, `avx2`), the Vulkan calls
+//! (`backend::vulkan`'s `device`, `memory`, `pipelines`, `recorder`) and the memory map of the
+//! weight file.
 #![deny(missing_docs)]
 #![deny(unsafe_code)]
 
