@@ -42,16 +42,14 @@ impl ModelArgs {
     }
 }
 
-/// Opens the backend `kind` names; says on stderr why `auto` stayed on the CPU, if it did.
+/// Opens the backend `kind` names. Why `auto` stayed on the CPU is not printed: a command's
+/// stderr is its error line, and the services log the choice at start instead.
 pub fn open_backend(
     kind: BackendKind,
     cpu: impl FnOnce() -> CpuBackend,
 ) -> anyhow::Result<Selected> {
     let chosen =
         select::choose(kind, cpu).with_context(|| format!("opening the {kind} backend"))?;
-    if let Some(note) = &chosen.note {
-        eprintln!("note: {note}");
-    }
     Ok(chosen.backend)
 }
 
