@@ -34,9 +34,9 @@ const GAP: u32 = 8;
 /// What the card summarises.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CardConfig {
-    /// Samples built per split (train, val, test).
+    /// Samples built per split (train, val, test, test-novel).
     pub count_per_split: usize,
-    /// Dataset seed of all three splits.
+    /// Dataset seed of every split.
     pub seed: u64,
     /// Worker threads (0: one per core).
     pub threads: usize,
@@ -310,7 +310,8 @@ fn card_markdown(
          Samples are redrawn (new volumes, then a new shape) until `M_r` is non-empty, the \
          addition sequence (kept + generated + 2) and the deletion sequence (`M` + 2) fit in 2048 \
          tokens. Splits never share a shape: disjoint seed ranges and held-out key-parameter \
-         bands per category (see `data/src/shapes/mod.rs`). The shard format is data/SHARDS.md.\n\n",
+         bands per category (see `data/src/shapes/mod.rs`); test-novel holds the one structural \
+         variant per category that no other split has (`data/src/shapes/novel.rs`). The shard format is data/SHARDS.md.\n\n",
     );
     md.push_str("## Counts per split and category\n\n| category |");
     for (split, _) in stats {

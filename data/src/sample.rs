@@ -191,6 +191,7 @@ pub fn sample_rng(split: Split, seed: u64, index: u64) -> ChaCha8Rng {
         Split::Train => 1,
         Split::Val => 2,
         Split::Test => 3,
+        Split::TestNovel => 4,
     };
     // A domain tag, so these streams never coincide with another use of ChaCha8 in the crate.
     key[24..32].copy_from_slice(b"mpsample");

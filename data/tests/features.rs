@@ -39,10 +39,11 @@ fn fingerprint(split: Split, seed: u64, n: u64) -> u64 {
 
 #[test]
 fn features_do_not_change_the_samples() {
-    // Computed with the format 1 code, before `del_features` existed: computing the features
-    // must not draw from the sample's generator.
-    assert_eq!(fingerprint(Split::Train, 3, 12), 0xf039_d42f_1131_b923);
-    assert_eq!(fingerprint(Split::Val, 9, 12), 0xafe9_b7ad_20b9_c1b4);
+    // Fingerprints of the fields that predate `del_features`: computing the features must not
+    // draw from the sample's generator, so these move only when the corpus itself does (a shape with a
+    // structural variant held out for the novel test split is redrawn).
+    assert_eq!(fingerprint(Split::Train, 3, 12), 0xfdb7_bbf3_a6a6_9889);
+    assert_eq!(fingerprint(Split::Val, 9, 12), 0xfeb1_43a2_caa2_02b0);
 }
 
 fn samples(n: u64, config: &SampleConfig) -> Vec<EditSample> {

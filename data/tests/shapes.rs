@@ -3,6 +3,7 @@
 
 use std::collections::{BTreeSet, HashMap, HashSet};
 
+use meshpad_data::shapes::novel::{held_out, is_novel};
 use meshpad_data::shapes::{
     generate, generate_shape, seed_range, split_of_key_unit, Category, ShapeError, ShapeSpec,
     Split, MAX_FACES,
@@ -167,7 +168,7 @@ fn splits_never_share_a_shape() {
                 let shape = generate_shape(category, seed, split).unwrap();
                 assert_eq!(
                     split_of_key_unit(shape.key_unit),
-                    split,
+                    split.key_band(),
                     "{category} {seed}"
                 );
                 let q = QuantizedMesh::from_mesh(&shape.mesh);
@@ -208,5 +209,61 @@ fn seeds_give_distinct_shapes() {
             "{category}: only {} distinct of 100",
             distinct.len()
         );
+    }
+}
+
+#[test]
+fn held_out_variants_appear_only_in_the_novel_split() {
+    for &category in Category::ALL {
+        let variant = held_out(category).unwrap_or_else(|| panic!("{category}: no variant"));
+        for split in [Split::Train, Split::Val, Split::Test] {
+            let seeds = if split == Split::Train { 400 } else { 100 };
+            let start = seed_range(split).start;
+            for seed in start..start + seeds {
+                let shape = generate_shape(category, seed, split).unwrap();
+                assert!(
+                    !is_novel(category, &shape.tags),
+                    "{category} {split} {seed} has {:?}: {:?}",
+                    variant.tags,
+                    shape.tags
+                );
+            }
+        }
+        for seed in seeds(Split::TestNovel).take(100) {
+            let shape = generate_shape(category, seed, Split::TestNovel).unwrap();
+            assert!(
+                variant.matches(&shape.tags),
+                "{category} test-novel {seed} lacks {:?}: {:?}",
+                variant.tags,
+                shape.tags
+            );
+        }
+    }
+}
+
+#[test]
+fn samples_carry_their_split_side_of_the_held_out_variants() {
+    use meshpad_data::sample::{build_sample, SampleConfig};
+    let config = SampleConfig {
+        scratch_fraction: 1.0,
+        augment: false,
+        ..SampleConfig::default()
+    };
+    let per_category = Category::ALL.len() as u64;
+    for (split, count) in [
+        (Split::Train, 8 * per_category),
+        (Split::TestNovel, 2 * per_category),
+    ] {
+        for index in 0..count {
+            let sample = build_sample(split, 1, index, &config).unwrap();
+            let shape = generate_shape(sample.category, sample.shape_seed, split).unwrap();
+            assert_eq!(
+                is_novel(sample.category, &shape.tags),
+                split == Split::TestNovel,
+                "{split} sample {index} ({}): {:?}",
+                sample.category,
+                shape.tags
+            );
+        }
     }
 }

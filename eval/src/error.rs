@@ -56,6 +56,22 @@ pub enum EvalError {
     /// The gallery image could not be encoded.
     #[error("cannot encode the gallery")]
     Image(#[from] image::ImageError),
+    /// The directory of `--meshes` cannot be read.
+    #[error("cannot read the mesh directory {dir}")]
+    MeshesDir {
+        /// The directory.
+        dir: PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// The directory of `--meshes` has no mesh to evaluate.
+    #[error("no mesh to evaluate in {dir}: {reason}")]
+    NoMeshes {
+        /// The directory.
+        dir: PathBuf,
+        /// Why: no file of an importable format, or none that imports.
+        reason: String,
+    },
     /// A setting is out of range.
     #[error("invalid setting {name}: {reason}")]
     InvalidSetting {

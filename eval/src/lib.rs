@@ -4,8 +4,10 @@
 //!
 //! Owns the metric functions ([`metrics`]: in-frame 3D Chamfer, precision/recall/F1,
 //! kept-face preservation), the nearest-neighbour [`retrieval`] baseline, the held-out
-//! [`testset`], the evaluation run ([`suite::evaluate`]) and its [`report`] (JSON, markdown,
-//! PNG gallery), plus random model directories for tests ([`models`]).
+//! [`testset`] of either test split (`test`: held-out proportions, `test-novel`: held-out
+//! structural variants), directories of [`user_meshes`], the evaluation run
+//! ([`suite::evaluate`]) and its [`report`] (JSON, markdown, PNG gallery) with figures
+//! [`by_category`], plus random model directories for tests ([`models`]).
 //!
 //! It does not own the networks or decoding (`meshpad-engine`), the recipe and finding the
 //! shipped models (`meshpad-pipeline`), meshes, the tokenizer or the unit-cube Chamfer
@@ -33,6 +35,7 @@
 #![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
+pub mod by_category;
 pub mod error;
 pub mod metrics;
 pub mod models;
@@ -41,7 +44,8 @@ pub mod report;
 pub mod retrieval;
 pub mod suite;
 pub mod testset;
+pub mod user_meshes;
 
 pub use error::EvalError;
 pub use meshpad_pipeline::{GenerationSettings, Job, Outcome};
-pub use suite::{evaluate, EvalConfig, Evaluation};
+pub use suite::{evaluate, EvalConfig, Evaluation, Source};

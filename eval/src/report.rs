@@ -1,6 +1,7 @@
 //! The evaluation report: its JSON shape ([`Report`]), the markdown summary and the PNG
 //! gallery, and writing all three (plus the output meshes) to a directory.
 
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -8,6 +9,7 @@ use image::{Rgb, RgbImage};
 use meshpad_mesh::metrics::TopologyStats;
 use serde::Serialize;
 
+use crate::by_category::CategoryFigures;
 use crate::error::EvalError;
 use meshpad_pipeline::GenerationSettings;
 
@@ -63,13 +65,25 @@ pub struct TopologyTable {
     pub retrieval: TopologySummary,
 }
 
+/// A file of `--meshes` that did not import.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct ImportFailure {
+    /// The file, relative to the mesh directory.
+    pub file: String,
+    /// The importer's error.
+    pub error: String,
+}
+
 /// One generation-from-scratch sample.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SampleRecord {
-    /// Test sample index.
+    /// Test sample index (user meshes: mesh number x 5 + view number).
     pub index: u64,
     /// Category.
     pub category: String,
+    /// The target's file, relative to the mesh directory (user meshes only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub file: Option<String>,
     /// Evaluation view name.
     pub view: String,
     /// Ground-truth faces.
@@ -147,15 +161,21 @@ pub struct Timings {
 /// How the run was set up.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct RunInfo {
-    /// Split evaluated (always `test`).
+    /// What was evaluated: `test`, `test-novel`, or `meshes` (a directory of user meshes).
     pub split: String,
+    /// The mesh directory (`meshes` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub meshes_dir: Option<String>,
+    /// Meshes imported from it, each sketched in the five views (`meshes` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub meshes_imported: Option<usize>,
     /// Models directory.
     pub models: String,
     /// Addition model: width, decoder blocks, max sequence length.
     pub addition_model: String,
     /// Deletion model: width, blocks, threshold.
     pub deletion_model: String,
-    /// `--limit`.
+    /// `--limit` (user meshes: meshes, each giving five samples).
     pub limit: usize,
     /// Test dataset seed.
     pub test_seed: u64,
@@ -212,27 +232,34 @@ pub struct Report {
     /// CD x1e-3 of the added part against `M_r`, in the sample's frame.
     pub addition_cd_1e3: Option<f64>,
     /// Share of editing samples with a valid addition.
-    pub addition_valid_fraction: f64,
+    pub addition_valid_fraction: Option<f64>,
     /// Kept faces found exactly in the merged mesh, over all kept faces.
     pub kept_faces_preserved_fraction: Option<f64>,
     /// Deleted-vertex precision, pooled over samples.
-    pub deletion_vertex_precision: f64,
+    pub deletion_vertex_precision: Option<f64>,
     /// Deleted-vertex recall.
-    pub deletion_vertex_recall: f64,
+    pub deletion_vertex_recall: Option<f64>,
     /// Deleted-vertex F1.
-    pub deletion_vertex_f1: f64,
+    pub deletion_vertex_f1: Option<f64>,
     /// Deleted-face precision.
-    pub deletion_face_precision: f64,
+    pub deletion_face_precision: Option<f64>,
     /// Deleted-face recall.
-    pub deletion_face_recall: f64,
+    pub deletion_face_recall: Option<f64>,
     /// Deleted-face F1.
-    pub deletion_face_f1: f64,
+    pub deletion_face_f1: Option<f64>,
+    /// Whether the editing metrics (addition and deletion) were measured. They need an edit's
+    /// ground truth (`M_k`, `M_r`, per-vertex deletion labels), which a test split has and a
+    /// directory of user meshes does not; when false they are null and `editing_note` says
+    /// why.
+    pub editing_evaluated: bool,
+    /// Why the editing metrics are null, when they are.
+    pub editing_note: Option<String>,
     /// Generated tokens per second with the shipped settings (all candidates, batched).
     pub tokens_per_s: f64,
     /// Same, one token per step.
     pub tokens_per_s_no_spec: f64,
     /// Same, for the editing additions.
-    pub tokens_per_s_addition: f64,
+    pub tokens_per_s_addition: Option<f64>,
     /// Training shapes in the retrieval index.
     pub retrieval_size: usize,
     /// Milliseconds per retrieval query (renders of the index amortised over the queries).
@@ -241,6 +268,10 @@ pub struct Report {
     pub settings: GenerationSettings,
     /// Topology of outputs and test data.
     pub topology: TopologyTable,
+    /// The figures per category, by category name.
+    pub per_category: BTreeMap<String, CategoryFigures>,
+    /// Files of `--meshes` that did not import (empty for a test split).
+    pub import_failures: Vec<ImportFailure>,
     /// Phase timings.
     pub timings: Timings,
     /// Run setup.
@@ -305,12 +336,24 @@ fn opt(v: Option<f64>, digits: usize) -> String {
 pub fn markdown(r: &Report) -> String {
     let mut s = String::new();
     let s_ = &r.settings;
-    let _ = writeln!(s, "# MeshPad evaluation: {} split\n", r.run.split);
-    let _ = writeln!(
-        s,
-        "{} generation samples, {} editing samples for addition and {} for deletion; models `{}` (addition: {}; deletion: {}).\n",
-        r.samples, r.addition_samples, r.deletion_samples, r.run.models, r.run.addition_model, r.run.deletion_model
-    );
+    match (&r.run.meshes_dir, r.run.meshes_imported) {
+        (Some(dir), Some(n)) => {
+            let _ = writeln!(s, "# MeshPad evaluation: user meshes in `{dir}`\n");
+            let _ = writeln!(
+                s,
+                "{n} meshes imported ({} failed), each sketched in the five evaluation views: {} generation samples; models `{}` (addition: {}; deletion: {}).\n",
+                r.import_failures.len(), r.samples, r.run.models, r.run.addition_model, r.run.deletion_model
+            );
+        }
+        _ => {
+            let _ = writeln!(s, "# MeshPad evaluation: {} split\n", r.run.split);
+            let _ = writeln!(
+                s,
+                "{} generation samples, {} editing samples for addition and {} for deletion; models `{}` (addition: {}; deletion: {}).\n",
+                r.samples, r.addition_samples, r.deletion_samples, r.run.models, r.run.addition_model, r.run.deletion_model
+            );
+        }
+    }
     let _ = writeln!(
         s,
         "Shipped settings: {} candidate(s), temperature {}, top-k {}, top-p {}, speculator {}, at most {} faces.\n",
@@ -359,7 +402,63 @@ pub fn markdown(r: &Report) -> String {
         pct(r.cd_reduction_vs_retrieval),
         pct(r.speculator_cd_cost)
     );
+    per_category_table(&mut s, r);
     let _ = writeln!(s, "## Editing\n");
+    if !r.editing_evaluated {
+        let _ = writeln!(
+            s,
+            "Not evaluated: {}\n",
+            r.editing_note.as_deref().unwrap_or("no editing samples")
+        );
+    } else {
+        editing_table(&mut s, r);
+    }
+    if !r.import_failures.is_empty() {
+        let _ = writeln!(s, "## Files that did not import\n");
+        for f in &r.import_failures {
+            let _ = writeln!(s, "- `{}`: {}", f.file, f.error);
+        }
+        let _ = writeln!(s);
+    }
+    topology_and_method(&mut s, r);
+    s
+}
+
+fn per_category_table(s: &mut String, r: &Report) {
+    let variants = r
+        .per_category
+        .values()
+        .any(|c| c.held_out_variant.is_some());
+    let _ = writeln!(s, "## Per category\n");
+    let _ = write!(s, "| category | samples | CD x1e-3 | retrieval CD x1e-3 | no speculator CD x1e-3 | valid | sketch CD x1e-3 | addition CD x1e-3 | deletion vertex F1 |");
+    let _ = writeln!(s, "{}", if variants { " held-out variant |" } else { "" });
+    let _ = write!(
+        s,
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"
+    );
+    let _ = writeln!(s, "{}", if variants { " --- |" } else { "" });
+    for (name, c) in &r.per_category {
+        let _ = write!(
+            s,
+            "| {name} | {} | {} | {} | {} | {:.1}% | {} | {} | {} |",
+            c.samples,
+            opt(c.cd_1e3, 2),
+            opt(c.retrieval_cd_1e3, 2),
+            opt(c.cd_1e3_no_spec, 2),
+            100.0 * c.valid_fraction,
+            opt(c.sketch_cd_1e3, 2),
+            opt(c.addition_cd_1e3, 2),
+            opt(c.deletion_vertex_f1, 3)
+        );
+        if variants {
+            let _ = write!(s, " {} |", c.held_out_variant.as_deref().unwrap_or(""));
+        }
+        let _ = writeln!(s);
+    }
+    let _ = writeln!(s);
+}
+
+fn editing_table(s: &mut String, r: &Report) {
     let _ = writeln!(s, "| metric | value |");
     let _ = writeln!(s, "| --- | ---: |");
     let _ = writeln!(
@@ -369,25 +468,36 @@ pub fn markdown(r: &Report) -> String {
     );
     let _ = writeln!(
         s,
-        "| addition: valid | {:.1}% |",
-        100.0 * r.addition_valid_fraction
+        "| addition: valid | {} |",
+        pct(r.addition_valid_fraction)
     );
     let _ = writeln!(
         s,
         "| addition: kept faces preserved | {} |",
         pct(r.kept_faces_preserved_fraction)
     );
-    let _ = writeln!(s, "| addition: tokens/s | {:.0} |", r.tokens_per_s_addition);
     let _ = writeln!(
         s,
-        "| deletion: vertex precision / recall / F1 | {:.3} / {:.3} / {:.3} |",
-        r.deletion_vertex_precision, r.deletion_vertex_recall, r.deletion_vertex_f1
+        "| addition: tokens/s | {} |",
+        opt(r.tokens_per_s_addition, 0)
     );
     let _ = writeln!(
         s,
-        "| deletion: face precision / recall / F1 | {:.3} / {:.3} / {:.3} |\n",
-        r.deletion_face_precision, r.deletion_face_recall, r.deletion_face_f1
+        "| deletion: vertex precision / recall / F1 | {} / {} / {} |",
+        opt(r.deletion_vertex_precision, 3),
+        opt(r.deletion_vertex_recall, 3),
+        opt(r.deletion_vertex_f1, 3)
     );
+    let _ = writeln!(
+        s,
+        "| deletion: face precision / recall / F1 | {} / {} / {} |\n",
+        opt(r.deletion_face_precision, 3),
+        opt(r.deletion_face_recall, 3),
+        opt(r.deletion_face_f1, 3)
+    );
+}
+
+fn topology_and_method(s: &mut String, r: &Report) {
     let _ = writeln!(s, "## Topology (means)\n");
     let _ = writeln!(s, "| meshes | n | faces | vertices | components | non-manifold edges % | self-intersections | self-intersecting share |");
     let _ = writeln!(
@@ -423,7 +533,6 @@ pub fn markdown(r: &Report) -> String {
         t.total_s, r.run.threads, t.test_set_s, t.generation_s, t.generation_no_spec_s, t.retrieval_s, t.addition_s, t.deletion_s, t.metrics_s
     );
     let _ = writeln!(s, "Gallery (`gallery.png`), per row: input sketch, ground truth, output, retrieval; meshes shaded by normal in the sketch's view.");
-    s
 }
 
 fn write(path: PathBuf, bytes: &[u8]) -> Result<(), EvalError> {

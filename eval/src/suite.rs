@@ -1,11 +1,15 @@
-//! The evaluation run behind `meshpad eval`: builds the test set, runs the shipped settings
-//! and every ablation and baseline in the same process, and assembles the [`Report`].
+//! The evaluation run behind `meshpad eval`: builds the test set (a test split, or a
+//! directory of user meshes), runs the shipped settings and every ablation and baseline in the
+//! same process, and assembles the [`Report`].
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
 use image::RgbImage;
+use meshpad_data::sample::EditSample;
+use meshpad_data::shapes::{novel, Category, Split};
 use meshpad_data::shard::LABEL_DELETE;
 use meshpad_engine::{CancelToken, CpuBackend};
 use meshpad_mesh::metrics::{chamfer_1e3, topology, TopologyStats};
@@ -18,6 +22,7 @@ use meshpad_pipeline::{
 use meshpad_sketch::Camera;
 use rayon::prelude::*;
 
+use crate::by_category::{per_category, DeletionPool};
 use crate::error::EvalError;
 use crate::metrics::{
     chamfer_in_frame_1e3, kept_faces_preserved, Confusion, Mean, CD_SAMPLES, CD_SEED,
@@ -25,18 +30,41 @@ use crate::metrics::{
 use crate::models::{load_addition, load_deletion};
 use crate::render::shaded;
 use crate::report::{
-    gallery, write_report, EditRecord, GalleryRow, Report, RunInfo, SampleRecord, Timings,
-    TopologySummary, TopologyTable,
+    gallery, write_report, EditRecord, GalleryRow, ImportFailure, Report, RunInfo, SampleRecord,
+    Timings, TopologySummary, TopologyTable,
 };
 use crate::retrieval::{RetrievalIndex, Retrieved};
-use crate::testset::{clean_config, editing_samples, scratch_items};
+use crate::testset::{clean_config, editing_samples, scratch_items, ScratchItem};
+use crate::user_meshes;
+
+/// What the evaluation's samples come from.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Source {
+    /// A split of the procedural corpus: [`Split::Test`] or [`Split::TestNovel`].
+    Split(Split),
+    /// Every importable mesh file under a directory ([`user_meshes`]): generation metrics
+    /// only, since user meshes carry no edit to measure editing against.
+    Meshes(PathBuf),
+}
+
+impl Source {
+    /// The report's name for it: the split's name, or `meshes`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Source::Split(s) => s.name(),
+            Source::Meshes(_) => "meshes",
+        }
+    }
+}
 
 /// What to evaluate and how.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EvalConfig {
     /// Directory holding `addition/` and `deletion/`.
     pub models: PathBuf,
-    /// Generation samples.
+    /// What the samples come from.
+    pub source: Source,
+    /// Generation samples (user meshes: meshes, five samples each).
     pub limit: usize,
     /// Editing samples for addition (`None`: `limit`). Addition CD over a few dozen samples
     /// moves by +-20% between models, so a stable figure wants more than generation needs.
@@ -76,6 +104,7 @@ impl EvalConfig {
     pub fn new(models: PathBuf) -> EvalConfig {
         EvalConfig {
             models,
+            source: Source::Split(Split::Test),
             limit: 100,
             addition_limit: None,
             deletion_limit: 300,
@@ -137,11 +166,28 @@ fn first_added(o: &Outcome) -> Option<&QuantizedMesh> {
 
 /// What each metric means, for the report.
 fn method_notes(cfg: &EvalConfig) -> Vec<String> {
-    vec![
-        format!(
-            "Generation from scratch: test samples 0..{} (test seed {}), complete shape M_c, clean edge-map sketch (no augmentation) from evaluation view View::ALL[i % 5], all strokes in the new-stroke channel; the view's azimuth and elevation are the model's camera input (every request carries its sketch's view).",
+    let mut notes = vec![match &cfg.source {
+        Source::Split(split) => format!(
+            "Generation from scratch: {split} samples 0..{} (test seed {}), complete shape M_c, clean edge-map sketch (no augmentation) from evaluation view View::ALL[i % 5], all strokes in the new-stroke channel; the view's azimuth and elevation are the model's camera input (every request carries its sketch's view).",
             cfg.limit, cfg.test_seed
         ),
+        Source::Meshes(dir) => format!(
+            "Generation from scratch on user meshes: the first {} files under {} that import (sorted paths; OBJ, PLY, STL, OFF, glTF, GLB), each normalised to the unit cube and quantized on the 128-bin grid (QuantizedMesh::from_mesh, as the dataset does, without its per-axis scale jitter) and sketched clean (edge map, no augmentation) in each of the five evaluation views, all strokes in the new-stroke channel; category = the mesh's folder under the directory, or user. Files that do not import are listed in import_failures and skipped.",
+            cfg.limit,
+            dir.display()
+        ),
+    }];
+    if cfg.source == Source::Split(Split::TestNovel) {
+        let variants: Vec<String> = novel::HELD_OUT
+            .iter()
+            .map(|v| format!("{} {} [{}]", v.category, v.description, v.tags.join(" + ")))
+            .collect();
+        notes.push(format!(
+            "test-novel: the test split's key-parameter band, but every shape has its category's held-out structural variant, which no train, val or test shape has (meshpad_data::shapes::novel): {}. Only an honest measure for models trained on shards generated with these variants held out.",
+            variants.join("; ")
+        ));
+    }
+    notes.extend([
         format!(
             "CD x1e-3: meshpad_mesh::metrics::chamfer_1e3 (both meshes normalised to the unit cube, {CD_SAMPLES} area-uniform points each, seed {CD_SEED}, mean L2 both ways, averaged)."
         ),
@@ -155,17 +201,28 @@ fn method_notes(cfg: &EvalConfig) -> Vec<String> {
             cfg.retrieval_size, cfg.train_seed
         ),
         "tokens/s: generated tokens of all candidates over the wall time of decoding (prefill included), batched.".to_owned(),
-        format!(
-            "Editing: the first test samples with a non-empty M_k, clean strokes in their own view. Addition: the first {} of them, the shipped settings with M_k as the kept prefix, reranked against all strokes; CD of the added part against M_r in the sample's own frame (no renormalisation, so misplacement counts), test seed as for generation; kept faces preserved = kept faces found with identical grid positions after ops::merge, over valid additions.",
-            cfg.addition_samples()
-        ),
-        format!(
-            "Deletion: the deletion model on (M, strokes, the sample's view, the vertex features of meshpad_sketch::mesh_vertex_features) with the config's threshold, on the first {} editing samples (the addition ones first); a vertex is truly deleted when its tokens carry label 1 (a vertex of an M_r face); a face is truly deleted when any of its vertices is (paper eq. 1, so a perfect vertex predictor scores face F1 = 1). Precision/recall/F1 pooled over samples.",
-            cfg.deletion_samples()
-        ),
+    ]);
+    if let Source::Split(_) = cfg.source {
+        notes.extend([
+            format!(
+                "Editing: the first test samples with a non-empty M_k, clean strokes in their own view. Addition: the first {} of them, the shipped settings with M_k as the kept prefix, reranked against all strokes; CD of the added part against M_r in the sample's own frame (no renormalisation, so misplacement counts), test seed as for generation; kept faces preserved = kept faces found with identical grid positions after ops::merge, over valid additions.",
+                cfg.addition_samples()
+            ),
+            format!(
+                "Deletion: the deletion model on (M, strokes, the sample's view, the vertex features of meshpad_sketch::mesh_vertex_features) with the config's threshold, on the first {} editing samples (the addition ones first); a vertex is truly deleted when its tokens carry label 1 (a vertex of an M_r face); a face is truly deleted when any of its vertices is (paper eq. 1, so a perfect vertex predictor scores face F1 = 1). Precision/recall/F1 pooled over samples.",
+                cfg.deletion_samples()
+            ),
+        ]);
+    }
+    notes.extend([
+        "Per category: the same figures over each category's samples alone (deletion pooled per category).".to_owned(),
         "Topology: meshpad_mesh::metrics::topology of valid outputs, retrieved shapes and the test meshes M_c, averaged.".to_owned(),
-    ]
+    ]);
+    notes
 }
+
+/// Why a directory of user meshes has no editing metrics.
+const NO_EDIT_TRUTH: &str = "user meshes carry no edit ground truth (kept part M_k, added part M_r, per-vertex deletion labels), which addition and deletion are scored against; only generation from scratch is measured";
 
 /// Runs the evaluation; `progress` receives one line per phase.
 pub fn evaluate(
@@ -184,6 +241,143 @@ pub fn evaluate(
     pool.install(|| run(cfg, progress))
 }
 
+/// The test set of a run: generation items, editing samples, and for user meshes what
+/// was imported.
+struct TestSet {
+    items: Vec<ScratchItem>,
+    edits: Vec<EditSample>,
+    meshes_imported: Option<usize>,
+    failures: Vec<ImportFailure>,
+}
+
+fn test_set(cfg: &EvalConfig, size: u32, max_seq_len: usize) -> Result<TestSet, EvalError> {
+    let sample_config = clean_config(size, max_seq_len);
+    match &cfg.source {
+        Source::Split(split) => Ok(TestSet {
+            items: scratch_items(*split, cfg.test_seed, cfg.limit, &sample_config)?,
+            // The first `addition_samples()` editing samples serve addition, all of them
+            // deletion (same order).
+            edits: editing_samples(
+                *split,
+                cfg.test_seed,
+                cfg.deletion_samples(),
+                &sample_config,
+            )?,
+            meshes_imported: None,
+            failures: Vec::new(),
+        }),
+        Source::Meshes(dir) => {
+            let user = user_meshes::load(dir, cfg.limit, size)?;
+            Ok(TestSet {
+                items: user.items,
+                edits: Vec::new(),
+                meshes_imported: Some(user.meshes),
+                failures: user.failures,
+            })
+        }
+    }
+}
+
+/// What the editing phase measured.
+#[derive(Default)]
+struct Editing {
+    added: Vec<Outcome>,
+    tokens_per_s: Option<f64>,
+    vertex: Confusion,
+    face: Confusion,
+    per_sample: Vec<(f64, f64)>,
+    by_category: BTreeMap<String, DeletionPool>,
+}
+
+/// Addition on `edits` and deletion on `del_edits`, with the shipped deleter and adder.
+fn editing(
+    cfg: &EvalConfig,
+    adder: &LocalAdder<CpuBackend>,
+    deleter: &LocalDeleter<CpuBackend>,
+    edits: &[EditSample],
+    del_edits: &[EditSample],
+    timings: &mut Timings,
+    progress: &mut (dyn FnMut(&str) + Send),
+) -> Result<Editing, EvalError> {
+    let cancel = CancelToken::new();
+    let t = Instant::now();
+    let edit_jobs: Vec<Job> = edits
+        .iter()
+        .map(|s| {
+            Ok(Job {
+                strokes: s.strokes.clone(),
+                camera: Camera::new(s.azimuth_deg, s.elevation_deg)?,
+                kept: s.kept.clone(),
+                seed: s.index,
+            })
+        })
+        .collect::<Result<_, EvalError>>()?;
+    let (added, add_stats) = generate_jobs(adder, &edit_jobs, &cfg.settings, &cancel, &mut |_| {})?;
+    timings.addition_s = t.elapsed().as_secs_f64();
+    progress(&format!(
+        "addition: {} samples ({:.1} s)",
+        edits.len(),
+        timings.addition_s
+    ));
+
+    let t = Instant::now();
+    let mut out = Editing {
+        added,
+        tokens_per_s: Some(add_stats.tokens_per_s()),
+        ..Editing::default()
+    };
+    for s in del_edits {
+        let tokens = tokenizer::tokenize(&s.mesh);
+        // The sample's own camera: the model's view input and the projection of the vertex
+        // features (engine/MODEL_SPEC.md sections 2.3-2.4).
+        let camera = Camera::new(s.azimuth_deg, s.elevation_deg)?;
+        let mask = deleter
+            .delete(
+                &DeleteRequest {
+                    mesh: &s.mesh,
+                    strokes: &s.strokes,
+                    camera,
+                },
+                &cancel,
+            )
+            .map_err(meshpad_pipeline::PipelineError::Deletion)?;
+        let mut truth = vec![false; s.mesh.vertices().len()];
+        for (v, &label) in tokens.vertex_of_token.iter().zip(&s.del_labels) {
+            if let Some(slot) = v.and_then(|v| truth.get_mut(v as usize)) {
+                *slot |= label == LABEL_DELETE;
+            }
+        }
+        let truth_faces: Vec<bool> = s
+            .mesh
+            .faces()
+            .iter()
+            .map(|f| {
+                f.iter()
+                    .any(|&v| truth.get(v as usize).copied().unwrap_or(false))
+            })
+            .collect();
+        let cv = Confusion::from_labels(&mask.vertex_deleted, &truth);
+        let cf = Confusion::from_labels(&mask.face_deleted, &truth_faces);
+        out.vertex.merge(&cv);
+        out.face.merge(&cf);
+        let pool = out
+            .by_category
+            .entry(s.category.name().to_owned())
+            .or_default();
+        pool.vertex.merge(&cv);
+        pool.face.merge(&cf);
+        pool.samples += 1;
+        out.per_sample.push((cv.f1(), cf.f1()));
+    }
+    timings.deletion_s = t.elapsed().as_secs_f64();
+    progress(&format!(
+        "deletion: {} samples ({:.1} s)",
+        del_edits.len(),
+        timings.deletion_s
+    ));
+    Ok(out)
+}
+
 fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Evaluation, EvalError> {
     let start = Instant::now();
     let mut timings = Timings::default();
@@ -197,21 +391,25 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
     let deleter = LocalDeleter::new(deletion);
     let cancel = CancelToken::new();
     let size = acfg.image_size as u32;
-    let sample_config = clean_config(size, acfg.max_seq_len.min(dcfg.max_seq_len));
 
     // Test set.
     let t = Instant::now();
-    let items = scratch_items(cfg.test_seed, cfg.limit, &sample_config)?;
-    // The first `addition_samples()` editing samples serve addition, all of them deletion
-    // (same order).
-    let del_edits = editing_samples(cfg.test_seed, cfg.deletion_samples(), &sample_config)?;
+    let set = test_set(cfg, size, acfg.max_seq_len.min(dcfg.max_seq_len))?;
+    let items = &set.items;
+    let del_edits = &set.edits;
     let edits = &del_edits[..cfg.addition_samples().min(del_edits.len())];
+    let editing_evaluated = matches!(cfg.source, Source::Split(_));
     timings.test_set_s = t.elapsed().as_secs_f64();
     progress(&format!(
-        "test set: {} generation samples, {} editing samples ({} for deletion) ({:.1} s)",
+        "test set: {} generation samples, {} editing samples ({} for deletion){} ({:.1} s)",
         items.len(),
         edits.len(),
         del_edits.len(),
+        if set.failures.is_empty() {
+            String::new()
+        } else {
+            format!(", {} files did not import", set.failures.len())
+        },
         timings.test_set_s
     ));
 
@@ -258,75 +456,20 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
         timings.retrieval_s
     ));
 
-    // Editing: addition.
-    let t = Instant::now();
-    let edit_jobs: Vec<Job> = edits
-        .iter()
-        .map(|s| {
-            Ok(Job {
-                strokes: s.strokes.clone(),
-                camera: Camera::new(s.azimuth_deg, s.elevation_deg)?,
-                kept: s.kept.clone(),
-                seed: s.index,
-            })
-        })
-        .collect::<Result<_, EvalError>>()?;
-    let (added, add_stats) =
-        generate_jobs(&adder, &edit_jobs, &cfg.settings, &cancel, &mut |_| {})?;
-    timings.addition_s = t.elapsed().as_secs_f64();
-    progress(&format!(
-        "addition: {} samples ({:.1} s)",
-        edits.len(),
-        timings.addition_s
-    ));
-
-    // Editing: deletion.
-    let t = Instant::now();
-    let mut del_vertex = Confusion::default();
-    let mut del_face = Confusion::default();
-    let mut del_per_sample = Vec::with_capacity(del_edits.len());
-    for s in &del_edits {
-        let tokens = tokenizer::tokenize(&s.mesh);
-        // The sample's own camera: the model's view input and the projection of the vertex
-        // features (engine/MODEL_SPEC.md sections 2.3-2.4).
-        let camera = Camera::new(s.azimuth_deg, s.elevation_deg)?;
-        let mask = deleter
-            .delete(
-                &DeleteRequest {
-                    mesh: &s.mesh,
-                    strokes: &s.strokes,
-                    camera,
-                },
-                &cancel,
-            )
-            .map_err(meshpad_pipeline::PipelineError::Deletion)?;
-        let mut truth = vec![false; s.mesh.vertices().len()];
-        for (v, &label) in tokens.vertex_of_token.iter().zip(&s.del_labels) {
-            if let Some(slot) = v.and_then(|v| truth.get_mut(v as usize)) {
-                *slot |= label == LABEL_DELETE;
-            }
-        }
-        let truth_faces: Vec<bool> = s
-            .mesh
-            .faces()
-            .iter()
-            .map(|f| {
-                f.iter()
-                    .any(|&v| truth.get(v as usize).copied().unwrap_or(false))
-            })
-            .collect();
-        let cv = Confusion::from_labels(&mask.vertex_deleted, &truth);
-        let cf = Confusion::from_labels(&mask.face_deleted, &truth_faces);
-        del_vertex.merge(&cv);
-        del_face.merge(&cf);
-        del_per_sample.push((cv.f1(), cf.f1()));
-    }
-    timings.deletion_s = t.elapsed().as_secs_f64();
-    progress(&format!(
-        "deletion: {} samples ({:.1} s)",
-        del_edits.len(),
-        timings.deletion_s
-    ));
+    // Editing: addition and deletion (test splits only).
+    let ed = if editing_evaluated {
+        editing(
+            cfg,
+            &adder,
+            &deleter,
+            edits,
+            del_edits,
+            &mut timings,
+            progress,
+        )?
+    } else {
+        Editing::default()
+    };
 
     // Metrics.
     let t = Instant::now();
@@ -374,7 +517,8 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
         });
         per_sample.push(SampleRecord {
             index: it.index,
-            category: it.category.to_owned(),
+            category: it.category.clone(),
+            file: it.file.clone(),
             view: it.view.name().to_owned(),
             target_faces: it.target.faces().len(),
             valid: best.is_some(),
@@ -390,9 +534,10 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
         });
     }
 
+    let added = &ed.added;
     let edit_cd: Vec<Option<f64>> = edits
         .par_iter()
-        .zip(&added)
+        .zip(added)
         .map(|(s, o)| {
             let a = best_added(o)?;
             chamfer_in_frame_1e3(&a.to_mesh(), &s.edited.to_mesh(), CD_SAMPLES, CD_SEED)
@@ -400,10 +545,10 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
         .collect();
     let mut m_add = Mean::default();
     let (mut kept_ok, mut kept_all) = (0usize, 0usize);
-    let mut editing = Vec::with_capacity(edits.len());
-    for (i, s) in edits.iter().enumerate() {
-        m_add.push(edit_cd[i]);
-        let best = added[i].best();
+    let mut editing_records = Vec::with_capacity(edits.len());
+    for ((s, o), &add_cd) in edits.iter().zip(added).zip(&edit_cd) {
+        m_add.push(add_cd);
+        let best = o.best();
         let merged = best.and_then(|b| b.merged.as_ref());
         let preserved = merged.map_or(0, |m| {
             let (ok, all) = kept_faces_preserved(&s.kept, m);
@@ -416,15 +561,19 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
             meshes.push((name.clone(), m.clone()));
             name
         });
-        let (vf1, ff1) = del_per_sample.get(i).copied().unwrap_or((0.0, 0.0));
-        editing.push(EditRecord {
+        let (vf1, ff1) = ed
+            .per_sample
+            .get(editing_records.len())
+            .copied()
+            .unwrap_or((0.0, 0.0));
+        editing_records.push(EditRecord {
             index: s.index,
             category: s.category.name().to_owned(),
             kept_faces: s.kept.faces().len(),
             target_faces: s.edited.faces().len(),
             valid: best.is_some(),
-            added_faces: best_added(&added[i]).map_or(0, |m| m.faces().len()),
-            addition_cd_1e3: edit_cd[i],
+            added_faces: best_added(o).map_or(0, |m| m.faces().len()),
+            addition_cd_1e3: add_cd,
             kept_faces_preserved: preserved,
             deletion_vertex_f1: vf1,
             deletion_face_f1: ff1,
@@ -458,6 +607,15 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
         })
         .collect::<Result<Vec<_>, EvalError>>()?;
     let gallery_img = gallery(&rows);
+
+    let novel_split = cfg.source == Source::Split(Split::TestNovel);
+    let categories = per_category(&per_sample, &editing_records, &ed.by_category, |name| {
+        let category = name.parse::<Category>().ok()?;
+        novel_split
+            .then(|| novel::held_out(category))
+            .flatten()
+            .map(|v| v.description.to_owned())
+    });
     timings.metrics_s = t.elapsed().as_secs_f64();
     timings.total_s = start.elapsed().as_secs_f64();
 
@@ -465,6 +623,8 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
     let retrieval_cd_1e3 = m_ret.mean();
     let cd_1e3_no_spec = m_nospec.mean();
     let queries = items.len().max(1) as f64;
+    // Measured only where editing was: a confusion with nothing in it would read as perfect.
+    let measured = |v: f64| editing_evaluated.then_some(v);
     let report = Report {
         samples: items.len(),
         cd_1e3,
@@ -489,24 +649,33 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
         addition_samples: edits.len(),
         deletion_samples: del_edits.len(),
         addition_cd_1e3: m_add.mean(),
-        addition_valid_fraction: m_add.valid_fraction(),
+        addition_valid_fraction: measured(m_add.valid_fraction()),
         kept_faces_preserved_fraction: (kept_all > 0).then(|| kept_ok as f64 / kept_all as f64),
-        deletion_vertex_precision: del_vertex.precision(),
-        deletion_vertex_recall: del_vertex.recall(),
-        deletion_vertex_f1: del_vertex.f1(),
-        deletion_face_precision: del_face.precision(),
-        deletion_face_recall: del_face.recall(),
-        deletion_face_f1: del_face.f1(),
+        deletion_vertex_precision: measured(ed.vertex.precision()),
+        deletion_vertex_recall: measured(ed.vertex.recall()),
+        deletion_vertex_f1: measured(ed.vertex.f1()),
+        deletion_face_precision: measured(ed.face.precision()),
+        deletion_face_recall: measured(ed.face.recall()),
+        deletion_face_f1: measured(ed.face.f1()),
+        editing_evaluated,
+        editing_note: (!editing_evaluated).then(|| NO_EDIT_TRUTH.to_owned()),
         tokens_per_s: gen_stats.tokens_per_s(),
         tokens_per_s_no_spec: nospec_stats.tokens_per_s(),
-        tokens_per_s_addition: add_stats.tokens_per_s(),
+        tokens_per_s_addition: ed.tokens_per_s,
         retrieval_size: index.len(),
         retrieval_ms_per_query: 1000.0 * timings.retrieval_s / queries,
         settings: cfg.settings,
         topology,
+        per_category: categories,
+        import_failures: set.failures.clone(),
         timings,
         run: RunInfo {
-            split: "test".to_owned(),
+            split: cfg.source.name().to_owned(),
+            meshes_dir: match &cfg.source {
+                Source::Meshes(dir) => Some(dir.display().to_string()),
+                Source::Split(_) => None,
+            },
+            meshes_imported: set.meshes_imported,
             models: cfg.models.display().to_string(),
             addition_model: format!(
                 "d_model {}, {} decoder + {} sketch blocks, max {} tokens",
@@ -527,7 +696,7 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
         },
         method: method_notes(cfg),
         per_sample,
-        editing,
+        editing: editing_records,
     };
     Ok(Evaluation {
         report,

@@ -1,4 +1,6 @@
-//! The held-out test set of the evaluation, built in memory from the data crate.
+//! The held-out test set of the evaluation, built in memory from the data crate, from either
+//! test split: [`Split::Test`] (held-out proportions) or [`Split::TestNovel`] (held-out
+//! structural variants, `meshpad_data::shapes::novel`).
 //!
 //! - Generation from scratch: test sample `i`'s complete shape `M_c`, sketched clean (no
 //!   augmentation) from evaluation view `View::ALL[i % 5]` with every stroke a new stroke.
@@ -19,10 +21,12 @@ use meshpad_pipeline::render::grid_edge_sketch;
 /// One generation-from-scratch item.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ScratchItem {
-    /// Test sample index.
+    /// Test sample index (for user meshes: mesh number x 5 + view number).
     pub index: u64,
-    /// Category name.
-    pub category: &'static str,
+    /// Category name (for user meshes: their folder under the directory, or `user`).
+    pub category: String,
+    /// The file the target came from, relative to the directory (user meshes only).
+    pub file: Option<String>,
     /// The evaluation view.
     pub view: View,
     /// The ground truth `M_c`.
@@ -41,10 +45,11 @@ pub fn clean_config(image_size: u32, max_seq_len: usize) -> SampleConfig {
     }
 }
 
-/// Test samples `start..start + count`, built in parallel. An index for which the data crate
+/// Samples `start..start + count` of `split`, built in parallel. An index for which the data crate
 /// finds no sample within the configuration's limits (possible with a short `max_seq_len`)
 /// is skipped, not an error: the evaluation then probes further indices.
 pub fn samples(
+    split: Split,
     seed: u64,
     start: u64,
     count: u64,
@@ -52,7 +57,7 @@ pub fn samples(
 ) -> Result<Vec<EditSample>, EvalError> {
     let built: Vec<Option<EditSample>> = (start..start + count)
         .into_par_iter()
-        .map(|i| match build_sample(Split::Test, seed, i, config) {
+        .map(|i| match build_sample(split, seed, i, config) {
             Ok(s) => Ok(Some(s)),
             Err(DataError::Exhausted { .. }) => Ok(None),
             Err(e) => Err(EvalError::from(e)),
@@ -61,9 +66,10 @@ pub fn samples(
     Ok(built.into_iter().flatten().collect())
 }
 
-/// The first `limit` test samples that `accept` takes, probing at most `8 * limit + 16`
+/// The first `limit` samples of `split` that `accept` takes, probing at most `8 * limit + 16`
 /// indices in parallel chunks.
 pub fn first_samples(
+    split: Split,
     seed: u64,
     limit: usize,
     config: &SampleConfig,
@@ -74,7 +80,7 @@ pub fn first_samples(
     let mut next = 0u64;
     while out.len() < limit && next < max_probe {
         let chunk = (limit - out.len()).max(4) as u64;
-        for s in samples(seed, next, chunk, config)? {
+        for s in samples(split, seed, next, chunk, config)? {
             if accept(&s) && out.len() < limit {
                 out.push(s);
             }
@@ -87,19 +93,21 @@ pub fn first_samples(
 /// The first `limit` generation-from-scratch items (sample indices `0..`, skipping any the
 /// data crate cannot build).
 pub fn scratch_items(
+    split: Split,
     seed: u64,
     limit: usize,
     config: &SampleConfig,
 ) -> Result<Vec<ScratchItem>, EvalError> {
     let size = config.image_size;
-    first_samples(seed, limit, config, |_| true)?
+    first_samples(split, seed, limit, config, |_| true)?
         .into_par_iter()
         .map(|s| {
             let view = View::ALL[(s.index % View::ALL.len() as u64) as usize];
             let edges = grid_edge_sketch(&s.complete, &Camera::view(view), size)?;
             Ok(ScratchItem {
                 index: s.index,
-                category: s.category.name(),
+                category: s.category.name().to_owned(),
+                file: None,
                 view,
                 strokes: StrokeSet {
                     keep: Bitmap::new(size, size),
@@ -111,11 +119,12 @@ pub fn scratch_items(
         .collect()
 }
 
-/// The first `limit` editing samples (`M_k` non-empty) of the test split.
+/// The first `limit` editing samples (`M_k` non-empty) of `split`.
 pub fn editing_samples(
+    split: Split,
     seed: u64,
     limit: usize,
     config: &SampleConfig,
 ) -> Result<Vec<EditSample>, EvalError> {
-    first_samples(seed, limit, config, |s| !s.is_scratch())
+    first_samples(split, seed, limit, config, |s| !s.is_scratch())
 }

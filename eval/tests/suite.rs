@@ -38,6 +38,14 @@ fn evaluates_random_models_end_to_end() {
         assert_eq!(s.valid, s.cd_1e3.is_some());
         assert!(s.faces <= 40);
     }
+    // Figures per category add up to the whole; only test-novel names held-out variants.
+    let generated: usize = r.per_category.values().map(|c| c.samples).sum();
+    assert_eq!(generated, r.samples);
+    assert!(r
+        .per_category
+        .values()
+        .all(|c| c.held_out_variant.is_none()));
+    assert!(r.editing_evaluated && r.import_failures.is_empty());
     let out = root.join("report");
     ev.write(&out).unwrap();
     for f in ["report.json", "report.md", "gallery.png"] {
@@ -62,6 +70,8 @@ fn evaluates_random_models_end_to_end() {
         "tokens_per_s",
         "tokens_per_s_no_spec",
         "topology",
+        "per_category",
+        "editing_evaluated",
     ] {
         assert!(json.get(key).is_some(), "missing {key}");
     }

@@ -1,18 +1,22 @@
-//! `meshpad eval`: evaluates the shipped models on the held-out test split (generation from
-//! scratch with baselines and ablations, editing by addition and deletion) and writes a report
-//! directory: report.json, report.md, gallery.png and the output meshes.
+//! `meshpad eval`: evaluates the shipped models on a held-out test split (generation from
+//! scratch with baselines and ablations, editing by addition and deletion) or on a directory
+//! of the user's meshes (generation only), and writes a report directory: report.json,
+//! report.md, gallery.png and the output meshes.
 
 use std::path::PathBuf;
 
 use anyhow::Context as _;
+use meshpad_data::shapes::Split;
 use meshpad_eval::models::default_models_dir;
-use meshpad_eval::{evaluate, EvalConfig, GenerationSettings};
+use meshpad_eval::{evaluate, EvalConfig, GenerationSettings, Source};
 
 /// The split evaluated.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum EvalSplit {
-    /// The held-out test split.
+    /// The held-out test split: proportions training never sees, structures it does.
     Test,
+    /// Structural variants (part compositions, part counts, profiles) training never sees.
+    TestNovel,
 }
 
 /// Arguments of `meshpad eval`.
@@ -21,11 +25,16 @@ pub struct Args {
     /// Split to evaluate.
     #[arg(long, value_enum, default_value = "test")]
     pub split: EvalSplit,
+    /// Evaluate the meshes under DIR instead of a split (OBJ, PLY, STL, OFF, glTF, GLB, each
+    /// sketched in the five evaluation views; generation metrics only). A subfolder's name is
+    /// its meshes' category; files that do not import are listed in the report and skipped.
+    #[arg(long, value_name = "DIR", conflicts_with = "split")]
+    pub meshes: Option<PathBuf>,
     /// Print report.json on stdout.
     #[arg(long)]
     pub json: bool,
     /// Generation samples to evaluate (and editing samples for addition, unless
-    /// --addition-limit says otherwise).
+    /// --addition-limit says otherwise); with --meshes, meshes to evaluate.
     #[arg(long, default_value_t = 100)]
     pub limit: usize,
     /// Editing samples for the addition metrics (default: --limit).
@@ -66,12 +75,17 @@ pub struct Args {
 
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let EvalSplit::Test = args.split;
+    let source = match (args.meshes, args.split) {
+        (Some(dir), _) => Source::Meshes(dir),
+        (None, EvalSplit::Test) => Source::Split(Split::Test),
+        (None, EvalSplit::TestNovel) => Source::Split(Split::TestNovel),
+    };
     let mut settings = GenerationSettings::shipped_default();
     if let Some(n) = args.candidates {
         settings = settings.with_candidates(n);
     }
     let mut cfg = EvalConfig::new(args.models.unwrap_or_else(default_models_dir));
+    cfg.source = source;
     cfg.limit = args.limit;
     cfg.addition_limit = args.addition_limit;
     cfg.deletion_limit = args.deletion_limit;
@@ -94,16 +108,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.json {
         println!("{}", serde_json::to_string_pretty(r)?);
     } else {
-        let f = |v: Option<f64>| v.map_or("n/a".to_owned(), |v| format!("{v:.2}"));
+        let f = |v: Option<f64>, d: usize| v.map_or("n/a".to_owned(), |v| format!("{v:.d$}"));
         println!(
-            "{} samples: CD {} (single {}, no speculator {}, retrieval {}), valid {:.1}%, deletion vertex F1 {:.3}; report in {}",
+            "{} {} samples: CD {} (single {}, no speculator {}, retrieval {}), valid {:.1}%, deletion vertex F1 {}{}; report in {}",
             r.samples,
-            f(r.cd_1e3),
-            f(r.cd_1e3_single),
-            f(r.cd_1e3_no_spec),
-            f(r.retrieval_cd_1e3),
+            r.run.split,
+            f(r.cd_1e3, 2),
+            f(r.cd_1e3_single, 2),
+            f(r.cd_1e3_no_spec, 2),
+            f(r.retrieval_cd_1e3, 2),
             100.0 * r.valid_fraction,
-            r.deletion_vertex_f1,
+            f(r.deletion_vertex_f1, 3),
+            if r.import_failures.is_empty() {
+                String::new()
+            } else {
+                format!(", {} files did not import", r.import_failures.len())
+            },
             args.out.display()
         );
     }

@@ -36,6 +36,12 @@
 //!
 //! [`GeneratedShape::key_unit`] reports `t`, so the property can be checked.
 //!
+//! A fourth split, [`Split::TestNovel`], measures structural generalisation: every category
+//! holds out one structural variant ([`novel::HELD_OUT`]: a composition of parts, a part
+//! count or a profile) that train, validation and test never produce and the novel split
+//! always does. It draws its key parameter from the test band, so the two test splits differ
+//! only in structure, and it has its own seed range.
+//!
 //! # Determinism
 //!
 //! All choices come from ChaCha8 seeded by the category and the seed, never from a thread or OS
@@ -52,6 +58,7 @@
 
 mod furniture;
 mod household;
+pub mod novel;
 mod primitives;
 mod sampler;
 mod scenery;
@@ -191,18 +198,30 @@ pub enum Split {
     Val,
     /// Test shapes.
     Test,
+    /// Test shapes of the structural variants no other split produces ([`novel`]).
+    TestNovel,
 }
 
 impl Split {
     /// All splits.
-    pub const ALL: &'static [Split] = &[Split::Train, Split::Val, Split::Test];
+    pub const ALL: &'static [Split] = &[Split::Train, Split::Val, Split::Test, Split::TestNovel];
 
-    /// The lower-case name: `"train"`, `"val"` or `"test"`.
+    /// The lower-case name: `"train"`, `"val"`, `"test"` or `"test-novel"`.
     pub fn name(self) -> &'static str {
         match self {
             Split::Train => "train",
             Split::Val => "val",
             Split::Test => "test",
+            Split::TestNovel => "test-novel",
+        }
+    }
+
+    /// The split whose key-parameter band this split draws from: its own, except for
+    /// [`Split::TestNovel`], which shares [`Split::Test`]'s.
+    pub fn key_band(self) -> Split {
+        match self {
+            Split::TestNovel => Split::Test,
+            other => other,
         }
     }
 }
@@ -221,6 +240,7 @@ impl FromStr for Split {
             "train" => Ok(Split::Train),
             "val" | "validation" => Ok(Split::Val),
             "test" => Ok(Split::Test),
+            "test-novel" | "test_novel" => Ok(Split::TestNovel),
             _ => Err(ShapeError::UnknownSplit { name: s.to_owned() }),
         }
     }
@@ -278,6 +298,18 @@ pub enum ShapeError {
         /// The face count produced.
         faces: usize,
     },
+    /// No redraw of the seed landed on the split's side of the held-out variants ([`novel`]).
+    #[error("{category} seed {seed}: no draw in {attempts} fits the {split} split's structural variants")]
+    NoVariant {
+        /// The category.
+        category: Category,
+        /// The seed.
+        seed: u64,
+        /// The split asked for.
+        split: Split,
+        /// Draws tried.
+        attempts: u32,
+    },
     /// A generator produced nothing (a bug in this crate, reported rather than hidden).
     #[error("{category} seed {seed} produced an empty mesh")]
     Empty {
@@ -295,8 +327,8 @@ pub enum ShapeError {
         /// The name given.
         name: String,
     },
-    /// A split name other than train, val or test.
-    #[error("unknown split {name:?} (expected train, val or test)")]
+    /// A split name other than train, val, test or test-novel.
+    #[error("unknown split {name:?} (expected train, val, test or test-novel)")]
     UnknownSplit {
         /// The name given.
         name: String,
@@ -309,12 +341,18 @@ pub fn seed_range(split: Split) -> Range<u64> {
     const VAL_START: u64 = 1 << 48;
     const TEST_START: u64 = 1 << 49;
     const HELD_OUT_LEN: u64 = 1 << 32;
+    const NOVEL_START: u64 = TEST_START + HELD_OUT_LEN;
     match split {
         Split::Train => 0..TRAIN_END,
         Split::Val => VAL_START..VAL_START + HELD_OUT_LEN,
         Split::Test => TEST_START..TEST_START + HELD_OUT_LEN,
+        Split::TestNovel => NOVEL_START..NOVEL_START + HELD_OUT_LEN,
     }
 }
+
+/// Draws of one seed tried before [`ShapeError::NoVariant`]. The rarest held-out variant
+/// comes up in about one draw in 30, so failing is a chance below 1e-14.
+const VARIANT_ATTEMPTS: u32 = 1024;
 
 /// The split whose key-parameter band contains the unit position `key_unit` (see the module
 /// docs): lets callers check that a shape's [`GeneratedShape::key_unit`] belongs to its split.
@@ -340,15 +378,27 @@ pub fn generate_shape(
     if !range.contains(&seed) {
         return Err(ShapeError::SeedOutsideSplit { seed, split, range });
     }
+    let want_novel = split == Split::TestNovel;
+    let Some((attempt, first)) = (0..VARIANT_ATTEMPTS).find_map(|attempt| {
+        let (first, s) = build(category, seed, split, attempt, MeshBuilder::new());
+        (novel::is_novel(category, s.tags()) == want_novel).then_some((attempt, first))
+    }) else {
+        return Err(ShapeError::NoVariant {
+            category,
+            seed,
+            split,
+            attempts: VARIANT_ATTEMPTS,
+        });
+    };
     // Two passes: the first measures the shape's size, the second builds it with features of at
     // least two grid bins, so nothing collapses on the tokenizer's 128-bin grid. Both passes
     // draw the same stream, so the choices are the same.
-    let (first, _) = build(category, seed, split, MeshBuilder::new());
     let min_feature = first.extent() * MIN_FEATURE_BINS / QuantizedMesh::BINS as f32;
     let (b, s) = build(
         category,
         seed,
         split,
+        attempt,
         MeshBuilder::with_min_feature(min_feature),
     );
     let faces = b.face_count();
@@ -379,14 +429,15 @@ pub fn generate_shape(
 /// Thinnest feature, in bins of the normalised 128-bin grid.
 const MIN_FEATURE_BINS: f32 = 2.0;
 
-/// Runs the category's generator into `b`.
+/// Runs the category's generator into `b`, drawing from the seed's stream number `attempt`.
 fn build(
     category: Category,
     seed: u64,
     split: Split,
+    attempt: u32,
     mut b: MeshBuilder,
 ) -> (MeshBuilder, Sampler) {
-    let mut s = Sampler::new(category, seed, split);
+    let mut s = Sampler::new(category, seed, split, attempt);
     match category {
         Category::Chair => furniture::chair(&mut s, &mut b),
         Category::Table => furniture::table(&mut s, &mut b),
@@ -462,7 +513,11 @@ mod tests {
                 let start = seed_range(split).start;
                 for seed in start..start + 20 {
                     let shape = generate_shape(c, seed, split).unwrap();
-                    assert_eq!(sampler::split_of_unit(shape.key_unit), split, "{c} {seed}");
+                    assert_eq!(
+                        sampler::split_of_unit(shape.key_unit),
+                        split.key_band(),
+                        "{c} {seed}"
+                    );
                 }
             }
         }

@@ -32,11 +32,13 @@ pub(crate) struct Sampler {
 }
 
 impl Sampler {
-    /// A sampler for one shape.
-    pub(crate) fn new(category: Category, seed: u64, split: Split) -> Self {
+    /// A sampler for one shape. `attempt` picks the stream of a redraw (see `novel.rs`);
+    /// attempt 0 is the seed's first stream.
+    pub(crate) fn new(category: Category, seed: u64, split: Split, attempt: u32) -> Self {
         let mut key = [0u8; 32];
         key[..8].copy_from_slice(&seed.to_le_bytes());
         key[8] = category.index() as u8;
+        key[9..13].copy_from_slice(&attempt.to_le_bytes());
         // A fixed tag so these streams differ from other uses of ChaCha8 with small seeds.
         key[16..24].copy_from_slice(b"mpshapes");
         Self {
@@ -108,6 +110,11 @@ impl Sampler {
     }
 
     /// The structural choices recorded so far.
+    pub(crate) fn tags(&self) -> &[&'static str] {
+        &self.tags
+    }
+
+    /// The structural choices recorded so far, owned.
     pub(crate) fn into_tags(self) -> Vec<&'static str> {
         self.tags
     }
@@ -120,7 +127,7 @@ pub(crate) fn split_unit(split: Split, u: f32) -> f32 {
     // Rounding may land exactly on a band's open upper end; `below` keeps it inside.
     match split {
         Split::Val => (v0 + (v1 - v0) * u).min(below(v1)),
-        Split::Test => (t0 + (t1 - t0) * u).min(below(t1)),
+        Split::Test | Split::TestNovel => (t0 + (t1 - t0) * u).min(below(t1)),
         Split::Train => {
             // Stretch u over the three training pieces [0, a), [b, c), [d, 1), which leave the
             // held-out bands and their guard intervals out.
@@ -144,7 +151,8 @@ fn below(x: f32) -> f32 {
 }
 
 /// The split whose bands contain the unit position `t` (a guard interval counts as training,
-/// though training never draws there).
+/// though training never draws there). The test band is [`Split::Test`]'s, which
+/// [`Split::TestNovel`] shares.
 pub(crate) fn split_of_unit(t: f32) -> Split {
     if (VAL_BAND.0..VAL_BAND.1).contains(&t) {
         Split::Val
@@ -161,12 +169,12 @@ mod tests {
 
     #[test]
     fn split_bands_are_disjoint_and_cover_their_own_split() {
-        for split in [Split::Train, Split::Val, Split::Test] {
+        for &split in Split::ALL {
             for i in 0..=1000 {
                 let u = (i as f32 / 1000.0).min(1.0 - f32::EPSILON);
                 let t = split_unit(split, u);
                 assert!((0.0..1.0).contains(&t), "{t}");
-                assert_eq!(split_of_unit(t), split, "u {u} -> t {t}");
+                assert_eq!(split_of_unit(t), split.key_band(), "u {u} -> t {t}");
                 if split == Split::Train {
                     for (lo, hi) in [VAL_BAND, TEST_BAND] {
                         assert!(
@@ -182,17 +190,23 @@ mod tests {
     #[test]
     fn same_seed_same_stream_other_category_other_stream() {
         let draw = |c, s| {
-            let mut r = Sampler::new(c, s, Split::Train);
+            let mut r = Sampler::new(c, s, Split::Train, 0);
             (0..8).map(|_| r.unit()).collect::<Vec<_>>()
         };
         assert_eq!(draw(Category::Chair, 7), draw(Category::Chair, 7));
         assert_ne!(draw(Category::Chair, 7), draw(Category::Table, 7));
         assert_ne!(draw(Category::Chair, 7), draw(Category::Chair, 8));
+        let redraw = |a| {
+            let mut r = Sampler::new(Category::Chair, 7, Split::Train, a);
+            (0..8).map(|_| r.unit()).collect::<Vec<_>>()
+        };
+        assert_eq!(redraw(0), draw(Category::Chair, 7));
+        assert_ne!(redraw(1), redraw(0));
     }
 
     #[test]
     fn int_stays_in_range() {
-        let mut r = Sampler::new(Category::Mug, 1, Split::Train);
+        let mut r = Sampler::new(Category::Mug, 1, Split::Train, 0);
         let mut seen = [false; 4];
         for _ in 0..200 {
             let v = r.int(2, 5);
