@@ -14,7 +14,8 @@ use meshpad_data::shapes::Split;
 /// Arguments of `meshpad dataset`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Split the shapes come from: train, val or test (disjoint shape sets).
+    /// Split the shapes come from: train, val, test or test-novel (disjoint shape sets;
+    /// test-novel holds the structural variants the others never produce).
     #[arg(long, default_value = "train", value_parser = parse_split)]
     pub split: Split,
     /// Number of samples to write (with --card: samples per split summarised in the card).
@@ -38,7 +39,7 @@ pub struct Args {
     /// Write clean sketches, without the training augmentations.
     #[arg(long)]
     pub no_augment: bool,
-    /// Write the dataset card (CARD.md + card.png) for all three splits instead of shards.
+    /// Write the dataset card (CARD.md + card.png) for every split instead of shards.
     #[arg(long)]
     pub card: bool,
 }
