@@ -5,13 +5,15 @@
 //! default f16 cache is held to a looser bound measured below (`F16_TOL`). Schema version 2:
 //! both fixtures carry the sketch's view, the deletion fixture the vertex features.
 
-use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use meshpad_engine::backend::cpu::Isa;
 use meshpad_engine::backend::cpu::KvPrecision;
-use meshpad_engine::{AdditionModel, CpuBackend, DeletionModel, VertexCounts, ViewAngles};
-use safetensors::{Dtype, SafeTensors};
+use meshpad_engine::{AdditionModel, CpuBackend, DeletionModel, ViewAngles};
+use safetensors::SafeTensors;
+
+mod fixture;
+use fixture::{counts, dir, f32s, fixture, max_err, tokens, view};
 
 const TOL: f32 = 1e-4;
 
@@ -19,78 +21,6 @@ const TOL: f32 = 1e-4;
 /// about 3e-4 at most; this bound leaves a 3x margin and stays far below the 1e-2 that the
 /// view test shows any real input change to cause.
 const F16_TOL: f32 = 1e-3;
-
-fn dir(model: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/data/parity")
-        .join(model)
-}
-
-/// The fixture file's bytes, or a clear failure naming the generator.
-fn fixture(model: &str) -> Vec<u8> {
-    let path = dir(model).join("fixture.safetensors");
-    std::fs::read(&path).unwrap_or_else(|e| {
-        panic!(
-            "parity fixture {} is missing ({e}); generate it with `python3 training/make_fixtures.py`",
-            path.display()
-        )
-    })
-}
-
-fn f32s(st: &SafeTensors<'_>, name: &str) -> Vec<f32> {
-    let t = st
-        .tensor(name)
-        .unwrap_or_else(|_| panic!("fixture lacks {name}"));
-    assert_eq!(t.dtype(), Dtype::F32, "{name}");
-    t.data()
-        .chunks_exact(4)
-        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-        .collect()
-}
-
-fn tokens(st: &SafeTensors<'_>, name: &str) -> Vec<u16> {
-    let t = st
-        .tensor(name)
-        .unwrap_or_else(|_| panic!("fixture lacks {name}"));
-    assert_eq!(t.dtype(), Dtype::I64, "{name}");
-    t.data()
-        .chunks_exact(8)
-        .map(|c| {
-            let v = i64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]);
-            u16::try_from(v).expect("token id fits u16")
-        })
-        .collect()
-}
-
-/// The fixture's `view` `[2]` (azimuth, elevation in degrees).
-fn view(st: &SafeTensors<'_>) -> ViewAngles {
-    let v = f32s(st, "view");
-    assert_eq!(v.len(), 2, "view is [azimuth, elevation]");
-    ViewAngles {
-        azimuth_deg: v[0],
-        elevation_deg: v[1],
-    }
-}
-
-/// The fixture's `counts` `[len(S), 9]` u8 (the vertex features).
-fn counts(st: &SafeTensors<'_>) -> Vec<VertexCounts> {
-    let t = st.tensor("counts").expect("fixture lacks counts");
-    assert_eq!(t.dtype(), Dtype::U8, "counts");
-    assert_eq!(t.shape().len(), 2, "counts is [len(S), 9]");
-    assert_eq!(t.shape()[1], 9, "counts is [len(S), 9]");
-    t.data()
-        .chunks_exact(9)
-        .map(|c| c.try_into().expect("nine features"))
-        .collect()
-}
-
-fn max_err(a: &[f32], b: &[f32]) -> f32 {
-    assert_eq!(a.len(), b.len(), "lengths differ");
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f32::max)
-}
 
 fn backends_with(kv: KvPrecision) -> Vec<Arc<CpuBackend>> {
     Isa::available()

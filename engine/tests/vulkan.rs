@@ -4,7 +4,7 @@
 //!
 //! Without a Vulkan device each test says why and passes, unless `MESHPAD_REQUIRE_VULKAN=1`.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::{Arc, OnceLock};
 
 use meshpad_engine::backend::cpu::KvPrecision;
@@ -13,10 +13,13 @@ use meshpad_engine::backend::{Act, AttnSeq, BackendError};
 use meshpad_engine::weights::TensorData;
 use meshpad_engine::{
     generate, AdditionModel, AdditionRequest, Backend, CancelToken, CpuBackend, DeletionModel,
-    FinishReason, SamplingParams, VertexCounts, ViewAngles,
+    FinishReason, SamplingParams, ViewAngles,
 };
 use meshpad_mesh::tokenizer::detokenize;
-use safetensors::{Dtype, SafeTensors};
+use safetensors::SafeTensors;
+
+mod fixture;
+use fixture::{counts, dir, f32s, fixture, max_err, tokens, view};
 
 const NMSE_DENSE: f64 = 1e-7;
 const NMSE_ATTN: f64 = 5e-4;
@@ -468,68 +471,6 @@ fn a_device_selector_that_matches_nothing_is_unavailable_naming_the_devices() {
 /// Max abs error bound of `tests/parity.rs` for the f32 KV cache.
 const PARITY_TOL: f32 = 1e-4;
 
-fn parity_dir(model: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/data/parity")
-        .join(model)
-}
-
-fn fixture(model: &str) -> Vec<u8> {
-    let path = parity_dir(model).join("fixture.safetensors");
-    std::fs::read(&path)
-        .unwrap_or_else(|e| panic!("parity fixture {} is missing ({e})", path.display()))
-}
-
-fn f32s(st: &SafeTensors<'_>, name: &str) -> Vec<f32> {
-    let t = st
-        .tensor(name)
-        .unwrap_or_else(|_| panic!("fixture lacks {name}"));
-    assert_eq!(t.dtype(), Dtype::F32, "{name}");
-    t.data()
-        .chunks_exact(4)
-        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-        .collect()
-}
-
-fn tokens(st: &SafeTensors<'_>, name: &str) -> Vec<u16> {
-    let t = st
-        .tensor(name)
-        .unwrap_or_else(|_| panic!("fixture lacks {name}"));
-    assert_eq!(t.dtype(), Dtype::I64, "{name}");
-    t.data()
-        .chunks_exact(8)
-        .map(|c| {
-            let v = i64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]);
-            u16::try_from(v).expect("token id fits u16")
-        })
-        .collect()
-}
-
-fn view(st: &SafeTensors<'_>) -> ViewAngles {
-    let v = f32s(st, "view");
-    ViewAngles {
-        azimuth_deg: v[0],
-        elevation_deg: v[1],
-    }
-}
-
-fn counts(st: &SafeTensors<'_>) -> Vec<VertexCounts> {
-    let t = st.tensor("counts").expect("fixture lacks counts");
-    assert_eq!(t.dtype(), Dtype::U8, "counts");
-    t.data()
-        .chunks_exact(9)
-        .map(|c| c.try_into().expect("nine counts"))
-        .collect()
-}
-
-fn max_err(a: &[f32], b: &[f32]) -> f32 {
-    assert_eq!(a.len(), b.len(), "lengths differ");
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f32::max)
-}
-
 #[test]
 fn addition_fixture_matches_the_reference_on_vulkan() {
     let Some(be) = vk() else { return };
@@ -539,8 +480,8 @@ fn addition_fixture_matches_the_reference_on_vulkan() {
     let view = Some(view(&st));
     let (kept, gen) = (tokens(&st, "kept"), tokens(&st, "gen"));
     let want = f32s(&st, "logits");
-    let model = AdditionModel::load(&parity_dir("addition"), Arc::new(be.clone()))
-        .expect("fixture model loads");
+    let model =
+        AdditionModel::load(&dir("addition"), Arc::new(be.clone())).expect("fixture model loads");
     let d = model.config().d_model;
     let full = model
         .forward_full(&sketch, view, &kept, &gen)
@@ -588,8 +529,8 @@ fn deletion_fixture_matches_the_reference_on_vulkan() {
     let sketch = f32s(&st, "sketch");
     let seq = tokens(&st, "tokens");
     let body = &seq[1..seq.len() - 1];
-    let model = DeletionModel::load(&parity_dir("deletion"), Arc::new(be.clone()))
-        .expect("fixture model loads");
+    let model =
+        DeletionModel::load(&dir("deletion"), Arc::new(be.clone())).expect("fixture model loads");
     let got = model
         .predict_logits(&sketch, Some(view(&st)), body, Some(&counts(&st)))
         .expect("predict");
