@@ -1,0 +1,259 @@
+//! Generation-level parity with the PyTorch reference on the SHIPPED addition model
+//! (`models/addition`, BF16 weights): greedy decoding (temperature 0, grammar, face limit 40)
+//! of six validation sketches, four from scratch and two edits with a kept mesh, with and
+//! without the speculator, must give PyTorch's token sequences (`AdditionModel.generate` in
+//! float32; the fixture is `tests/data/generation/fixture.safetensors`, written by
+//! `python3 training/make_generation_fixture.py`).
+//!
+//! Greedy decoding may legitimately branch where two logits are within rounding of each
+//! other. A sequence that differs from the reference therefore passes only if everything
+//! before the first difference is equal and, at that token, the reference's top-1 minus top-2
+//! allowed logit (stored in the fixture for every token) is below [`NEAR_TIE`].
+//!
+//! The one ignored test prints sampled statistics for `training/one_token_check.py`.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use meshpad_engine::backend::cpu::{Isa, KvPrecision};
+use meshpad_engine::{
+    decode_all, AdditionModel, AdditionRequest, Backend, CancelToken, CpuBackend, FinishReason,
+    SamplingParams, ViewAngles,
+};
+use safetensors::{Dtype, SafeTensors};
+
+mod fixture;
+use fixture::{f32s, tokens};
+
+const EOS: u16 = 1;
+
+/// A divergence is accepted only where the reference's two best logits are closer than this.
+/// The engine's f32 logits are within 1e-4 of the reference (`tests/parity.rs`), its default
+/// f16 KV cache within 1e-3; ten times the latter.
+const NEAR_TIE: f32 = 1e-2;
+
+fn shipped_model_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/addition")
+}
+
+fn fixture_bytes() -> Vec<u8> {
+    let path =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/generation/fixture.safetensors");
+    std::fs::read(&path).unwrap_or_else(|e| {
+        panic!(
+            "generation fixture {} is missing ({e}); write it with \
+             `python3 training/make_generation_fixture.py`",
+            path.display()
+        )
+    })
+}
+
+fn u8_as_f32(st: &SafeTensors<'_>, name: &str) -> Vec<f32> {
+    let t = st
+        .tensor(name)
+        .unwrap_or_else(|_| panic!("fixture lacks {name}"));
+    assert_eq!(t.dtype(), Dtype::U8, "{name}");
+    t.data().iter().map(|&b| f32::from(b)).collect()
+}
+
+fn view_of(st: &SafeTensors<'_>, name: &str) -> ViewAngles {
+    let v = f32s(st, name);
+    assert_eq!(v.len(), 2, "{name} is [azimuth, elevation]");
+    ViewAngles {
+        azimuth_deg: v[0],
+        elevation_deg: v[1],
+    }
+}
+
+fn meta(st_bytes: &[u8], key: &str) -> usize {
+    let (_, m) = SafeTensors::read_metadata(st_bytes).expect("fixture header");
+    m.metadata()
+        .as_ref()
+        .and_then(|m| m.get(key))
+        .unwrap_or_else(|| panic!("fixture metadata lacks {key}"))
+        .parse()
+        .expect("a count")
+}
+
+/// One reference generation: its request and PyTorch's tokens (ending with eos) and gaps.
+struct Case {
+    name: String,
+    request: AdditionRequest,
+    want: Vec<u16>,
+    gap: Vec<f32>,
+}
+
+fn cases() -> Vec<Case> {
+    let bytes = fixture_bytes();
+    let st = SafeTensors::deserialize(&bytes).expect("fixture is safetensors");
+    let samples = meta(&bytes, "samples");
+    let face_limit = meta(&bytes, "face_limit");
+    let mut out = Vec::new();
+    for i in 0..samples {
+        for (mode, spec) in [("spec", true), ("token", false)] {
+            let want = tokens(&st, &format!("gen_{mode}_{i}"));
+            let gap = f32s(&st, &format!("gap_{mode}_{i}"));
+            assert_eq!(want.len(), gap.len(), "gen/gap {mode} {i}");
+            out.push(Case {
+                name: format!("sample {i} {mode}"),
+                request: AdditionRequest {
+                    sketch: u8_as_f32(&st, &format!("sketch_{i}")),
+                    view: Some(view_of(&st, &format!("view_{i}"))),
+                    kept: tokens(&st, &format!("kept_{i}")),
+                    sampling: SamplingParams::default(),
+                    use_speculator: spec,
+                    max_faces: face_limit,
+                    min_new_tokens: 0,
+                },
+                want,
+                gap,
+            });
+        }
+    }
+    out
+}
+
+/// The engine's tokens as the reference writes them: the body, then eos where it chose one.
+fn with_eos(tokens: &[u16], finish: Option<FinishReason>) -> Vec<u16> {
+    let mut t = tokens.to_vec();
+    if matches!(
+        finish,
+        Some(FinishReason::Eos | FinishReason::FaceLimit | FinishReason::MaxLength)
+    ) {
+        t.push(EOS);
+    }
+    t
+}
+
+/// Equal, or diverging only at a near-tie after an equal prefix. Returns the divergence point.
+fn check(case: &Case, got: &[u16], what: &str) -> Option<usize> {
+    let want = &case.want;
+    let first = (0..want.len().max(got.len())).find(|&j| want.get(j) != got.get(j));
+    if let Some(j) = first {
+        let gap = case.gap.get(j).copied().unwrap_or(f32::INFINITY);
+        assert!(
+            gap < NEAR_TIE,
+            "{what}, {}: token {j} is {:?}, the reference's {:?} (top-2 logit gap {gap}, \
+             not a near-tie); engine {} tokens, reference {}",
+            case.name,
+            got.get(j),
+            want.get(j),
+            got.len(),
+            want.len(),
+        );
+    }
+    first
+}
+
+fn run_all(model: &Arc<AdditionModel<CpuBackend>>, cases: &[Case], max_batch: usize) -> Vec<Vec<u16>> {
+    let (out, _) = decode_all(
+        model,
+        cases.len(),
+        |i| cases[i].request.clone(),
+        max_batch,
+        &CancelToken::new(),
+        |_, _| {},
+    );
+    out.into_iter()
+        .zip(cases)
+        .map(|(d, c)| {
+            assert!(d.error.is_none(), "{}: {:?}", c.name, d.error);
+            with_eos(&d.tokens, d.finish)
+        })
+        .collect()
+}
+
+fn assert_parity(be: Arc<CpuBackend>, what: &str) -> usize {
+    let model = Arc::new(AdditionModel::load(&shipped_model_dir(), be).expect("shipped model"));
+    let cases = cases();
+    let mut diverged = 0;
+    // One request at a time, then all of them in one batch (speculator and one-token
+    // sequences stepping together).
+    for (max_batch, how) in [(1, "alone"), (cases.len(), "batched")] {
+        let got = run_all(&model, &cases, max_batch);
+        for (c, g) in cases.iter().zip(&got) {
+            if let Some(j) = check(c, g, &format!("{what} {how}")) {
+                eprintln!(
+                    "{what} {how} {}: diverges at near-tie token {j} (gap {})",
+                    c.name, c.gap[j]
+                );
+                diverged += 1;
+            }
+        }
+    }
+    diverged
+}
+
+#[test]
+fn greedy_generation_matches_pytorch_with_and_without_the_speculator() {
+    for isa in Isa::available() {
+        let be = Arc::new(CpuBackend::with_isa(isa, 2).with_kv_precision(KvPrecision::F32));
+        let name = be.name();
+        let diverged = assert_parity(be, &format!("{name} f32 kv"));
+        eprintln!("{name} f32 kv: {diverged} near-tie divergences");
+    }
+}
+
+#[test]
+fn greedy_generation_matches_pytorch_with_the_default_f16_kv_cache() {
+    let be = Arc::new(CpuBackend::new(2));
+    let name = be.name();
+    let diverged = assert_parity(be, &format!("{name} default kv"));
+    eprintln!("{name} default kv: {diverged} near-tie divergences");
+}
+
+/// Sampled statistics for `training/one_token_check.py`: reads the sketches and views of
+/// `MESHPAD_STATS_INPUT` (`sketch_i` U8 `[2, S, S]`, `view_i` F32 `[2]`, metadata `samples`,
+/// `seeds`), decodes each with the shipped sampling settings (temperature 0.8, top-k 8, top-p 1,
+/// 768 faces) and seeds `0..seeds`, with and without the speculator, and prints one JSON line
+/// per generation.
+#[test]
+#[ignore = "a measurement for training/one_token_check.py"]
+fn sampled_statistics() {
+    let path = std::env::var("MESHPAD_STATS_INPUT").expect("MESHPAD_STATS_INPUT");
+    let bytes = std::fs::read(&path).expect("stats input");
+    let st = SafeTensors::deserialize(&bytes).expect("safetensors");
+    let samples = meta(&bytes, "samples");
+    let seeds = meta(&bytes, "seeds");
+    let be = Arc::new(CpuBackend::new(2));
+    let model = Arc::new(AdditionModel::load(&shipped_model_dir(), be).expect("shipped model"));
+    for spec in [true, false] {
+        let reqs: Vec<(usize, u64, AdditionRequest)> = (0..samples)
+            .flat_map(|i| (0..seeds as u64).map(move |s| (i, s)))
+            .map(|(i, seed)| {
+                let req = AdditionRequest {
+                    sketch: u8_as_f32(&st, &format!("sketch_{i}")),
+                    view: Some(view_of(&st, &format!("view_{i}"))),
+                    kept: Vec::new(),
+                    sampling: SamplingParams {
+                        temperature: 0.8,
+                        top_k: 8,
+                        top_p: 1.0,
+                        seed,
+                    },
+                    use_speculator: spec,
+                    max_faces: 768,
+                    min_new_tokens: 0,
+                };
+                (i, seed, req)
+            })
+            .collect();
+        let (out, _) = decode_all(
+            &model,
+            reqs.len(),
+            |k| reqs[k].2.clone(),
+            8,
+            &CancelToken::new(),
+            |_, _| {},
+        );
+        for ((i, seed, _), d) in reqs.iter().zip(out) {
+            println!(
+                "{{\"engine\": true, \"sample\": {i}, \"seed\": {seed}, \"speculator\": {spec}, \
+                 \"faces\": {}, \"tokens\": {}, \"finish\": \"{:?}\"}}",
+                d.faces,
+                d.tokens.len(),
+                d.finish
+            );
+        }
+    }
+}
