@@ -58,7 +58,8 @@ class TracingSampler(mm.Sampler):
     """``mm.Sampler`` that records, for every token it picks, what the distribution looked like.
 
     Each record: ``tok`` (the pick), ``gap`` (top-1 minus top-2 allowed logit, ``inf`` if one
-    was allowed), ``eos_allowed``, ``p_eos`` (softmax of the masked logits at temperature 1) and
+    was allowed), ``eos_allowed``, ``p_eos`` (softmax of the masked logits at temperature 1),
+    ``p_eos_sampled`` (eos's probability in the distribution actually sampled from),
     ``argmax`` (the greedy pick) and ``n_allowed`` (tokens the grammar allowed).
     """
 
@@ -71,11 +72,29 @@ class TracingSampler(mm.Sampler):
         top = torch.topk(lf, 2).values
         gap = float(top[0] - top[1]) if int(allowed.sum()) > 1 else float("inf")
         p = torch.softmax(lf.double(), -1)
+        # eos's probability under the distribution actually sampled (temperature, top-k, top-p)
+        if self.temperature <= 0:
+            p_s = float(int(torch.argmax(lf)) == mm.EOS)
+        else:
+            ls = lf.double() / self.temperature
+            if self.top_k > 0:
+                kth = torch.topk(ls, min(self.top_k, ls.numel())).values[-1]
+                ls = ls.masked_fill(ls < kth, float("-inf"))
+            ps = torch.softmax(ls, -1)
+            if self.top_p < 1.0:
+                sp, idx = torch.sort(ps, descending=True)
+                keep = torch.cumsum(sp, 0) - sp < self.top_p
+                keep[0] = True
+                f = torch.zeros_like(ps)
+                f[idx[keep]] = sp[keep]
+                ps = f / f.sum()
+            p_s = float(ps[mm.EOS])
         TracingSampler.trace.append({
             "tok": tok,
             "gap": gap,
             "eos_allowed": bool(allowed[mm.EOS]),
             "p_eos": float(p[mm.EOS]),
+            "p_eos_sampled": p_s,
             "argmax": int(torch.argmax(lf)),
             "n_allowed": int(allowed.sum()),
         })

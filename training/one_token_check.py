@@ -1,7 +1,8 @@
 """Why the shipped addition model makes fewer faces one token per step than with the speculator.
 
     python3 training/one_token_check.py [--model models/addition] [--val /work/train/ds/val] \
-        [--samples 30] [--seeds 1] [--engine] [--json OUT.json]
+        [--samples 30] [--seeds 1] [--engine [--engine-seeds N]] [--engine-only] \
+        [--json OUT.json]
 
 On ``--samples`` from-scratch validation sketches (every 7th from-scratch sample of ``--val``,
 read with ``shards.py``) this runs PyTorch ``AdditionModel.generate`` (float32 from the shipped
@@ -11,7 +12,8 @@ BF16 weights) at the shipped settings (temperature 0.8, top-k 8, top-p 1, 768 fa
 - faces and tokens per output, and how outputs end (``eos`` chosen while more was allowed, or
   forced by the face limit / sequence length);
 - the head's eos probability at every vertex boundary where eos is allowed (softmax of the
-  masked logits, temperature 1), by the number of faces generated so far;
+  masked logits at temperature 1, and in the distribution actually sampled: temperature 0.8,
+  top-k 8), by the number of faces generated so far;
 - on each mode's own outputs, teacher forced: how often the head's greedy y / z is the token
   chosen, and the mean NLL of the chosen y / z under the head and under the speculator;
 - the teacher-forced losses of the head at y and z targets against the speculator's, on the
@@ -67,7 +69,7 @@ def eos_by_faces(out, trace):
     rows, coords, faces_done, run_v = [], 0, 0, 0
     for tok, r in zip(out, trace):
         if r["eos_allowed"]:
-            rows.append((faces_done, r["p_eos"]))
+            rows.append((faces_done, r["p_eos"], r["p_eos_sampled"]))
         if tok == mm.SPLIT:
             run_v = 0
         elif mm.is_coord(tok):
@@ -173,6 +175,10 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=1)
     ap.add_argument("--loss-samples", type=int, default=256)
     ap.add_argument("--engine", action="store_true")
+    ap.add_argument("--engine-seeds", type=int, default=None,
+                    help="seeds per sketch for the engine (default: --seeds)")
+    ap.add_argument("--engine-only", action="store_true",
+                    help="skip PyTorch; only the engine's figures")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
 
@@ -183,6 +189,9 @@ def main() -> None:
     report = {"samples": len(ids), "seeds": args.seeds, "settings": SHIPPED, "modes": {}}
     t0 = time.time()
     for mode, spec in (("speculator", True), ("one_token", False)):
+        if args.engine_only:
+            report["modes"][mode] = {}
+            continue
         gens, eos_rows, agree = [], [], {}
         for i in ids:
             bitmap = torch.from_numpy(sh.bitmaps([i])[0])
@@ -196,22 +205,25 @@ def main() -> None:
                 gens.append({"sample": int(i), "seed": seed, "faces": count_faces(out),
                              "tokens": len(out) - (out[-1] == mm.EOS), "ended": ended,
                              "p_eos_at_end": last["p_eos"]})
+                print(f"[{time.time() - t0:.0f}s] {mode} {json.dumps(gens[-1])}", flush=True)
                 eos_rows += eos_by_faces(out, trace)
                 for k, v in choice_agreement(model, bitmap, view, out).items():
                     agree[k] = agree.get(k, 0) + v
         nv = max(agree["vertices"], 1)
-        fr = np.array(eos_rows) if eos_rows else np.zeros((0, 2))
+        fr = np.array(eos_rows) if eos_rows else np.zeros((0, 3))
         by = {}
         for lo, hi in zip(BUCKETS[:-1], BUCKETS[1:]):
             m = (fr[:, 0] >= lo) & (fr[:, 0] < hi)
             if m.any():
                 by[f"{lo}-{hi - 1}"] = {"boundaries": int(m.sum()),
-                                        "mean_p_eos": float(fr[m, 1].mean())}
+                                        "mean_p_eos": float(fr[m, 1].mean()),
+                                        "mean_p_eos_sampled": float(fr[m, 2].mean())}
         report["modes"][mode] = {
             **summarise(gens),
             "ended": {e: sum(g["ended"] == e for g in gens) for e in ("eos", "forced", "budget")},
             "boundaries_with_eos_allowed": len(eos_rows),
             "mean_p_eos_per_boundary": float(fr[:, 1].mean()) if len(fr) else None,
+            "mean_p_eos_sampled_per_boundary": float(fr[:, 2].mean()) if len(fr) else None,
             "p_eos_by_faces_so_far": by,
             "teacher_forced_on_own_outputs": {
                 "vertices": agree["vertices"],
@@ -221,17 +233,22 @@ def main() -> None:
         }
         print(f"[{time.time() - t0:.0f}s] {mode}: " + json.dumps(
             {k: v for k, v in report["modes"][mode].items() if k != "generations"}), flush=True)
-    report["pytorch_seconds"] = time.time() - t0
-    report["val_slot_losses"] = slot_losses(model, sh, min(args.loss_samples, sh.count))
-    print("teacher-forced val CE (nats, count):", json.dumps(report["val_slot_losses"]))
-    if args.engine:
-        rows, secs = run_engine(sh, ids, args.seeds)
+    if not args.engine_only:
+        report["pytorch_seconds"] = time.time() - t0
+        report["val_slot_losses"] = slot_losses(model, sh, min(args.loss_samples, sh.count))
+        print("teacher-forced val CE (nats, count):", json.dumps(report["val_slot_losses"]))
+    if args.engine or args.engine_only:
+        seeds = args.engine_seeds or args.seeds
+        report["engine_seeds"] = seeds
+        rows, secs = run_engine(sh, ids, seeds)
         report["engine_seconds"] = secs
         for mode, spec in (("speculator", True), ("one_token", False)):
             r = [x for x in rows if x["speculator"] == spec]
             e = summarise(r)
             e["finish"] = {f: sum(x["finish"] == f for x in r)
                            for f in sorted({x["finish"] for x in r})}
+            e["per_sample_mean_faces"] = [
+                float(np.mean([x["faces"] for x in r if x["sample"] == k])) for k in range(len(ids))]
             report["modes"][mode]["engine"] = e
             print(f"engine {mode}: {json.dumps(e)}")
     if args.json:

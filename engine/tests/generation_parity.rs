@@ -8,7 +8,8 @@
 //! Greedy decoding may legitimately branch where two logits are within rounding of each
 //! other. A sequence that differs from the reference therefore passes only if everything
 //! before the first difference is equal and, at that token, the reference's top-1 minus top-2
-//! allowed logit (stored in the fixture for every token) is below [`NEAR_TIE`].
+//! allowed logit (stored in the fixture for every token) is below [`NEAR_TIE_F32_KV`]
+//! ([`NEAR_TIE_F16_KV`] with the default f16 KV cache).
 //!
 //! The one ignored test prints sampled statistics for `training/one_token_check.py`.
 
@@ -22,15 +23,19 @@ use meshpad_engine::{
 };
 use safetensors::{Dtype, SafeTensors};
 
+// The parity tests' fixture readers; this test uses two of them.
+#[allow(dead_code)]
 mod fixture;
 use fixture::{f32s, tokens};
 
 const EOS: u16 = 1;
 
-/// A divergence is accepted only where the reference's two best logits are closer than this.
-/// The engine's f32 logits are within 1e-4 of the reference (`tests/parity.rs`), its default
-/// f16 KV cache within 1e-3; ten times the latter.
-const NEAR_TIE: f32 = 1e-2;
+/// A divergence is accepted only where the reference's two best logits are closer than this:
+/// ten times the bound `tests/parity.rs` holds the engine's logits to, 1e-4 with the f32 KV
+/// cache and 1e-3 with the default f16 one. (The fixture's smallest gap is 2.6e-3; at the
+/// commit that added this test no sequence diverged at all.)
+const NEAR_TIE_F32_KV: f32 = 1e-3;
+const NEAR_TIE_F16_KV: f32 = 1e-2;
 
 fn shipped_model_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/addition")
@@ -126,13 +131,13 @@ fn with_eos(tokens: &[u16], finish: Option<FinishReason>) -> Vec<u16> {
 }
 
 /// Equal, or diverging only at a near-tie after an equal prefix. Returns the divergence point.
-fn check(case: &Case, got: &[u16], what: &str) -> Option<usize> {
+fn check(case: &Case, got: &[u16], near_tie: f32, what: &str) -> Option<usize> {
     let want = &case.want;
     let first = (0..want.len().max(got.len())).find(|&j| want.get(j) != got.get(j));
     if let Some(j) = first {
         let gap = case.gap.get(j).copied().unwrap_or(f32::INFINITY);
         assert!(
-            gap < NEAR_TIE,
+            gap < near_tie,
             "{what}, {}: token {j} is {:?}, the reference's {:?} (top-2 logit gap {gap}, \
              not a near-tie); engine {} tokens, reference {}",
             case.name,
@@ -145,7 +150,11 @@ fn check(case: &Case, got: &[u16], what: &str) -> Option<usize> {
     first
 }
 
-fn run_all(model: &Arc<AdditionModel<CpuBackend>>, cases: &[Case], max_batch: usize) -> Vec<Vec<u16>> {
+fn run_all(
+    model: &Arc<AdditionModel<CpuBackend>>,
+    cases: &[Case],
+    max_batch: usize,
+) -> Vec<Vec<u16>> {
     let (out, _) = decode_all(
         model,
         cases.len(),
@@ -163,7 +172,7 @@ fn run_all(model: &Arc<AdditionModel<CpuBackend>>, cases: &[Case], max_batch: us
         .collect()
 }
 
-fn assert_parity(be: Arc<CpuBackend>, what: &str) -> usize {
+fn assert_parity(be: Arc<CpuBackend>, near_tie: f32, what: &str) -> usize {
     let model = Arc::new(AdditionModel::load(&shipped_model_dir(), be).expect("shipped model"));
     let cases = cases();
     let mut diverged = 0;
@@ -172,7 +181,7 @@ fn assert_parity(be: Arc<CpuBackend>, what: &str) -> usize {
     for (max_batch, how) in [(1, "alone"), (cases.len(), "batched")] {
         let got = run_all(&model, &cases, max_batch);
         for (c, g) in cases.iter().zip(&got) {
-            if let Some(j) = check(c, g, &format!("{what} {how}")) {
+            if let Some(j) = check(c, g, near_tie, &format!("{what} {how}")) {
                 eprintln!(
                     "{what} {how} {}: diverges at near-tie token {j} (gap {})",
                     c.name, c.gap[j]
@@ -189,7 +198,7 @@ fn greedy_generation_matches_pytorch_with_and_without_the_speculator() {
     for isa in Isa::available() {
         let be = Arc::new(CpuBackend::with_isa(isa, 2).with_kv_precision(KvPrecision::F32));
         let name = be.name();
-        let diverged = assert_parity(be, &format!("{name} f32 kv"));
+        let diverged = assert_parity(be, NEAR_TIE_F32_KV, &format!("{name} f32 kv"));
         eprintln!("{name} f32 kv: {diverged} near-tie divergences");
     }
 }
@@ -198,7 +207,7 @@ fn greedy_generation_matches_pytorch_with_and_without_the_speculator() {
 fn greedy_generation_matches_pytorch_with_the_default_f16_kv_cache() {
     let be = Arc::new(CpuBackend::new(2));
     let name = be.name();
-    let diverged = assert_parity(be, &format!("{name} default kv"));
+    let diverged = assert_parity(be, NEAR_TIE_F16_KV, &format!("{name} default kv"));
     eprintln!("{name} default kv: {diverged} near-tie divergences");
 }
 
