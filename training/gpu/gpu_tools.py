@@ -5,13 +5,19 @@ calibrated training rate, and the run's JSON summary.
         [--batch-tokens 8192] [--no-bf16] [--out FILE.json]
     python3 training/gpu/gpu_tools.py rate RUN_DIR/log.csv [--skip 0.3]
     python3 training/gpu/gpu_tools.py summary WORK_DIR [--out FILE.json]
+    python3 training/gpu/gpu_tools.py compare KIND FILES_DIR LAND_DIR [--bin MESHPAD] [--cpu]
+    python3 training/gpu/gpu_tools.py note KIND FILES_DIR LAND_DIR
 
 ``valloss`` computes exactly what ``train.py`` writes to ``val.csv`` (its own ``validate``: the
 first ``--samples`` of VAL_DIR, length-bucketed batches, bf16 autocast unless ``--no-bf16``), but
 for an exported model directory, so the shipped model and a new export are measured by the same
 code on the same samples and device. ``rate`` prints the median supervised tokens/s of a
 calibration run's log rows after the first ``--skip`` share. ``summary`` gathers ``WORK/facts/``
-and the runs' ``summary.json`` / ``log.csv`` into one small JSON object.
+and the runs' ``summary.json`` / ``log.csv`` into one small JSON object. ``compare`` (for
+``land.sh``) says whether a returned model beats the one in ``models/KIND`` on the run's
+validation loss: the run's own before/after figures when they were measured on exactly these two
+files (sha256), else both measured again here on the CPU on the same validation samples.
+``note`` writes the model card's data note from the run's summary.
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ from pathlib import Path
 from types import SimpleNamespace
 
 HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent.parent
 sys.path.insert(0, str(HERE.parent))
 
 KINDS = ("addition", "deletion")
@@ -169,6 +176,79 @@ def summary(work: Path) -> dict:
     return out
 
 
+# ---- compare, note (land.sh) ------------------------------------------------------------
+
+def compare(kind: str, files: Path, land: Path, meshpad: str, cpu: bool) -> dict:
+    import shlex
+    import subprocess
+
+    s = read_json(files / "summary.json") or {}
+    k = s.get(kind, {})
+    key = LOSS_KEY[kind]
+    shipped = ROOT / "models" / kind
+    new = land / f"run-{kind}" / "export"
+    have = {"shipped": sha256(shipped / "model.safetensors"),
+            "new": sha256(new / "model.safetensors")}
+    before, after = k.get("val_before", {}), k.get("val_after", {})
+    same = (before.get("sha256") == have["shipped"] and after.get("sha256") == have["new"]
+            and key in before and key in after)
+    if same and not cpu:
+        return {"kind": kind, "key": key, "before": before[key], "after": after[key],
+                "improved": after[key] < before[key], "basis": f"the run's own validation on "
+                f"{before.get('device')}, {before.get('samples')} samples"}
+    why = ("--cpu" if cpu else "the run's before/after figures are missing or were measured on "
+           "other files (a killed run, or models/" + kind + " changed since)")
+    cmd = (s.get("gen") or {}).get(f"val_{kind}")
+    if not cmd:
+        raise SystemExit(f"{kind}: the run's summary names no validation set")
+    val = land / f"val_{kind}"
+    if not (val / "manifest.json").exists():
+        args = shlex.split(cmd)[1:]  # drop "meshpad"
+        subprocess.run([meshpad, *args, "--out", str(val)], check=True)
+    samples = int(before.get("samples") or after.get("samples") or 512)
+    bt = int(before.get("batch_tokens") or after.get("batch_tokens") or 8192)
+    b = valloss(shipped, val, samples, "cpu", bt, False)
+    a = valloss(new, val, samples, "cpu", bt, False)
+    return {"kind": kind, "key": key, "before": b[key], "after": a[key],
+            "improved": a[key] < b[key],
+            "basis": f"measured again here on the CPU (fp32), {samples} samples: {why}",
+            "run_figures": {"before": before.get(key), "after": after.get(key)}}
+
+
+def note(kind: str, files: Path, land: Path) -> str:
+    s = read_json(files / "summary.json") or {}
+    k, gen, env = s.get(kind, {}), s.get("gen") or {}, s.get("env") or {}
+    rs = read_json(land / f"run-{kind}" / "summary.json") or {}
+    data = (gen.get(f"train_{kind}") or "?").replace("meshpad dataset ", "meshpad dataset ")
+    count = data.split("--count ")[1].split()[0] if "--count " in data else "?"
+    if kind == "addition":
+        what = f"{int(count):,} fresh training samples ({data}; augmented, 30% from scratch)"
+    else:
+        what = f"{int(count):,} fresh clean edit samples ({data})"
+    wall = rs.get("wall_time_s") or 0
+    sup = rs.get("target_tokens_seen") or 0
+    dev = env.get("device_name", rs.get("hardware", "?"))
+    parts = [what,
+             f"trained on one {dev} (training/gpu/run.sh) for {wall / 60:.1f} min: "
+             f"{sup:,} supervised tokens, {sup / max(wall, 1e-9):,.0f} per s, "
+             f"{rs.get('epochs', 0) + 1} epoch(s) begun, the schedule "
+             + ("complete" if rs.get("complete") else "not complete"),
+             "warm start (--init-from) from the previous shipped model"]
+    key = LOSS_KEY[kind]
+    if "val_loss_before" in k and "val_loss_after" in k:
+        vb = k.get("val_before", {})
+        parts.append(f"val {key} {k['val_loss_before']:.4f} -> {k['val_loss_after']:.4f} on "
+                     f"{vb.get('samples')} val samples ({gen.get(f'val_{kind}', '?')}), "
+                     f"the shipped and the new bf16 weights measured alike")
+    thr = land / f"run-{kind}" / "threshold.json"
+    if kind == "deletion" and thr.exists():
+        t = read_json(thr) or {}
+        parts.append(f"delete_threshold {t.get('best_threshold')} tuned by "
+                     f"training/tune_threshold.py on 256 clean edit val samples (--seed 2 "
+                     f"--no-augment --scratch-fraction 0), vertex F1 {t.get('val_vertex_f1')}")
+    return "; ".join(parts)
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -187,8 +267,24 @@ def main(argv=None) -> None:
     s = sub.add_parser("summary")
     s.add_argument("work", type=Path)
     s.add_argument("--out", type=Path)
+    c = sub.add_parser("compare")
+    c.add_argument("kind", choices=KINDS)
+    c.add_argument("files", type=Path)
+    c.add_argument("land", type=Path)
+    c.add_argument("--bin", default="target/release/meshpad")
+    c.add_argument("--cpu", action="store_true", help="measure both again here on the CPU")
+    c.add_argument("--out", type=Path)
+    n = sub.add_parser("note")
+    n.add_argument("kind", choices=KINDS)
+    n.add_argument("files", type=Path)
+    n.add_argument("land", type=Path)
     a = ap.parse_args(argv)
-    if a.cmd == "valloss":
+    if a.cmd == "note":
+        print(note(a.kind, a.files, a.land))
+        return
+    if a.cmd == "compare":
+        res = compare(a.kind, a.files, a.land, a.bin, a.cpu)
+    elif a.cmd == "valloss":
         import torch
 
         if a.threads:

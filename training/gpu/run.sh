@@ -37,11 +37,13 @@ if [ "$DRY" = 1 ]; then
   knob MIN_SAMPLES 48; knob MAX_SAMPLES 48; knob VAL_N 16; knob CAL_N 48; knob CAL_STEPS 4
   knob MAIN_STEPS 6; knob BATCH_TOKENS 4096; knob CKPT_MIN 0.1; knob THREADS 1
   knob LOG_EVERY 1; knob CAL_LOG_EVERY 1; knob SNAP_S 5; knob BENCH_THREADS 1
+  knob BF16 0  # bf16 autocast is slow on a CPU without native bf16 (this one)
 else
   knob DEVICE cuda; knob DEADLINE_S 510; knob POST_S 55; knob STARTUP_S 30; knob GEN_S 60
   knob MIN_SAMPLES 20000; knob MAX_SAMPLES 400000; knob VAL_N 512; knob CAL_N 8000
   knob CAL_STEPS 150; knob MAIN_STEPS 0; knob BATCH_TOKENS 16384; knob CKPT_MIN 1
   knob THREADS 4; knob LOG_EVERY 50; knob CAL_LOG_EVERY 10; knob SNAP_S 30; knob BENCH_THREADS 8
+  knob BF16 1
 fi
 knob ADD_LR 7e-4; knob DEL_LR 1e-3; knob SAFETY 0.9; knob DELETION 1
 knob ADD_SEED 31; knob DEL_SEED 32; knob VAL_SEED 2
@@ -168,21 +170,29 @@ stage generate_and_calibrate
 ) > "$WORK/gen.log" 2>&1 &
 GEN_PID=$!
 
-declare -A BF16=() LR=([addition]=$ADD_LR [deletion]=$DEL_LR)
+declare -A AMPFLAG=() LR=([addition]=$ADD_LR [deletion]=$DEL_LR)
 common_flags() {  # the flags the calibration and the main run share (so the rate carries over)
   echo --device "$DEVICE" --threads "$THREADS" --batch-tokens "$BATCH_TOKENS" --lr "${LR[$1]}"
 }
-calibrate() {  # calibrate KIND [--no-bf16]: a throwaway run of CAL_STEPS steps, then val before
+# calibrate KIND [--no-bf16]: a throwaway run of CAL_STEPS steps. Without the curriculum: its
+# supervised tokens/s is the rate of the whole mix, what the main run trains on after the ramp
+# (during the ramp, more from-scratch samples: more supervised tokens per step, so the schedule
+# ends a little early rather than late)
+calibrate() {
   local kind=$1 extra=${2:-}
   rm -rf "$WORK/cal-$kind"
   # shellcheck disable=SC2046
   python3 training/train.py --model "$kind" --data "$WORK/data/cal_$kind" --out "$WORK/cal-$kind" \
     --init-from "models/$kind" --total-tokens 1000000000 --max-steps "$CAL_STEPS" \
-    --time-budget-min 3 --ckpt-min 100 --log-every "$CAL_LOG_EVERY" $(common_flags "$kind") $extra
+    --time-budget-min 3 --ckpt-min 100 --log-every "$CAL_LOG_EVERY" --no-curriculum \
+    $(common_flags "$kind") $extra
 }
 cal_job() {
   local kind=$1 flag=""
-  if ! calibrate "$kind" > "$WORK/cal-$kind.log" 2>&1; then
+  if [ "$BF16" != 1 ]; then
+    flag=--no-bf16
+    calibrate "$kind" --no-bf16 > "$WORK/cal-$kind.log" 2>&1 || return 1
+  elif ! calibrate "$kind" > "$WORK/cal-$kind.log" 2>&1; then
     echo "calibration of $kind failed with bf16 autocast; again without" >> "$WORK/cal-$kind.log"
     flag=--no-bf16
     calibrate "$kind" --no-bf16 >> "$WORK/cal-$kind.log" 2>&1 || return 1
@@ -200,7 +210,7 @@ OK_KINDS=""
 for kind in $KINDS; do
   if wait "${CAL_PID[$kind]}"; then
     OK_KINDS+=" $kind"
-    BF16[$kind]=$(cat "$WORK/cal-$kind.bf16flag")
+    AMPFLAG[$kind]=$(cat "$WORK/cal-$kind.bf16flag")
     say "calibration $kind: $(tr -d '\n ' < "$WORK/facts/calibration-$kind.json")"
     [ -f "$WORK/facts/val_before-$kind.json" ] || say "WARNING: no val-before for $kind (see cal-$kind.log)"
   else
@@ -241,10 +251,10 @@ for kind in $OK_KINDS; do
   python3 training/train.py --model "$kind" --data "${DATA[$kind]}" --val "$WORK/data/val_$kind" \
     --val-samples "$VAL_N" --out "$WORK/run-$kind" --init-from "models/$kind" \
     --total-tokens "${TOTAL[$kind]}" --time-budget-min "$BUDGET_MIN" --max-steps "$MAIN_STEPS" \
-    --ckpt-min "$CKPT_MIN" --log-every "$LOG_EVERY" $(common_flags "$kind") ${BF16[$kind]} \
+    --ckpt-min "$CKPT_MIN" --log-every "$LOG_EVERY" $(common_flags "$kind") ${AMPFLAG[$kind]} \
     > "$WORK/run-$kind.log" 2>&1 &
   PID[$kind]=$!
-  say "train $kind (pid ${PID[$kind]}): ${TOTAL[$kind]} supervised tokens at $r/s calibrated, $BUDGET_MIN min, lr ${LR[$kind]}, data ${DATA[$kind]} ${BF16[$kind]}"
+  say "train $kind (pid ${PID[$kind]}): ${TOTAL[$kind]} supervised tokens at $r/s calibrated, $BUDGET_MIN min, lr ${LR[$kind]}, data ${DATA[$kind]} ${AMPFLAG[$kind]}"
 done
 python3 - "$BUDGET_S" "$SAFETY" "$BATCH_TOKENS" "$ADD_LR" "$DEL_LR" "$CKPT_MIN" "${TOTAL[addition]:-0}" "${TOTAL[deletion]:-0}" <<'EOF' > "$WORK/facts/plan.json"
 import json, sys
@@ -287,7 +297,7 @@ for kind in $OK_KINDS; do
   [ -f "$exp/model.safetensors" ] || { say "no export for $kind"; continue; }
   publish "$kind" "$exp"
   $TOOLS valloss "$exp" "$WORK/data/val_$kind" --samples "$VAL_N" --device "$DEVICE" \
-    --threads "$THREADS" --batch-tokens "$BATCH_TOKENS" ${BF16[$kind]} \
+    --threads "$THREADS" --batch-tokens "$BATCH_TOKENS" ${AMPFLAG[$kind]} \
     --out "$WORK/facts/val_after-$kind.json" > "$WORK/val_after-$kind.log" 2>&1 &
   VPID[$kind]=$!
 done
