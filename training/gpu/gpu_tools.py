@@ -231,12 +231,16 @@ def note(kind: str, files: Path, land: Path) -> str:
     parts = [what,
              f"trained on one {dev} (training/gpu/run.sh) for {wall / 60:.1f} min: "
              f"{sup:,} supervised tokens, {sup / max(wall, 1e-9):,.0f} per s, "
-             f"{rs.get('epochs', 0) + 1} epoch(s) begun, the schedule "
+             f"{rs.get('epochs', 0)} full pass(es) over the set, the schedule "
              + ("complete" if rs.get("complete") else "not complete"),
              "warm start (--init-from) from the previous shipped model"]
     key = LOSS_KEY[kind]
-    if "val_loss_before" in k and "val_loss_after" in k:
-        vb = k.get("val_before", {})
+    c = read_json(land / f"compare-{kind}.json")
+    vb = k.get("val_before", {})
+    if c:
+        parts.append(f"val {key} {c['before']:.4f} (previous model) -> {c['after']:.4f} on "
+                     f"{gen.get(f'val_{kind}', '?')}, {c['basis']}")
+    elif "val_loss_before" in k and "val_loss_after" in k:
         parts.append(f"val {key} {k['val_loss_before']:.4f} -> {k['val_loss_after']:.4f} on "
                      f"{vb.get('samples')} val samples ({gen.get(f'val_{kind}', '?')}), "
                      f"the shipped and the new bf16 weights measured alike")

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # After the GPU run (training/gpu/README.md): lands each returned model into models/<kind> only
-# if its validation loss beats the shipped model's, and regenerates its model card.
+# if its validation loss beats the shipped model's (a deletion model: and its tuned vertex F1 is
+# at least the shipped one's), and regenerates its model card.
 #
 #   training/gpu/land.sh FILES_DIR      FILES_DIR: the device reply's files_at (summary.json,
 #                                       logs.tar.gz, addition/, deletion/)
@@ -10,6 +11,7 @@
 #   LAND_EVAL=1     also run the evaluation (test and test-novel, as README.md's commands) and
 #                   refresh the landed cards' evaluation tables; otherwise the commands are printed
 #   MESHPAD_BIN     the meshpad binary (default target/release/meshpad)
+#   LAND_TUNE_LIMIT val samples for the deletion threshold (default 256, as the shipped one)
 #
 # Work files go to runs/gpu-land/ (ignored). Nothing is committed.
 set -euo pipefail
@@ -48,14 +50,24 @@ print(int(c['improved']), f\"val {c['key']} {c['before']:.5f} (shipped) -> {c['a
   echo "$kind: $text"
   if [ "$improved" != 1 ]; then echo "$kind: NOT landed (no better than the shipped model)"; continue; fi
   if [ "$kind" = deletion ]; then
-    # the warm start's config has the default threshold: tune it as the shipped one was
+    # the warm start's config has the default threshold: tune it as the shipped one was, and
+    # land only if the tuned vertex F1 is at least the shipped model's on the same samples
     "$BIN" dataset --split val --count 256 --seed 2 --no-augment --scratch-fraction 0 \
       --out "$L/val-del-tune" > /dev/null
-    python3 training/tune_threshold.py "$R/export" --data "$L/val-del-tune" --limit 256 \
-      --threads "$(nproc)" --write | tee "$L/tune.log"
+    TL=${LAND_TUNE_LIMIT:-256}
+    python3 training/tune_threshold.py "models/deletion" --data "$L/val-del-tune" --limit "$TL" \
+      --threads "$(nproc)" > "$L/tune-shipped.log"
+    grep '^{' "$L/tune-shipped.log" | tail -1 > "$L/threshold-shipped.json"
+    python3 training/tune_threshold.py "$R/export" --data "$L/val-del-tune" --limit "$TL" \
+      --threads "$(nproc)" --write > "$L/tune.log"
     grep '^{' "$L/tune.log" | tail -1 > "$R/threshold.json"
-    python3 training/tune_threshold.py "models/deletion" --data "$L/val-del-tune" --limit 256 \
-      --threads "$(nproc)" | grep '^{' | tail -1 | sed 's/^/shipped deletion model, same samples: /'
+    read -r f1ok f1text < <(python3 -c "
+import json, sys
+a, b = (json.load(open(p)) for p in sys.argv[1:])
+print(int(b['val_vertex_f1'] >= a['val_vertex_f1']), f\"tuned vertex F1 {a['val_vertex_f1']} (shipped, threshold {a['best_threshold']}) -> {b['val_vertex_f1']} (new, threshold {b['best_threshold']}) on $TL clean edit val samples\")
+" "$L/threshold-shipped.json" "$R/threshold.json")
+    echo "deletion: $f1text"
+    if [ "$f1ok" != 1 ]; then echo "deletion: NOT landed (vertex F1 below the shipped model's)"; continue; fi
   fi
   note=$($TOOLS note "$kind" "$F" "$L")
   python3 training/model_card.py "$R" "models/$kind" --data-note "$note"
