@@ -9,7 +9,7 @@
 #   1. checks; val sets (512 samples each, --seed 2 as the model cards) and two calibration sets
 #      (8000 samples each), timed to size the big ones;
 #   2. in parallel: the training sets (addition: augmented, 30% from scratch; deletion: clean
-#      edits, as the shipped models were trained) generated on nproc-2 cores for ~GEN_S s, and
+#      edits, as the shipped models were trained) generated on nproc-4 cores for ~GEN_S s, and
 #      on the GPU a calibration of both models (CAL_STEPS steps of the real run's flags, both at
 #      once, as in the main runs) plus the shipped models' validation loss ("before");
 #   3. both models trained at once, warm-started from models/<kind> (--init-from), each with a
@@ -42,7 +42,7 @@ else
   knob DEVICE cuda; knob DEADLINE_S 510; knob POST_S 55; knob STARTUP_S 30; knob GEN_S 60
   knob MIN_SAMPLES 20000; knob MAX_SAMPLES 400000; knob VAL_N 512; knob CAL_N 8000
   knob CAL_STEPS 150; knob MAIN_STEPS 0; knob BATCH_TOKENS 16384; knob CKPT_MIN 1
-  knob THREADS 4; knob LOG_EVERY 50; knob CAL_LOG_EVERY 10; knob SNAP_S 30; knob BENCH_THREADS 8
+  knob THREADS 2; knob LOG_EVERY 50; knob CAL_LOG_EVERY 10; knob SNAP_S 30; knob BENCH_THREADS 8
   knob BF16 1
 fi
 knob ADD_LR 7e-4; knob DEL_LR 1e-3; knob SAFETY 0.9; knob DELETION 1
@@ -50,7 +50,8 @@ knob ADD_SEED 31; knob DEL_SEED 32; knob VAL_SEED 2
 BIN=${MESHPAD_BIN:-$ROOT/.gpu-carry/meshpad}
 WORK=${MESHPAD_GPU_WORK:-/tmp/meshpad-gpu}
 NPROC=$(nproc)
-GEN_THREADS=$(( NPROC > 3 ? NPROC - 2 : 1 ))
+# the generator leaves 4 cores to the two calibrations (their Python loops set the rate)
+GEN_THREADS=$(( NPROC > 5 ? NPROC - 4 : 1 ))
 KINDS="addition"
 [ "$DELETION" = 1 ] && KINDS="addition deletion"
 TOOLS="python3 training/gpu/gpu_tools.py"
