@@ -237,6 +237,17 @@ print(json.dumps({"cal_samples_per_s_all_cores": float(rate), "threads": int(thr
     "val_addition": f"meshpad dataset --split val --count {nv} --seed {sv}",
     "val_deletion": f"meshpad dataset --split val --count {nv} --seed {sv} --no-augment --scratch-fraction 0"}))
 EOF
+for kind in $OK_KINDS; do  # a fallback to the calibration set: say so where the card reads it
+  case ${DATA[$kind]} in */cal_*) python3 - "$WORK/facts/gen.json" "$kind" "$CAL_N" <<'EOF' ;;
+import json, sys
+p, kind, n = sys.argv[1:]
+g = json.load(open(p))
+seed, extra = (41, "") if kind == "addition" else (42, " --no-augment --scratch-fraction 0")
+g[f"train_{kind}"] = f"meshpad dataset --split train --count {n} --seed {seed}{extra}"
+json.dump(g, open(p, "w"))
+EOF
+  esac
+done
 
 # ---- 3. the main runs ---------------------------------------------------------------------
 stage train
