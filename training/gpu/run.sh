@@ -288,7 +288,10 @@ while true; do
   if [ "$t" -ge $(( T0 + DEADLINE_S - 10 )) ]; then
     for kind in $alive; do say "KILL $kind at the deadline"; kill -KILL "${PID[$kind]}"; done
   elif [ "$t" -ge $(( TRAIN_END + 20 )) ] && [ -z "$termed" ]; then
-    for kind in $alive; do say "SIGTERM $kind: past its time"; kill -TERM "${PID[$kind]}"; done
+    for kind in $alive; do  # not one already exporting (its period has ended)
+      grep -q "^period ends" "$WORK/run-$kind.log" && continue
+      say "SIGTERM $kind: past its time"; kill -TERM "${PID[$kind]}"
+    done
     termed=1
   fi
   sleep 2
