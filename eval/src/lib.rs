@@ -7,7 +7,8 @@
 //! [`testset`] of either test split (`test`: held-out proportions, `test-novel`: held-out
 //! structural variants), directories of [`user_meshes`], the evaluation run
 //! ([`suite::evaluate`]) and its [`report`] (JSON, markdown, PNG gallery) with figures
-//! [`by_category`], plus random model directories for tests ([`models`]).
+//! [`by_category`] and a study of the reranking rules on the run's candidates
+//! ([`rerank_study`]), plus random model directories for tests ([`models`]).
 //!
 //! It does not own the networks or decoding (`meshpad-engine`), the recipe and finding the
 //! shipped models (`meshpad-pipeline`), meshes, the tokenizer or the unit-cube Chamfer
@@ -41,6 +42,7 @@ pub mod metrics;
 pub mod models;
 pub mod render;
 pub mod report;
+pub mod rerank_study;
 pub mod retrieval;
 pub mod suite;
 pub mod testset;

@@ -11,6 +11,7 @@ use serde::Serialize;
 
 use crate::by_category::CategoryFigures;
 use crate::error::EvalError;
+use crate::rerank_study::{CandidateRecord, RerankStudy};
 use meshpad_pipeline::GenerationSettings;
 
 /// Mean topology statistics of a set of meshes (the paper's appendix table).
@@ -108,6 +109,8 @@ pub struct SampleRecord {
     pub sketch_cd_1e3: Option<f64>,
     /// The chosen output's file, relative to the report directory.
     pub mesh_file: Option<String>,
+    /// Every candidate of the run, in seed order (the reranking study's data).
+    pub candidates: Vec<CandidateRecord>,
 }
 
 /// One editing sample (addition and deletion).
@@ -211,8 +214,8 @@ pub struct Report {
     pub valid_fraction: f64,
     /// Same for candidate 0.
     pub valid_fraction_single: f64,
-    /// Same without the speculator.
-    pub valid_fraction_no_spec: f64,
+    /// Same without the speculator (null when not measured: `--generation-only`).
+    pub valid_fraction_no_spec: Option<f64>,
     /// Sketch alignment (2D Chamfer x1e-3) of the shipped outputs.
     pub sketch_cd_1e3: Option<f64>,
     /// Sketch alignment of candidate 0.
@@ -266,6 +269,8 @@ pub struct Report {
     pub retrieval_ms_per_query: f64,
     /// The settings `cd_1e3` measures.
     pub settings: GenerationSettings,
+    /// Every reranking rule on this run's candidates, and the oracle.
+    pub rerank: RerankStudy,
     /// Topology of outputs and test data.
     pub topology: TopologyTable,
     /// The figures per category, by category name.
@@ -328,6 +333,44 @@ fn pct(v: Option<f64>) -> String {
     v.map_or("n/a".to_owned(), |v| format!("{:.1}%", 100.0 * v))
 }
 
+/// The reranking study: mean 3D CD of each rule's choices at each candidate count.
+fn rerank_table(s: &mut String, r: &Report) {
+    let st = &r.rerank;
+    let counts: Vec<usize> = st.oracle.iter().map(|o| o.candidates).collect();
+    if counts.is_empty() {
+        return;
+    }
+    let _ = writeln!(s, "## Reranking rules on this run's candidates\n");
+    let _ = writeln!(
+        s,
+        "Mean 3D CD x1e-3 of each rule's choice among the first n candidates; worse/better: samples where the choice at n = {} loses to or beats candidate 0 in 3D; Spearman: mean within-sample rank correlation of the rule's preference with 3D CD.\n",
+        st.candidates
+    );
+    let head: Vec<String> = counts.iter().map(|n| format!("n = {n}")).collect();
+    let _ = writeln!(
+        s,
+        "| rule | {} | worse / better | Spearman |",
+        head.join(" | ")
+    );
+    let _ = writeln!(s, "| --- |{} ---: | ---: |", " ---: |".repeat(counts.len()));
+    for rule in &st.rules {
+        let cells: Vec<String> = rule.by_count.iter().map(|c| opt(c.cd_1e3, 2)).collect();
+        let last = rule.by_count.last();
+        let _ = writeln!(
+            s,
+            "| {}{} | {} | {} / {} | {} |",
+            rule.rule,
+            if rule.shipped { " (shipped)" } else { "" },
+            cells.join(" | "),
+            last.map_or(0, |c| c.worse_than_first),
+            last.map_or(0, |c| c.better_than_first),
+            opt(rule.spearman_with_3d, 2)
+        );
+    }
+    let cells: Vec<String> = st.oracle.iter().map(|c| opt(c.cd_1e3, 2)).collect();
+    let _ = writeln!(s, "| oracle (lowest 3D CD) | {} | | |\n", cells.join(" | "));
+}
+
 fn opt(v: Option<f64>, digits: usize) -> String {
     v.map_or("n/a".to_owned(), |v| format!("{v:.digits$}"))
 }
@@ -382,9 +425,10 @@ pub fn markdown(r: &Report) -> String {
     );
     let _ = writeln!(
         s,
-        "| without speculator (one token per step) | {} | {:.1}% | {} | {:.0} |",
+        "| without speculator (one token per step) | {} | {} | {} | {:.0} |",
         opt(r.cd_1e3_no_spec, 2),
-        100.0 * r.valid_fraction_no_spec,
+        r.valid_fraction_no_spec
+            .map_or("n/a".to_owned(), |v| format!("{:.1}%", 100.0 * v)),
         opt(r.sketch_cd_1e3_no_spec, 2),
         r.tokens_per_s_no_spec
     );
@@ -402,6 +446,7 @@ pub fn markdown(r: &Report) -> String {
         pct(r.cd_reduction_vs_retrieval),
         pct(r.speculator_cd_cost)
     );
+    rerank_table(&mut s, r);
     per_category_table(&mut s, r);
     let _ = writeln!(s, "## Editing\n");
     if !r.editing_evaluated {

@@ -11,7 +11,7 @@ use image::RgbImage;
 use meshpad_data::sample::EditSample;
 use meshpad_data::shapes::{novel, Category, Split};
 use meshpad_data::shard::LABEL_DELETE;
-use meshpad_engine::{CancelToken, CpuBackend};
+use meshpad_engine::{CancelToken, CpuBackend, DecodeStats};
 use meshpad_mesh::metrics::{chamfer_1e3, topology, TopologyStats};
 use meshpad_mesh::{io, tokenizer, QuantizedMesh};
 use meshpad_pipeline::local::DEFAULT_MAX_BATCH;
@@ -33,6 +33,7 @@ use crate::report::{
     gallery, write_report, EditRecord, GalleryRow, ImportFailure, Report, RunInfo, SampleRecord,
     Timings, TopologySummary, TopologyTable,
 };
+use crate::rerank_study::{study, CandidateRecord};
 use crate::retrieval::{RetrievalIndex, Retrieved};
 use crate::testset::{clean_config, editing_samples, scratch_items, ScratchItem};
 use crate::user_meshes;
@@ -86,6 +87,10 @@ pub struct EvalConfig {
     pub max_batch: usize,
     /// Rows of the gallery.
     pub gallery_rows: usize,
+    /// Measure generation with the settings and the retrieval baseline only: no
+    /// one-token-per-step ablation and no editing (their figures are null). For sweeps of
+    /// decoding settings, where only generation changes.
+    pub generation_only: bool,
 }
 
 impl EvalConfig {
@@ -115,6 +120,7 @@ impl EvalConfig {
             train_seed: 1,
             max_batch: DEFAULT_MAX_BATCH,
             gallery_rows: 6,
+            generation_only: false,
         }
     }
 }
@@ -192,7 +198,11 @@ fn method_notes(cfg: &EvalConfig) -> Vec<String> {
             "CD x1e-3: meshpad_mesh::metrics::chamfer_1e3 (both meshes normalised to the unit cube, {CD_SAMPLES} area-uniform points each, seed {CD_SEED}, mean L2 both ways, averaged)."
         ),
         "Invalid outputs (no candidate decodes to a non-empty mesh) are excluded from every CD and sketch-CD mean and counted in valid_fraction; they get no penalty value.".to_owned(),
-        "Shipped settings: GenerationSettings::shipped_default(); the candidates of all samples decode together in the engine's DecodeBatch, each valid candidate is rendered in the input's view (CPU renderer, Canny edge map) and the one with the lowest sketch CD is kept.".to_owned(),
+        format!(
+            "Settings (the shipped ones unless the command overrode them; see settings): the candidates of all samples decode together in the engine's DecodeBatch, each valid candidate is rendered in the input's view (CPU renderer, Canny edge map and coverage) and scored against the input strokes (meshpad_pipeline::rerank::SketchMatch), and the rule {} keeps one.",
+            cfg.settings.rerank
+        ),
+        "Reranking study (rerank): every rule of meshpad_pipeline::Rerank applied to the first n candidates of this run, n = 1, 2, 4, ... (candidate i has the same seed at any count, so these are the choices of n-candidate runs), with the mean 3D CD of its choices, how often it beats or loses to candidate 0, and the mean within-sample Spearman correlation of its preference order with 3D CD; the oracle takes the candidate with the lowest 3D CD.".to_owned(),
         "Single sample: candidate 0 of the same run (seeded with the request seed, which is exactly what a one-candidate request samples).".to_owned(),
         "No speculator: the shipped settings (same candidates and seeds, same reranking) decoded one token per step.".to_owned(),
         "Sketch CD x1e-3: symmetric mean distance between the input stroke pixels and the output's edge-map pixels in the same view (exact Euclidean distance transforms), divided by the image side, x1000 (7.8 = one pixel at 128 px); an empty edge map against a non-empty sketch scores sqrt(2) x1000.".to_owned(),
@@ -220,6 +230,9 @@ fn method_notes(cfg: &EvalConfig) -> Vec<String> {
     ]);
     notes
 }
+
+/// Why a generation-only run has no editing metrics.
+const GENERATION_ONLY: &str = "generation-only run (--generation-only): editing and the one-token-per-step ablation were not measured";
 
 /// Why a directory of user meshes has no editing metrics.
 const NO_EDIT_TRUTH: &str = "user meshes carry no edit ground truth (kept part M_k, added part M_r, per-vertex deletion labels), which addition and deletion are scored against; only generation from scratch is measured";
@@ -398,7 +411,7 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
     let items = &set.items;
     let del_edits = &set.edits;
     let edits = &del_edits[..cfg.addition_samples().min(del_edits.len())];
-    let editing_evaluated = matches!(cfg.source, Source::Split(_));
+    let editing_evaluated = matches!(cfg.source, Source::Split(_)) && !cfg.generation_only;
     timings.test_set_s = t.elapsed().as_secs_f64();
     progress(&format!(
         "test set: {} generation samples, {} editing samples ({} for deletion){} ({:.1} s)",
@@ -428,19 +441,28 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
         timings.generation_s
     ));
     let t = Instant::now();
-    let (nospec, nospec_stats) = generate_jobs(
-        &adder,
-        &jobs,
-        &cfg.settings.without_speculator(),
-        &cancel,
-        &mut |_| {},
-    )?;
-    timings.generation_no_spec_s = t.elapsed().as_secs_f64();
-    progress(&format!(
-        "without speculator: {:.0} tokens/s ({:.1} s)",
-        nospec_stats.tokens_per_s(),
-        timings.generation_no_spec_s
-    ));
+    let (nospec, nospec_stats) = if cfg.generation_only {
+        let none = Outcome {
+            candidates: Vec::new(),
+            chosen: None,
+        };
+        (vec![none; jobs.len()], DecodeStats::default())
+    } else {
+        let r = generate_jobs(
+            &adder,
+            &jobs,
+            &cfg.settings.without_speculator(),
+            &cancel,
+            &mut |_| {},
+        )?;
+        timings.generation_no_spec_s = t.elapsed().as_secs_f64();
+        progress(&format!(
+            "without speculator: {:.0} tokens/s ({:.1} s)",
+            r.1.tokens_per_s(),
+            timings.generation_no_spec_s
+        ));
+        r
+    };
 
     // Retrieval baseline.
     let t = Instant::now();
@@ -473,6 +495,20 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
 
     // Metrics.
     let t = Instant::now();
+    let candidate_records: Vec<Vec<CandidateRecord>> = items
+        .par_iter()
+        .zip(&gen)
+        .map(|(it, o)| {
+            o.candidates
+                .iter()
+                .map(|c| {
+                    let faces = c.added.as_ref().map_or(0, |m| m.faces().len());
+                    CandidateRecord::new(cd(c.added.as_ref(), &it.target), faces, c.sketch)
+                })
+                .collect()
+        })
+        .collect();
+    let rerank = study(&candidate_records, cfg.settings.rerank);
     let per_item: Vec<[Option<f64>; 4]> = items
         .par_iter()
         .enumerate()
@@ -506,9 +542,9 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
         m_nospec.push(cn);
         m_ret.push(cr);
         let best = gen[i].best();
-        s_cd.push(best.and_then(|b| b.sketch_cd_1e3));
-        s_single.push(gen[i].first().and_then(|b| b.sketch_cd_1e3));
-        s_nospec.push(nospec[i].best().and_then(|b| b.sketch_cd_1e3));
+        s_cd.push(best.and_then(|b| b.sketch_cd_1e3()));
+        s_single.push(gen[i].first().and_then(|b| b.sketch_cd_1e3()));
+        s_nospec.push(nospec[i].best().and_then(|b| b.sketch_cd_1e3()));
         s_ret.push(retrieved[i].as_ref().map(|r| r.sketch_cd_1e3));
         let mesh_file = best_added(&gen[i]).map(|m| {
             let name = format!("meshes/gen-{:04}.obj", it.index);
@@ -529,8 +565,9 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
             cd_1e3_single: c1,
             cd_1e3_no_spec: cn,
             retrieval_cd_1e3: cr,
-            sketch_cd_1e3: best.and_then(|b| b.sketch_cd_1e3),
+            sketch_cd_1e3: best.and_then(|b| b.sketch_cd_1e3()),
             mesh_file,
+            candidates: candidate_records[i].clone(),
         });
     }
 
@@ -633,7 +670,7 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
         cd_1e3_no_spec,
         valid_fraction: m_cd.valid_fraction(),
         valid_fraction_single: m_single.valid_fraction(),
-        valid_fraction_no_spec: m_nospec.valid_fraction(),
+        valid_fraction_no_spec: (!cfg.generation_only).then(|| m_nospec.valid_fraction()),
         sketch_cd_1e3: s_cd.mean(),
         sketch_cd_1e3_single: s_single.mean(),
         sketch_cd_1e3_no_spec: s_nospec.mean(),
@@ -658,13 +695,20 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
         deletion_face_recall: measured(ed.face.recall()),
         deletion_face_f1: measured(ed.face.f1()),
         editing_evaluated,
-        editing_note: (!editing_evaluated).then(|| NO_EDIT_TRUTH.to_owned()),
+        editing_note: (!editing_evaluated).then(|| {
+            if cfg.generation_only {
+                GENERATION_ONLY.to_owned()
+            } else {
+                NO_EDIT_TRUTH.to_owned()
+            }
+        }),
         tokens_per_s: gen_stats.tokens_per_s(),
         tokens_per_s_no_spec: nospec_stats.tokens_per_s(),
         tokens_per_s_addition: ed.tokens_per_s,
         retrieval_size: index.len(),
         retrieval_ms_per_query: 1000.0 * timings.retrieval_s / queries,
         settings: cfg.settings,
+        rerank,
         topology,
         per_category: categories,
         import_failures: set.failures.clone(),

@@ -5,7 +5,7 @@
 //! was drawn, both in one call), add and delete with an explicit stroke split, import, and
 //! sequences of edits; image input through edge detection ([`input::SketchKind::Image`]);
 //! the shipped recipe ([`GenerationSettings`], [`recipe`]: candidates, sampling, reranking by
-//! sketch alignment); the two frames of a request ([`frame`]: the models see a normalised,
+//! how each candidate's render matches the sketch, [`rerank`]); the two frames of a request ([`frame`]: the models see a normalised,
 //! quantized copy, results come back in the client's frame with every kept face bit for bit,
 //! [`assemble`]); the sketch regenerated from every result ([`render`]); and validation of
 //! raw request parts ([`input`]).
@@ -49,6 +49,7 @@ pub mod models;
 pub mod ops;
 pub mod recipe;
 pub mod render;
+pub mod rerank;
 pub mod settings;
 
 pub use error::{ModelError, PipelineError};
@@ -60,4 +61,5 @@ pub use ops::{
     Stage, Stats, Step, Timings,
 };
 pub use recipe::{generate_jobs, Candidate, Job, Outcome};
+pub use rerank::{Rerank, SketchMatch};
 pub use settings::GenerationSettings;

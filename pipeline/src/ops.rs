@@ -644,7 +644,7 @@ impl Pipeline {
             let chosen = outcome.chosen.ok_or(PipelineError::NoValidCandidate {
                 candidates: settings.candidates,
             })?;
-            stats.sketch_cd_1e3 = outcome.candidates[chosen].sketch_cd_1e3;
+            stats.sketch_cd_1e3 = outcome.candidates[chosen].sketch_cd_1e3();
             added = outcome.candidates.swap_remove(chosen).added;
         }
 

@@ -1,18 +1,18 @@
 //! The shipped generation recipe (MeshPad's inference as the pilot measured it): for every
 //! job, `candidates` sequences are sampled with distinct seeds, each valid candidate is merged
 //! with the kept mesh, rendered in the job's view and compared with the input strokes
-//! ([`SketchDistance`]), and the closest is chosen. Every operation that adds geometry, and
+//! ([`SketchMatch`]: stroke Chamfer, stroke precision and recall, silhouette overlap), and the
+//! best under the settings' [`Rerank`] rule is chosen. Every operation that adds geometry, and
 //! the evaluation, goes through [`generate_jobs`].
 
 use meshpad_engine::{CancelToken, DecodeStats, FinishReason};
 use meshpad_mesh::{ops, tokenizer, QuantizedMesh};
-use meshpad_sketch::distance::SketchDistance;
 use meshpad_sketch::{Bitmap, Camera, StrokeSet};
 use rayon::prelude::*;
 
 use crate::error::PipelineError;
 use crate::models::{AddRequest, Adder, CandidateTokens, FaceEvent};
-use crate::render::grid_edge_sketch;
+use crate::rerank::{Rerank, SketchMatch, SketchTarget};
 use crate::settings::GenerationSettings;
 
 /// Tokens of the smallest addition: one triangle, three vertices of three coordinates.
@@ -63,15 +63,21 @@ pub struct Candidate {
     pub added: Option<QuantizedMesh>,
     /// `merge(M_k, added)`, `None` when invalid.
     pub merged: Option<QuantizedMesh>,
-    /// 2D Chamfer x1e-3 between the input strokes and the edge map of `merged` in the job's
-    /// view; `None` when invalid.
-    pub sketch_cd_1e3: Option<f64>,
+    /// How the render of `merged` in the job's view matches the input strokes; `None` when
+    /// invalid.
+    pub sketch: Option<SketchMatch>,
 }
 
 impl Candidate {
     /// Whether the candidate decoded to a non-empty mesh.
     pub fn is_valid(&self) -> bool {
         self.added.is_some()
+    }
+
+    /// 2D Chamfer x1e-3 between the input strokes and the candidate's edge map; `None` when
+    /// invalid.
+    pub fn sketch_cd_1e3(&self) -> Option<f64> {
+        self.sketch.map(|m| m.chamfer_1e3)
     }
 }
 
@@ -143,18 +149,19 @@ pub fn generate_jobs(
     let outcomes = jobs
         .par_iter()
         .zip(added.into_par_iter())
-        .map(|(job, a)| rerank(job, a.candidates, size))
+        .map(|(job, a)| rerank(job, a.candidates, size, settings.rerank))
         .collect::<Result<Vec<_>, _>>()?;
     Ok((outcomes, stats))
 }
 
-/// Decodes, merges and scores a job's candidates and picks the one closest to its strokes.
+/// Decodes, merges and scores a job's candidates and picks the best under `rule`.
 pub fn rerank(
     job: &Job,
     candidates: Vec<CandidateTokens>,
     size: u32,
+    rule: Rerank,
 ) -> Result<Outcome, PipelineError> {
-    let input = SketchDistance::new(&job.strokes.all());
+    let target = SketchTarget::new(job.strokes.all());
     let candidates = candidates
         .into_iter()
         .map(|d| {
@@ -162,28 +169,20 @@ pub fn rerank(
                 .ok()
                 .filter(|m| !m.is_empty());
             let merged = added.as_ref().map(|a| ops::merge(&job.kept, a));
-            let sketch_cd_1e3 = match &merged {
-                Some(m) => {
-                    let edges = grid_edge_sketch(m, &job.camera, size)?;
-                    Some(input.chamfer_1e3(&SketchDistance::new(&edges)))
-                }
-                None => None,
-            };
+            let sketch = merged
+                .as_ref()
+                .map(|m| target.score(m, &job.camera, size))
+                .transpose()?;
             Ok(Candidate {
                 tokens: d.tokens,
                 finish: d.finish,
                 added,
                 merged,
-                sketch_cd_1e3,
+                sketch,
             })
         })
         .collect::<Result<Vec<_>, PipelineError>>()?;
-    let chosen = candidates
-        .iter()
-        .enumerate()
-        .filter_map(|(i, c)| c.sketch_cd_1e3.map(|d| (i, d)))
-        // Ties go to the lower seed index, so the choice is deterministic.
-        .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)))
-        .map(|(i, _)| i);
+    let scores: Vec<Option<SketchMatch>> = candidates.iter().map(|c| c.sketch).collect();
+    let chosen = rule.choose(&scores);
     Ok(Outcome { candidates, chosen })
 }

@@ -21,11 +21,40 @@ pub fn grid_edge_sketch(
     camera: &Camera,
     size: u32,
 ) -> Result<Bitmap, PipelineError> {
+    Ok(grid_render(mesh, camera, size)?.edges)
+}
+
+/// What a grid mesh shows in a view: its edge map and the pixels it covers.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GridRender {
+    /// The edge map, as [`grid_edge_sketch`] draws it.
+    pub edges: Bitmap,
+    /// Pixels some face covers.
+    pub coverage: Bitmap,
+}
+
+/// Renders a grid mesh in the model frame seen by `camera`, `size x size`. An empty mesh gives
+/// empty bitmaps.
+pub fn grid_render(
+    mesh: &QuantizedMesh,
+    camera: &Camera,
+    size: u32,
+) -> Result<GridRender, PipelineError> {
     if mesh.is_empty() {
-        return Ok(Bitmap::new(size, size));
+        return Ok(GridRender {
+            edges: Bitmap::new(size, size),
+            coverage: Bitmap::new(size, size),
+        });
     }
     let buffers = CpuRenderer.render(&positions(mesh), mesh.faces(), camera, size)?;
-    Ok(edge_map(&buffers))
+    let mut coverage = Bitmap::new(size, size);
+    for (p, f) in coverage.pixels_mut().iter_mut().zip(buffers.face_id()) {
+        *p = f.is_some();
+    }
+    Ok(GridRender {
+        edges: edge_map(&buffers),
+        coverage,
+    })
 }
 
 /// The sketch of a client mesh: its edge map after normalising it into the unit cube (its

@@ -6,6 +6,7 @@ use meshpad_engine::SamplingParams;
 use serde::Serialize;
 
 use crate::error::PipelineError;
+use crate::rerank::Rerank;
 
 /// The largest face budget a request may ask for (far above what fits the models' sequence).
 pub const MAX_FACE_BUDGET: usize = 4096;
@@ -27,6 +28,8 @@ pub struct GenerationSettings {
     pub use_speculator: bool,
     /// The face budget: most faces per generated part.
     pub max_faces: usize,
+    /// How the candidates are ranked against the sketch.
+    pub rerank: Rerank,
 }
 
 impl GenerationSettings {
@@ -44,12 +47,18 @@ impl GenerationSettings {
             top_p: 1.0,
             use_speculator: true,
             max_faces: 768,
+            rerank: Rerank::StrokeChamfer,
         }
     }
 
     /// The same settings with `candidates` candidates.
     pub fn with_candidates(self, candidates: usize) -> Self {
         Self { candidates, ..self }
+    }
+
+    /// The same settings ranking candidates by `rerank`.
+    pub fn with_rerank(self, rerank: Rerank) -> Self {
+        Self { rerank, ..self }
     }
 
     /// The same settings with a face budget of `max_faces`.

@@ -6,7 +6,7 @@
 //! ([`edge_map`]: Canny on depth and normals), stroke sets ([`StrokeSet`]: kept strokes `I_k`
 //! in black, edit strokes `I_r` in red, their PNG form and the model's `[2, S, S]` input),
 //! reading user sketches of any size and colour ([`StrokeSet::from_png`]), the sketch
-//! [`diff`], the 2D sketch Chamfer [`distance`], the training [`augment`]ations and image conditioning ([`photo_to_sketch`]), and
+//! [`diff`], the 2D sketch Chamfer [`distance`], the enclosed [`silhouette`] of a drawing, the training [`augment`]ations and image conditioning ([`photo_to_sketch`]), and
 //! the deletion model's per-vertex features ([`vertex_features()`]).
 //!
 //! It does not own meshes or mesh files (`meshpad-mesh`), the corpus or sample generation
@@ -42,6 +42,7 @@ mod gpu;
 mod photo;
 mod raster;
 pub mod shapes;
+pub mod silhouette;
 mod strokes;
 mod user;
 pub mod vertex_features;

@@ -9,6 +9,7 @@ use anyhow::Context as _;
 use meshpad_data::shapes::Split;
 use meshpad_eval::models::default_models_dir;
 use meshpad_eval::{evaluate, EvalConfig, GenerationSettings, Source};
+use meshpad_pipeline::Rerank;
 
 /// The split evaluated.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -17,6 +18,9 @@ pub enum EvalSplit {
     Test,
     /// Structural variants (part compositions, part counts, profiles) training never sees.
     TestNovel,
+    /// The validation split: what decoding settings and reranking rules are chosen on, so the
+    /// test splits stay unseen by every choice.
+    Val,
 }
 
 /// Arguments of `meshpad eval`.
@@ -47,6 +51,23 @@ pub struct Args {
     /// Candidates per request (default: the shipped settings').
     #[arg(long)]
     pub candidates: Option<usize>,
+    /// Sampling temperature (default: the shipped settings').
+    #[arg(long)]
+    pub temperature: Option<f32>,
+    /// Top-k filter, 0 for none (default: the shipped settings').
+    #[arg(long)]
+    pub top_k: Option<usize>,
+    /// Nucleus filter, 1 for none (default: the shipped settings').
+    #[arg(long)]
+    pub top_p: Option<f32>,
+    /// Reranking rule: stroke-chamfer, silhouette, f-score or chamfer-silhouette (default: the
+    /// shipped settings'). The report compares every rule on the run's candidates anyway.
+    #[arg(long, value_parser = parse_rerank)]
+    pub rerank: Option<Rerank>,
+    /// Measure generation and retrieval only, skipping the one-token-per-step ablation and
+    /// editing (their figures are null): for sweeps of decoding settings.
+    #[arg(long)]
+    pub generation_only: bool,
     /// Directory holding addition/ and deletion/ (default: ./models, else the repository's).
     #[arg(long, env = "MESHPAD_MODELS")]
     pub models: Option<PathBuf>,
@@ -73,17 +94,38 @@ pub struct Args {
     pub quiet: bool,
 }
 
+fn parse_rerank(name: &str) -> Result<Rerank, String> {
+    Rerank::from_name(name).ok_or_else(|| {
+        let names: Vec<&str> = Rerank::ALL.iter().map(|r| r.name()).collect();
+        format!("unknown rule {name:?}; one of {}", names.join(", "))
+    })
+}
+
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let source = match (args.meshes, args.split) {
         (Some(dir), _) => Source::Meshes(dir),
         (None, EvalSplit::Test) => Source::Split(Split::Test),
         (None, EvalSplit::TestNovel) => Source::Split(Split::TestNovel),
+        (None, EvalSplit::Val) => Source::Split(Split::Val),
     };
     let mut settings = GenerationSettings::shipped_default();
     if let Some(n) = args.candidates {
         settings = settings.with_candidates(n);
     }
+    if let Some(t) = args.temperature {
+        settings.temperature = t;
+    }
+    if let Some(k) = args.top_k {
+        settings.top_k = k;
+    }
+    if let Some(p) = args.top_p {
+        settings.top_p = p;
+    }
+    if let Some(r) = args.rerank {
+        settings = settings.with_rerank(r);
+    }
+    settings.validate()?;
     let mut cfg = EvalConfig::new(args.models.unwrap_or_else(default_models_dir));
     cfg.source = source;
     cfg.limit = args.limit;
@@ -95,6 +137,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     cfg.test_seed = args.test_seed;
     cfg.train_seed = args.train_seed;
     cfg.max_batch = args.max_batch;
+    cfg.generation_only = args.generation_only;
     let quiet = args.quiet;
     let evaluation = evaluate(&cfg, &mut |line| {
         if !quiet {
