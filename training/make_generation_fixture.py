@@ -76,18 +76,7 @@ class TracingSampler(mm.Sampler):
         if self.temperature <= 0:
             p_s = float(int(torch.argmax(lf)) == mm.EOS)
         else:
-            ls = lf.double() / self.temperature
-            if self.top_k > 0:
-                kth = torch.topk(ls, min(self.top_k, ls.numel())).values[-1]
-                ls = ls.masked_fill(ls < kth, float("-inf"))
-            ps = torch.softmax(ls, -1)
-            if self.top_p < 1.0:
-                sp, idx = torch.sort(ps, descending=True)
-                keep = torch.cumsum(sp, 0) - sp < self.top_p
-                keep[0] = True
-                f = torch.zeros_like(ps)
-                f[idx[keep]] = sp[keep]
-                ps = f / f.sum()
+            ps = self.probs(lf.double())
             p_s = float(ps[mm.EOS])
         TracingSampler.trace.append({
             "tok": tok,

@@ -801,10 +801,9 @@ class Sampler:
     def __init__(self, temperature: float, top_k: int, top_p: float, gen: torch.Generator):
         self.temperature, self.top_k, self.top_p, self.gen = temperature, top_k, top_p, gen
 
-    def __call__(self, logits: torch.Tensor) -> int:
-        logits = logits.float().cpu()
-        if self.temperature <= 0:
-            return int(torch.argmax(logits))
+    def probs(self, logits: torch.Tensor) -> torch.Tensor:
+        """The distribution sampled from at temperature > 0 (temperature, then top-k, then
+        top-p), in ``logits``' dtype."""
         logits = logits / self.temperature
         if self.top_k > 0:
             kth = torch.topk(logits, min(self.top_k, logits.numel())).values[-1]
@@ -817,7 +816,13 @@ class Sampler:
             filt = torch.zeros_like(probs)
             filt[idx[keep]] = sp[keep]
             probs = filt / filt.sum()
-        return int(torch.multinomial(probs, 1, generator=self.gen))
+        return probs
+
+    def __call__(self, logits: torch.Tensor) -> int:
+        logits = logits.float().cpu()
+        if self.temperature <= 0:
+            return int(torch.argmax(logits))
+        return int(torch.multinomial(self.probs(logits), 1, generator=self.gen))
 
 
 class Grammar:

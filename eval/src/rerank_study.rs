@@ -7,6 +7,7 @@
 //! every count up to `N`, and the oracle (the candidate with the lowest 3D Chamfer) bounds
 //! what any rule could gain.
 
+use meshpad_pipeline::rerank::average_ranks;
 use meshpad_pipeline::{Rerank, SketchMatch};
 use serde::Serialize;
 
@@ -182,29 +183,10 @@ fn spearman_mean(samples: &[Vec<CandidateRecord>], rule: Rerank) -> Option<f64> 
         }
         let scores: Vec<SketchMatch> = valid.iter().map(|v| v.0).collect();
         let pref = preference_ranks(rule, &scores);
-        let truth = average_ranks(&valid.iter().map(|v| v.1).collect::<Vec<_>>());
+        let truth = average_ranks(valid.iter().map(|v| v.1));
         mean.push(pearson(&pref, &truth));
     }
     mean.mean()
-}
-
-/// Ranks with ties sharing their mean rank.
-fn average_ranks(v: &[f64]) -> Vec<f64> {
-    let mut order: Vec<usize> = (0..v.len()).collect();
-    order.sort_by(|&a, &b| v[a].total_cmp(&v[b]));
-    let mut out = vec![0.0; v.len()];
-    let mut i = 0;
-    while i < order.len() {
-        let mut j = i;
-        while j + 1 < order.len() && v[order[j + 1]] == v[order[i]] {
-            j += 1;
-        }
-        for &k in &order[i..=j] {
-            out[k] = (i + j) as f64 / 2.0;
-        }
-        i = j + 1;
-    }
-    out
 }
 
 /// Pearson correlation; `None` when either side is constant.

@@ -153,8 +153,8 @@ impl Rerank {
                 .map(|(_, s)| (-s.f_score(), s.chamfer_1e3))
                 .collect(),
             Rerank::ChamferSilhouette => {
-                let by_cd = ranks(valid.iter().map(|(_, s)| s.chamfer_1e3));
-                let by_iou = ranks(valid.iter().map(|(_, s)| -s.silhouette_iou));
+                let by_cd = average_ranks(valid.iter().map(|(_, s)| s.chamfer_1e3));
+                let by_iou = average_ranks(valid.iter().map(|(_, s)| -s.silhouette_iou));
                 valid
                     .iter()
                     .enumerate()
@@ -181,7 +181,7 @@ impl std::fmt::Display for Rerank {
 }
 
 /// Ranks (0 = smallest) of `values`, tied values sharing their mean rank.
-fn ranks(values: impl Iterator<Item = f64>) -> Vec<f64> {
+pub fn average_ranks(values: impl Iterator<Item = f64>) -> Vec<f64> {
     let v: Vec<f64> = values.collect();
     let mut order: Vec<usize> = (0..v.len()).collect();
     order.sort_by(|&a, &b| v[a].total_cmp(&v[b]));
@@ -255,7 +255,7 @@ mod tests {
         }
         assert_eq!(Rerank::from_name("best"), None);
         assert_eq!(
-            ranks([3.0, 1.0, 3.0, 2.0].into_iter()),
+            average_ranks([3.0, 1.0, 3.0, 2.0].into_iter()),
             vec![2.5, 0.0, 2.5, 1.0]
         );
     }
