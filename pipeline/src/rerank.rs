@@ -1,10 +1,11 @@
 //! Reranking: how a candidate's render matches the input sketch ([`SketchMatch`]) and the
 //! rules that choose one candidate by it ([`Rerank`]).
 //!
-//! Stroke Chamfer alone tracks 3D quality poorly: a candidate can place its edges near the
-//! strokes while its surfaces miss the outline's extent. The silhouette (the region the
-//! strokes enclose, against the render's coverage) and stroke precision and recall measure
-//! that extent and what is drawn or missed; the evaluation reports every rule side by side.
+//! The shipped rule is the stroke Chamfer: among a request's candidates it orders them by 3D
+//! quality better than the silhouette (the region the strokes enclose, against the render's
+//! coverage), stroke precision and recall, or a blend, on the validation split
+//! (docs/performance.md). The other rules stay so that every evaluation compares them on its
+//! own candidates (`meshpad eval`'s `rerank` section).
 
 use meshpad_mesh::QuantizedMesh;
 use meshpad_sketch::distance::SketchDistance;
