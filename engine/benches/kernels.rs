@@ -13,17 +13,8 @@ use meshpad_engine::backend::cpu::kernels::{
 use meshpad_engine::backend::cpu::{Isa, KvPrecision};
 use meshpad_engine::backend::{Act, AttnSeq};
 
-fn values(n: usize, seed: u64) -> Vec<f32> {
-    let mut s = seed;
-    (0..n)
-        .map(|_| {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((s >> 40) as f32 / (1u64 << 24) as f32) - 0.5
-        })
-        .collect()
-}
+mod common;
+use common::values;
 
 fn bench_gemm(c: &mut Criterion) {
     let pool = ThreadPool::new(2);
