@@ -40,6 +40,8 @@ enum Command {
     Bench(cmd::bench::Args),
     /// Evaluate the shipped models on the held-out test split.
     Eval(cmd::eval::Args),
+    /// Generate candidate pools on the training split, each candidate scored against the truth.
+    Pool(cmd::pool::Args),
     /// Generate a mesh from a sketch PNG (or a photo) with the shipped models.
     Generate(cmd::generate::Args),
     /// Edit a mesh: erased strokes delete, drawn strokes add; the rest is kept exactly.
@@ -72,6 +74,7 @@ fn main() -> ExitCode {
         Command::Dataset(a) => cmd::dataset::run(a),
         Command::Bench(a) => cmd::bench::run(a),
         Command::Eval(a) => cmd::eval::run(a),
+        Command::Pool(a) => cmd::pool::run(a),
         Command::Generate(a) => cmd::generate::run(a),
         Command::Edit(a) => cmd::edit::run(a),
         Command::Add(a) => cmd::split::run(a, cmd::split::Kind::Add),

@@ -8,7 +8,8 @@
 //! structural variants), directories of [`user_meshes`], the evaluation run
 //! ([`suite::evaluate`]) and its [`report`] (JSON, markdown, PNG gallery) with figures
 //! [`by_category`] and a study of the reranking rules on the run's candidates
-//! ([`rerank_study`]), plus random model directories for tests ([`models`]).
+//! ([`rerank_study`]), candidate pools on the training split scored against the ground truth
+//! ([`pool`]), plus random model directories for tests ([`models`]).
 //!
 //! It does not own the networks or decoding (`meshpad-engine`), the recipe and finding the
 //! shipped models (`meshpad-pipeline`), meshes, the tokenizer or the unit-cube Chamfer
@@ -40,6 +41,7 @@ pub mod by_category;
 pub mod error;
 pub mod metrics;
 pub mod models;
+pub mod pool;
 pub mod render;
 pub mod report;
 pub mod rerank_study;

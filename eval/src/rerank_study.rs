@@ -28,6 +28,12 @@ pub struct CandidateRecord {
     pub stroke_recall: Option<f64>,
     /// Silhouette IoU of the sketch's enclosed region and the render's coverage.
     pub silhouette_iou: Option<f64>,
+    /// Faces of the mesh scored against the sketch (kept and generated).
+    pub scored_faces: Option<usize>,
+    /// Fraction of the scored mesh's edges used by one face only.
+    pub boundary_edge_ratio: Option<f64>,
+    /// The scored mesh's edges shared by more than two faces.
+    pub non_manifold_edges: Option<usize>,
 }
 
 impl CandidateRecord {
@@ -41,6 +47,9 @@ impl CandidateRecord {
             stroke_precision: sketch.map(|s| s.precision),
             stroke_recall: sketch.map(|s| s.recall),
             silhouette_iou: sketch.map(|s| s.silhouette_iou),
+            scored_faces: sketch.map(|s| s.faces),
+            boundary_edge_ratio: sketch.map(|s| s.boundary_edge_ratio),
+            non_manifold_edges: sketch.map(|s| s.non_manifold_edges),
         }
     }
 
@@ -50,6 +59,9 @@ impl CandidateRecord {
             precision: self.stroke_precision?,
             recall: self.stroke_recall?,
             silhouette_iou: self.silhouette_iou?,
+            faces: self.scored_faces?,
+            boundary_edge_ratio: self.boundary_edge_ratio?,
+            non_manifold_edges: self.non_manifold_edges?,
         })
     }
 }
@@ -215,6 +227,9 @@ mod tests {
                 precision: 0.5,
                 recall: 0.5,
                 silhouette_iou: iou,
+                faces: 10,
+                boundary_edge_ratio: 0.1,
+                non_manifold_edges: 0,
             }),
         )
     }

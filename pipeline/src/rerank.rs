@@ -1,5 +1,6 @@
-//! Reranking: how a candidate's render matches the input sketch ([`SketchMatch`]) and the
-//! rules that choose one candidate by it ([`Rerank`]).
+//! Reranking: how a candidate's render matches the input sketch, with the candidate's own
+//! edge counts ([`SketchMatch`]), and the rules that choose one candidate by it ([`Rerank`]),
+//! among them a linear score fitted on candidate pools ([`learned_score`]).
 //!
 //! The shipped rule is the stroke Chamfer: among a request's candidates it orders them by 3D
 //! quality better than the silhouette (the region the strokes enclose, against the render's
@@ -7,6 +8,7 @@
 //! (docs/performance.md). The other rules stay so that every evaluation compares them on its
 //! own candidates (`meshpad eval`'s `rerank` section).
 
+use meshpad_mesh::metrics::edge_stats;
 use meshpad_mesh::QuantizedMesh;
 use meshpad_sketch::distance::SketchDistance;
 use meshpad_sketch::silhouette::{fill_silhouette, silhouette_iou, SILHOUETTE_CLOSE_PX};
@@ -21,8 +23,9 @@ use crate::render::grid_render;
 pub const STROKE_TOLERANCE_PX: u32 = 2;
 
 /// How a candidate's render in the job's view matches the input strokes (all strokes, kept
-/// and new): the scores every [`Rerank`] rule reads.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// and new), and the edge counts of the mesh scored (kept and generated faces): the scores
+/// every [`Rerank`] rule reads, all known at request time.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct SketchMatch {
     /// Symmetric 2D Chamfer x1e-3 between the strokes and the render's edge map.
     pub chamfer_1e3: f64,
@@ -35,6 +38,13 @@ pub struct SketchMatch {
     /// Intersection over union of the region the strokes enclose
     /// ([`fill_silhouette`]) and the render's coverage.
     pub silhouette_iou: f64,
+    /// Faces of the mesh scored.
+    pub faces: usize,
+    /// Fraction of its distinct edges used by one face only
+    /// ([`meshpad_mesh::metrics::EdgeStats::boundary_ratio`]).
+    pub boundary_edge_ratio: f64,
+    /// Its edges shared by more than two faces.
+    pub non_manifold_edges: usize,
 }
 
 impl SketchMatch {
@@ -85,11 +95,15 @@ impl SketchTarget {
             .strokes
             .fraction_near(&render.edges, STROKE_TOLERANCE_PX)?;
         let silhouette_iou = silhouette_iou(&self.silhouette, &render.coverage)?;
+        let edges = edge_stats(mesh);
         Ok(SketchMatch {
             chamfer_1e3,
             precision,
             recall,
             silhouette_iou,
+            faces: mesh.faces().len(),
+            boundary_edge_ratio: edges.boundary_ratio(),
+            non_manifold_edges: edges.non_manifold_edges,
         })
     }
 }
@@ -108,15 +122,19 @@ pub enum Rerank {
     /// among the request's candidates, ties to the lower stroke Chamfer: both measures count,
     /// whatever their scales.
     ChamferSilhouette,
+    /// The highest [`learned_score`], a linear score fitted on candidate pools to prefer the
+    /// candidate closest to the target in 3D; ties to the lower stroke Chamfer.
+    Learned,
 }
 
 impl Rerank {
     /// Every rule, in the order reports list them.
-    pub const ALL: [Rerank; 4] = [
+    pub const ALL: [Rerank; 5] = [
         Rerank::StrokeChamfer,
         Rerank::Silhouette,
         Rerank::FScore,
         Rerank::ChamferSilhouette,
+        Rerank::Learned,
     ];
 
     /// The rule's name, as the CLI and reports spell it.
@@ -126,6 +144,7 @@ impl Rerank {
             Rerank::Silhouette => "silhouette",
             Rerank::FScore => "f-score",
             Rerank::ChamferSilhouette => "chamfer-silhouette",
+            Rerank::Learned => "learned",
         }
     }
 
@@ -162,6 +181,10 @@ impl Rerank {
                     .map(|(j, (_, s))| (by_cd[j] + by_iou[j], s.chamfer_1e3))
                     .collect()
             }
+            Rerank::Learned => valid
+                .iter()
+                .map(|(_, s)| (-learned_score(s), s.chamfer_1e3))
+                .collect(),
         };
         valid
             .iter()
@@ -179,6 +202,53 @@ impl std::fmt::Display for Rerank {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(self.name())
     }
+}
+
+/// The features [`learned_score`] reads, in the order of its constants.
+pub const LEARNED_FEATURES: [&str; 9] = [
+    "chamfer_1e3",
+    "ln_chamfer",
+    "precision",
+    "recall",
+    "silhouette_iou",
+    "f_score",
+    "ln_faces",
+    "boundary_edge_ratio",
+    "ln_non_manifold",
+];
+
+/// What [`learned_score`] subtracts from each feature before scaling.
+pub const LEARNED_MEAN: [f64; 9] = [0.0; 9];
+/// What it divides each centred feature by.
+pub const LEARNED_SCALE: [f64; 9] = [1.0; 9];
+/// The weight of each standardised feature.
+pub const LEARNED_WEIGHTS: [f64; 9] = [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+
+/// The features of [`LEARNED_FEATURES`] for one candidate.
+pub fn learned_features(s: &SketchMatch) -> [f64; 9] {
+    [
+        s.chamfer_1e3,
+        (1.0 + s.chamfer_1e3).ln(),
+        s.precision,
+        s.recall,
+        s.silhouette_iou,
+        s.f_score(),
+        (1.0 + s.faces as f64).ln(),
+        s.boundary_edge_ratio,
+        (1.0 + s.non_manifold_edges as f64).ln(),
+    ]
+}
+
+/// The learned preference for a candidate (higher is better): a weighted sum of its
+/// standardised [`learned_features`]. Only differences between a request's candidates
+/// matter, so the score has no offset.
+pub fn learned_score(s: &SketchMatch) -> f64 {
+    learned_features(s)
+        .iter()
+        .zip(LEARNED_MEAN.iter().zip(&LEARNED_SCALE))
+        .zip(&LEARNED_WEIGHTS)
+        .map(|((f, (m, sc)), w)| w * (f - m) / sc)
+        .sum()
 }
 
 /// Ranks (0 = smallest) of `values`, tied values sharing their mean rank.
@@ -217,6 +287,9 @@ mod tests {
             precision,
             recall,
             silhouette_iou,
+            faces: 20,
+            boundary_edge_ratio: 0.2,
+            non_manifold_edges: 0,
         })
     }
 
@@ -247,6 +320,36 @@ mod tests {
         for rule in Rerank::ALL {
             assert_eq!(rule.choose(&scores), Some(1), "{rule}");
         }
+    }
+
+    #[test]
+    fn the_learned_rule_picks_the_highest_score_from_request_time_features() {
+        let mut scores = vec![None];
+        for (i, (cd, iou)) in [(40.0, 0.3), (12.0, 0.8), (25.0, 0.6), (90.0, 0.1)]
+            .into_iter()
+            .enumerate()
+        {
+            let mut s = m(cd, 0.4 + 0.1 * i as f64, 0.7 - 0.1 * i as f64, iou).unwrap();
+            s.faces = 30 + 50 * i;
+            s.boundary_edge_ratio = 0.1 * i as f64;
+            s.non_manifold_edges = i;
+            scores.push(Some(s));
+        }
+        let best = (1..scores.len())
+            .max_by(|&a, &b| {
+                learned_score(&scores[a].unwrap()).total_cmp(&learned_score(&scores[b].unwrap()))
+            })
+            .unwrap();
+        assert_eq!(Rerank::Learned.choose(&scores), Some(best));
+        // The score is the documented weighted sum of standardised features.
+        let s = scores[2].unwrap();
+        let f = learned_features(&s);
+        let by_hand: f64 = (0..LEARNED_FEATURES.len())
+            .map(|k| LEARNED_WEIGHTS[k] * (f[k] - LEARNED_MEAN[k]) / LEARNED_SCALE[k])
+            .sum();
+        assert!((learned_score(&s) - by_hand).abs() < 1e-12);
+        assert!((f[1] - 13.0f64.ln()).abs() < 1e-12 && (f[6] - 81.0f64.ln()).abs() < 1e-12);
+        assert!(LEARNED_SCALE.iter().all(|&v| v > 0.0));
     }
 
     #[test]

@@ -112,6 +112,16 @@ impl Shard {
         Shard::new(index, args.shards).map_err(anyhow::Error::msg)
     }
 
+    /// `I`.
+    pub fn index(&self) -> u32 {
+        self.index
+    }
+
+    /// `N`.
+    pub fn count(&self) -> u32 {
+        self.count
+    }
+
     fn takes(&self, position: usize) -> bool {
         position % self.count as usize == self.index as usize
     }

@@ -10,6 +10,7 @@ pub mod edit;
 pub mod eval;
 pub mod generate;
 pub mod import;
+pub mod pool;
 pub mod remote;
 pub mod sequence;
 pub mod serve;

@@ -1,10 +1,11 @@
 //! The paper's topology statistics (Table "mesh statistics"): faces, vertices, components,
-//! non-manifold edges and self-intersections.
+//! non-manifold edges and self-intersections; and the cheap edge counts of a grid mesh
+//! ([`edge_stats`]) that reranking reads per candidate.
 
 use std::collections::HashMap;
 
 use crate::metrics::intersect;
-use crate::Mesh;
+use crate::{Mesh, QuantizedMesh};
 
 /// Topology statistics of a mesh.
 ///
@@ -91,10 +92,70 @@ pub fn topology(mesh: &Mesh) -> TopologyStats {
     }
 }
 
+/// How the faces of a grid mesh share their edges.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct EdgeStats {
+    /// Distinct edges.
+    pub edges: usize,
+    /// Edges used by exactly one face: the rim of a hole or of an open sheet.
+    pub boundary_edges: usize,
+    /// Edges shared by more than two faces.
+    pub non_manifold_edges: usize,
+}
+
+impl EdgeStats {
+    /// `boundary_edges / edges`: 0 for a closed surface, 1 for triangles touching at most
+    /// at corners; 0 without edges.
+    pub fn boundary_ratio(&self) -> f64 {
+        if self.edges == 0 {
+            0.0
+        } else {
+            self.boundary_edges as f64 / self.edges as f64
+        }
+    }
+}
+
+/// Counts the edges of `mesh` by how many faces use them. A [`QuantizedMesh`] has one vertex
+/// per grid position, so edges are keyed by vertex index and no welding is needed; this is
+/// linear in the faces, cheap enough to run on every candidate of a request.
+pub fn edge_stats(mesh: &QuantizedMesh) -> EdgeStats {
+    let mut uses: HashMap<(u32, u32), u32> = HashMap::with_capacity(mesh.faces().len() * 3 / 2);
+    for f in mesh.faces() {
+        for k in 0..3 {
+            let (a, b) = (f[k], f[(k + 1) % 3]);
+            if a != b {
+                *uses.entry((a.min(b), a.max(b))).or_default() += 1;
+            }
+        }
+    }
+    EdgeStats {
+        edges: uses.len(),
+        boundary_edges: uses.values().filter(|&&c| c == 1).count(),
+        non_manifold_edges: uses.values().filter(|&&c| c > 2).count(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::Vec3;
+
+    #[test]
+    fn edge_stats_of_a_tetrahedron_a_fin_and_nothing() {
+        let v = vec![[0, 0, 0], [9, 0, 0], [0, 9, 0], [0, 0, 9], [5, 5, 40]];
+        let closed = vec![[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]];
+        let s = edge_stats(&QuantizedMesh::from_grid(v.clone(), closed.clone()).unwrap());
+        assert_eq!((s.edges, s.boundary_edges, s.non_manifold_edges), (6, 0, 0));
+        assert_eq!(s.boundary_ratio(), 0.0);
+        // A fin on edge (0, 1): that edge has three faces, the fin's two others one each.
+        let mut fin = closed;
+        fin.push([0, 1, 4]);
+        let s = edge_stats(&QuantizedMesh::from_grid(v, fin).unwrap());
+        assert_eq!((s.edges, s.boundary_edges, s.non_manifold_edges), (8, 2, 1));
+        assert!((s.boundary_ratio() - 0.25).abs() < 1e-12);
+        assert_eq!(edge_stats(&QuantizedMesh::empty()), EdgeStats::default());
+        assert_eq!(EdgeStats::default().boundary_ratio(), 0.0);
+    }
 
     #[test]
     fn two_tetrahedra_and_a_fin() {
