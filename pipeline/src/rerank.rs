@@ -217,12 +217,25 @@ pub const LEARNED_FEATURES: [&str; 9] = [
     "ln_non_manifold",
 ];
 
-/// What [`learned_score`] subtracts from each feature before scaling.
-pub const LEARNED_MEAN: [f64; 9] = [0.0; 9];
-/// What it divides each centred feature by.
-pub const LEARNED_SCALE: [f64; 9] = [1.0; 9];
+// Fitted by `python3 training/pool/fit_rerank.py POOL.jsonl` (defaults: generation-from-scratch
+// items, the listwise expected-CD loss, the L2 penalty 0.001 chosen by 5-fold cross-validation
+// over items) on the first 376 items of the shipped models' pool (`meshpad pool`, training
+// seed 1, 8 candidates, shipped settings): 253 items with two or more valid candidates. Held
+// out in that cross-validation the rule's choices had a mean 3D CD of 78.25 against 79.88 for
+// the stroke Chamfer (paired difference -1.63, bootstrap 95% [-3.93, +0.60]).
+
+/// What [`learned_score`] subtracts from each feature before scaling (the pool's means).
+pub const LEARNED_MEAN: [f64; 9] = [
+    46.5713, 3.69727, 0.48543, 0.411324, 0.343238, 0.415361, 4.71307, 0.66354, 2.49707,
+];
+/// What it divides each centred feature by (the pool's standard deviations).
+pub const LEARNED_SCALE: [f64; 9] = [
+    50.0939, 0.544542, 0.226065, 0.202377, 0.215092, 0.183323, 0.734288, 0.0502798, 0.944764,
+];
 /// The weight of each standardised feature.
-pub const LEARNED_WEIGHTS: [f64; 9] = [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+pub const LEARNED_WEIGHTS: [f64; 9] = [
+    -0.925959, -2.57747, 1.24047, 0.167696, 2.0175, 1.06789, 0.30865, -0.805848, -0.167897,
+];
 
 /// The features of [`LEARNED_FEATURES`] for one candidate.
 pub fn learned_features(s: &SketchMatch) -> [f64; 9] {

@@ -14,7 +14,7 @@ score picks on held-out items, against the stroke Chamfer rule (the shipped one)
 oracle. The final fit on every item is printed as the Rust constants to paste into
 rerank.rs.
 
-    python3 training/pool/fit_rerank.py /work/state/pool/*.jsonl [--kinds scratch,edit]
+    python3 training/pool/fit_rerank.py /work/state/pool/*.jsonl [--kinds scratch,edit] [--loss best]
 """
 
 import argparse
@@ -167,7 +167,10 @@ def crossval(items, l2, loss, folds, seed=0):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("pools", nargs="+", help="shard-*.jsonl files")
-    ap.add_argument("--kinds", default="scratch,edit", help="item kinds to fit on")
+    # Edits are scored in the sample's frame on the generated part alone, a different scale
+    # and a different ranking problem from generation, which the evaluation's rule study
+    # measures: the shipped fit reads generation items only.
+    ap.add_argument("--kinds", default="scratch", help="item kinds to fit on")
     ap.add_argument("--eval-kinds", default="scratch", help="item kinds cross-validation scores")
     ap.add_argument("--l2", default="0.001,0.01,0.1", help="L2 penalties to compare")
     ap.add_argument("--folds", type=int, default=5)
