@@ -6,7 +6,7 @@
 //! [`ViewAngles`] and the deletion vertex counts), loading them from a model directory
 //! ([`config`], [`weights`]), the [`Backend`] seam with its [CPU](CpuBackend) and
 //! [Vulkan](backend::vulkan::VulkanBackend) implementations and the run-time choice between
-//! them ([`backend::select`]), and decoding: grammar mask, sampling, the step-level [`DecodeBatch`] for continuous
+//! them ([`backend::select`]), and decoding: grammar mask, coordinate constraints, sampling, the step-level [`DecodeBatch`] for continuous
 //! batching, the one loop driving it ([`decode_all`]) and the blocking [`generate`]. Does not
 //! own: tokenization and meshes (`meshpad-mesh`), sketches (`meshpad-sketch`), what a request
 //! does (`meshpad-pipeline`), serving.
@@ -28,6 +28,7 @@
 //!     use_speculator: true,
 //!     max_faces: 400,
 //!     min_new_tokens: 0,
+//!     constraint: None,
 //! };
 //! let out = generate(&model, &request, &CancelToken::new(), |_event| {})?;
 //! println!("{} faces, {:?}", out.faces, out.finish);
@@ -56,6 +57,7 @@ pub use backend::Backend;
 pub use conditioning::{view_features, VertexCounts, ViewAngles};
 pub use config::{Config, ModelType, RawConfig};
 pub use decode::batch::{AdditionRequest, DecodeBatch, SeqEvent, SeqId};
+pub use decode::constraint::{Constraint, CoordinateConstraint, CoordinateMask};
 pub use decode::generate::{generate, CancelToken, Generation};
 pub use decode::grammar::{Face, FinishReason};
 pub use decode::queue::{decode_all, DecodeStats, Decoded};

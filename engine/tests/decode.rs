@@ -64,6 +64,7 @@ fn request(seed: u64, spec: bool) -> AdditionRequest {
         use_speculator: spec,
         max_faces: 40,
         min_new_tokens: 0,
+        constraint: None,
     }
 }
 

@@ -109,6 +109,7 @@ fn cases() -> Vec<Case> {
                     use_speculator: spec,
                     max_faces: face_limit,
                     min_new_tokens: 0,
+                    constraint: None,
                 },
                 want,
                 gap,
@@ -243,6 +244,7 @@ fn sampled_statistics() {
                     use_speculator: spec,
                     max_faces: 768,
                     min_new_tokens: 0,
+                    constraint: None,
                 };
                 (i, seed, req)
             })

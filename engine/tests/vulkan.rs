@@ -12,8 +12,8 @@ use meshpad_engine::backend::vulkan::VulkanBackend;
 use meshpad_engine::backend::{Act, AttnSeq, BackendError};
 use meshpad_engine::weights::TensorData;
 use meshpad_engine::{
-    generate, AdditionModel, AdditionRequest, Backend, CancelToken, CpuBackend, DeletionModel,
-    FinishReason, SamplingParams, ViewAngles,
+    generate, AdditionModel, AdditionRequest, Backend, CancelToken, Constraint, CoordinateMask,
+    CpuBackend, DeletionModel, FinishReason, SamplingParams, ViewAngles,
 };
 use meshpad_mesh::tokenizer::detokenize;
 use safetensors::SafeTensors;
@@ -569,6 +569,7 @@ fn the_shipped_addition_model_generates_a_valid_mesh_on_vulkan() {
         use_speculator: true,
         max_faces: 40,
         min_new_tokens: 0,
+        constraint: None,
     };
     let t = std::time::Instant::now();
     let out = generate(&model, &req, &CancelToken::new(), |_| {}).expect("generation");
@@ -585,4 +586,52 @@ fn the_shipped_addition_model_generates_a_valid_mesh_on_vulkan() {
         out.finish,
         FinishReason::Eos | FinishReason::FaceLimit | FinishReason::MaxLength
     ));
+}
+
+#[test]
+fn a_held_generation_on_vulkan_emits_only_allowed_vertices() {
+    let Some(be) = vk() else { return };
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/addition");
+    let model =
+        Arc::new(AdditionModel::load(&dir, Arc::new(be.clone())).expect("shipped model loads"));
+    let n = model.config().image_size;
+    let mut sketch = vec![0.0; 2 * n * n];
+    for i in n / 4..3 * n / 4 {
+        for (y, x) in [(n / 4, i), (3 * n / 4, i), (i, n / 4), (i, 3 * n / 4)] {
+            sketch[n * n + y * n + x] = 1.0;
+        }
+    }
+    // The constraint is applied on the host, after the logits come back: a slab of the grid.
+    let mask = CoordinateMask::from_fn(|[x, y, z]| (40..90).contains(&x) && y < 70 && z > 30)
+        .expect("a non-empty mask");
+    let mask = Arc::new(mask);
+    let req = AdditionRequest {
+        sketch,
+        view: Some(ViewAngles {
+            azimuth_deg: -45.0,
+            elevation_deg: 30.0,
+        }),
+        kept: Vec::new(),
+        sampling: SamplingParams {
+            temperature: 0.8,
+            top_k: 8,
+            top_p: 1.0,
+            seed: 3,
+        },
+        use_speculator: true,
+        max_faces: 30,
+        min_new_tokens: 9,
+        constraint: Some(Constraint(mask.clone())),
+    };
+    let out = generate(&model, &req, &CancelToken::new(), |_| {}).expect("generation");
+    let coords: Vec<u8> = out
+        .tokens
+        .iter()
+        .filter(|&&t| (3..131).contains(&t))
+        .map(|&t| (t - 3) as u8)
+        .collect();
+    assert!(coords.len() >= 9);
+    for v in coords.chunks_exact(3) {
+        assert!(mask.allows([v[0], v[1], v[2]]), "{v:?} outside the mask");
+    }
 }

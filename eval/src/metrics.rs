@@ -1,5 +1,5 @@
 //! Metric functions of the evaluation: 3D Chamfer in a shared frame, precision/recall/F1,
-//! kept-face preservation, and a mean accumulator.
+//! kept-face preservation, geometry outside the sketch's silhouette, and a mean accumulator.
 //!
 //! The unit-cube-normalised 3D Chamfer distance itself is the mesh crate's
 //! [`meshpad_mesh::metrics::chamfer_1e3`] and the 2D sketch Chamfer distance the sketch
@@ -9,15 +9,41 @@
 use std::collections::HashSet;
 
 use meshpad_mesh::{Mesh, QuantizedMesh};
+use meshpad_pipeline::render::grid_render;
 pub use meshpad_sketch::distance::{
     sketch_chamfer_1e3, DistanceField, SketchDistance, EMPTY_SKETCH_CD_1E3,
 };
+use meshpad_sketch::silhouette::{fill_silhouette, SILHOUETTE_CLOSE_PX};
+use meshpad_sketch::{Bitmap, Camera};
 use serde::Serialize;
 
 /// Points sampled per surface for every 3D Chamfer distance of the evaluation.
 pub const CD_SAMPLES: usize = 2048;
 /// Seed of the surface sampling, fixed so every run measures the same points.
 pub const CD_SEED: u64 = 0;
+
+/// Rasterisation tolerance of [`coverage_outside_silhouette`]: coverage this many pixels
+/// (Chebyshev) outside the filled strokes still counts as inside, since an edge map's strokes
+/// can sit a pixel inside the surface's own border.
+pub const OUTSIDE_TOLERANCE_PX: u32 = 1;
+
+/// Share of `mesh`'s rendered coverage in `camera`'s view that lies outside the region the
+/// input `strokes` enclose ([`fill_silhouette`], grown by [`OUTSIDE_TOLERANCE_PX`]): geometry
+/// where the sketch has nothing. `None` for a mesh that covers no pixel.
+pub fn coverage_outside_silhouette(
+    mesh: &QuantizedMesh,
+    strokes: &Bitmap,
+    camera: &Camera,
+) -> Option<f64> {
+    let render = grid_render(mesh, camera, strokes.width()).ok()?;
+    let covered = render.coverage.count();
+    if covered == 0 {
+        return None;
+    }
+    let region = fill_silhouette(strokes, SILHOUETTE_CLOSE_PX).dilate(OUTSIDE_TOLERANCE_PX);
+    let outside = render.coverage.and_not(&region).ok()?.count();
+    Some(outside as f64 / covered as f64)
+}
 
 /// Counts of a binary classification, pooled over samples.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]

@@ -107,6 +107,11 @@ pub struct SampleRecord {
     pub retrieval_cd_1e3: Option<f64>,
     /// Sketch alignment of the chosen output.
     pub sketch_cd_1e3: Option<f64>,
+    /// Share of the chosen output's rendered coverage outside the input's silhouette
+    /// ([`crate::metrics::coverage_outside_silhouette`]).
+    pub outside_silhouette: Option<f64>,
+    /// The same share for the target itself: what the measure reads on a perfect output.
+    pub target_outside_silhouette: Option<f64>,
     /// The chosen output's file, relative to the report directory.
     pub mesh_file: Option<String>,
     /// Every candidate of the run, in seed order (the reranking study's data).
@@ -224,6 +229,14 @@ pub struct Report {
     pub sketch_cd_1e3_no_spec: Option<f64>,
     /// Sketch alignment of the retrieved shapes.
     pub retrieval_sketch_cd_1e3: Option<f64>,
+    /// Mean share of the shipped outputs' rendered coverage outside the input silhouette.
+    pub outside_silhouette: Option<f64>,
+    /// The same for candidate 0.
+    pub outside_silhouette_single: Option<f64>,
+    /// The same for the retrieved shapes.
+    pub retrieval_outside_silhouette: Option<f64>,
+    /// The same for the targets (the measure's floor: rasterisation and gap closing).
+    pub target_outside_silhouette: Option<f64>,
     /// `1 - cd_1e3 / retrieval_cd_1e3` (the done criterion wants >= 0.22).
     pub cd_reduction_vs_retrieval: Option<f64>,
     /// `cd_1e3 / cd_1e3_no_spec - 1` (the done criterion wants <= 0.10).
@@ -439,6 +452,14 @@ pub fn markdown(r: &Report) -> String {
         opt(r.retrieval_cd_1e3, 2),
         opt(r.retrieval_sketch_cd_1e3, 2),
         r.retrieval_ms_per_query
+    );
+    let _ = writeln!(
+        s,
+        "Geometry outside the sketch (share of rendered coverage outside the input's filled strokes, 1 px tolerance): shipped {}, single sample {}, retrieval {}, targets {}.\n",
+        pct(r.outside_silhouette),
+        pct(r.outside_silhouette_single),
+        pct(r.retrieval_outside_silhouette),
+        pct(r.target_outside_silhouette)
     );
     let _ = writeln!(
         s,

@@ -25,7 +25,8 @@ use rayon::prelude::*;
 use crate::by_category::{per_category, DeletionPool};
 use crate::error::EvalError;
 use crate::metrics::{
-    chamfer_in_frame_1e3, kept_faces_preserved, Confusion, Mean, CD_SAMPLES, CD_SEED,
+    chamfer_in_frame_1e3, coverage_outside_silhouette, kept_faces_preserved, Confusion, Mean,
+    CD_SAMPLES, CD_SEED,
 };
 use crate::models::{load_addition, load_deletion};
 use crate::render::shaded;
@@ -533,6 +534,29 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
         Mean::default(),
         Mean::default(),
     );
+    // Geometry outside the sketch: shipped, single sample, retrieval, target.
+    let outside: Vec<[Option<f64>; 4]> = items
+        .par_iter()
+        .enumerate()
+        .map(|(i, it)| {
+            let (strokes, cam) = (it.strokes.all(), Camera::view(it.view));
+            let share = |m: Option<&QuantizedMesh>| {
+                m.and_then(|m| coverage_outside_silhouette(m, &strokes, &cam))
+            };
+            [
+                share(best_added(&gen[i])),
+                share(first_added(&gen[i])),
+                share(retrieved[i].as_ref().map(|r| &r.mesh)),
+                share(Some(&it.target)),
+            ]
+        })
+        .collect();
+    let mut m_outside = [(); 4].map(|_| Mean::default());
+    for o in &outside {
+        for (m, v) in m_outside.iter_mut().zip(o) {
+            m.push(*v);
+        }
+    }
     let mut meshes = Vec::new();
     let mut per_sample = Vec::with_capacity(items.len());
     for (i, it) in items.iter().enumerate() {
@@ -566,6 +590,8 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
             cd_1e3_no_spec: cn,
             retrieval_cd_1e3: cr,
             sketch_cd_1e3: best.and_then(|b| b.sketch_cd_1e3()),
+            outside_silhouette: outside[i][0],
+            target_outside_silhouette: outside[i][3],
             mesh_file,
             candidates: candidate_records[i].clone(),
         });
@@ -675,6 +701,10 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
         sketch_cd_1e3_single: s_single.mean(),
         sketch_cd_1e3_no_spec: s_nospec.mean(),
         retrieval_sketch_cd_1e3: s_ret.mean(),
+        outside_silhouette: m_outside[0].mean(),
+        outside_silhouette_single: m_outside[1].mean(),
+        retrieval_outside_silhouette: m_outside[2].mean(),
+        target_outside_silhouette: m_outside[3].mean(),
         cd_reduction_vs_retrieval: cd_1e3
             .zip(retrieval_cd_1e3)
             .filter(|(_, r)| *r > 0.0)

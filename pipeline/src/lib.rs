@@ -5,7 +5,8 @@
 //! was drawn, both in one call), add and delete with an explicit stroke split, import, and
 //! sequences of edits; image input through edge detection ([`input::SketchKind::Image`]);
 //! the shipped recipe ([`GenerationSettings`], [`recipe`]: candidates, sampling, reranking by
-//! how each candidate's render matches the sketch, [`rerank`]); the two frames of a request ([`frame`]: the models see a normalised,
+//! how each candidate's render matches the sketch, [`rerank`]; decoding held to the region the
+//! sketch encloses, [`constraint`]); the two frames of a request ([`frame`]: the models see a normalised,
 //! quantized copy, results come back in the client's frame with every kept face bit for bit,
 //! [`assemble`]); the sketch regenerated from every result ([`render`]); and validation of
 //! raw request parts ([`input`]).
@@ -40,6 +41,7 @@
 #![forbid(unsafe_code)]
 
 pub mod assemble;
+pub mod constraint;
 pub mod error;
 pub mod frame;
 pub mod input;
@@ -52,6 +54,7 @@ pub mod render;
 pub mod rerank;
 pub mod settings;
 
+pub use constraint::SketchHold;
 pub use error::{ModelError, PipelineError};
 pub use frame::{Frame, ModelCopy};
 pub use local::{LocalAdder, LocalDeleter};

@@ -10,6 +10,7 @@ use meshpad_engine::{
 use meshpad_mesh::tokenizer;
 use meshpad_sketch::{mesh_vertex_features, Camera};
 
+use crate::constraint::sketch_constraint;
 use crate::error::{ModelError, PipelineError};
 use crate::models::{AddRequest, Added, CandidateTokens, DeleteRequest, Deleter, Deletion};
 use crate::models::{Adder, FaceEvent};
@@ -181,6 +182,7 @@ where
             prepared.push((
                 req.strokes.to_model_input(),
                 tokenizer::tokenize(&req.kept).tokens,
+                sketch_constraint(&req.strokes, &req.camera, req.hold),
             ));
             index.extend((0..req.candidates.len()).map(|c| (r, c)));
         }
@@ -190,7 +192,7 @@ where
             |i| {
                 let (r, c) = index[i];
                 let req = &requests[r];
-                let (sketch, kept) = &prepared[r];
+                let (sketch, kept, constraint) = &prepared[r];
                 AdditionRequest {
                     sketch: sketch.clone(),
                     // The model is conditioned on the view the sketch was drawn in.
@@ -200,6 +202,7 @@ where
                     use_speculator: req.use_speculator,
                     max_faces: req.max_faces,
                     min_new_tokens: req.min_new_tokens,
+                    constraint: constraint.clone(),
                 }
             },
             self.max_batch,

@@ -7,6 +7,7 @@ use meshpad_engine::{CancelToken, DecodeStats, Face, FinishReason, SamplingParam
 use meshpad_mesh::QuantizedMesh;
 use meshpad_sketch::{Camera, StrokeSet};
 
+use crate::constraint::SketchHold;
 use crate::error::ModelError;
 
 /// A deletion request: the mesh, the sketch with the remaining strokes (`keep`) and the
@@ -60,6 +61,9 @@ pub struct AddRequest {
     pub max_faces: usize,
     /// `eos` is masked until this many tokens were generated.
     pub min_new_tokens: usize,
+    /// How the generated vertices are held to the sketch (the adder builds the mask from
+    /// `strokes` and `camera`: [`crate::constraint::silhouette_mask`]).
+    pub hold: SketchHold,
 }
 
 /// One sampled candidate's tokens.

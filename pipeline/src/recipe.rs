@@ -116,6 +116,7 @@ pub fn add_request(job: &Job, settings: &GenerationSettings) -> AddRequest {
         // An addition is only asked for with non-empty new strokes (paper Sec. 3.1), so an
         // empty result is never right: require at least one triangle (3 vertices).
         min_new_tokens: MIN_NEW_TOKENS,
+        hold: settings.hold,
     }
 }
 

@@ -5,6 +5,7 @@
 use meshpad_engine::SamplingParams;
 use serde::Serialize;
 
+use crate::constraint::SketchHold;
 use crate::error::PipelineError;
 use crate::rerank::Rerank;
 
@@ -30,6 +31,8 @@ pub struct GenerationSettings {
     pub max_faces: usize,
     /// How the candidates are ranked against the sketch.
     pub rerank: Rerank,
+    /// How decoding is held to the region the sketch encloses.
+    pub hold: SketchHold,
 }
 
 impl GenerationSettings {
@@ -48,7 +51,13 @@ impl GenerationSettings {
             use_speculator: true,
             max_faces: 768,
             rerank: Rerank::StrokeChamfer,
+            hold: SketchHold::Off,
         }
+    }
+
+    /// The same settings holding decoding to the sketch by `hold`.
+    pub fn with_hold(self, hold: SketchHold) -> Self {
+        Self { hold, ..self }
     }
 
     /// The same settings with `candidates` candidates.
@@ -99,7 +108,7 @@ impl GenerationSettings {
         if self.max_faces == 0 || self.max_faces > MAX_FACE_BUDGET {
             return Err(bad("max_faces", "must lie in 1..=4096"));
         }
-        Ok(())
+        self.hold.validate()
     }
 }
 

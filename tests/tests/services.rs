@@ -371,6 +371,8 @@ fn every_operation_over_grpc() {
             use_speculator: true,
             max_faces: 40,
             min_new_tokens: 9,
+            silhouette_margin_px: None,
+            silhouette_faces: false,
         };
         let mut events = addition.add_stream(req.clone()).await.unwrap().into_inner();
         let (mut face_events, mut progress, mut done) = (0, 0, None);
@@ -618,6 +620,8 @@ fn bad_inputs_get_precise_statuses_and_the_servers_stay_up() {
             use_speculator: true,
             max_faces: 10,
             min_new_tokens: 0,
+            silhouette_margin_px: None,
+            silhouette_faces: false,
         };
         let s = addition.add(areq.clone()).await.unwrap_err();
         assert_eq!(

@@ -15,6 +15,14 @@
 //! non-`eos` token). Batch 8 runs eight such requests (different sketches) in one batch and
 //! reports the aggregate.
 //!
+//! The cost of holding decoding to the sketch (`meshpad_pipeline::constraint`) is measured
+//! on a sketch with a closed outline, the box chair's edge map in the bench view: per round,
+//! batch 8 of that sketch sampled at the shipped temperature and top-k (seeds 0..8) without a
+//! constraint, with the vertex hold and with the face hold (both at the default margin), back
+//! to back; `hold_*_ratio` are the medians of each round's ratio to the unheld rate, and
+//! `hold_*_build_ms` the median time to build one request's constraint (once per request,
+//! shared by its candidates, outside the timed decode).
+//!
 //! The networks are camera-conditioned (engine/MODEL_SPEC.md section 2.4), so every request
 //! carries a view: a fixed one, [`BENCH_VIEW`] (azimuth -45, elevation 30, the top-front-left
 //! evaluation view), reported as `view` in the output; the reference gets the same. The
@@ -38,10 +46,14 @@ use meshpad_engine::config::Config;
 use meshpad_engine::random::write_random_model;
 use meshpad_engine::weights::WeightDtype;
 use meshpad_engine::{
-    AdditionModel, AdditionRequest, Backend, CpuBackend, DecodeBatch, DeletionModel, ModelType,
-    SamplingParams, ViewAngles,
+    AdditionModel, AdditionRequest, Backend, Constraint, CpuBackend, DecodeBatch, DeletionModel,
+    ModelType, SamplingParams, ViewAngles,
 };
-use meshpad_sketch::{vertex_features, Bitmap, Camera, CpuRenderer, Renderer, StrokeSet};
+use meshpad_pipeline::constraint::{sketch_constraint, SketchHold, DEFAULT_MARGIN_PX};
+use meshpad_pipeline::GenerationSettings;
+use meshpad_sketch::{
+    edge_map, shapes, vertex_features, Bitmap, Camera, CpuRenderer, Renderer, StrokeSet,
+};
 use serde_json::{json, Value};
 
 /// The view of every benchmark request (the top-front-left evaluation view).
@@ -178,6 +190,7 @@ fn request(cfg: &Config, seed: u64, use_speculator: bool, tokens: usize) -> Addi
         use_speculator,
         max_faces: usize::MAX,
         min_new_tokens: tokens,
+        constraint: None,
     }
 }
 
@@ -192,11 +205,25 @@ fn decode_rate<B: Backend>(
     tokens: usize,
 ) -> anyhow::Result<f64> {
     let cfg = batch.model().config().clone();
-    let mut counts = Vec::with_capacity(n);
-    for i in 0..n {
-        let id = batch.add(&request(&cfg, i as u64, spec, tokens))?;
+    decode_requests(
+        batch,
+        (0..n).map(|i| request(&cfg, i as u64, spec, tokens)),
+        tokens,
+    )
+}
+
+/// [`decode_rate`] of the given requests.
+fn decode_requests<B: Backend>(
+    batch: &mut DecodeBatch<B>,
+    requests: impl Iterator<Item = AdditionRequest>,
+    tokens: usize,
+) -> anyhow::Result<f64> {
+    let mut counts = Vec::new();
+    for r in requests {
+        let id = batch.add(&r)?;
         counts.push((id, 0usize));
     }
+    let n = counts.len();
     let start = Instant::now();
     let mut total = 0usize;
     while !batch.is_empty() {
@@ -222,6 +249,68 @@ fn decode_rate<B: Backend>(
         bail!("decoding stopped after {total} of {} tokens", n * tokens);
     }
     Ok(total as f64 / secs)
+}
+
+/// The holds the bench compares, each with its constraint on the chair sketch.
+struct Holds {
+    sketch: Vec<f32>,
+    vertices: Constraint,
+    faces: Constraint,
+    vertices_build_ms: f64,
+    faces_build_ms: f64,
+}
+
+impl Holds {
+    fn new(cfg: &Config) -> anyhow::Result<Holds> {
+        let size = cfg.image_size as u32;
+        let camera = Camera::new(BENCH_VIEW.azimuth_deg, BENCH_VIEW.elevation_deg)?;
+        let (v, f) = shapes::chair();
+        let chair = meshpad_mesh::Mesh::new(v, f)?.normalized();
+        let buffers = CpuRenderer.render(chair.vertices(), chair.faces(), &camera, size)?;
+        let strokes = StrokeSet {
+            keep: Bitmap::new(size, size),
+            edit: edge_map(&buffers),
+        };
+        let build = |hold| -> anyhow::Result<(Constraint, f64)> {
+            let c = sketch_constraint(&strokes, &camera, hold)
+                .context("the chair's outline gives no constraint")?;
+            let ms = median_ms(5, || {
+                sketch_constraint(&strokes, &camera, hold);
+                Ok(())
+            })?;
+            Ok((c, ms))
+        };
+        let margin_px = DEFAULT_MARGIN_PX;
+        let (vertices, vertices_build_ms) = build(SketchHold::Silhouette { margin_px })?;
+        let (faces, faces_build_ms) = build(SketchHold::Faces { margin_px })?;
+        Ok(Holds {
+            sketch: strokes.to_model_input(),
+            vertices,
+            faces,
+            vertices_build_ms,
+            faces_build_ms,
+        })
+    }
+
+    /// Eight requests on the chair sketch at the shipped sampling, held by `constraint`.
+    fn requests(
+        &self,
+        constraint: Option<&Constraint>,
+        tokens: usize,
+    ) -> impl Iterator<Item = AdditionRequest> + '_ {
+        let settings = GenerationSettings::shipped_default();
+        let constraint = constraint.cloned();
+        (0..8).map(move |i| AdditionRequest {
+            sketch: self.sketch.clone(),
+            view: Some(BENCH_VIEW),
+            kept: Vec::new(),
+            sampling: settings.sampling(0, i),
+            use_speculator: true,
+            max_faces: usize::MAX,
+            min_new_tokens: tokens,
+            constraint: constraint.clone(),
+        })
+    }
 }
 
 /// Median of `runs` timings of `f`, in milliseconds.
@@ -252,6 +341,8 @@ struct Rounds {
     spec: Vec<f64>,
     no_spec: Vec<f64>,
     batch8: Vec<f64>,
+    /// Batch 8 on the chair sketch: unheld, vertex hold, face hold.
+    hold: [Vec<f64>; 3],
 }
 
 impl Rounds {
@@ -259,6 +350,7 @@ impl Rounds {
         model: &Arc<AdditionModel<B>>,
         rounds: usize,
         tokens: usize,
+        holds: &Holds,
     ) -> anyhow::Result<Self> {
         let mut r = Rounds::default();
         let mut one = DecodeBatch::new(Arc::clone(model), 1)?;
@@ -270,6 +362,16 @@ impl Rounds {
             r.spec.push(decode_rate(&mut one, 1, true, tokens)?);
             r.no_spec.push(decode_rate(&mut one, 1, false, tokens)?);
             r.batch8.push(decode_rate(&mut eight, 8, true, tokens)?);
+            for (k, c) in [None, Some(&holds.vertices), Some(&holds.faces)]
+                .into_iter()
+                .enumerate()
+            {
+                r.hold[k].push(decode_requests(
+                    &mut eight,
+                    holds.requests(c, tokens),
+                    tokens,
+                )?);
+            }
         }
         Ok(r)
     }
@@ -413,7 +515,8 @@ fn measure<B: Backend>(
     };
     prefill()?;
     let prefill_ms = median_ms(5, prefill)?;
-    let rounds = Rounds::measure(&model, args.repeat, args.tokens)?;
+    let holds = Holds::new(&cfg)?;
+    let rounds = Rounds::measure(&model, args.repeat, args.tokens, &holds)?;
     let spec = median(rounds.spec.clone());
     let no_spec = median(rounds.no_spec.clone());
     let batch8 = median(rounds.batch8.clone());
@@ -457,6 +560,13 @@ fn measure<B: Backend>(
         "prefill_ms": round(prefill_ms),
         "deletion_ms": round(deletion_ms),
         "deletion_tokens": body.len() + 2,
+        "tokens_per_s_hold_off": round(median(rounds.hold[0].clone())),
+        "tokens_per_s_hold_vertices": round(median(rounds.hold[1].clone())),
+        "tokens_per_s_hold_faces": round(median(rounds.hold[2].clone())),
+        "hold_vertices_ratio": round(Rounds::ratio(&rounds.hold[1], &rounds.hold[0])),
+        "hold_faces_ratio": round(Rounds::ratio(&rounds.hold[2], &rounds.hold[0])),
+        "hold_vertices_build_ms": round(holds.vertices_build_ms),
+        "hold_faces_build_ms": round(holds.faces_build_ms),
     });
     if args.with_reference {
         let r = reference(&add_dir.path, threads, args.tokens)?;

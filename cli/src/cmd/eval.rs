@@ -9,7 +9,7 @@ use anyhow::Context as _;
 use meshpad_data::shapes::Split;
 use meshpad_eval::models::default_models_dir;
 use meshpad_eval::{evaluate, EvalConfig, GenerationSettings, Source};
-use meshpad_pipeline::Rerank;
+use meshpad_pipeline::{Rerank, SketchHold};
 
 /// The split evaluated.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -64,6 +64,10 @@ pub struct Args {
     /// shipped settings'). The report compares every rule on the run's candidates anyway.
     #[arg(long, value_parser = parse_rerank)]
     pub rerank: Option<Rerank>,
+    /// How decoding is held to the sketch: off, silhouette (the default margin) or
+    /// silhouette:PIXELS (default: the shipped settings').
+    #[arg(long)]
+    pub hold: Option<SketchHold>,
     /// Measure generation and retrieval only, skipping the one-token-per-step ablation and
     /// editing (their figures are null): for sweeps of decoding settings.
     #[arg(long)]
@@ -124,6 +128,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     if let Some(r) = args.rerank {
         settings = settings.with_rerank(r);
+    }
+    if let Some(h) = args.hold {
+        settings = settings.with_hold(h);
     }
     settings.validate()?;
     let mut cfg = EvalConfig::new(args.models.unwrap_or_else(default_models_dir));

@@ -26,6 +26,7 @@ use std::sync::{Arc, Mutex, PoisonError};
 
 use crate::backend::{Act, AttnSeq, Backend, BackendError, BackendResult};
 use crate::conditioning::ViewAngles;
+use crate::decode::constraint::Constraint;
 use crate::decode::grammar::{Face, FinishReason, Grammar};
 use crate::decode::sampling::{Sampler, SamplingParams};
 use crate::error::DecodeError;
@@ -58,6 +59,9 @@ pub struct AdditionRequest {
     pub max_faces: usize,
     /// `eos` is masked until this many tokens were generated, where anything else is allowed.
     pub min_new_tokens: usize,
+    /// Where generated vertices may lie on the grid (see [`Constraint`]); `None`: anywhere.
+    /// Shared by the candidates of a request.
+    pub constraint: Option<Constraint>,
 }
 
 /// What one step did to one sequence.
@@ -235,7 +239,8 @@ impl<B: Backend> DecodeBatch<B> {
                 cfg.max_seq_len,
                 req.max_faces,
                 req.min_new_tokens,
-            ),
+            )
+            .with_constraint(req.constraint.clone()),
             run: RunTracker::default(),
             use_spec: req.use_speculator,
             len: req.kept.len(),
@@ -558,6 +563,7 @@ mod tests {
             use_speculator: true,
             max_faces: usize::MAX,
             min_new_tokens,
+            constraint: None,
         }
     }
 

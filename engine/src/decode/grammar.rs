@@ -15,7 +15,15 @@
 //! vertices of the run is masked. `bos` and `pad` never. `eos` is also masked while fewer than
 //! `min_new_tokens` were generated and something else is allowed (benchmarks use this to decode
 //! a fixed number of tokens, as the reference does).
+//!
+//! A request's [`Constraint`], where it has one, is applied last: of the coordinates the rules
+//! above allow, only those the constraint allows stay (it also sees the two vertices the new
+//! one completes a face with, where it does). Where that would leave no coordinate at all (say the
+//! two degenerate `z` values were the only allowed ones), the constraint is dropped for that
+//! token: a mesh that leaves it by one vertex is better than a sequence the grammar cannot
+//! continue.
 
+use crate::decode::constraint::{Constraint, MASK_BINS};
 use crate::layout::{is_coordinate, COORD_OFFSET, EOS, SPLIT, VOCAB_SIZE};
 
 /// Why generation ended.
@@ -50,6 +58,7 @@ pub struct Grammar {
     max_total: usize,
     max_faces: usize,
     min_new: usize,
+    constraint: Option<Constraint>,
 }
 
 /// Which kinds of token are allowed at a boundary.
@@ -74,7 +83,13 @@ impl Grammar {
             max_total: max_seq_len,
             max_faces,
             min_new: min_new_tokens,
+            constraint: None,
         }
+    }
+
+    /// The same state, with coordinates held to `constraint`'s vertices.
+    pub fn with_constraint(self, constraint: Option<Constraint>) -> Self {
+        Self { constraint, ..self }
     }
 
     /// Faces completed so far.
@@ -165,6 +180,10 @@ impl Grammar {
                 }
             }
         }
+        if let Some(c) = &self.constraint {
+            let face = (self.run_vertices >= 2).then_some(&self.prev);
+            apply_constraint(c.next_bins(&self.cur[..self.coord], face), logits);
+        }
     }
 
     /// Advances by one generated token (not `eos`); returns the face it completes, if any.
@@ -197,9 +216,31 @@ impl Grammar {
     }
 }
 
+/// Masks the coordinate tokens outside `bins`, unless that would mask every coordinate the
+/// grammar left (then nothing changes).
+fn apply_constraint(bins: u128, logits: &mut [f32]) {
+    let off = usize::from(COORD_OFFSET);
+    let Some(coords) = logits.get_mut(off..off + MASK_BINS) else {
+        return;
+    };
+    let live = |b: usize, l: f32| bins >> b & 1 == 1 && l > f32::NEG_INFINITY;
+    let any_coord = coords.iter().any(|&l| l > f32::NEG_INFINITY);
+    if !any_coord || !coords.iter().enumerate().any(|(b, &l)| live(b, l)) {
+        return;
+    }
+    for (b, l) in coords.iter_mut().enumerate() {
+        if bins >> b & 1 == 0 {
+            *l = f32::NEG_INFINITY;
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
+    use std::sync::Arc;
+
     use super::*;
+    use crate::decode::constraint::CoordinateMask;
 
     fn allowed_set(g: &Grammar) -> Vec<usize> {
         let mut l = vec![0.0; VOCAB_SIZE];
@@ -313,5 +354,66 @@ mod tests {
             // Cleaning may merge duplicate or collinear faces, never add any.
             assert!(mesh.faces().len() <= g.faces() && g.faces() <= max_faces);
         }
+    }
+
+    #[test]
+    fn constrained_walks_emit_only_allowed_vertices() {
+        // Allowed: x in 10..20, y = x + 1 or x + 2, z in {5, 6, 7}; the degenerate-z rule can
+        // exhaust z, where the constraint gives way rather than leave nothing.
+        let mask = Arc::new(
+            CoordinateMask::from_fn(|[x, y, z]| {
+                (10..20).contains(&x) && (y == x + 1 || y == x + 2) && (5..8).contains(&z)
+            })
+            .unwrap(),
+        );
+        let constraint = Constraint(mask.clone());
+        let mut seed = 7u64;
+        let (mut vertices, mut outside) = (0, 0);
+        for _ in 0..300 {
+            let mut g = Grammar::new(0, 200, 20, 0).with_constraint(Some(constraint.clone()));
+            loop {
+                let a = allowed_set(&g);
+                assert!(!a.is_empty());
+                seed = seed
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                let pick = a[(seed >> 33) as usize % a.len()];
+                if pick == usize::from(EOS) {
+                    break;
+                }
+                let at = g.coord;
+                g.push(pick as u16);
+                if is_coordinate(pick as u16) && at == 2 {
+                    vertices += 1;
+                    outside += usize::from(!mask.allows(g.cur));
+                }
+                if at < 2 && is_coordinate(pick as u16) {
+                    // x and y always stay inside: a vertex can still be completed.
+                    assert!(mask.next_bins(&g.cur[..at]) >> (pick - 3) & 1 == 1);
+                }
+            }
+        }
+        assert!(vertices > 1000);
+        // Only a z whose every allowed value would repeat a run neighbour leaves the mask.
+        assert!(outside * 20 < vertices, "{outside} of {vertices} outside");
+    }
+
+    #[test]
+    fn a_masked_bin_is_never_emitted_where_another_is_allowed() {
+        let mask = CoordinateMask::from_fn(|[x, y, z]| x == 40 && y < 64 && z > 64).unwrap();
+        let g = Grammar::new(0, 2048, 100, 0).with_constraint(Some(Constraint::new(mask)));
+        let a = allowed_set(&g);
+        assert_eq!(a, vec![1, usize::from(c(40))]);
+        let mut g = g;
+        g.push(c(40));
+        assert_eq!(
+            allowed_set(&g),
+            (0..64).map(|b| usize::from(c(b))).collect::<Vec<_>>()
+        );
+        g.push(c(3));
+        assert_eq!(
+            allowed_set(&g),
+            (65..128).map(|b| usize::from(c(b))).collect::<Vec<_>>()
+        );
     }
 }

@@ -23,7 +23,7 @@ use meshpad_engine::backend::select::Selected;
 use meshpad_engine::{Backend, SamplingParams};
 use meshpad_mesh::QuantizedMesh;
 use meshpad_pipeline::local::{default_models_dir, load_addition, DEFAULT_MAX_BATCH};
-use meshpad_pipeline::{AddRequest, Added};
+use meshpad_pipeline::{AddRequest, Added, SketchHold};
 use meshpad_server::metrics::observe;
 use meshpad_server::{deadline, Admission, CommonArgs, Drain, Health, ModelArgs, Permit};
 use meshpad_sketch::{Bitmap, Camera, StrokeSet};
@@ -267,6 +267,7 @@ async fn warm_up(loaded: &Loaded) -> anyhow::Result<()> {
             use_speculator: true,
             max_faces: 1,
             min_new_tokens: 0,
+            hold: SketchHold::Off,
         },
         events: tx,
         span: tracing::Span::current(),

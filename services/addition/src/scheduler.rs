@@ -10,8 +10,11 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{mpsc, Arc};
 use std::time::Instant;
 
-use meshpad_engine::{AdditionModel, AdditionRequest, Backend, DecodeBatch, DecodeStats, Face};
+use meshpad_engine::{
+    AdditionModel, AdditionRequest, Backend, Constraint, DecodeBatch, DecodeStats, Face,
+};
 use meshpad_mesh::tokenizer;
+use meshpad_pipeline::constraint::sketch_constraint;
 use meshpad_pipeline::local::view_angles;
 use meshpad_pipeline::{AddRequest, Added, CandidateTokens, ModelError};
 use meshpad_server::metrics as m;
@@ -106,6 +109,7 @@ struct Active {
     job: Job,
     sketch: Vec<f32>,
     kept: Vec<u16>,
+    constraint: Option<Constraint>,
     results: Vec<Option<CandidateTokens>>,
     unfinished: usize,
     tokens: usize,
@@ -178,6 +182,8 @@ impl<B: Backend> Loop<B> {
         let n = job.request.candidates.len();
         let sketch = job.request.strokes.to_model_input();
         let kept = tokenizer::tokenize(&job.request.kept).tokens;
+        let r = &job.request;
+        let constraint = sketch_constraint(&r.strokes, &r.camera, r.hold);
         self.queue.extend((0..n).map(|c| (id, c)));
         self.jobs.insert(
             id,
@@ -185,6 +191,7 @@ impl<B: Backend> Loop<B> {
                 job,
                 sketch,
                 kept,
+                constraint,
                 results: vec![None; n],
                 unfinished: n,
                 tokens: 0,
@@ -254,6 +261,7 @@ impl<B: Backend> Loop<B> {
                 use_speculator: r.use_speculator,
                 max_faces: r.max_faces,
                 min_new_tokens: r.min_new_tokens,
+                constraint: a.constraint.clone(),
             };
             let start = Instant::now();
             let added = a.job.span.in_scope(|| self.batch.add(&req));

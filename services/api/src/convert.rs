@@ -9,7 +9,7 @@ use meshpad_mesh::{io, Mesh, QuantizedMesh};
 use meshpad_pipeline::input::{self, SketchKind};
 use meshpad_pipeline::{
     AddRequest, Added, CandidateTokens, Deletion, EditOutcome, Options, OutputFrame, PipelineError,
-    Stage, Stats, Timings,
+    SketchHold, Stage, Stats, Timings,
 };
 use meshpad_sketch::{Bitmap, Camera, StrokeSet};
 
@@ -379,6 +379,8 @@ pub fn addition_request_pb(r: &AddRequest) -> pb::AdditionRequest {
         use_speculator: r.use_speculator,
         max_faces: saturate(r.max_faces),
         min_new_tokens: saturate(r.min_new_tokens),
+        silhouette_margin_px: r.hold.margin_px(),
+        silhouette_faces: matches!(r.hold, SketchHold::Faces { .. }),
     }
 }
 
@@ -409,6 +411,17 @@ pub fn addition_request(r: &pb::AdditionRequest, size: u32) -> Result<AddRequest
             ),
         ));
     }
+    let hold = match (r.silhouette_margin_px, r.silhouette_faces) {
+        (None, _) => SketchHold::Off,
+        (Some(margin_px), false) => SketchHold::Silhouette { margin_px },
+        (Some(margin_px), true) => SketchHold::Faces { margin_px },
+    };
+    hold.validate().map_err(|_| {
+        PipelineError::invalid(
+            "silhouette_margin_px",
+            format!("is more than {}", SketchHold::MAX_MARGIN_PX),
+        )
+    })?;
     Ok(AddRequest {
         kept: grid(r.kept.as_ref(), "kept")?,
         strokes: planes(r.strokes.as_ref(), size, "strokes")?,
@@ -421,6 +434,7 @@ pub fn addition_request(r: &pb::AdditionRequest, size: u32) -> Result<AddRequest
         use_speculator: r.use_speculator,
         max_faces: r.max_faces as usize,
         min_new_tokens: r.min_new_tokens as usize,
+        hold,
     })
 }
 
@@ -618,8 +632,10 @@ mod tests {
             use_speculator: true,
             max_faces: 100,
             min_new_tokens: 9,
+            hold: SketchHold::Faces { margin_px: 3 },
         };
         let back = addition_request(&addition_request_pb(&req), 8).unwrap();
+        assert_eq!(back.hold, req.hold);
         assert_eq!(back.kept, req.kept);
         assert_eq!(back.strokes, req.strokes);
         assert_eq!(back.camera, req.camera);
@@ -629,5 +645,16 @@ mod tests {
         let mut none = addition_request_pb(&req);
         none.candidates.clear();
         assert!(addition_request(&none, 8).is_err());
+        let mut wide = addition_request_pb(&req);
+        wide.silhouette_margin_px = Some(SketchHold::MAX_MARGIN_PX + 1);
+        assert!(matches!(
+            addition_request(&wide, 8),
+            Err(PipelineError::InvalidArgument {
+                field: "silhouette_margin_px",
+                ..
+            })
+        ));
+        wide.silhouette_margin_px = None;
+        assert_eq!(addition_request(&wide, 8).unwrap().hold, SketchHold::Off);
     }
 }
