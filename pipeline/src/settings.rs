@@ -51,7 +51,13 @@ impl GenerationSettings {
             use_speculator: true,
             max_faces: 768,
             rerank: Rerank::StrokeChamfer,
-            hold: SketchHold::Off,
+            // On the val split (100 samples, paired), the vertex hold at a 2 px margin halves
+            // the geometry outside the sketch (17.2% -> 8.0% of the coverage) at an unchanged
+            // CD (-0.9, 95% interval -9.5..7.7) and about 1% of decode speed
+            // (docs/performance.md); the face hold costs half the speed for no CD gain.
+            hold: SketchHold::Silhouette {
+                margin_px: crate::constraint::DEFAULT_MARGIN_PX,
+            },
         }
     }
 

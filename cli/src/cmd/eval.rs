@@ -60,8 +60,9 @@ pub struct Args {
     /// Nucleus filter, 1 for none (default: the shipped settings').
     #[arg(long)]
     pub top_p: Option<f32>,
-    /// Reranking rule: stroke-chamfer, silhouette, f-score or chamfer-silhouette (default: the
-    /// shipped settings'). The report compares every rule on the run's candidates anyway.
+    /// Reranking rule: stroke-chamfer, silhouette, f-score, chamfer-silhouette or learned
+    /// (default: the shipped settings'). The report compares every rule on the run's
+    /// candidates anyway.
     #[arg(long, value_parser = parse_rerank)]
     pub rerank: Option<Rerank>,
     /// How decoding is held to the sketch: off, silhouette (the default margin) or
