@@ -27,11 +27,16 @@ fn camera() -> Camera {
     Camera::view(View::TopFrontLeft)
 }
 
+/// The face budget of every generation here: the mesh a generation gives is edited next, and
+/// the deletion model refuses meshes longer than its sequence (INVALID_ARGUMENT), which the
+/// shipped budget allows.
+const FACE_BUDGET: u32 = 200;
+
 fn sampling(seed: u64, candidates: u32) -> Option<pb::Sampling> {
     Some(pb::Sampling {
         seed,
         candidates: Some(candidates),
-        max_faces: None,
+        max_faces: Some(FACE_BUDGET),
     })
 }
 
@@ -192,6 +197,7 @@ fn every_operation_over_grpc() {
         let opts = Options {
             seed: 3,
             candidates: Some(2),
+            max_faces: Some(FACE_BUDGET as usize),
             ..Options::default()
         };
         let lo = local
