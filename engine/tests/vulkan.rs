@@ -539,22 +539,25 @@ fn deletion_fixture_matches_the_reference_on_vulkan() {
     assert!(e < PARITY_TOL, "deletion logits max abs error {e}");
 }
 
+/// A `[2, n, n]` sketch with a square outline in `channel` (0: kept strokes, 1: new ones).
+fn square_outline(n: usize, channel: usize) -> Vec<f32> {
+    let mut sketch = vec![0.0; 2 * n * n];
+    for i in n / 4..3 * n / 4 {
+        for (y, x) in [(n / 4, i), (3 * n / 4, i), (i, n / 4), (i, 3 * n / 4)] {
+            sketch[channel * n * n + y * n + x] = 1.0;
+        }
+    }
+    sketch
+}
+
 #[test]
 fn the_shipped_addition_model_generates_a_valid_mesh_on_vulkan() {
     let Some(be) = vk() else { return };
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/addition");
     let model =
         Arc::new(AdditionModel::load(&dir, Arc::new(be.clone())).expect("shipped model loads"));
-    let n = model.config().image_size;
-    // A square outline in the first channel.
-    let mut sketch = vec![0.0; 2 * n * n];
-    for i in n / 4..3 * n / 4 {
-        for (y, x) in [(n / 4, i), (3 * n / 4, i), (i, n / 4), (i, 3 * n / 4)] {
-            sketch[y * n + x] = 1.0;
-        }
-    }
     let req = AdditionRequest {
-        sketch,
+        sketch: square_outline(model.config().image_size, 0),
         view: Some(ViewAngles {
             azimuth_deg: 30.0,
             elevation_deg: 20.0,
@@ -594,13 +597,7 @@ fn a_held_generation_on_vulkan_emits_only_allowed_vertices() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/addition");
     let model =
         Arc::new(AdditionModel::load(&dir, Arc::new(be.clone())).expect("shipped model loads"));
-    let n = model.config().image_size;
-    let mut sketch = vec![0.0; 2 * n * n];
-    for i in n / 4..3 * n / 4 {
-        for (y, x) in [(n / 4, i), (3 * n / 4, i), (i, n / 4), (i, 3 * n / 4)] {
-            sketch[n * n + y * n + x] = 1.0;
-        }
-    }
+    let sketch = square_outline(model.config().image_size, 1);
     // The constraint is applied on the host, after the logits come back: a slab of the grid.
     let mask = CoordinateMask::from_fn(|[x, y, z]| (40..90).contains(&x) && y < 70 && z > 30)
         .expect("a non-empty mask");
