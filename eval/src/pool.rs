@@ -407,15 +407,7 @@ pub fn run_pool(
     progress: &mut (dyn FnMut(&PoolProgress) + Send),
 ) -> Result<PoolProgress, EvalError> {
     cfg.validate()?;
-    let mut builder = rayon::ThreadPoolBuilder::new();
-    if cfg.threads > 0 {
-        builder = builder.num_threads(cfg.threads);
-    }
-    let pool = builder.build().map_err(|e| EvalError::InvalidSetting {
-        name: "threads",
-        reason: e.to_string(),
-    })?;
-    pool.install(|| generate(cfg, progress))
+    crate::suite::thread_pool(cfg.threads)?.install(|| generate(cfg, progress))
 }
 
 fn generate(

@@ -244,15 +244,19 @@ pub fn evaluate(
     progress: &mut (dyn FnMut(&str) + Send),
 ) -> Result<Evaluation, EvalError> {
     cfg.settings.validate()?;
+    thread_pool(cfg.threads)?.install(|| run(cfg, progress))
+}
+
+/// The worker pool of a run: `threads` threads, or one per core for 0.
+pub(crate) fn thread_pool(threads: usize) -> Result<rayon::ThreadPool, EvalError> {
     let mut builder = rayon::ThreadPoolBuilder::new();
-    if cfg.threads > 0 {
-        builder = builder.num_threads(cfg.threads);
+    if threads > 0 {
+        builder = builder.num_threads(threads);
     }
-    let pool = builder.build().map_err(|e| EvalError::InvalidSetting {
+    builder.build().map_err(|e| EvalError::InvalidSetting {
         name: "threads",
         reason: e.to_string(),
-    })?;
-    pool.install(|| run(cfg, progress))
+    })
 }
 
 /// The test set of a run: generation items, editing samples, and for user meshes what

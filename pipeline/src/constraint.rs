@@ -149,8 +149,12 @@ pub fn silhouette_mask(
     camera: &Camera,
     hold: SketchHold,
 ) -> Option<CoordinateMask> {
-    let region = enclosed_region(&strokes.all())?.dilate(hold.margin_px()?);
-    mask_of(&region, camera)
+    mask_of(&held_region(strokes, hold)?, camera)
+}
+
+/// The region `hold` keeps vertices in: the strokes' enclosed region grown by its margin.
+fn held_region(strokes: &StrokeSet, hold: SketchHold) -> Option<Bitmap> {
+    Some(enclosed_region(&strokes.all())?.dilate(hold.margin_px()?))
 }
 
 fn mask_of(region: &Bitmap, camera: &Camera) -> Option<CoordinateMask> {
@@ -165,6 +169,7 @@ fn mask_of(region: &Bitmap, camera: &Camera) -> Option<CoordinateMask> {
 /// transform is affine, so a vertex's view-space position is the sum of one precomputed term
 /// per axis: the two million vertices of a mask cost three additions and a division each
 /// instead of a matrix product.
+#[derive(Debug)]
 struct GridProjector {
     axis: [[glam::Vec3; 128]; 3],
     size: f32,
@@ -217,11 +222,10 @@ pub fn sketch_constraint(
     camera: &Camera,
     hold: SketchHold,
 ) -> Option<Constraint> {
-    let region = enclosed_region(&strokes.all())?.dilate(hold.margin_px()?);
-    let mask = mask_of(&region, camera)?;
+    let region = held_region(strokes, hold)?;
     Some(match hold {
-        SketchHold::Faces { .. } => Constraint::new(FaceHold::new(mask, region, *camera)),
-        _ => Constraint::new(mask),
+        SketchHold::Faces { .. } => Constraint::new(FaceHold::new(region, camera)?),
+        _ => Constraint::new(mask_of(&region, camera)?),
     })
 }
 
@@ -251,7 +255,7 @@ struct FaceHold {
     /// The block of every grid vertex (`x * 128^2 + y * 128 + z`); `u16::MAX` off the image.
     vertex_block: Vec<u16>,
     blocks_per_row: u32,
-    camera: Camera,
+    grid: GridProjector,
 }
 
 /// Blocks for which a face of the two keyed vertices stays inside.
@@ -273,7 +277,8 @@ fn bit(bits: &[u64], i: usize) -> bool {
 }
 
 impl FaceHold {
-    fn new(mask: CoordinateMask, region: Bitmap, camera: Camera) -> FaceHold {
+    /// `None` where no grid vertex projects into `region`.
+    fn new(region: Bitmap, camera: &Camera) -> Option<FaceHold> {
         let size = region.width();
         let per_row = size.div_ceil(FACE_BLOCK);
         let words = (per_row * per_row) as usize / 64 + 1;
@@ -297,38 +302,41 @@ impl FaceHold {
                 (c, i as u16)
             })
             .collect();
+        // One projection per grid vertex gives both its block and the vertex mask.
+        let grid = GridProjector::new(camera, size);
         let n = size as f32;
-        let grid = GridProjector::new(&camera, size);
         let mut vertex_block = vec![u16::MAX; 128 * 128 * 128];
+        let mask = CoordinateMask::from_fn(|v| {
+            let Some(p) = grid.pixel(v) else {
+                return false;
+            };
+            if p.x >= 0.0 && p.y >= 0.0 && p.x < n && p.y < n {
+                let [x, y, z] = v.map(usize::from);
+                let b = (p.y as u32 / FACE_BLOCK) * per_row + p.x as u32 / FACE_BLOCK;
+                vertex_block[(x * 128 + y) * 128 + z] = b as u16;
+            }
+            region.get(p.x.floor() as i64, p.y.floor() as i64)
+        })?;
         let mut x_blocks = vec![vec![0u64; words]; 128];
         for (x, blocks) in x_blocks.iter_mut().enumerate() {
-            let ys = mask.next_bins(&[x as u8]);
             for y in 0..128u8 {
-                let zs = mask.next_bins(&[x as u8, y]);
                 for z in 0..128u8 {
-                    let Some(p) = grid.pixel([x as u8, y, z]) else {
-                        continue;
-                    };
-                    if !(p.x >= 0.0 && p.y >= 0.0 && p.x < n && p.y < n) {
-                        continue;
-                    }
-                    let b = (p.y as u32 / FACE_BLOCK) * per_row + p.x as u32 / FACE_BLOCK;
-                    vertex_block[(x * 128 + usize::from(y)) * 128 + usize::from(z)] = b as u16;
-                    if ys >> y & 1 == 1 && zs >> z & 1 == 1 {
-                        blocks[b as usize / 64] |= 1 << (b % 64);
+                    let b = vertex_block[(x * 128 + usize::from(y)) * 128 + usize::from(z)];
+                    if b != u16::MAX && mask.allows([x as u8, y, z]) {
+                        blocks[usize::from(b) / 64] |= 1 << (b % 64);
                     }
                 }
             }
         }
-        FaceHold {
+        Some(FaceHold {
             mask,
             region,
             region_blocks,
             x_blocks,
             vertex_block,
             blocks_per_row: per_row,
-            camera,
-        }
+            grid,
+        })
     }
 
     fn block(&self, v: [u8; 3]) -> Option<usize> {
@@ -338,9 +346,7 @@ impl FaceHold {
     }
 
     fn pixel(&self, v: [u8; 3]) -> Option<glam::Vec2> {
-        self.camera
-            .project(dequantize(v), self.region.width())
-            .map(|(p, _)| p)
+        self.grid.pixel(v)
     }
 
     /// Whether every point of the grid over the projected triangle `abc` is in the region.

@@ -9,6 +9,7 @@ use meshpad_engine::{
 };
 use meshpad_mesh::tokenizer;
 use meshpad_sketch::{mesh_vertex_features, Camera};
+use rayon::prelude::*;
 
 use crate::constraint::sketch_constraint;
 use crate::error::{ModelError, PipelineError};
@@ -176,16 +177,22 @@ where
         on_face: &mut (dyn FnMut(FaceEvent) + Send),
     ) -> Result<Vec<Added>, ModelError> {
         // Flatten (request, candidate) pairs; request i's candidates are contiguous.
-        let mut index = Vec::new();
-        let mut prepared = Vec::with_capacity(requests.len());
-        for (r, req) in requests.iter().enumerate() {
-            prepared.push((
-                req.strokes.to_model_input(),
-                tokenizer::tokenize(&req.kept).tokens,
-                sketch_constraint(&req.strokes, &req.camera, req.hold),
-            ));
-            index.extend((0..req.candidates.len()).map(|c| (r, c)));
-        }
+        let index: Vec<(usize, usize)> = requests
+            .iter()
+            .enumerate()
+            .flat_map(|(r, req)| (0..req.candidates.len()).map(move |c| (r, c)))
+            .collect();
+        // A constraint projects the whole grid: the requests' are built in parallel.
+        let prepared: Vec<_> = requests
+            .par_iter()
+            .map(|req| {
+                (
+                    req.strokes.to_model_input(),
+                    tokenizer::tokenize(&req.kept).tokens,
+                    sketch_constraint(&req.strokes, &req.camera, req.hold),
+                )
+            })
+            .collect();
         let (decoded, stats) = decode_all(
             &self.model,
             index.len(),

@@ -223,9 +223,8 @@ fn apply_constraint(bins: u128, logits: &mut [f32]) {
     let Some(coords) = logits.get_mut(off..off + MASK_BINS) else {
         return;
     };
-    let live = |b: usize, l: f32| bins >> b & 1 == 1 && l > f32::NEG_INFINITY;
-    let any_coord = coords.iter().any(|&l| l > f32::NEG_INFINITY);
-    if !any_coord || !coords.iter().enumerate().any(|(b, &l)| live(b, l)) {
+    let live = |(b, &l): (usize, &f32)| bins >> b & 1 == 1 && l > f32::NEG_INFINITY;
+    if !coords.iter().enumerate().any(live) {
         return;
     }
     for (b, l) in coords.iter_mut().enumerate() {
