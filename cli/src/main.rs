@@ -42,6 +42,8 @@ enum Command {
     Eval(cmd::eval::Args),
     /// Generate candidate pools on the training split, each candidate scored against the truth.
     Pool(cmd::pool::Args),
+    /// Turn candidate pools into training shards whose targets are the best candidates.
+    PoolDataset(cmd::pool_dataset::Args),
     /// Generate a mesh from a sketch PNG (or a photo) with the shipped models.
     Generate(cmd::generate::Args),
     /// Edit a mesh: erased strokes delete, drawn strokes add; the rest is kept exactly.
@@ -75,6 +77,7 @@ fn main() -> ExitCode {
         Command::Bench(a) => cmd::bench::run(a),
         Command::Eval(a) => cmd::eval::run(a),
         Command::Pool(a) => cmd::pool::run(a),
+        Command::PoolDataset(a) => cmd::pool_dataset::run(a),
         Command::Generate(a) => cmd::generate::run(a),
         Command::Edit(a) => cmd::edit::run(a),
         Command::Add(a) => cmd::split::run(a, cmd::split::Kind::Add),

@@ -9,7 +9,7 @@
 //! ([`suite::evaluate`]) and its [`report`] (JSON, markdown, PNG gallery) with figures
 //! [`by_category`] and a study of the reranking rules on the run's candidates
 //! ([`rerank_study`]), candidate pools on the training split scored against the ground truth
-//! ([`pool`]), plus random model directories for tests ([`models`]).
+//! ([`pool`]) and the training data made from them ([`pool_dataset`]), plus random model directories for tests ([`models`]).
 //!
 //! It does not own the networks or decoding (`meshpad-engine`), the recipe and finding the
 //! shipped models (`meshpad-pipeline`), meshes, the tokenizer or the unit-cube Chamfer
@@ -42,6 +42,7 @@ pub mod error;
 pub mod metrics;
 pub mod models;
 pub mod pool;
+pub mod pool_dataset;
 pub mod render;
 pub mod report;
 pub mod rerank_study;

@@ -33,7 +33,7 @@ use meshpad_pipeline::{generate_jobs, Candidate, GenerationSettings, Job, LocalA
 use meshpad_pipeline::{Rerank, SketchMatch};
 use meshpad_sketch::{Bitmap, Camera, StrokeSet, View};
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::error::EvalError;
 use crate::metrics::{chamfer_in_frame_1e3, CD_SAMPLES, CD_SEED};
@@ -136,7 +136,7 @@ impl PoolConfig {
 }
 
 /// What an item asks for.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ItemKind {
     /// Generation from scratch: the complete shape from a clean sketch.
@@ -298,13 +298,13 @@ pub fn is_edit_slot(index: u64) -> bool {
 }
 
 /// An item ready to generate: its job, its target and how CD is measured.
-struct Prepared {
-    item: PoolItem,
-    job: Option<Job>,
-    target: QuantizedMesh,
+pub(crate) struct Prepared {
+    pub(crate) item: PoolItem,
+    pub(crate) job: Option<Job>,
+    pub(crate) target: QuantizedMesh,
 }
 
-fn prepare(
+pub(crate) fn prepare(
     index: u64,
     sample: Result<EditSample, DataError>,
     cfg: &PoolConfig,

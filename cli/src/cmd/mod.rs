@@ -11,6 +11,7 @@ pub mod eval;
 pub mod generate;
 pub mod import;
 pub mod pool;
+pub mod pool_dataset;
 pub mod remote;
 pub mod sequence;
 pub mod serve;
