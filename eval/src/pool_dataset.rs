@@ -44,6 +44,9 @@ pub enum ExportTargets {
     Best,
     /// The best candidate and the ground truth, two records of the same input.
     BestAndTruth,
+    /// A preference pair, two records of the same input: the best candidate, then the
+    /// farthest usable one (items whose candidates are all equally near give none).
+    Pair,
 }
 
 /// What to export and where.
@@ -91,7 +94,8 @@ pub struct ExportSummary {
     pub items: usize,
     /// Items that contributed records.
     pub items_exported: usize,
-    /// Items without a usable candidate (none valid and ended on eos).
+    /// Items without a usable candidate (none valid and ended on eos), or, for pairs,
+    /// without two at different distances.
     pub items_without_candidate: usize,
     /// Items whose best candidate was over `max_cd_1e3`.
     pub items_over_max_cd: usize,
@@ -150,8 +154,9 @@ fn read_lines(path: &Path) -> Result<Vec<Line>, EvalError> {
     Ok(lines)
 }
 
-/// The usable candidate nearest the ground truth, with every usable candidate's CD.
-fn best_candidate(line: &Line) -> Option<(&LineCandidate, Vec<f64>)> {
+/// The usable candidates nearest and farthest from the ground truth, with every usable
+/// candidate's CD.
+fn ranked(line: &Line) -> Option<(&LineCandidate, &LineCandidate, Vec<f64>)> {
     let usable: Vec<(&LineCandidate, f64)> = line
         .candidates
         .iter()
@@ -159,14 +164,27 @@ fn best_candidate(line: &Line) -> Option<(&LineCandidate, Vec<f64>)> {
         .filter_map(|c| c.cd_1e3.filter(|d| d.is_finite()).map(|d| (c, d)))
         .collect();
     let best = usable.iter().min_by(|a, b| a.1.total_cmp(&b.1))?.0;
-    Some((best, usable.iter().map(|u| u.1).collect()))
+    let worst = usable.iter().max_by(|a, b| a.1.total_cmp(&b.1))?.0;
+    Some((best, worst, usable.iter().map(|u| u.1).collect()))
+}
+
+/// A candidate's tokens in canonical order: re-tokenized from its decoded mesh.
+fn canonical(c: &LineCandidate, index: u64) -> Result<Vec<u16>, EvalError> {
+    let mesh = detokenize(&c.tokens).map_err(|e| EvalError::InvalidSetting {
+        name: "pool",
+        reason: format!("item {index}: a candidate does not decode: {e}"),
+    })?;
+    Ok(tokenize(&mesh).tokens)
 }
 
 fn export_line(line: &Line, cfg: &ExportConfig) -> Result<Result<Exported, Skip>, EvalError> {
-    let Some((best, candidate_cds)) = best_candidate(line) else {
+    let Some((best, worst, candidate_cds)) = ranked(line) else {
         return Ok(Err(Skip::NoCandidate));
     };
     let best_cd = best.cd_1e3.unwrap_or(f64::INFINITY);
+    if cfg.targets == ExportTargets::Pair && worst.cd_1e3 <= best.cd_1e3 {
+        return Ok(Err(Skip::NoCandidate));
+    }
     if cfg.max_cd_1e3.is_some_and(|m| best_cd > m) {
         return Ok(Err(Skip::OverMaxCd));
     }
@@ -187,20 +205,14 @@ fn export_line(line: &Line, cfg: &ExportConfig) -> Result<Result<Exported, Skip>
             ),
         });
     }
-    let chosen = detokenize(&best.tokens).map_err(|e| EvalError::InvalidSetting {
-        name: "pool",
-        reason: format!(
-            "item {}: the chosen candidate does not decode: {e}",
-            line.index
-        ),
-    })?;
-    let chosen_tokens = tokenize(&chosen).tokens;
+    let chosen_tokens = canonical(best, line.index)?;
     let kept_tokens = tokenize(&job.kept).tokens;
-    let truth_tokens = tokenize(&prepared.target).tokens;
-    let longest = chosen_tokens.len().max(match cfg.targets {
-        ExportTargets::Best => 0,
-        ExportTargets::BestAndTruth => truth_tokens.len(),
-    });
+    let second = match cfg.targets {
+        ExportTargets::Best => None,
+        ExportTargets::BestAndTruth => Some(tokenize(&prepared.target).tokens),
+        ExportTargets::Pair => Some(canonical(worst, line.index)?),
+    };
+    let longest = chosen_tokens.len().max(second.as_ref().map_or(0, Vec::len));
     if kept_tokens.len() + longest + 2 > cfg.max_seq_len {
         return Ok(Err(Skip::TooLong));
     }
@@ -236,9 +248,7 @@ fn export_line(line: &Line, cfg: &ExportConfig) -> Result<Result<Exported, Skip>
         scratch: kept_tokens.is_empty(),
     };
     let mut records = vec![record(chosen_tokens)];
-    if cfg.targets == ExportTargets::BestAndTruth {
-        records.push(record(truth_tokens));
-    }
+    records.extend(second.map(record));
     Ok(Ok(Exported {
         records,
         best_cd,
@@ -467,6 +477,20 @@ mod tests {
         );
         let records = read_shard(&cfg.out.join("shard-00000.safetensors")).unwrap();
         assert_eq!(records[0], records[1]);
+
+        // A pair: the nearest usable candidate, then the farthest; an item whose only usable
+        // candidate is the truth gives no pair.
+        let mut cfg = config(&dir, vec![a.clone()], ExportTargets::Pair);
+        cfg.out = dir.join("pairs");
+        let s = export_pool(&cfg).unwrap();
+        assert_eq!(
+            (s.items_exported, s.items_without_candidate, s.records),
+            (1, 1, 2)
+        );
+        let records = read_shard(&cfg.out.join("shard-00000.safetensors")).unwrap();
+        assert_eq!(records[0].target_tokens, truth(&edit.1));
+        assert_eq!(records[1].target_tokens, lone);
+        assert_eq!(records[0].sketch, records[1].sketch);
 
         // Nothing usable is an error, not an empty dataset.
         let c = dir.join("c.jsonl");

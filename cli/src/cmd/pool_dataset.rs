@@ -23,8 +23,11 @@ pub struct Args {
     #[arg(long)]
     pub max_cd: Option<f64>,
     /// Also write each item's ground truth as a second record of the same input.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "pairs")]
     pub with_truth: bool,
+    /// Preference pairs: each item's best candidate, then its farthest (records 2k, 2k + 1).
+    #[arg(long)]
+    pub pairs: bool,
     /// Directory holding addition/, whose image size and sequence limit the data follow.
     #[arg(long, env = "MESHPAD_MODELS")]
     pub models: Option<PathBuf>,
@@ -45,10 +48,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         image_size: u32::try_from(config.image_size).context("image_size")?,
         max_seq_len: config.max_seq_len,
         max_cd_1e3: args.max_cd,
-        targets: if args.with_truth {
-            ExportTargets::BestAndTruth
-        } else {
-            ExportTargets::Best
+        targets: match (args.with_truth, args.pairs) {
+            (true, _) => ExportTargets::BestAndTruth,
+            (_, true) => ExportTargets::Pair,
+            _ => ExportTargets::Best,
         },
         threads: args.threads,
     };
