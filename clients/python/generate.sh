@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Generates the Python modules of proto/meshpad/v1 into meshpad_client/_gen.
+# Generates the Python modules of proto/meshpad/v1 into meshpad_client/_gen (committed), or
+# into the folder given as the one argument (the tests compare the two).
 #
 # protoc names the modules after the proto paths (`from meshpad.v1 import types_pb2`); the
 # imports between them are rewritten to relative ones so the code lives inside the
@@ -7,17 +8,17 @@
 # keep their canonical file names (meshpad/v1/*.proto), as server reflection reports them.
 #
 # Works from any directory. PYTHON picks the interpreter that has grpcio-tools (default
-# python3).
+# python3; the pinned version of requirements.txt, whose runtime versions the code names).
 set -euo pipefail
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 proto_root="$(cd "$here/../../proto" && pwd)"
 python="${PYTHON:-python3}"
 pkg="$here/meshpad_client"
-out="$pkg/_gen"
+out="${1:-$pkg/_gen}"
 
 # Generated into a scratch folder and moved into place, so a failed run leaves the old code.
-tmp="$(mktemp -d "$pkg/._gen.XXXXXX")"
+tmp="$(mktemp -d "$(dirname "$out")/._gen.XXXXXX")"
 trap 'rm -rf "$tmp"' EXIT
 
 "$python" -m grpc_tools.protoc -I "$proto_root" \

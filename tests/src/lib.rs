@@ -17,8 +17,10 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context as _};
 
 pub mod binary_checks;
+mod serve;
 mod slow_link;
 use meshpad_api::pb::orchestrator_client::OrchestratorClient;
+pub use serve::Serve;
 pub use slow_link::SlowLink;
 use tonic::transport::Channel;
 use tonic_health::pb::health_check_response::ServingStatus;

@@ -1,38 +1,123 @@
 //! Clients of the running services written with other stacks: the Python client generated
-//! from the proto (grpcio), and the `meshpad` command in client mode, whose files must be
-//! the in-process command's files for the same seed.
+//! from the proto (grpcio), from the checkout and installed by pip into a fresh virtual
+//! environment, and the `meshpad` command in client mode, whose files must be the in-process
+//! command's files for the same seed.
 
 use std::path::Path;
 use std::process::Command;
 
-use meshpad_e2e::{binary, free_port, repo, Cluster, Flags};
+use meshpad_e2e::{binary, free_port, repo, Cluster, Flags, Serve};
 
-#[test]
-fn the_python_client_drives_the_api() {
-    let cluster = Cluster::start("python", Flags::default()).unwrap();
-    let target = cluster
-        .orchestrator
-        .url
-        .trim_start_matches("http://")
-        .to_owned();
-    let out = Command::new("python3")
+/// `clients/python/e2e_check.py` run by `python` against `target`; panics unless it says ok.
+fn e2e_check(python: &Path, target: &str, extra: &[&str], cwd: &Path) {
+    let out = Command::new(python)
+        .args(extra)
         .arg(repo().join("clients/python/e2e_check.py"))
-        .args(["--target", &target])
+        .args(["--target", target])
         .arg("--sketch")
         .arg(repo().join("examples/sketches/chair.png"))
         .args(["--import-file", "/usr/share/assimp/models/PLY/cube.ply"])
+        .current_dir(cwd)
         .output()
-        .expect("python3 runs");
+        .expect("python runs");
     let stdout = String::from_utf8_lossy(&out.stdout);
     let stderr = String::from_utf8_lossy(&out.stderr);
-    // Exit 3 means grpcio is missing: `pip install -r clients/python/requirements.txt`
-    // (.ci/run does) — a failure here, not a skip.
+    // Exit 3 means grpcio, numpy or Pillow is missing: `pip install -r
+    // clients/python/requirements.txt` (.ci/run does) — a failure here, not a skip.
     assert!(
         out.status.success(),
         "exit {:?}\nstdout: {stdout}\nstderr: {stderr}",
         out.status.code()
     );
     assert!(stdout.contains("\"ok\": true"), "{stdout}");
+}
+
+#[test]
+fn the_python_client_drives_the_api() {
+    // One call admitted at a time and none queued, so the client's asyncio calls at once are
+    // refused with RetryInfo and its Retry gets them all served.
+    let cluster = Cluster::start(
+        "python",
+        Flags {
+            orchestrator: ["--max-concurrent", "1", "--max-queue", "0"]
+                .map(String::from)
+                .to_vec(),
+            ..Flags::default()
+        },
+    )
+    .unwrap();
+    let target = cluster
+        .orchestrator
+        .url
+        .trim_start_matches("http://")
+        .to_owned();
+    e2e_check(Path::new("python3"), &target, &["--overload"], &repo());
+}
+
+#[test]
+fn pip_installs_the_python_client_into_a_fresh_venv_and_it_drives_serve() {
+    let venv = repo().join("target/tmp/e2e/pip-venv");
+    let _ = std::fs::remove_dir_all(&venv);
+    ok(&Command::new("python3")
+        .args(["-m", "venv"])
+        .arg(&venv)
+        .output()
+        .unwrap());
+    let python = venv.join("bin/python");
+    ok(&Command::new(&python)
+        .args(["-m", "pip", "install", "-q", "--disable-pip-version-check"])
+        .arg(repo().join("clients/python"))
+        .output()
+        .unwrap());
+    let serve = Serve::start().unwrap();
+    // `-P` and a working directory outside the checkout: the installed package is what
+    // imports (e2e_check.py checks where it came from).
+    e2e_check(&python, &serve.target, &["-P"], &venv);
+}
+
+#[test]
+fn the_committed_python_modules_are_what_the_protos_generate() {
+    let out = repo().join("target/tmp/e2e/python-gen");
+    let _ = std::fs::remove_dir_all(&out);
+    std::fs::create_dir_all(out.parent().unwrap()).unwrap();
+    // grpcio-tools at the version of clients/python/requirements.txt (.ci/run installs it).
+    ok(&Command::new("bash")
+        .arg(repo().join("clients/python/generate.sh"))
+        .arg(&out)
+        .output()
+        .unwrap());
+    let committed = repo().join("clients/python/meshpad_client/_gen");
+    let files = |root: &Path| {
+        let mut v = Vec::new();
+        let mut stack = vec![root.to_path_buf()];
+        while let Some(d) = stack.pop() {
+            for e in std::fs::read_dir(&d).unwrap() {
+                let p = e.unwrap().path();
+                if p.is_dir() {
+                    if p.file_name().is_some_and(|n| n != "__pycache__") {
+                        stack.push(p);
+                    }
+                } else {
+                    v.push(p.strip_prefix(root).unwrap().to_path_buf());
+                }
+            }
+        }
+        v.sort();
+        v
+    };
+    let want = files(&out);
+    assert_eq!(
+        files(&committed),
+        want,
+        "run clients/python/generate.sh and commit meshpad_client/_gen"
+    );
+    for f in want {
+        assert!(
+            std::fs::read(out.join(&f)).unwrap() == std::fs::read(committed.join(&f)).unwrap(),
+            "{} differs from what the protos generate: run clients/python/generate.sh",
+            f.display()
+        );
+    }
 }
 
 fn meshpad(args: &[&str]) -> std::process::Output {
@@ -160,57 +245,29 @@ fn the_cli_as_a_client_writes_what_it_writes_in_process() {
 
 #[test]
 fn serve_reports_ready_and_drains_on_sigterm() {
-    use std::io::BufRead as _;
-    let port = free_port().unwrap();
-    let listen = format!("127.0.0.1:{port}");
-    let mut child = Command::new(binary("meshpad").unwrap())
-        .args(["serve", "--listen", &listen, "--threads", "1"])
-        .current_dir(repo())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let stdout = child.stdout.take().unwrap();
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        for line in std::io::BufReader::new(stdout)
-            .lines()
-            .map_while(Result::ok)
-        {
-            let _ = tx.send(line);
-        }
-    });
-    let mut lines = Vec::new();
-    while !lines.iter().any(|l| l == "ready") {
-        match rx.recv_timeout(std::time::Duration::from_secs(120)) {
-            Ok(l) => lines.push(l),
-            Err(e) => {
-                let _ = child.kill();
-                panic!("no `ready` ({e}); got {lines:?}");
-            }
-        }
-    }
+    let mut serve = Serve::start().unwrap();
     for name in [
         "addition http://127.0.0.1:",
         "deletion http://127.0.0.1:",
         "orchestrator http://",
     ] {
         assert!(
-            lines.iter().any(|l| l.starts_with(name)),
-            "{name} not listed: {lines:?}"
+            serve.lines.iter().any(|l| l.starts_with(name)),
+            "{name} not listed: {:?}",
+            serve.lines
         );
     }
     ok(&meshpad(&[
         "health",
         "--server",
-        &format!("http://{listen}"),
+        &format!("http://{}", serve.target),
     ]));
     assert!(Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
+        .args(["-TERM", &serve.pid().to_string()])
         .status()
         .unwrap()
         .success());
-    let status = child.wait().unwrap();
+    let status = serve.wait().unwrap();
     assert!(status.success(), "{status}");
 }
 

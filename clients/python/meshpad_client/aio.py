@@ -1,0 +1,119 @@
+"""The asyncio client (``grpc.aio``): the calls of :class:`~meshpad_client.MeshPad`, awaited.
+
+Many requests can be in flight on one channel from one event loop, which is how a pipeline
+feeds an orchestrator that runs several at once.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Optional
+
+import grpc
+from grpc_health.v1 import health_pb2, health_pb2_grpc
+
+from . import requests
+from ._proto import pb_grpc
+from .errors import MeshPadError
+from .images import SketchLike
+from .mesh import ImportResult, Mesh, Result
+from .retry import Retry
+from .views import DEFAULT_VIEW, ViewLike
+
+
+class AsyncMeshPad:
+    """An asyncio connection to an orchestrator; the arguments are :class:`MeshPad`'s.
+
+    Use it as ``async with AsyncMeshPad(target) as mp:`` (or call :meth:`close`).
+    """
+
+    def __init__(
+        self,
+        target: str,
+        timeout: float = 300.0,
+        retry: Optional[Retry] = None,
+        credentials: Optional[grpc.ChannelCredentials] = None,
+    ) -> None:
+        self.target = target
+        self.timeout = timeout
+        self.retry = retry
+        address, creds = requests.channel_credentials(target, credentials)
+        if creds is None:
+            self._channel = grpc.aio.insecure_channel(address, options=requests.CHANNEL_OPTIONS)
+        else:
+            self._channel = grpc.aio.secure_channel(
+                address, creds, options=requests.CHANNEL_OPTIONS
+            )
+        self._stub = pb_grpc.OrchestratorStub(self._channel)
+        self._health = health_pb2_grpc.HealthStub(self._channel)
+
+    async def close(self) -> None:
+        """Closes the channel."""
+        await self._channel.close()
+
+    async def __aenter__(self) -> AsyncMeshPad:
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.close()
+
+    async def _call(self, method: Callable[..., Any], request: Any) -> Any:
+        async def once() -> Any:
+            try:
+                return await method(request, timeout=self.timeout)
+            except grpc.aio.AioRpcError as e:
+                raise MeshPadError.from_rpc_error(e) from None
+
+        return await (once() if self.retry is None else self.retry.call_async(once))
+
+    async def health(self, timeout: float = 5.0) -> bool:
+        """Whether ``grpc.health.v1`` reports the server SERVING (False while unreachable)."""
+        try:
+            r = await self._health.Check(
+                health_pb2.HealthCheckRequest(service=""), timeout=timeout
+            )
+        except grpc.aio.AioRpcError as e:
+            if e.code() in (grpc.StatusCode.UNAVAILABLE, grpc.StatusCode.DEADLINE_EXCEEDED):
+                return False
+            raise MeshPadError.from_rpc_error(e) from None
+        return bool(r.status == health_pb2.HealthCheckResponse.SERVING)
+
+    async def generate(
+        self,
+        sketch: SketchLike,
+        view: ViewLike = DEFAULT_VIEW,
+        *,
+        seed: int = 0,
+        candidates: Optional[int] = None,
+        max_faces: Optional[int] = None,
+        kind: str = "drawing",
+    ) -> Result:
+        """See :meth:`MeshPad.generate`."""
+        request = requests.generate(sketch, view, seed, candidates, max_faces, kind)
+        return Result.from_proto(await self._call(self._stub.Generate, request))
+
+    async def edit(
+        self,
+        mesh: Mesh,
+        new: SketchLike,
+        old: Optional[SketchLike] = None,
+        view: ViewLike = DEFAULT_VIEW,
+        *,
+        seed: int = 0,
+        candidates: Optional[int] = None,
+        max_faces: Optional[int] = None,
+    ) -> Result:
+        """See :meth:`MeshPad.edit`."""
+        request = requests.edit(mesh, view, new, old, seed, candidates, max_faces)
+        return Result.from_proto(await self._call(self._stub.Edit, request))
+
+    async def import_file(
+        self, data: bytes, fmt: str, view: ViewLike = DEFAULT_VIEW
+    ) -> ImportResult:
+        """See :meth:`MeshPad.import_file`."""
+        request = requests.import_file(data, fmt, view)
+        return ImportResult.from_proto(await self._call(self._stub.Import, request))
+
+    async def render_sketch(self, mesh: Mesh, view: ViewLike = DEFAULT_VIEW) -> bytes:
+        """See :meth:`MeshPad.render_sketch`."""
+        request = requests.render_sketch(mesh, view)
+        return bytes((await self._call(self._stub.RenderSketch, request)).png)

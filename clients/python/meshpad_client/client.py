@@ -1,0 +1,130 @@
+"""The blocking client."""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Optional
+
+import grpc
+from grpc_health.v1 import health_pb2, health_pb2_grpc
+
+from . import requests
+from ._proto import pb_grpc
+from .errors import MeshPadError
+from .images import SketchLike
+from .mesh import ImportResult, Mesh, Result
+from .retry import Retry
+from .views import DEFAULT_VIEW, ViewLike
+
+
+class MeshPad:
+    """A connection to an orchestrator.
+
+    ``target`` is ``host:port`` or ``http://host:port`` (plaintext) or ``https://host:port``
+    (TLS with the system's roots, unless ``credentials`` are given). ``timeout`` is the
+    deadline in seconds of every call; generation can take a while on a CPU, hence the
+    generous default. With ``retry``, calls the server asks to retry are retried (see
+    :class:`Retry`).
+    """
+
+    def __init__(
+        self,
+        target: str,
+        timeout: float = 300.0,
+        retry: Optional[Retry] = None,
+        credentials: Optional[grpc.ChannelCredentials] = None,
+    ) -> None:
+        self.target = target
+        self.timeout = timeout
+        self.retry = retry
+        address, creds = requests.channel_credentials(target, credentials)
+        if creds is None:
+            self._channel = grpc.insecure_channel(address, options=requests.CHANNEL_OPTIONS)
+        else:
+            self._channel = grpc.secure_channel(
+                address, creds, options=requests.CHANNEL_OPTIONS
+            )
+        self._stub = pb_grpc.OrchestratorStub(self._channel)
+        self._health = health_pb2_grpc.HealthStub(self._channel)
+
+    def close(self) -> None:
+        """Closes the channel."""
+        self._channel.close()
+
+    def __enter__(self) -> MeshPad:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _call(self, method: Callable[..., Any], request: Any) -> Any:
+        # One place turns a failed call into MeshPadError, with the deadline and retries.
+        def once() -> Any:
+            try:
+                return method(request, timeout=self.timeout)
+            except grpc.RpcError as e:
+                raise MeshPadError.from_rpc_error(e) from None
+
+        return once() if self.retry is None else self.retry.call(once)
+
+    def health(self, timeout: float = 5.0) -> bool:
+        """Whether ``grpc.health.v1`` reports the server (service "") SERVING.
+
+        A server that cannot be reached yet is not serving, so UNAVAILABLE and
+        DEADLINE_EXCEEDED give False rather than an error; anything else raises.
+        """
+        try:
+            r = self._health.Check(health_pb2.HealthCheckRequest(service=""), timeout=timeout)
+        except grpc.RpcError as e:
+            if e.code() in (grpc.StatusCode.UNAVAILABLE, grpc.StatusCode.DEADLINE_EXCEEDED):
+                return False
+            raise MeshPadError.from_rpc_error(e) from None
+        return bool(r.status == health_pb2.HealthCheckResponse.SERVING)
+
+    def generate(
+        self,
+        sketch: SketchLike,
+        view: ViewLike = DEFAULT_VIEW,
+        *,
+        seed: int = 0,
+        candidates: Optional[int] = None,
+        max_faces: Optional[int] = None,
+        kind: str = "drawing",
+    ) -> Result:
+        """A mesh from a line drawing (``kind="drawing"``) or a photo or render
+        (``kind="image"``) seen from ``view``. The same seed, sketch and models give the
+        same mesh."""
+        request = requests.generate(sketch, view, seed, candidates, max_faces, kind)
+        return Result.from_proto(self._call(self._stub.Generate, request))
+
+    def edit(
+        self,
+        mesh: Mesh,
+        new: SketchLike,
+        old: Optional[SketchLike] = None,
+        view: ViewLike = DEFAULT_VIEW,
+        *,
+        seed: int = 0,
+        candidates: Optional[int] = None,
+        max_faces: Optional[int] = None,
+    ) -> Result:
+        """``mesh`` edited by the difference between sketch ``old`` and ``new``.
+
+        Erased strokes delete faces, new strokes add them, the rest is kept bit for bit.
+        No ``old`` means the mesh's own sketch in the view; passing the previous result's
+        ``sketch`` saves rendering it again.
+        """
+        request = requests.edit(mesh, view, new, old, seed, candidates, max_faces)
+        return Result.from_proto(self._call(self._stub.Edit, request))
+
+    def import_file(self, data: bytes, fmt: str, view: ViewLike = DEFAULT_VIEW) -> ImportResult:
+        """A mesh file's bytes read into a mesh and its sketch in the given view.
+
+        ``fmt`` is obj, ply, stl, off, gltf or glb (a file name's extension works too).
+        """
+        request = requests.import_file(data, fmt, view)
+        return ImportResult.from_proto(self._call(self._stub.Import, request))
+
+    def render_sketch(self, mesh: Mesh, view: ViewLike = DEFAULT_VIEW) -> bytes:
+        """The sketch (PNG) of ``mesh`` in a view, exactly as an edit reads it."""
+        request = requests.render_sketch(mesh, view)
+        return bytes(self._call(self._stub.RenderSketch, request).png)
