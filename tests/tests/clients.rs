@@ -8,12 +8,14 @@ use std::process::Command;
 
 use meshpad_e2e::{binary, free_port, repo, Cluster, Flags, Serve};
 
-/// `clients/python/e2e_check.py` run by `python` against `target`; panics unless it says ok.
-fn e2e_check(python: &Path, target: &str, extra: &[&str], cwd: &Path) {
+/// `clients/python/e2e_check.py` run by `python` (with interpreter options `python_args`)
+/// against `target`, with `check_args`; panics unless it says ok.
+fn e2e_check(python: &Path, python_args: &[&str], target: &str, check_args: &[&str], cwd: &Path) {
     let out = Command::new(python)
-        .args(extra)
+        .args(python_args)
         .arg(repo().join("clients/python/e2e_check.py"))
         .args(["--target", target])
+        .args(check_args)
         .arg("--sketch")
         .arg(repo().join("examples/sketches/chair.png"))
         .args(["--import-file", "/usr/share/assimp/models/PLY/cube.ply"])
@@ -30,6 +32,7 @@ fn e2e_check(python: &Path, target: &str, extra: &[&str], cwd: &Path) {
         out.status.code()
     );
     assert!(stdout.contains("\"ok\": true"), "{stdout}");
+    eprintln!("{stdout}");
 }
 
 #[test]
@@ -51,7 +54,7 @@ fn the_python_client_drives_the_api() {
         .url
         .trim_start_matches("http://")
         .to_owned();
-    e2e_check(Path::new("python3"), &target, &["--overload"], &repo());
+    e2e_check(Path::new("python3"), &[], &target, &["--overload"], &repo());
 }
 
 #[test]
@@ -72,7 +75,7 @@ fn pip_installs_the_python_client_into_a_fresh_venv_and_it_drives_serve() {
     let serve = Serve::start().unwrap();
     // `-P` and a working directory outside the checkout: the installed package is what
     // imports (e2e_check.py checks where it came from).
-    e2e_check(&python, &serve.target, &["-P"], &venv);
+    e2e_check(&python, &["-P"], &serve.target, &["--installed"], &venv);
 }
 
 #[test]

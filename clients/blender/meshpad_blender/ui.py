@@ -71,9 +71,9 @@ class MESHPAD_PT_panel(bpy.types.Panel):
         layout = self.layout
         layout.label(text=f"Server: {preferences.server(context)}")
         layout.prop(s, "view")
-        row = layout.row(align=True)
-        row.prop(s, "seed")
-        row.prop(s, "max_faces")
+        col = layout.column(align=True)
+        col.prop(s, "seed")
+        col.prop(s, "max_faces")
 
         box = layout.box()
         box.label(text="Generate", icon="MESH_MONKEY")

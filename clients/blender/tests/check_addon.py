@@ -210,4 +210,12 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    code = main()
+    if bpy.app.binary_path == "":
+        # Blender as a Python module (PyPI's bpy) has no binary. bpy 4.2 crashes (SIGSEGV)
+        # while the interpreter exits whenever a Python class was registered, even a bare
+        # Operator subclass: exit at once with the result.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
