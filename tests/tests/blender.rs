@@ -6,8 +6,10 @@
 //!
 //! Blender is PyPI's `bpy` (4.2) in the virtual environment `.ci/run` makes at
 //! [`BPY_VENV`] (or the Python `MESHPAD_BPY_PYTHON` names). Debian's `blender` (3.4, the
-//! oldest the add-on supports) is checked too where it is installed. Without a Blender the
-//! tests say why and pass, unless `MESHPAD_REQUIRE_BLENDER=1` (as in CI, for `bpy`).
+//! oldest the add-on supports) is checked too where it is installed, and with `xvfb-run`
+//! also the operators' UI path (`check_modal.py`: a worker thread and a modal operator).
+//! Without them the tests say why and pass, unless `MESHPAD_REQUIRE_BLENDER=1` (as in CI,
+//! where `.ci/run` installs all three).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -108,6 +110,23 @@ fn script() -> PathBuf {
     repo().join("clients/blender/tests/check_addon.py")
 }
 
+/// Whether `cmd arg` runs (`--version`, `--help`); where it does not, says so (and fails
+/// under `MESHPAD_REQUIRE_BLENDER=1`).
+fn found(cmd: &str, arg: &str) -> bool {
+    let ok = Command::new(cmd)
+        .arg(arg)
+        .output()
+        .is_ok_and(|o| o.status.success());
+    assert!(
+        ok || !required(),
+        "MESHPAD_REQUIRE_BLENDER=1 but `{cmd} {arg}` does not run (.ci/run installs it)"
+    );
+    if !ok {
+        eprintln!("skipped: no `{cmd}` (apt-get install blender python3-numpy xvfb xauth)");
+    }
+    ok
+}
+
 #[test]
 fn the_addon_generates_and_edits_in_bpy() {
     let Some(python) = bpy_python() else {
@@ -126,12 +145,7 @@ fn the_addon_generates_and_edits_in_bpy() {
 
 #[test]
 fn the_addon_generates_and_edits_in_debians_blender() {
-    let found = Command::new("blender")
-        .args(["--version"])
-        .output()
-        .is_ok_and(|o| o.status.success());
-    if !found {
-        eprintln!("skipped: no `blender` command (Debian's package: apt-get install blender)");
+    if !found("blender", "--version") {
         return;
     }
     let blender = || {
@@ -149,4 +163,48 @@ fn the_addon_generates_and_edits_in_debians_blender() {
     let mut cmd = blender();
     cmd.arg("-P").arg(script()).arg("--");
     check_addon(cmd, &dir, &zip, &serve);
+}
+
+#[test]
+fn the_addon_works_from_blenders_ui_without_blocking_it() {
+    if !found("blender", "--version") || !found("xvfb-run", "--help") {
+        return;
+    }
+    let dir = scratch("blender-ui");
+    let version = python_version(Command::new("blender").args([
+        "-b",
+        "--factory-startup",
+        "--python-expr",
+        "import sys; print('PY %d.%d' % sys.version_info[:2])",
+    ]));
+    let zip = build_zip(&dir, &version);
+    let serve = Serve::start().unwrap();
+    let o = Command::new("xvfb-run")
+        .args([
+            "-a",
+            "-s",
+            "-screen 0 1280x720x24",
+            "blender",
+            "--factory-startup",
+        ])
+        .arg("-P")
+        .arg(repo().join("clients/blender/tests/check_modal.py"))
+        .arg("--")
+        .arg("--zip")
+        .arg(&zip)
+        .arg("--sketch")
+        .arg(repo().join("examples/sketches/chair.png"))
+        .env("MESHPAD_SERVER", &serve.target)
+        .env("BLENDER_USER_SCRIPTS", dir.join("scripts"))
+        .env("BLENDER_USER_CONFIG", dir.join("config"))
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success() && stdout.contains("{\"ok\": true"),
+        "exit {:?}\nstdout: {stdout}\nstderr: {}",
+        o.status.code(),
+        String::from_utf8_lossy(&o.stderr)
+    );
 }

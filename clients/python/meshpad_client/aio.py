@@ -43,7 +43,8 @@ class AsyncMeshPad:
             self._channel = grpc.aio.secure_channel(
                 address, creds, options=requests.CHANNEL_OPTIONS
             )
-        self._stub = pb_grpc.OrchestratorStub(self._channel)
+        # The generated gRPC module has no annotations (protoc writes none for it).
+        self._stub = pb_grpc.OrchestratorStub(self._channel)  # type: ignore[no-untyped-call]
         self._health = health_pb2_grpc.HealthStub(self._channel)
 
     async def close(self) -> None:

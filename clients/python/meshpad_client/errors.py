@@ -74,7 +74,7 @@ def _status_details(trailing_metadata: Any, call: Optional[grpc.RpcError]) -> li
     status: Optional[status_pb2.Status] = None
     if call is not None and hasattr(call, "trailing_metadata") and hasattr(call, "code"):
         try:
-            status = rpc_status.from_call(call)  # type: ignore[arg-type]
+            status = rpc_status.from_call(call)
         except (ValueError, AttributeError, TypeError):
             status = None
     if status is None:

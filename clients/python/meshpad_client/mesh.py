@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -89,14 +89,14 @@ class Result:
     mesh: Mesh
     # The sketch regenerated from ``mesh`` in the request's view (PNG): the old sketch of the
     # next edit.
-    sketch: bytes
+    sketch: bytes = field(repr=False)
     # The request's remaining faces come first in ``mesh``, unchanged and in order.
     kept_faces: int
     # Indices (into the request's faces) of the faces the edit removed.
-    removed_faces: NDArray[np.int64]
+    removed_faces: NDArray[np.int64] = field(repr=False)
     # For each vertex of the request's mesh, its index in ``mesh``, or -1 where removed.
-    vertex_map: NDArray[np.int64]
-    raw: types_pb2.EditResult
+    vertex_map: NDArray[np.int64] = field(repr=False)
+    raw: types_pb2.EditResult = field(repr=False)
 
     def sketch_image(self) -> NDArray[np.uint8]:
         """The regenerated sketch as an RGB uint8 array ``(H, W, 3)`` (needs Pillow)."""
@@ -121,7 +121,7 @@ class ImportResult:
 
     mesh: Mesh
     # The mesh's sketch in the request's view (PNG).
-    sketch: bytes
+    sketch: bytes = field(repr=False)
     # Faces left on the models' grid after clean-up: what an edit will see.
     grid_faces: int
 
