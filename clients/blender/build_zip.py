@@ -11,7 +11,8 @@ Python version (their file names carry the version, so they sit side by side). W
 from pip (``pip download``, PyPI or pip's cache) at the versions pinned in
 clients/python/requirements.txt. The zip is for one platform: the machine's by default, or
 ``--platform`` (pip's tag, e.g. win_amd64, macosx_11_0_arm64, manylinux_2_17_x86_64).
-The default Python versions are those of Blender 3.4 to 5.x (3.10, 3.11, 3.13).
+The default Python versions are 3.10 (Blender 3.x), 3.11 (Blender 4.x) and 3.13 (for later
+releases).
 """
 
 from __future__ import annotations
