@@ -7,6 +7,11 @@ that sample from both):
 
     python3 training/pool/paired.py a.json b.json
 
+or two `meshpad eval` reports of the same samples and one per-sample field (two models, two
+holds):
+
+    python3 training/pool/paired.py --reports new/report.json shipped/report.json --field cd_1e3
+
 or one `meshpad eval` report and two reranking rules, each sample's CD being that of the
 candidate the rule picks among the sample's candidates (as the report's rerank study does):
 
@@ -121,16 +126,31 @@ def from_report(path, rules, candidates):
     return lists
 
 
+def from_reports(path, field):
+    """(sample key, value of `field`) per sample of a report; None where it has none."""
+    report = json.load(open(path))
+    return [((s["index"], s["category"], s["view"]), s.get(field)) for s in report["per_sample"]]
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("lists", nargs="*", help="two per-sample lists: A and B")
     ap.add_argument("--report", help="a meshpad eval report.json")
+    ap.add_argument("--reports", nargs=2, metavar=("A", "B"),
+                    help="two meshpad eval report.json files of the same samples")
+    ap.add_argument("--field", default="cd_1e3", help="per-sample field with --reports")
     ap.add_argument("--rules", default="learned,stroke-chamfer", help="A,B with --report")
     ap.add_argument("--candidates", type=int, default=0, help="first N candidates only")
     ap.add_argument("--resamples", type=int, default=10000)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
-    if args.report:
+    if args.reports:
+        names = args.reports
+        a, b = (from_reports(r, args.field) for r in args.reports)
+        if [s for s, _ in a] != [s for s, _ in b]:
+            sys.exit("the reports do not hold the same samples in the same order")
+        a, b = [v for _, v in a], [v for _, v in b]
+    elif args.report:
         names = args.rules.split(",")
         if len(names) != 2:
             sys.exit("--rules takes two rules")
