@@ -347,3 +347,88 @@ fn bad_input_exits_2_with_one_line() {
     );
     assert!(!out.exists());
 }
+
+/// The seat and backrest (moved off the unit cube) as GLB, which keeps vertex and face order,
+/// with the sketch of its backrest erased: the backrest's strokes red, the seat's black, split
+/// by the faces they come from as the training data splits them.
+fn seat_and_backrest(root: &Path) -> (PathBuf, Mesh, PathBuf) {
+    let (v, f) = shapes::seat_and_backrest();
+    let mesh = Mesh::new(
+        v.into_iter()
+            .map(|x| x * 3.0 + Vec3::splat(-20.0))
+            .collect(),
+        f,
+    )
+    .unwrap();
+    let path = root.join("seat-back.glb");
+    export_path(&mesh, &path).unwrap();
+    let read = import_path(&path, &Limits::default()).unwrap();
+    let norm = read.normalized();
+    let cam = Camera::view(View::TopFrontLeft);
+    let buffers = CpuRenderer
+        .render(norm.vertices(), norm.faces(), &cam, 128)
+        .unwrap();
+    let backrest: Vec<bool> = (0..read.faces().len()).map(|i| i >= 12).collect();
+    let split = meshpad_sketch::split_strokes(&edge_map(&buffers), &buffers, &backrest);
+    assert!(split.edit.count() > 0 && split.keep.count() > 0);
+    let png = root.join("erase-backrest.png");
+    write_strokes(&png, &split);
+    (path, read, png)
+}
+
+#[test]
+fn erasing_the_backrest_removes_it_and_keeps_the_seat_bit_for_bit() {
+    let root = dir("erase-backrest-cli");
+    let (mesh_path, mesh, png) = seat_and_backrest(&root);
+    let delete = |rule: &str, out: &Path| -> Vec<u64> {
+        let json = ok(&meshpad(&[
+            "delete",
+            p(&mesh_path),
+            p(&png),
+            "--view",
+            VIEW,
+            "-o",
+            p(out),
+            "--deletion-rule",
+            rule,
+            "--json",
+        ]));
+        let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+        let mut removed: Vec<u64> = v["removed_faces"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_u64().unwrap())
+            .collect();
+        removed.sort_unstable();
+        removed
+    };
+    let out = root.join("part.glb");
+    let removed = delete("part", &out);
+    assert_eq!(
+        removed,
+        (12..24).collect::<Vec<u64>>(),
+        "the backrest, nothing else"
+    );
+    let kept = import_path(&out, &Limits::default()).unwrap();
+    assert_eq!(kept.faces().len(), 12);
+    kept_prefix(&mesh, &kept, 12, &removed);
+
+    // Eq. 1 runs too, and takes the backrest with it.
+    let removed = delete("vertex", &root.join("vertex.glb"));
+    assert!((12..24).all(|f| removed.contains(&f)), "{removed:?}");
+
+    let o = meshpad(&[
+        "delete",
+        p(&mesh_path),
+        p(&png),
+        "--view",
+        VIEW,
+        "-o",
+        p(&root.join("x.glb")),
+        "--deletion-rule",
+        "edge",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("deletion-rule"));
+}

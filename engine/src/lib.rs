@@ -65,3 +65,4 @@ pub use decode::sampling::SamplingParams;
 pub use error::{DecodeError, LoadError};
 pub use models::addition::AdditionModel;
 pub use models::deletion::{deletion_mask, DeletionMask, DeletionModel};
+pub use models::deletion_rule::{Decision, DeletionRule, PartRule, RuleKind};

@@ -7,7 +7,8 @@
 //! [`testset`] of either test split (`test`: held-out proportions, `test-novel`: held-out
 //! structural variants), directories of [`user_meshes`], the evaluation run
 //! ([`suite::evaluate`]) and its [`report`] (JSON, markdown, PNG gallery) with figures
-//! [`by_category`] and a study of the reranking rules on the run's candidates
+//! [`by_category`], the [`deletion`] figures of every deletion rule on the same model outputs,
+//! and a study of the reranking rules on the run's candidates
 //! ([`rerank_study`]), candidate pools on the training split scored against the ground truth
 //! ([`pool`]), plus random model directories for tests ([`models`]).
 //!
@@ -38,6 +39,7 @@
 #![forbid(unsafe_code)]
 
 pub mod by_category;
+pub mod deletion;
 pub mod error;
 pub mod metrics;
 pub mod models;
@@ -52,4 +54,4 @@ pub mod user_meshes;
 
 pub use error::EvalError;
 pub use meshpad_pipeline::{GenerationSettings, Job, Outcome};
-pub use suite::{evaluate, EvalConfig, Evaluation, Source};
+pub use suite::{evaluate, evaluate_deletion, EvalConfig, Evaluation, Source};

@@ -10,9 +10,10 @@ use meshpad_mesh::metrics::TopologyStats;
 use serde::Serialize;
 
 use crate::by_category::CategoryFigures;
+use crate::deletion::{RuleFigures, SampleFigures};
 use crate::error::EvalError;
 use crate::rerank_study::{CandidateRecord, RerankStudy};
-use meshpad_pipeline::GenerationSettings;
+use meshpad_pipeline::{GenerationSettings, RuleKind};
 
 /// Mean topology statistics of a set of meshes (the paper's appendix table).
 #[derive(Debug, Clone, PartialEq, Serialize, Default)]
@@ -263,6 +264,16 @@ pub struct Report {
     pub deletion_face_recall: Option<f64>,
     /// Deleted-face F1.
     pub deletion_face_f1: Option<f64>,
+    /// The rule the headline deletion figures are of.
+    pub deletion_rule: RuleKind,
+    /// Both rules side by side (vertex, then part) on the same model outputs; empty where
+    /// editing was not evaluated.
+    pub deletion_rules: Vec<RuleFigures>,
+    /// Per deletion sample, each of `deletion_rules` in order.
+    pub deletion_per_sample: Vec<SampleFigures>,
+    /// The part rules of a tuning sweep (`--deletion-sweep`), else empty.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub deletion_sweep: Vec<RuleFigures>,
     /// Whether the editing metrics (addition and deletion) were measured. They need an edit's
     /// ground truth (`M_k`, `M_r`, per-vertex deletion labels), which a test split has and a
     /// directory of user meshes does not; when false they are null and `editing_note` says
@@ -561,6 +572,49 @@ fn editing_table(s: &mut String, r: &Report) {
         opt(r.deletion_face_recall, 3),
         opt(r.deletion_face_f1, 3)
     );
+    if !r.deletion_rules.is_empty() {
+        let _ = write!(s, "{}", rules_table(&r.deletion_rules));
+    }
+}
+
+/// The deletion rules side by side, as markdown.
+pub fn rules_table(rules: &[RuleFigures]) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "| deletion rule | vertex P / R / F1 | face P / R / F1 | face F1 (eq. 1 truth) | opened edges | damage edges | part accuracy |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|");
+    for f in rules {
+        let _ = writeln!(
+            s,
+            "| {} | {:.3} / {:.3} / {:.3} | {:.3} / {:.3} / {:.3} | {:.3} | {:.2} | {:.2} | {:.3} |",
+            rule_label(f),
+            f.vertex_precision,
+            f.vertex_recall,
+            f.vertex_f1,
+            f.face_precision,
+            f.face_recall,
+            f.face_f1,
+            f.face_f1_eq1,
+            f.opened_edges_mean,
+            f.damage_edges_mean,
+            f.part_accuracy
+        );
+    }
+    s.push('\n');
+    s
+}
+
+/// A rule with its parameters, on one line.
+pub fn rule_label(f: &RuleFigures) -> String {
+    match f.rule {
+        meshpad_engine::DeletionRule::Vertex { threshold } => format!("vertex (t {threshold})"),
+        meshpad_engine::DeletionRule::Part(p) => format!(
+            "part (t {}, hidden {}, whole {}, votes {})",
+            p.threshold, p.hidden_weight, p.whole, p.face_votes
+        ),
+    }
 }
 
 fn topology_and_method(s: &mut String, r: &Report) {

@@ -10,19 +10,16 @@ use std::time::Instant;
 use image::RgbImage;
 use meshpad_data::sample::EditSample;
 use meshpad_data::shapes::{novel, Category, Split};
-use meshpad_data::shard::LABEL_DELETE;
-use meshpad_engine::{CancelToken, CpuBackend, DecodeStats};
+use meshpad_engine::{CancelToken, CpuBackend, DecodeStats, DeletionRule, RuleKind};
 use meshpad_mesh::metrics::{chamfer_1e3, topology, TopologyStats};
-use meshpad_mesh::{io, tokenizer, QuantizedMesh};
+use meshpad_mesh::{io, QuantizedMesh};
 use meshpad_pipeline::local::DEFAULT_MAX_BATCH;
-use meshpad_pipeline::{
-    generate_jobs, DeleteRequest, Deleter, GenerationSettings, Job, LocalAdder, LocalDeleter,
-    Outcome,
-};
+use meshpad_pipeline::{generate_jobs, GenerationSettings, Job, LocalAdder, LocalDeleter, Outcome};
 use meshpad_sketch::Camera;
 use rayon::prelude::*;
 
 use crate::by_category::{per_category, DeletionPool};
+use crate::deletion::{probe, study as deletion_study, sweep_rules, Study};
 use crate::error::EvalError;
 use crate::metrics::{
     chamfer_in_frame_1e3, coverage_outside_silhouette, kept_faces_preserved, Confusion, Mean,
@@ -92,6 +89,8 @@ pub struct EvalConfig {
     /// one-token-per-step ablation and no editing (their figures are null). For sweeps of
     /// decoding settings, where only generation changes.
     pub generation_only: bool,
+    /// Also score the part rules of [`crate::deletion::sweep_rules`] (for tuning on val).
+    pub deletion_sweep: bool,
 }
 
 impl EvalConfig {
@@ -122,6 +121,7 @@ impl EvalConfig {
             max_batch: DEFAULT_MAX_BATCH,
             gallery_rows: 6,
             generation_only: false,
+            deletion_sweep: false,
         }
     }
 }
@@ -220,8 +220,9 @@ fn method_notes(cfg: &EvalConfig) -> Vec<String> {
                 cfg.addition_samples()
             ),
             format!(
-                "Deletion: the deletion model on (M, strokes, the sample's view, the vertex features of meshpad_sketch::mesh_vertex_features) with the config's threshold, on the first {} editing samples (the addition ones first); a vertex is truly deleted when its tokens carry label 1 (a vertex of an M_r face); a face is truly deleted when any of its vertices is (paper eq. 1, so a perfect vertex predictor scores face F1 = 1). Precision/recall/F1 pooled over samples.",
-                cfg.deletion_samples()
+                "Deletion: the deletion model once per sample on (M, strokes, the sample's view, the vertex features of meshpad_sketch::mesh_vertex_features), on the first {} editing samples (the addition ones first); the headline figures are the {} rule's, and deletion_rules gives the vertex rule (paper eq. 1 at the config's threshold) and the part rule side by side on the same probabilities. A vertex is truly deleted when its tokens carry label 1 (a vertex of an M_r face); a face is truly deleted when it is an M_r face (face_f1_eq1 scores against eq. 1 on the true vertices instead, the face truth of earlier reports). Precision/recall/F1 pooled over samples. Opened edges: edges of the remaining faces that more than one face of M used and one remaining face uses; damage: the opened edges the true deletion does not open (mean per sample). Part accuracy: parts of M (faces joined through two-face edges) whose state (gone, kept, split) matches the truth's.",
+                cfg.deletion_samples(),
+                cfg.settings.deletion_rule
             ),
         ]);
     }
@@ -305,6 +306,7 @@ struct Editing {
     face: Confusion,
     per_sample: Vec<(f64, f64)>,
     by_category: BTreeMap<String, DeletionPool>,
+    study: Option<Study>,
 }
 
 /// Addition on `edits` and deletion on `del_edits`, with the shipped deleter and adder.
@@ -344,49 +346,25 @@ fn editing(
         tokens_per_s: Some(add_stats.tokens_per_s()),
         ..Editing::default()
     };
-    for s in del_edits {
-        let tokens = tokenizer::tokenize(&s.mesh);
-        // The sample's own camera: the model's view input and the projection of the vertex
-        // features (engine/MODEL_SPEC.md sections 2.3-2.4).
-        let camera = Camera::new(s.azimuth_deg, s.elevation_deg)?;
-        let mask = deleter
-            .delete(
-                &DeleteRequest {
-                    mesh: &s.mesh,
-                    strokes: &s.strokes,
-                    camera,
-                },
-                &cancel,
-            )
-            .map_err(meshpad_pipeline::PipelineError::Deletion)?;
-        let mut truth = vec![false; s.mesh.vertices().len()];
-        for (v, &label) in tokens.vertex_of_token.iter().zip(&s.del_labels) {
-            if let Some(slot) = v.and_then(|v| truth.get_mut(v as usize)) {
-                *slot |= label == LABEL_DELETE;
-            }
-        }
-        let truth_faces: Vec<bool> = s
-            .mesh
-            .faces()
-            .iter()
-            .map(|f| {
-                f.iter()
-                    .any(|&v| truth.get(v as usize).copied().unwrap_or(false))
-            })
-            .collect();
-        let cv = Confusion::from_labels(&mask.vertex_deleted, &truth);
-        let cf = Confusion::from_labels(&mask.face_deleted, &truth_faces);
-        out.vertex.merge(&cv);
-        out.face.merge(&cf);
-        let pool = out
-            .by_category
-            .entry(s.category.name().to_owned())
-            .or_default();
-        pool.vertex.merge(&cv);
-        pool.face.merge(&cf);
+    let probed = del_edits
+        .iter()
+        .map(|s| probe(deleter, s, &cancel))
+        .collect::<Result<Vec<_>, _>>()?;
+    let rules = deletion_rules(cfg, deleter);
+    let (study, scores) = deletion_study(&probed, &rules);
+    // The headline figures: the settings' rule, the second of `rules` when it is the part
+    // rule, else the first.
+    let head = usize::from(cfg.settings.deletion_rule == RuleKind::Part);
+    for (p, sc) in probed.iter().zip(&scores[head]) {
+        out.vertex.merge(&sc.vertex);
+        out.face.merge(&sc.face);
+        let pool = out.by_category.entry(p.category.clone()).or_default();
+        pool.vertex.merge(&sc.vertex);
+        pool.face.merge(&sc.face);
         pool.samples += 1;
-        out.per_sample.push((cv.f1(), cf.f1()));
+        out.per_sample.push((sc.vertex.f1(), sc.face.f1()));
     }
+    out.study = Some(study);
     timings.deletion_s = t.elapsed().as_secs_f64();
     progress(&format!(
         "deletion: {} samples ({:.1} s)",
@@ -394,6 +372,61 @@ fn editing(
         timings.deletion_s
     ));
     Ok(out)
+}
+
+/// The rules a run scores: eq. 1 at the model's threshold, the shipped part rule, and with
+/// [`EvalConfig::deletion_sweep`] the sweep's part rules.
+fn deletion_rules(cfg: &EvalConfig, deleter: &LocalDeleter<CpuBackend>) -> Vec<DeletionRule> {
+    let mut rules = vec![deleter.rule(RuleKind::Vertex), deleter.rule(RuleKind::Part)];
+    if cfg.deletion_sweep {
+        rules.extend(sweep_rules());
+    }
+    rules
+}
+
+/// Deletion alone on the split's editing samples (`deletion_samples()` of them): every rule of
+/// the run scored on the same model outputs. For choosing a rule on val without paying for
+/// generation.
+pub fn evaluate_deletion(
+    cfg: &EvalConfig,
+    progress: &mut (dyn FnMut(&str) + Send),
+) -> Result<Study, EvalError> {
+    let Source::Split(split) = cfg.source else {
+        return Err(EvalError::InvalidSetting {
+            name: "source",
+            reason: NO_EDIT_TRUTH.to_owned(),
+        });
+    };
+    thread_pool(cfg.threads)?.install(|| {
+        let backend = Arc::new(CpuBackend::new(cfg.threads));
+        let deletion = load_deletion(&cfg.models, Arc::clone(&backend))?;
+        let dcfg = deletion.config().clone();
+        let deleter = LocalDeleter::new(deletion);
+        let t = Instant::now();
+        let edits = editing_samples(
+            split,
+            cfg.test_seed,
+            cfg.deletion_samples(),
+            &clean_config(dcfg.image_size as u32, dcfg.max_seq_len),
+        )?;
+        progress(&format!(
+            "test set: {} editing samples ({:.1} s)",
+            edits.len(),
+            t.elapsed().as_secs_f64()
+        ));
+        let t = Instant::now();
+        let cancel = CancelToken::new();
+        let probed = edits
+            .iter()
+            .map(|s| probe(&deleter, s, &cancel))
+            .collect::<Result<Vec<_>, _>>()?;
+        progress(&format!(
+            "deletion: {} samples ({:.1} s)",
+            probed.len(),
+            t.elapsed().as_secs_f64()
+        ));
+        Ok(deletion_study(&probed, &deletion_rules(cfg, &deleter)).0)
+    })
 }
 
 fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Evaluation, EvalError> {
@@ -728,6 +761,19 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
         deletion_face_precision: measured(ed.face.precision()),
         deletion_face_recall: measured(ed.face.recall()),
         deletion_face_f1: measured(ed.face.f1()),
+        deletion_rule: cfg.settings.deletion_rule,
+        deletion_rules: ed
+            .study
+            .as_ref()
+            .map_or_else(Vec::new, |s| s.rules[..2].to_vec()),
+        deletion_per_sample: ed
+            .study
+            .as_ref()
+            .map_or_else(Vec::new, |s| s.per_sample.clone()),
+        deletion_sweep: ed
+            .study
+            .as_ref()
+            .map_or_else(Vec::new, |s| s.rules[2..].to_vec()),
         editing_evaluated,
         editing_note: (!editing_evaluated).then(|| {
             if cfg.generation_only {

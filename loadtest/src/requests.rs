@@ -213,6 +213,7 @@ impl Workload {
             new_sketch: Vec::new(),
             sampling: sampling(0, args),
             output: output(),
+            deletion_rule: None,
         };
         let render = pb::RenderSketchRequest {
             mesh: Some(fixtures.mesh.clone()),

@@ -7,6 +7,7 @@
 //!   unreferenced vertices, z-y-x vertex sort, face sort);
 //! - the Adjacent Mesh Tokenization [`tokenizer`] with its versioned sequence layout `amt-v1`;
 //! - the editing operations in [`ops`]: crop by a volume, merge on the grid, re-orientation;
+//! - a mesh's [`parts`] (faces joined through shared edges) and the edges a removal opens;
 //! - file import and export in [`io`] (OBJ, PLY, STL, OFF, glTF/GLB in; GLB, OBJ, PLY, STL out),
 //!   with size [`io::Limits`] enforced before allocation;
 //! - geometry [`metrics`]: Chamfer distance (x1e-3) and the paper's topology statistics.
@@ -37,6 +38,7 @@ pub mod io;
 mod mesh;
 pub mod metrics;
 pub mod ops;
+pub mod parts;
 mod quantized;
 pub mod tokenizer;
 

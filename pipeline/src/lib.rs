@@ -58,6 +58,7 @@ pub use constraint::SketchHold;
 pub use error::{ModelError, PipelineError};
 pub use frame::{Frame, ModelCopy};
 pub use local::{LocalAdder, LocalDeleter};
+pub use meshpad_engine::{DeletionRule, PartRule, RuleKind};
 pub use models::{AddRequest, Added, Adder, CandidateTokens, DeleteRequest, Deleter, Deletion};
 pub use ops::{
     Change, EditOutcome, Imported, Options, OutputFrame, Pipeline, SequenceState, SequenceStep,
@@ -65,4 +66,4 @@ pub use ops::{
 };
 pub use recipe::{generate_jobs, Candidate, Job, Outcome};
 pub use rerank::{Rerank, SketchMatch};
-pub use settings::GenerationSettings;
+pub use settings::{GenerationSettings, SHIPPED_PART_RULE};

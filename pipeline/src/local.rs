@@ -5,7 +5,8 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, PoisonError};
 
 use meshpad_engine::{
-    decode_all, AdditionModel, AdditionRequest, Backend, CancelToken, DeletionModel, ViewAngles,
+    decode_all, AdditionModel, AdditionRequest, Backend, CancelToken, DeletionModel, DeletionRule,
+    PartRule, RuleKind, ViewAngles,
 };
 use meshpad_mesh::tokenizer;
 use meshpad_sketch::{mesh_vertex_features, Camera};
@@ -15,6 +16,7 @@ use crate::constraint::sketch_constraint;
 use crate::error::{ModelError, PipelineError};
 use crate::models::{AddRequest, Added, CandidateTokens, DeleteRequest, Deleter, Deletion};
 use crate::models::{Adder, FaceEvent};
+use crate::settings::SHIPPED_PART_RULE;
 
 /// Sub-directory of the addition model.
 pub const ADDITION_DIR: &str = "addition";
@@ -84,12 +86,15 @@ pub fn view_angles(camera: &Camera) -> ViewAngles {
     }
 }
 
-/// The deletion model in this process.
+/// The deletion model in this process, with the parameters of each deletion rule: eq. 1 at the
+/// model's `delete_threshold`, the part rule at [`SHIPPED_PART_RULE`] unless told otherwise.
 #[derive(Debug)]
 pub struct LocalDeleter<B: Backend> {
     // The model's scratch buffers are reused across calls; one call runs at a time.
     model: Mutex<DeletionModel<B>>,
     image_size: u32,
+    vertex_threshold: f32,
+    part: PartRule,
 }
 
 impl<B: Backend> LocalDeleter<B> {
@@ -97,8 +102,25 @@ impl<B: Backend> LocalDeleter<B> {
     pub fn new(model: DeletionModel<B>) -> Self {
         let image_size = model.config().image_size as u32;
         LocalDeleter {
+            vertex_threshold: model.config().delete_threshold,
             model: Mutex::new(model),
             image_size,
+            part: SHIPPED_PART_RULE,
+        }
+    }
+
+    /// The same deleter deciding [`RuleKind::Part`] requests with `part`.
+    pub fn with_part_rule(self, part: PartRule) -> Self {
+        Self { part, ..self }
+    }
+
+    /// The parameters a request's rule kind stands for.
+    pub fn rule(&self, kind: RuleKind) -> DeletionRule {
+        match kind {
+            RuleKind::Vertex => DeletionRule::Vertex {
+                threshold: self.vertex_threshold,
+            },
+            RuleKind::Part => DeletionRule::Part(self.part),
         }
     }
 }
@@ -130,9 +152,11 @@ where
             req.mesh,
             &tokens,
             Some(&counts),
+            Some(self.rule(req.rule)),
         )?;
         Ok(Deletion {
             vertex_prob: mask.vertex_prob,
+            vertex_hidden: mask.vertex_hidden,
             vertex_deleted: mask.vertex_deleted,
             face_deleted: mask.face_deleted,
         })

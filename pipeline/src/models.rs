@@ -3,7 +3,7 @@
 //! implement them over gRPC. Both work in the model frame (a [`QuantizedMesh`] and a sketch at
 //! the model's resolution); mapping to and from the client's frame is the pipeline's job.
 
-use meshpad_engine::{CancelToken, DecodeStats, Face, FinishReason, SamplingParams};
+use meshpad_engine::{CancelToken, DecodeStats, Face, FinishReason, RuleKind, SamplingParams};
 use meshpad_mesh::QuantizedMesh;
 use meshpad_sketch::{Camera, StrokeSet};
 
@@ -20,6 +20,8 @@ pub struct DeleteRequest<'a> {
     pub strokes: &'a StrokeSet,
     /// The sketch's camera.
     pub camera: Camera,
+    /// How probabilities become deleted faces (the deleter holds each rule's parameters).
+    pub rule: RuleKind,
 }
 
 /// What the deletion model decided, per vertex and face of the request's mesh.
@@ -27,9 +29,11 @@ pub struct DeleteRequest<'a> {
 pub struct Deletion {
     /// Deletion probability of each grid vertex.
     pub vertex_prob: Vec<f32>,
-    /// Whether each grid vertex is deleted (probability above the model's threshold).
+    /// Whether each grid vertex is hidden in the sketch's view (the vertex features' flag).
+    pub vertex_hidden: Vec<bool>,
+    /// Whether each grid vertex is deleted ([`meshpad_engine::Decision::vertex_deleted`]).
     pub vertex_deleted: Vec<bool>,
-    /// Whether each grid face is deleted: any of its vertices is (paper eq. 1).
+    /// Whether each grid face is deleted, by the request's rule.
     pub face_deleted: Vec<bool>,
 }
 

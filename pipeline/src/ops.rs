@@ -5,7 +5,7 @@
 use std::sync::Arc;
 use std::time::Instant;
 
-use meshpad_engine::CancelToken;
+use meshpad_engine::{CancelToken, RuleKind};
 use meshpad_mesh::{Mesh, QuantizedMesh};
 use meshpad_sketch::diff::{diff_with, DiffOptions};
 use meshpad_sketch::{Bitmap, Camera, StrokeSet};
@@ -43,6 +43,8 @@ pub struct Options {
     pub max_faces: Option<usize>,
     /// The frame of the result.
     pub frame: OutputFrame,
+    /// How the deletion's probabilities become deleted faces.
+    pub deletion_rule: Option<RuleKind>,
 }
 
 /// The time one stage of a request took.
@@ -297,6 +299,9 @@ impl Pipeline {
         }
         if let Some(m) = o.max_faces {
             s = s.with_max_faces(m);
+        }
+        if let Some(r) = o.deletion_rule {
+            s = s.with_deletion_rule(r);
         }
         s.validate()?;
         Ok(s)
@@ -560,40 +565,34 @@ impl Pipeline {
                         mesh: copy.grid(),
                         strokes,
                         camera,
+                        rule: settings.deletion_rule,
                     },
                     cancel,
                 )
             });
             let deletion = deletion.map_err(PipelineError::Deletion)?;
-            let n = copy.grid().vertices().len();
-            if deletion.vertex_deleted.len() != n || deletion.vertex_prob.len() != n {
+            let grid = copy.grid();
+            let (n, nf) = (grid.vertices().len(), grid.faces().len());
+            if deletion.vertex_deleted.len() != n
+                || deletion.vertex_prob.len() != n
+                || deletion.face_deleted.len() != nf
+            {
                 return Err(PipelineError::Deletion(crate::ModelError::Internal(
-                    format!("{} flags for {n} vertices", deletion.vertex_deleted.len()),
+                    format!(
+                        "{} vertex flags and {} face flags for {n} vertices and {nf} faces",
+                        deletion.vertex_deleted.len(),
+                        deletion.face_deleted.len()
+                    ),
                 )));
             }
-            let deleted: Vec<bool> = (0..nv as u32)
-                .map(|v| {
-                    copy.grid_vertex(v)
-                        .is_some_and(|g| deletion.vertex_deleted[g as usize])
-                })
-                .collect();
             vertex_delete_prob = (0..nv as u32)
                 .map(|v| {
                     copy.grid_vertex(v)
                         .map_or(0.0, |g| deletion.vertex_prob[g as usize])
                 })
                 .collect();
-            for (r, f) in removed.iter_mut().zip(mesh.faces()) {
-                *r = f.iter().any(|&v| deleted[v as usize]);
-            }
-            // The same rule on the grid: every client face on a grid face shares its bins, so
-            // the grid faces kept are exactly those of the client faces kept.
-            let grid_keep: Vec<bool> = copy
-                .grid()
-                .faces()
-                .iter()
-                .map(|f| !f.iter().any(|&g| deletion.vertex_deleted[g as usize]))
-                .collect();
+            removed = client_faces_removed(mesh, &copy, &deletion.face_deleted);
+            let grid_keep: Vec<bool> = deletion.face_deleted.iter().map(|&d| !d).collect();
             kept_grid = Some(copy.grid().select_faces(&grid_keep));
         }
         let removed_faces: Vec<u32> = removed
@@ -682,4 +681,50 @@ impl Pipeline {
             timings,
         })
     }
+}
+
+/// Which client faces go, from the grid faces the deletion removed: a client face goes with the
+/// grid face it became (every client face on a grid face shares its bins, so the client faces
+/// kept are exactly those of the grid faces kept). A client face that collapsed on the grid has
+/// no grid face of its own; it goes when none of its vertices is on a kept grid face (it lay
+/// inside what was removed).
+fn client_faces_removed(mesh: &Mesh, copy: &ModelCopy, grid_removed: &[bool]) -> Vec<bool> {
+    let grid = copy.grid();
+    let key = |f: [u32; 3]| {
+        let mut k = f;
+        k.sort_unstable();
+        k
+    };
+    let grid_face: std::collections::HashMap<[u32; 3], usize> = grid
+        .faces()
+        .iter()
+        .enumerate()
+        .map(|(i, &f)| (key(f), i))
+        .collect();
+    let mut on_kept = vec![false; grid.vertices().len()];
+    for (f, &r) in grid.faces().iter().zip(grid_removed) {
+        if !r {
+            for &v in f {
+                on_kept[v as usize] = true;
+            }
+        }
+    }
+    mesh.faces()
+        .iter()
+        .map(|f| {
+            let g: Option<Vec<u32>> = f.iter().map(|&v| copy.grid_vertex(v)).collect();
+            match g {
+                Some(g) if g[0] != g[1] && g[1] != g[2] && g[0] != g[2] => {
+                    match grid_face.get(&key([g[0], g[1], g[2]])) {
+                        Some(&i) => grid_removed[i],
+                        None => g.iter().all(|&v| !on_kept[v as usize]),
+                    }
+                }
+                _ => {
+                    let g: Vec<u32> = f.iter().filter_map(|&v| copy.grid_vertex(v)).collect();
+                    !g.is_empty() && g.iter().all(|&v| !on_kept[v as usize])
+                }
+            }
+        })
+        .collect()
 }

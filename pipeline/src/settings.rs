@@ -2,7 +2,7 @@
 //! `meshpad generate`, the services and the `cd_1e3` metric of `meshpad eval`) reads, so what
 //! is measured is what is shipped.
 
-use meshpad_engine::SamplingParams;
+use meshpad_engine::{PartRule, RuleKind, SamplingParams};
 use serde::Serialize;
 
 use crate::constraint::SketchHold;
@@ -33,7 +33,24 @@ pub struct GenerationSettings {
     pub rerank: Rerank,
     /// How decoding is held to the region the sketch encloses.
     pub hold: SketchHold,
+    /// How the deletion model's vertex probabilities become deleted faces (the part rule's
+    /// parameters: [`SHIPPED_PART_RULE`]). The part rule ships: on the val split it beat eq. 1
+    /// in face F1 by +0.097 (paired, 95% interval +0.076..+0.117) and halved the edges a
+    /// deletion wrongly opens, at an unchanged vertex F1.
+    pub deletion_rule: RuleKind,
 }
+
+/// The part rule's parameters shipped with the deletion model, chosen on the val split (300
+/// editing samples, the best mean of vertex and face F1 among 420 settings; docs/performance.md,
+/// "Deletion rules"): a vertex counts as deleted above 0.4, hidden vertices weigh a quarter, a
+/// part goes or stays whole at 90% agreement, and a face of a split part goes when all its own
+/// vertices are deleted (on the crop-made ground truth an erased face has no kept vertex).
+pub const SHIPPED_PART_RULE: PartRule = PartRule {
+    threshold: 0.4,
+    hidden_weight: 0.25,
+    whole: 0.9,
+    face_votes: 3,
+};
 
 impl GenerationSettings {
     /// The settings shipped with the models. The lead tunes these after training; everything
@@ -58,12 +75,21 @@ impl GenerationSettings {
             hold: SketchHold::Silhouette {
                 margin_px: crate::constraint::DEFAULT_MARGIN_PX,
             },
+            deletion_rule: RuleKind::Part,
         }
     }
 
     /// The same settings holding decoding to the sketch by `hold`.
     pub fn with_hold(self, hold: SketchHold) -> Self {
         Self { hold, ..self }
+    }
+
+    /// The same settings deleting by `rule`.
+    pub fn with_deletion_rule(self, deletion_rule: RuleKind) -> Self {
+        Self {
+            deletion_rule,
+            ..self
+        }
     }
 
     /// The same settings with `candidates` candidates.
@@ -140,6 +166,7 @@ mod tests {
     fn shipped_default_is_valid_and_first_candidate_keeps_the_seed() {
         let s = GenerationSettings::shipped_default();
         s.validate().unwrap();
+        SHIPPED_PART_RULE.validate().unwrap();
         assert_eq!(s.sampling(42, 0).seed, 42);
         let seeds: std::collections::HashSet<u64> =
             (0..8).map(|i| s.sampling(42, i).seed).collect();

@@ -1,4 +1,4 @@
-//! Small hand-built meshes (a chair, a table, a house, a sphere) for tests, benchmarks and the
+//! Small hand-built meshes (a chair, its seat and backrest, a table, a house, a sphere) for tests, benchmarks and the
 //! documentation figure. Each fits in `[-0.5, 0.5]^3` like a normalised mesh, front at `+z`.
 
 use glam::Vec3;
@@ -46,6 +46,24 @@ pub fn chair() -> Shape {
             Vec3::new(x + 0.06, -0.05, z + 0.06),
         );
     }
+    push_box(
+        &mut s,
+        Vec3::new(-0.3, 0.03, -0.3),
+        Vec3::new(0.3, 0.5, -0.24),
+    );
+    s
+}
+
+/// The box chair's seat and backrest alone (24 faces: the seat's 12, then the backrest's 12).
+/// The backrest stands on the seat's back edge, so the two share two vertices and the edge
+/// between them (which four faces then use), as touching parts do on the grid.
+pub fn seat_and_backrest() -> Shape {
+    let mut s = (Vec::new(), Vec::new());
+    push_box(
+        &mut s,
+        Vec3::new(-0.3, -0.05, -0.3),
+        Vec3::new(0.3, 0.03, 0.3),
+    );
     push_box(
         &mut s,
         Vec3::new(-0.3, 0.03, -0.3),

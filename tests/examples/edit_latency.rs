@@ -140,6 +140,7 @@ fn main() -> anyhow::Result<()> {
             max_faces: None,
         }),
         output: None,
+        deletion_rule: None,
     };
 
     for &c in &levels {

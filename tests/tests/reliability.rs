@@ -302,6 +302,7 @@ fn a_slow_deletion_service_meets_deadlines_and_recovers() {
                 kind: pb::SketchKind::Drawing as i32,
             }),
             output: None,
+            deletion_rule: None,
         };
         let fast = c.delete(delete.clone()).await.unwrap().into_inner();
 
@@ -322,6 +323,7 @@ fn a_slow_deletion_service_meets_deadlines_and_recovers() {
                 max_faces: Some(40),
             }),
             output: None,
+            deletion_rule: None,
         };
         let late = c
             .edit(with_timeout(edit_req, Duration::from_millis(1500)))
@@ -753,6 +755,7 @@ fn fuzzed_request_fields_get_precise_statuses_and_no_process_dies() {
                             new_sketch: png,
                             sampling,
                             output: None,
+                            deletion_rule: None,
                         },
                         deadline,
                     ))
@@ -764,6 +767,7 @@ fn fuzzed_request_fields_get_precise_statuses_and_no_process_dies() {
                             mesh: Some(m),
                             sketch: Some(s),
                             output: None,
+                            deletion_rule: None,
                         },
                         deadline,
                     ))

@@ -225,6 +225,7 @@ fn every_operation_over_grpc() {
                     kind: 0,
                 }),
                 output: None,
+                deletion_rule: None,
             })
             .await
             .unwrap()
@@ -267,6 +268,7 @@ fn every_operation_over_grpc() {
             new_sketch: png(&new),
             sampling: sampling(1, 2),
             output: None,
+            deletion_rule: None,
         };
         let e = c.edit(edit_req.clone()).await.unwrap().into_inner();
         let es = e.stats.unwrap();
@@ -308,6 +310,7 @@ fn every_operation_over_grpc() {
                 sampling: sampling(3, 2),
                 output: None,
                 op: Some(pb::sequence_step::Op::Generate(sketch.clone())),
+                deletion_rule: None,
             },
             pb::SequenceStep {
                 start: None,
@@ -318,6 +321,7 @@ fn every_operation_over_grpc() {
                     old_sketch: Vec::new(),
                     new_sketch: png(&new),
                 })),
+                deletion_rule: None,
             },
         ];
         let mut stream = c
@@ -503,6 +507,7 @@ fn bad_inputs_get_precise_statuses_and_the_servers_stay_up() {
             new_sketch: chair.clone(),
             sampling: sampling(0, 1),
             output: None,
+            deletion_rule: None,
         };
         let mut nan = good.clone();
         nan.positions[4] = f32::NAN;
@@ -666,6 +671,7 @@ fn bad_inputs_get_precise_statuses_and_the_servers_stay_up() {
                 mesh: None,
                 strokes: Some(planes),
                 view,
+                rule: None,
             })
             .await
             .unwrap_err();
@@ -725,6 +731,7 @@ fn a_real_file_imported_then_edited() {
                 new_sketch: png(&erase_top(&old, i64::from(old.height() / 2))),
                 sampling: sampling(0, 1),
                 output: None,
+                deletion_rule: None,
             })
             .await
             .unwrap()
@@ -755,6 +762,7 @@ fn a_real_file_imported_then_edited() {
                 new_sketch: png(&Bitmap::new(old.width(), old.height())),
                 sampling: sampling(0, 1),
                 output: None,
+                deletion_rule: None,
             })
             .await
             .unwrap_err();
@@ -848,4 +856,81 @@ fn deadlines_admission_and_drain_on_sigterm() {
     assert!(status.success(), "exit status {status}");
     let after = rt.block_on(async { orchestrator(&url).await.map(|_| ()) });
     assert!(after.is_err(), "still accepting after the drain");
+}
+
+/// The seat and backrest as a public mesh, and the sketch with the backrest's strokes erased
+/// (red), split by the faces they come from.
+fn seat_and_backrest() -> (pb::Mesh, StrokeSet) {
+    let (v, f) = shapes::seat_and_backrest();
+    let mesh = meshpad_mesh::Mesh::new(v, f).unwrap();
+    let norm = mesh.normalized();
+    let buffers = CpuRenderer
+        .render(norm.vertices(), norm.faces(), &camera(), 128)
+        .unwrap();
+    let backrest: Vec<bool> = (0..mesh.faces().len()).map(|i| i >= 12).collect();
+    let split = meshpad_sketch::split_strokes(&edge_map(&buffers), &buffers, &backrest);
+    (convert::mesh_pb(&mesh), split)
+}
+
+#[test]
+fn erasing_the_backrest_keeps_every_seat_face_over_grpc() {
+    let mut cluster = Cluster::start("erase-backrest", Flags::default()).unwrap();
+    runtime().block_on(async {
+        let mut c = orchestrator(&cluster.orchestrator.url).await.unwrap();
+        let (mesh, split) = seat_and_backrest();
+        let request = |rule: Option<&str>| pb::DeleteRequest {
+            mesh: Some(mesh.clone()),
+            sketch: Some(pb::Sketch {
+                png: split.to_png(),
+                view: Some(convert::view(&camera())),
+                kind: 0,
+            }),
+            output: None,
+            deletion_rule: rule.map(str::to_owned),
+        };
+        // The shipped rule and the part rule by name: the backrest goes, the seat stays.
+        for rule in [None, Some("part")] {
+            let r = c.delete(request(rule)).await.unwrap().into_inner();
+            let mut removed = r.removed_faces.clone();
+            removed.sort_unstable();
+            assert_eq!(removed, (12..24).collect::<Vec<u32>>(), "rule {rule:?}");
+            assert_kept_exactly(&mesh, &r);
+            assert_eq!(r.kept_faces, 12);
+        }
+        // Eq. 1 by name takes the backrest too.
+        let r = c
+            .delete(request(Some("vertex")))
+            .await
+            .unwrap()
+            .into_inner();
+        assert!((12..24).all(|f| r.removed_faces.contains(&f)));
+        assert_kept_exactly(&mesh, &r);
+
+        // A rule by another name: INVALID_ARGUMENT naming the field, at both services.
+        let s = c.delete(request(Some("edge"))).await.unwrap_err();
+        assert_eq!(
+            (s.code(), field(&s).as_deref()),
+            (Code::InvalidArgument, Some("deletion_rule"))
+        );
+        let channel = tonic::transport::Channel::from_shared(cluster.deletion.url.clone())
+            .unwrap()
+            .connect()
+            .await
+            .unwrap();
+        let grid = QuantizedMesh::from_mesh(&convert::mesh(Some(&mesh), "mesh").unwrap());
+        let s = DeletionClient::new(channel)
+            .delete(pb::DeletionRequest {
+                mesh: Some(convert::grid_pb(&grid)),
+                strokes: Some(convert::planes_pb(&split)),
+                view: Some(convert::view(&camera())),
+                rule: Some("faces".into()),
+            })
+            .await
+            .unwrap_err();
+        assert_eq!(
+            (s.code(), field(&s).as_deref()),
+            (Code::InvalidArgument, Some("rule"))
+        );
+    });
+    assert!(cluster.deletion.running() && cluster.orchestrator.running());
 }

@@ -13,7 +13,9 @@ use meshpad_pipeline::input::{self, SketchKind};
 use meshpad_pipeline::local::{
     default_models_dir, load_addition, load_deletion, DEFAULT_MAX_BATCH,
 };
-use meshpad_pipeline::{EditOutcome, LocalAdder, LocalDeleter, Options, OutputFrame, Pipeline};
+use meshpad_pipeline::{
+    EditOutcome, LocalAdder, LocalDeleter, Options, OutputFrame, Pipeline, RuleKind,
+};
 use meshpad_sketch::{Camera, StrokeSet};
 
 /// Where the models are and what runs them.
@@ -77,6 +79,11 @@ pub struct GenArgs {
     /// Write the result in the models' unit-cube frame instead of the input's.
     #[arg(long)]
     pub normalized: bool,
+    /// How erased strokes become deleted faces: vertex (paper eq. 1: every face with a
+    /// deleted vertex) or part (whole parts where the model agrees, face by face where it
+    /// splits; a kept part keeps every face). Default: the shipped settings'.
+    #[arg(long, value_name = "RULE")]
+    pub deletion_rule: Option<RuleKind>,
 }
 
 impl GenArgs {
@@ -91,6 +98,7 @@ impl GenArgs {
             } else {
                 OutputFrame::Client
             },
+            deletion_rule: self.deletion_rule,
         }
     }
 }

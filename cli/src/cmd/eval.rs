@@ -8,8 +8,9 @@ use std::path::PathBuf;
 use anyhow::Context as _;
 use meshpad_data::shapes::Split;
 use meshpad_eval::models::default_models_dir;
-use meshpad_eval::{evaluate, EvalConfig, GenerationSettings, Source};
-use meshpad_pipeline::{Rerank, SketchHold};
+use meshpad_eval::report::rules_table;
+use meshpad_eval::{evaluate, evaluate_deletion, EvalConfig, GenerationSettings, Source};
+use meshpad_pipeline::{Rerank, RuleKind, SketchHold};
 
 /// The split evaluated.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -73,6 +74,16 @@ pub struct Args {
     /// editing (their figures are null): for sweeps of decoding settings.
     #[arg(long)]
     pub generation_only: bool,
+    /// The rule of the headline deletion figures: vertex (paper eq. 1) or part (default: the
+    /// shipped settings'). The report gives both side by side anyway.
+    #[arg(long, value_name = "RULE")]
+    pub deletion_rule: Option<RuleKind>,
+    /// Also score a sweep of part-rule parameters (for tuning on --split val).
+    #[arg(long)]
+    pub deletion_sweep: bool,
+    /// Measure deletion alone (every rule on the same model outputs) and write OUT/deletion.json.
+    #[arg(long, conflicts_with_all = ["meshes", "generation_only"])]
+    pub deletion_only: bool,
     /// Directory holding addition/ and deletion/ (default: ./models, else the repository's).
     #[arg(long, env = "MESHPAD_MODELS")]
     pub models: Option<PathBuf>,
@@ -133,6 +144,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(h) = args.hold {
         settings = settings.with_hold(h);
     }
+    if let Some(r) = args.deletion_rule {
+        settings = settings.with_deletion_rule(r);
+    }
     settings.validate()?;
     let mut cfg = EvalConfig::new(args.models.unwrap_or_else(default_models_dir));
     cfg.source = source;
@@ -146,7 +160,37 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     cfg.train_seed = args.train_seed;
     cfg.max_batch = args.max_batch;
     cfg.generation_only = args.generation_only;
+    cfg.deletion_sweep = args.deletion_sweep;
     let quiet = args.quiet;
+    if args.deletion_only {
+        let study = evaluate_deletion(&cfg, &mut |line| {
+            if !quiet {
+                eprintln!("meshpad eval: {line}");
+            }
+        })?;
+        std::fs::create_dir_all(&args.out)
+            .with_context(|| format!("creating {}", args.out.display()))?;
+        let path = args.out.join("deletion.json");
+        std::fs::write(&path, serde_json::to_string_pretty(&study)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+        if args.json {
+            println!("{}", serde_json::to_string_pretty(&study)?);
+        } else {
+            // The two shipped rules, then the sweep's best five by mean of vertex and face F1.
+            let mut rest = study.rules[2..].to_vec();
+            rest.sort_by(|a, b| (b.vertex_f1 + b.face_f1).total_cmp(&(a.vertex_f1 + a.face_f1)));
+            rest.truncate(5);
+            let mut shown = study.rules[..2].to_vec();
+            shown.extend(rest);
+            print!("{}", rules_table(&shown));
+            println!(
+                "{} samples; report in {}",
+                study.per_sample.len(),
+                path.display()
+            );
+        }
+        return Ok(());
+    }
     let evaluation = evaluate(&cfg, &mut |line| {
         if !quiet {
             eprintln!("meshpad eval: {line}");

@@ -109,6 +109,7 @@ impl Remote {
             new_sketch: new,
             sampling: Some(sampling),
             output: Some(output),
+            deletion_rule: o.deletion_rule.map(|r| r.name().to_owned()),
         };
         self.outcome(self.client().edit(req))
     }
@@ -141,6 +142,7 @@ impl Remote {
                 mesh,
                 sketch,
                 output: Some(output),
+                deletion_rule: o.deletion_rule.map(|r| r.name().to_owned()),
             }))
         }
     }

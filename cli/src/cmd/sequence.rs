@@ -100,6 +100,7 @@ pub(super) fn remote_steps(
             sampling: Some(sampling),
             output: Some(output),
             op: Some(op),
+            deletion_rule: None,
         });
     }
     Ok(out)

@@ -277,6 +277,7 @@ async fn script(url: &str, out: &std::path::Path) -> anyhow::Result<()> {
             new_sketch: to_png(&erased),
             sampling: sampling(0),
             output,
+            deletion_rule: None,
         })
         .await
         .map_err(server_error)?
@@ -304,6 +305,7 @@ async fn script(url: &str, out: &std::path::Path) -> anyhow::Result<()> {
             new_sketch: to_png(&drawn),
             sampling: sampling(1),
             output,
+            deletion_rule: None,
         })
         .await
         .map_err(server_error)?

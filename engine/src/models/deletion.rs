@@ -19,7 +19,7 @@
 //! // One row per token of `tokens.tokens`: `meshpad_sketch::mesh_vertex_features(&strokes,
 //! // &camera, &mesh, &tokens.tokens)` computes them from the strokes, camera and mesh.
 //! let counts = vec![[0u8; 9]; tokens.tokens.len()];
-//! let mask = model.faces_to_delete(&sketch, Some(view), &mesh, &tokens, Some(&counts))?;
+//! let mask = model.faces_to_delete(&sketch, Some(view), &mesh, &tokens, Some(&counts), None)?;
 //! println!("{} faces deleted", mask.face_deleted.iter().filter(|&&d| d).count());
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
@@ -38,8 +38,12 @@ use crate::layout::{segment_ids, vertex_occurrences, BOS, EOS};
 use crate::models::addition::open_dir;
 use crate::models::block::Scratch;
 use crate::models::decoder::Decoder;
+use crate::models::deletion_rule::{Decision, DeletionRule};
 use crate::models::sketch_encoder::SketchEncoder;
 use crate::models::Linear;
+
+/// Index of the hidden flag in a row of vertex features (MODEL_SPEC.md section 2.3).
+const HIDDEN_FEATURE: usize = crate::conditioning::VERTEX_FEATURES - 1;
 
 /// A deletion model on backend `B`.
 #[derive(Debug)]
@@ -192,7 +196,8 @@ impl<B: Backend> DeletionModel<B> {
     }
 
     /// Runs [`Self::predict`] on `tokens = tokenize(mesh)` (with `counts` aligned with
-    /// `tokens.tokens`) and applies [`deletion_mask`] with the config's threshold.
+    /// `tokens.tokens`) and applies [`deletion_mask`] with `rule` (`None`: eq. 1 at the
+    /// config's threshold).
     pub fn faces_to_delete(
         &self,
         sketch: &[f32],
@@ -200,9 +205,13 @@ impl<B: Backend> DeletionModel<B> {
         mesh: &QuantizedMesh,
         tokens: &Tokens,
         counts: Option<&[VertexCounts]>,
+        rule: Option<DeletionRule>,
     ) -> Result<DeletionMask, DecodeError> {
         let probs = self.predict(sketch, view, &tokens.tokens, counts)?;
-        deletion_mask(mesh, tokens, &probs, self.cfg.delete_threshold)
+        let rule = rule.unwrap_or(DeletionRule::Vertex {
+            threshold: self.cfg.delete_threshold,
+        });
+        deletion_mask(mesh, tokens, &probs, counts, &rule)
     }
 }
 
@@ -211,19 +220,24 @@ impl<B: Backend> DeletionModel<B> {
 pub struct DeletionMask {
     /// Mean probability over each mesh vertex's occurrences (0 for a vertex that never occurs).
     pub vertex_prob: Vec<f32>,
-    /// Whether each vertex is deleted (`vertex_prob > threshold`).
+    /// Whether each vertex is hidden in the sketch's view (the vertex features' hidden flag;
+    /// all false without features).
+    pub vertex_hidden: Vec<bool>,
+    /// Whether each vertex is deleted, as [`Decision::vertex_deleted`] says for the rule.
     pub vertex_deleted: Vec<bool>,
-    /// Whether each face of the mesh is deleted (any of its vertices is): paper eq. 1.
+    /// Whether each face of the mesh is deleted, by the rule.
     pub face_deleted: Vec<bool>,
 }
 
 /// Aggregates per-occurrence probabilities (`probs`, in sequence order) per vertex of `mesh`
-/// through `tokens.vertex_of_token`, thresholds them and marks the faces to delete.
+/// through `tokens.vertex_of_token`, reads each vertex's hidden flag from `counts` (aligned with
+/// `tokens.tokens`, when given) and decides by `rule`.
 pub fn deletion_mask(
     mesh: &QuantizedMesh,
     tokens: &Tokens,
     probs: &[f32],
-    threshold: f32,
+    counts: Option<&[VertexCounts]>,
+    rule: &DeletionRule,
 ) -> Result<DeletionMask, DecodeError> {
     let starts = vertex_occurrences(&tokens.tokens)?;
     if starts.len() != probs.len() || tokens.vertex_of_token.len() != tokens.tokens.len() {
@@ -231,9 +245,13 @@ pub fn deletion_mask(
             "probabilities, tokens and vertex map differ in length",
         ));
     }
+    if let Some(c) = counts {
+        check_vertex_counts(c, tokens.tokens.len())?;
+    }
     let n = mesh.vertices().len();
     let mut sum = vec![0.0f64; n];
     let mut count = vec![0u32; n];
+    let mut vertex_hidden = vec![false; n];
     for (&s, &p) in starts.iter().zip(probs) {
         let v = tokens.vertex_of_token[s]
             .map(|v| v as usize)
@@ -243,6 +261,9 @@ pub fn deletion_mask(
             ))?;
         sum[v] += f64::from(p);
         count[v] += 1;
+        if let Some(c) = counts {
+            vertex_hidden[v] |= c[s][HIDDEN_FEATURE] > 0;
+        }
     }
     let vertex_prob: Vec<f32> = sum
         .iter()
@@ -255,17 +276,13 @@ pub fn deletion_mask(
             }
         })
         .collect();
-    let vertex_deleted: Vec<bool> = vertex_prob.iter().map(|&p| p > threshold).collect();
-    let face_deleted = mesh
-        .faces()
-        .iter()
-        .map(|f| {
-            f.iter()
-                .any(|&v| vertex_deleted.get(v as usize).copied().unwrap_or(false))
-        })
-        .collect();
+    let Decision {
+        vertex_deleted,
+        face_deleted,
+    } = rule.decide(mesh, &vertex_prob, &vertex_hidden);
     Ok(DeletionMask {
         vertex_prob,
+        vertex_hidden,
         vertex_deleted,
         face_deleted,
     })
@@ -307,12 +324,14 @@ mod tests {
             })
             .collect();
         assert_eq!(probs.len(), n_occ);
-        let m = deletion_mask(&mesh, &tokens, &probs, 0.5).unwrap();
+        let eq1 = DeletionRule::Vertex { threshold: 0.5 };
+        let m = deletion_mask(&mesh, &tokens, &probs, None, &eq1).unwrap();
         assert!(m.vertex_deleted[target]);
         assert_eq!(m.vertex_deleted.iter().filter(|&&d| d).count(), 1);
         for (f, &del) in mesh.faces().iter().zip(&m.face_deleted) {
             assert_eq!(del, f.contains(&(target as u32)));
         }
-        assert!(deletion_mask(&mesh, &tokens, &probs[1..], 0.5).is_err());
+        assert!(deletion_mask(&mesh, &tokens, &probs[1..], None, &eq1).is_err());
+        assert!(m.vertex_hidden.iter().all(|&h| !h));
     }
 }

@@ -1,6 +1,7 @@
 //! The two networks of MODEL_SPEC.md, one model per file, written once against
 //! [`Backend`](crate::backend::Backend): the shared [`block`] and [`sketch_encoder`], the
-//! [`addition`] decoder with its [`speculator`], and the [`deletion`] scorer.
+//! [`addition`] decoder with its [`speculator`], and the [`deletion`] scorer with the
+//! [`deletion_rule`] that turns its scores into deleted faces.
 //!
 //! Every layer has a `load(vb, ...)` that takes its tensors by the names of the spec, built
 //! from nested prefixes, and a forward that runs backend operations; runtime state (KV caches,
@@ -10,6 +11,7 @@ pub mod addition;
 pub mod block;
 pub mod decoder;
 pub mod deletion;
+pub mod deletion_rule;
 pub mod sketch_encoder;
 pub mod speculator;
 

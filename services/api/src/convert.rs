@@ -4,7 +4,7 @@
 //! (`mesh.indices`, `view.azimuth_deg`, `strokes.keep`), so a malformed request is refused
 //! before it reaches a model or a queue. The `*_to_pb` directions are total.
 
-use meshpad_engine::{DecodeStats, FinishReason, SamplingParams};
+use meshpad_engine::{DecodeStats, FinishReason, RuleKind, SamplingParams};
 use meshpad_mesh::{io, Mesh, QuantizedMesh};
 use meshpad_pipeline::input::{self, SketchKind};
 use meshpad_pipeline::{
@@ -161,7 +161,22 @@ pub fn options(sampling: Option<&pb::Sampling>, output: Option<&pb::OutputOption
         candidates: sampling.and_then(|s| s.candidates).map(|c| c as usize),
         max_faces: sampling.and_then(|s| s.max_faces).map(|m| m as usize),
         frame,
+        deletion_rule: None,
     }
+}
+
+/// A deletion rule's name from the wire (`field` names it in the error): `vertex`, `part`, or
+/// absent for the shipped rule.
+pub fn deletion_rule(
+    name: Option<&str>,
+    field: &'static str,
+) -> Result<Option<RuleKind>, PipelineError> {
+    name.map(|n| {
+        RuleKind::from_name(n).ok_or_else(|| {
+            PipelineError::invalid(field, format!("{n:?} is not one of vertex, part"))
+        })
+    })
+    .transpose()
 }
 
 /// The wire form of [`Options`] (the inverse of [`options`], `glb` aside).
@@ -485,11 +500,13 @@ pub fn deletion_request_pb(
     mesh: &QuantizedMesh,
     strokes: &StrokeSet,
     camera: &Camera,
+    rule: RuleKind,
 ) -> pb::DeletionRequest {
     pb::DeletionRequest {
         mesh: Some(grid_pb(mesh)),
         strokes: Some(planes_pb(strokes)),
         view: Some(view(camera)),
+        rule: Some(rule.name().to_owned()),
     }
 }
 
@@ -508,6 +525,7 @@ pub fn deletion_response_pb(mesh: &QuantizedMesh, d: &Deletion) -> pb::DeletionR
             .collect(),
         vertex_prob: d.vertex_prob.clone(),
         vertex_deleted: d.vertex_deleted.clone(),
+        vertex_hidden: d.vertex_hidden.clone(),
     }
 }
 
@@ -527,6 +545,12 @@ pub fn deletion_response(
             ),
         ));
     }
+    if r.vertex_hidden.len() != nv {
+        return Err(PipelineError::invalid(
+            "vertex_hidden",
+            format!("{} flags for {nv} vertices", r.vertex_hidden.len()),
+        ));
+    }
     let mut face_deleted = vec![false; nf];
     for &f in &r.removed_faces {
         *face_deleted.get_mut(f as usize).ok_or_else(|| {
@@ -535,6 +559,7 @@ pub fn deletion_response(
     }
     Ok(Deletion {
         vertex_prob: r.vertex_prob.clone(),
+        vertex_hidden: r.vertex_hidden.clone(),
         vertex_deleted: r.vertex_deleted.clone(),
         face_deleted,
     })

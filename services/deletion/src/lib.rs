@@ -19,7 +19,7 @@ use meshpad_engine::backend::select::Selected;
 use meshpad_engine::{Backend, CancelToken};
 use meshpad_mesh::QuantizedMesh;
 use meshpad_pipeline::local::{default_models_dir, load_deletion};
-use meshpad_pipeline::{DeleteRequest, Deleter, LocalDeleter, PipelineError};
+use meshpad_pipeline::{DeleteRequest, Deleter, GenerationSettings, LocalDeleter, PipelineError};
 use meshpad_server::metrics::{observe, DELETION_DURATION};
 use meshpad_server::{deadline, Admission, CommonArgs, Drain, Health, ModelArgs};
 use meshpad_sketch::{Bitmap, Camera, StrokeSet};
@@ -93,6 +93,9 @@ impl DeletionService {
         let strokes =
             convert::planes(r.strokes.as_ref(), size, "strokes").map_err(|e| invalid(&e))?;
         let camera = convert::camera(r.view.as_ref(), "view").map_err(|e| invalid(&e))?;
+        let rule = convert::deletion_rule(r.rule.as_deref(), "rule")
+            .map_err(|e| invalid(&e))?
+            .unwrap_or(GenerationSettings::shipped_default().deletion_rule);
         deadline::within(deadline, async {
             let _permit = self.admission.admit().await?;
             let cancel = CancelToken::new();
@@ -108,6 +111,7 @@ impl DeletionService {
                         mesh: &mesh,
                         strokes: &strokes,
                         camera,
+                        rule,
                     },
                     &cancel,
                 );
@@ -118,7 +122,7 @@ impl DeletionService {
             .map_err(|e| Status::internal(format!("the deletion pass failed: {e}")))?
             .map_err(|e| status::from_model(&e, "deletion"))?;
             let removed = d.face_deleted.iter().filter(|&&x| x).count();
-            tracing::info!(faces = mesh.faces().len(), removed, "deleted");
+            tracing::info!(faces = mesh.faces().len(), removed, rule = %rule, "deleted");
             Ok(convert::deletion_response_pb(&mesh, &d))
         })
         .await
@@ -204,6 +208,7 @@ fn warm_up(deleter: &dyn Deleter, size: u32) -> anyhow::Result<()> {
             mesh: &mesh,
             strokes: &strokes,
             camera: Camera::new(-30.0, 20.0)?,
+            rule: GenerationSettings::shipped_default().deletion_rule,
         },
         &CancelToken::new(),
     )?;

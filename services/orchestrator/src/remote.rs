@@ -85,7 +85,7 @@ impl Deleter for RemoteDeleter {
         req: &DeleteRequest<'_>,
         cancel: &CancelToken,
     ) -> Result<Deletion, ModelError> {
-        let msg = convert::deletion_request_pb(req.mesh, req.strokes, &req.camera);
+        let msg = convert::deletion_request_pb(req.mesh, req.strokes, &req.camera, req.rule);
         let ctx = &self.ctx;
         let response = ctx.block_on(cancel, async {
             retry(ATTEMPTS, ctx.deadline, || {

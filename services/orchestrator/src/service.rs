@@ -188,7 +188,8 @@ fn drawing(
 
 /// One step of a sequence from the wire.
 fn sequence_step(s: &pb::SequenceStep, size: u32) -> Result<SequenceStep, PipelineError> {
-    let options = convert::options(s.sampling.as_ref(), s.output.as_ref());
+    let mut options = convert::options(s.sampling.as_ref(), s.output.as_ref());
+    options.deletion_rule = convert::deletion_rule(s.deletion_rule.as_deref(), "deletion_rule")?;
     let op = s.op.as_ref().ok_or_else(|| {
         PipelineError::invalid("op", "one of generate, edit, add, delete is required")
     })?;
@@ -230,6 +231,10 @@ trait Operation: Send + 'static {
     const METHOD: &'static str;
     fn sampling(&self) -> Option<&pb::Sampling>;
     fn output(&self) -> Option<&pb::OutputOptions>;
+    /// The request's `deletion_rule` (requests that delete nothing have none).
+    fn deletion_rule(&self) -> Option<&str> {
+        None
+    }
     /// Reads the request's parts (on the worker thread: PNG decoding is work) and runs it.
     fn apply(
         self,
@@ -262,6 +267,9 @@ impl Operation for pb::EditRequest {
     const METHOD: &'static str = "Orchestrator/Edit";
     fn sampling(&self) -> Option<&pb::Sampling> {
         self.sampling.as_ref()
+    }
+    fn deletion_rule(&self) -> Option<&str> {
+        self.deletion_rule.as_deref()
     }
     fn output(&self) -> Option<&pb::OutputOptions> {
         self.output.as_ref()
@@ -310,6 +318,9 @@ impl Operation for pb::DeleteRequest {
     fn sampling(&self) -> Option<&pb::Sampling> {
         None
     }
+    fn deletion_rule(&self) -> Option<&str> {
+        self.deletion_rule.as_deref()
+    }
     fn output(&self) -> Option<&pb::OutputOptions> {
         self.output.as_ref()
     }
@@ -335,7 +346,9 @@ impl OrchestratorService {
             let call = self.call(&req)?;
             let r = req.into_inner();
             let glb = wants_glb(r.output());
-            let options = convert::options(r.sampling(), r.output());
+            let mut options = convert::options(r.sampling(), r.output());
+            options.deletion_rule =
+                convert::deletion_rule(r.deletion_rule(), "deletion_rule").map_err(invalid)?;
             let p = call.pipeline;
             self.run(&self.admission, call.deadline, move |cancel| {
                 let out = r.apply(&p, &options, cancel).map_err(invalid)?;
