@@ -35,20 +35,23 @@ pub struct GenerationSettings {
     pub hold: SketchHold,
     /// How the deletion model's vertex probabilities become deleted faces (the part rule's
     /// parameters: [`SHIPPED_PART_RULE`]). The part rule ships: on the val split it beat eq. 1
-    /// in face F1 by +0.097 (paired, 95% interval +0.076..+0.117) and halved the edges a
-    /// deletion wrongly opens, at an unchanged vertex F1.
+    /// in face F1 by +0.101 (paired, 95% interval +0.083..+0.118) and halved the edges a
+    /// deletion wrongly opens, at a vertex F1 as good or better (+0.014, +0.000..+0.028).
     pub deletion_rule: RuleKind,
 }
 
 /// The part rule's parameters shipped with the deletion model, chosen on the val split (300
-/// editing samples, the best mean of vertex and face F1 among 420 settings; docs/performance.md,
-/// "Deletion rules"): a vertex counts as deleted above 0.4, hidden vertices weigh a quarter, a
-/// part goes or stays whole at 90% agreement, and a face of a split part goes when all its own
-/// vertices are deleted (on the crop-made ground truth an erased face has no kept vertex).
+/// editing samples, 420 settings; docs/performance.md, "Deletion rules"): a vertex counts as
+/// deleted above 0.3, hidden vertices weigh a quarter, a part goes or stays whole at 80%
+/// agreement, and a face of a split part goes when all its own vertices are deleted (on the
+/// crop-made ground truth an erased face has no kept vertex). The best setting by mean F1
+/// decides parts whole only at 90% agreement, within 0.01 of this one in vertex and face F1;
+/// 80% is the most eager setting that close, and erasing a part leaves fewer faces of it where
+/// a few of its vertices sit by kept strokes (a backrest's foot on the seat).
 pub const SHIPPED_PART_RULE: PartRule = PartRule {
-    threshold: 0.4,
+    threshold: 0.3,
     hidden_weight: 0.25,
-    whole: 0.9,
+    whole: 0.8,
     face_votes: 3,
 };
 
