@@ -123,10 +123,19 @@ mod tests {
 
     #[test]
     fn an_edge_of_four_faces_joins_nothing() {
-        // Two quads meeting along the edge 0-1 (the four faces all use it): two surfaces.
-        let f = vec![[0, 1, 2], [1, 3, 2], [0, 1, 4], [1, 5, 4]];
+        // Two fans of three faces, each using the edge 0-1 twice (as a box's two sides meet
+        // there) and joined otherwise through two-face edges; the four uses of 0-1 join
+        // nothing, so they are two surfaces.
+        let f = vec![
+            [0, 1, 2],
+            [1, 0, 3],
+            [0, 2, 3],
+            [0, 1, 4],
+            [1, 0, 5],
+            [0, 4, 5],
+        ];
         let p = Parts::of_faces(&f);
-        assert_eq!(p.face_part, vec![0, 0, 1, 1]);
+        assert_eq!(p.face_part, vec![0, 0, 0, 1, 1, 1]);
         // Three faces on one edge: none joins through it.
         assert_eq!(Parts::of_faces(&[[0, 1, 2], [0, 1, 3], [0, 1, 4]]).count, 3);
     }
