@@ -22,7 +22,7 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Import a mesh file (OBJ, PLY, STL, OFF, glTF, GLB), normalise it and write GLB or OBJ.
+    /// Import a mesh file (OBJ, PLY, STL, OFF, glTF, GLB), normalise it and write GLB, glTF or OBJ.
     Import(cmd::import::Args),
     /// Print topology statistics of a mesh.
     Stats(cmd::stats::Args),
@@ -34,6 +34,8 @@ enum Command {
     Chamfer(cmd::chamfer::Args),
     /// Render the sketch (edge map) of a mesh from a camera view.
     Sketch(cmd::sketch::Args),
+    /// Render a shaded preview of a mesh from a camera view, as a PNG.
+    Render(cmd::render::Args),
     /// Write procedural editing-sample training shards.
     Dataset(cmd::dataset::Args),
     /// Benchmark the engine (tokens/s, prefill, deletion), optionally against the PyTorch reference.
@@ -71,6 +73,7 @@ fn main() -> ExitCode {
         Command::Detokenize(a) => cmd::detokenize::run(a),
         Command::Chamfer(a) => cmd::chamfer::run(a),
         Command::Sketch(a) => cmd::sketch::run(a),
+        Command::Render(a) => cmd::render::run(a),
         Command::Dataset(a) => cmd::dataset::run(a),
         Command::Bench(a) => cmd::bench::run(a),
         Command::Eval(a) => cmd::eval::run(a),

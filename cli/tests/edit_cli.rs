@@ -128,8 +128,9 @@ fn edit_add_delete_and_sequence_on_files() {
     let erased = root.join("erased.png");
     write_strokes(&erased, &erase_top(&read_strokes(&old), 50));
 
-    // Erase: faces removed, none added, the rest exactly as in the file. GLB keeps vertex
-    // order through a round trip (the OBJ reader renumbers vertices by first use).
+    // Erase: faces removed, none added, the rest exactly as in the file: each kept face's
+    // corners keep their positions through the GLB (split per face for flat normals, welded
+    // again on reading).
     let out = root.join("out.glb");
     let s1 = root.join("s1.png");
     let json = ok(&meshpad(&[

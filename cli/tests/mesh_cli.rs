@@ -1,4 +1,5 @@
-//! End-to-end tests of the mesh subcommands: import, stats, tokenize, detokenize, chamfer.
+//! End-to-end tests of the mesh subcommands: import, stats, tokenize, detokenize, chamfer,
+//! render.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -53,7 +54,14 @@ fn cube(dir: &Path) -> PathBuf {
 
 #[test]
 fn help_for_every_mesh_subcommand() {
-    for cmd in ["import", "stats", "tokenize", "detokenize", "chamfer"] {
+    for cmd in [
+        "import",
+        "stats",
+        "tokenize",
+        "detokenize",
+        "chamfer",
+        "render",
+    ] {
         let out = ok(&[cmd, "--help"]);
         assert!(out.contains("Usage"), "{cmd}: {out}");
     }
@@ -131,4 +139,93 @@ fn bad_input_exits_2_with_one_line() {
     std::fs::write(&tokens, r#"{"layout": "other", "tokens": []}"#).unwrap();
     fails(&["detokenize", s(&tokens), "-o", s(&dir.join("o.obj"))]);
     fails(&["chamfer", s(&cloud), s(&cloud), "--json"]);
+}
+
+#[test]
+fn import_writes_gltf_and_obj_with_uvs_that_read_back_as_the_cube() {
+    let dir = scratch("uv");
+    let input = cube(&dir);
+    for name in ["cube.gltf", "cube-uv.gltf", "cube-uv.glb", "cube-uv.obj"] {
+        let out = dir.join(name);
+        let mut args = vec!["import", s(&input), "-o", s(&out)];
+        if name.contains("-uv") {
+            args.push("--uv");
+        }
+        ok(&args);
+        let v: serde_json::Value =
+            serde_json::from_str(&ok(&["stats", s(&out), "--json"])).unwrap();
+        // Split per face for flat normals in the file, welded again on reading: still a
+        // closed cube.
+        assert_eq!(v["faces"], 12, "{name}");
+        assert_eq!(v["vertices"], 8, "{name}");
+        assert_eq!(v["components"], 1, "{name}");
+        assert_eq!(v["non_manifold_edges_pct"], 0.0, "{name}");
+    }
+    let obj = std::fs::read_to_string(dir.join("cube-uv.obj")).unwrap();
+    assert_eq!(obj.lines().filter(|l| l.starts_with("vn ")).count(), 12);
+    assert_eq!(obj.lines().filter(|l| l.starts_with("vt ")).count(), 36);
+    // Texture coordinates need a format that carries them.
+    let err = fails(&["import", s(&input), "-o", s(&dir.join("x.ply")), "--uv"]);
+    assert!(err.contains(".glb, .gltf or .obj"), "{err}");
+}
+
+#[test]
+fn render_writes_a_shaded_preview() {
+    let dir = scratch("render");
+    let input = cube(&dir);
+    let png = dir.join("preview.png");
+    let out = ok(&[
+        "render",
+        s(&input),
+        "--view",
+        "top-front-left",
+        "--size",
+        "96",
+        "-o",
+        s(&png),
+    ]);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["faces"], 12);
+    let img = image::open(&png).unwrap().to_rgb8();
+    assert_eq!(img.dimensions(), (96, 96));
+    // Seen from above, the front and the left, the cube shows three faces, each one colour
+    // (its normal), on white.
+    let mut colours = std::collections::BTreeMap::new();
+    for p in img.pixels().filter(|p| p.0 != [255, 255, 255]) {
+        *colours.entry(p.0).or_insert(0usize) += 1;
+    }
+    let big: Vec<_> = colours.values().filter(|&&n| n > 200).collect();
+    assert_eq!(big.len(), 3, "{colours:?}");
+    // The corner pixels are background.
+    assert_eq!(img.get_pixel(0, 0).0, [255, 255, 255]);
+
+    // An azimuth,elevation view works too; bad input is one line and exit 2.
+    ok(&["render", s(&input), "--view", "-30,20", "-o", s(&png)]);
+    fails(&["render", s(&input), "--view", "sideways", "-o", s(&png)]);
+    fails(&[
+        "render",
+        s(&input),
+        "--view",
+        "top-left",
+        "-o",
+        s(&dir.join("p.jpg")),
+    ]);
+    fails(&[
+        "render",
+        s(&input),
+        "--view",
+        "top-left",
+        "--size",
+        "0",
+        "-o",
+        s(&png),
+    ]);
+    fails(&[
+        "render",
+        s(&dir.join("missing.obj")),
+        "--view",
+        "top-left",
+        "-o",
+        s(&png),
+    ]);
 }

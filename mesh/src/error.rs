@@ -155,7 +155,7 @@ pub enum ExportError {
         source: std::io::Error,
     },
     /// The file extension names no supported export format.
-    #[error("unsupported export format {extension:?} (expected glb, obj, ply or stl)")]
+    #[error("unsupported export format {extension:?} (expected glb, gltf, obj, ply or stl)")]
     UnsupportedFormat {
         /// The extension found (empty when there is none).
         extension: String,
@@ -165,6 +165,13 @@ pub enum ExportError {
     TooLarge {
         /// The target format.
         format: &'static str,
+    },
+    /// No texture atlas could be made for the mesh.
+    #[error("cannot make a UV atlas: {source}")]
+    Uv {
+        /// The unwrapper's error.
+        #[source]
+        source: uvunwrap::Error,
     },
 }
 

@@ -7,7 +7,8 @@
 //!   unreferenced vertices, z-y-x vertex sort, face sort);
 //! - the Adjacent Mesh Tokenization [`tokenizer`] with its versioned sequence layout `amt-v1`;
 //! - the editing operations in [`ops`]: crop by a volume, merge on the grid, re-orientation;
-//! - file import and export in [`io`] (OBJ, PLY, STL, OFF, glTF/GLB in; GLB, OBJ, PLY, STL out),
+//! - file import and export in [`io`] (OBJ, PLY, STL, OFF, glTF/GLB in; GLB, glTF, OBJ, PLY, STL out:
+//!   glTF and OBJ with flat normals, glTF with a PBR material, optional UVs),
 //!   with size [`io::Limits`] enforced before allocation;
 //! - geometry [`metrics`]: Chamfer distance (x1e-3) and the paper's topology statistics.
 //!

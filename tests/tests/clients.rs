@@ -227,9 +227,18 @@ fn the_demo_runs_the_edit_loop_through_the_api() {
     ]);
     ok(&o);
     let stdout = String::from_utf8_lossy(&o.stdout);
-    for step in ["1-generate", "2-erase", "3-draw"] {
+    for (step, sent) in [
+        ("1-generate", &["input"][..]),
+        ("2-erase", &["old", "new"][..]),
+        ("3-draw", &["old", "new"][..]),
+    ] {
         assert!(stdout.contains(&format!("{step}: ")), "{stdout}");
-        for suffix in [".glb", "-sketch.png", "-preview.png"] {
+        let sent = sent.iter().map(|s| format!("-sent-{s}.png"));
+        for suffix in [".glb", "-sketch.png", "-preview.png"]
+            .map(str::to_owned)
+            .into_iter()
+            .chain(sent)
+        {
             let f = dir.join(format!("{step}{suffix}"));
             assert!(
                 std::fs::metadata(&f).is_ok_and(|m| m.len() > 0),
@@ -238,4 +247,13 @@ fn the_demo_runs_the_edit_loop_through_the_api() {
             );
         }
     }
+    // The sketches an edit sent differ: strokes were erased, then drawn.
+    let read = |f: &str| std::fs::read(dir.join(f)).unwrap();
+    assert_ne!(read("2-erase-sent-old.png"), read("2-erase-sent-new.png"));
+    assert_ne!(read("3-draw-sent-old.png"), read("3-draw-sent-new.png"));
+    // The erase step read the sketch the generation returned.
+    assert_eq!(read("2-erase-sent-old.png"), read("1-generate-sketch.png"));
+    // One picture of the run: a row of three 256-pixel tiles per step, 8 pixels apart.
+    let run = image::load_from_memory(&read("run.png")).unwrap();
+    assert_eq!((run.width(), run.height()), (3 * 256 + 16, 3 * 256 + 16));
 }

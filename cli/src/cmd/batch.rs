@@ -60,7 +60,7 @@ pub struct Args {
     /// Deadline of one sequence, seconds.
     #[arg(long, env = "MESHPAD_BATCH_TIMEOUT_SECS", default_value_t = 600)]
     pub timeout_secs: u64,
-    /// Mesh format of the steps' files (glb, obj, ply or stl).
+    /// Mesh format of the steps' files (glb, gltf, obj, ply or stl).
     #[arg(long, default_value = "glb")]
     pub format: String,
 }
@@ -190,7 +190,7 @@ enum Outcome {
 
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    common::check_mesh_output(&PathBuf::from(format!("x.{}", args.format)))?;
+    common::check_mesh_output(&PathBuf::from(format!("x.{}", args.format)), false)?;
     if args.concurrency == 0 || args.tries == 0 {
         bail!("--concurrency and --tries must be at least 1");
     }

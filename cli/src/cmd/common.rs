@@ -7,7 +7,7 @@ use std::sync::Arc;
 use anyhow::{bail, Context as _};
 use meshpad_engine::backend::select::{self, BackendKind, Selected};
 use meshpad_engine::{Backend, CpuBackend};
-use meshpad_mesh::io::{self, Format};
+use meshpad_mesh::io::{self, ExportOptions, Format};
 use meshpad_mesh::Mesh;
 use meshpad_pipeline::input::{self, SketchKind};
 use meshpad_pipeline::local::{
@@ -104,9 +104,13 @@ pub struct RunArgs {
     /// elevation 0..60).
     #[arg(long, allow_hyphen_values = true)]
     pub view: String,
-    /// Output mesh (.glb, .obj, .ply or .stl).
+    /// Output mesh (.glb, .gltf, .obj, .ply or .stl). GLB, glTF and OBJ carry flat normals,
+    /// glTF a default PBR material.
     #[arg(short, long)]
     pub output: PathBuf,
+    /// Add texture coordinates from a chart atlas (GLB, glTF and OBJ only).
+    #[arg(long)]
+    pub uv: bool,
     /// Also write the sketch of the result, ready to be the next edit's old sketch.
     #[arg(long)]
     pub sketch_out: Option<PathBuf>,
@@ -132,7 +136,7 @@ impl RunArgs {
             return Ok(None);
         };
         let camera = view(&self.view)?;
-        check_mesh_output(&self.output)?;
+        check_mesh_output(&self.output, self.uv)?;
         Ok(Some((
             camera,
             super::remote::Remote::connect(url, self.tls_ca.as_deref())?,
@@ -143,13 +147,20 @@ impl RunArgs {
     /// the pipeline.
     pub fn prepare(&self) -> anyhow::Result<(Camera, Pipeline)> {
         let camera = view(&self.view)?;
-        check_mesh_output(&self.output)?;
+        check_mesh_output(&self.output, self.uv)?;
         Ok((camera, self.model.pipeline()?))
     }
 
     /// Writes the result and prints its summary (see [`finish`]).
     pub fn finish(&self, out: &EditOutcome) -> anyhow::Result<()> {
-        finish(out, &self.output, self.sketch_out.as_deref(), self.json)
+        let options = ExportOptions { uv: self.uv };
+        finish(
+            out,
+            &self.output,
+            &options,
+            self.sketch_out.as_deref(),
+            self.json,
+        )
     }
 }
 
@@ -158,12 +169,19 @@ pub fn view(text: &str) -> anyhow::Result<Camera> {
     input::parse_view(text).with_context(|| format!("--view {text}"))
 }
 
-/// Fails unless `path` ends in an extension a mesh can be written as.
-pub fn check_mesh_output(path: &Path) -> anyhow::Result<()> {
+/// Fails unless `path` ends in an extension a mesh can be written as, and one that carries
+/// texture coordinates when `uv`.
+pub fn check_mesh_output(path: &Path, uv: bool) -> anyhow::Result<()> {
     let ext = extension(path);
-    if !["glb", "obj", "ply", "stl"].contains(&ext.as_str()) {
+    if !io::EXPORT_EXTENSIONS.contains(&ext.as_str()) {
         bail!(
-            "output {} must end in .glb, .obj, .ply or .stl",
+            "output {} must end in .glb, .gltf, .obj, .ply or .stl",
+            path.display()
+        );
+    }
+    if uv && !["glb", "gltf", "obj"].contains(&ext.as_str()) {
+        bail!(
+            "--uv needs a .glb, .gltf or .obj output ({} carries no texture coordinates)",
             path.display()
         );
     }
@@ -210,8 +228,8 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
 }
 
 /// Writes a mesh; the extension picks the format.
-pub fn write_mesh(mesh: &Mesh, path: &Path) -> anyhow::Result<()> {
-    let bytes = io::export_bytes(mesh, &extension(path))
+pub fn write_mesh(mesh: &Mesh, path: &Path, options: &ExportOptions) -> anyhow::Result<()> {
+    let bytes = io::export_bytes_with(mesh, &extension(path), options)
         .with_context(|| format!("encoding {}", path.display()))?;
     write_atomic(path, &bytes)
 }
@@ -221,10 +239,11 @@ pub fn write_mesh(mesh: &Mesh, path: &Path) -> anyhow::Result<()> {
 pub fn finish(
     out: &EditOutcome,
     output: &Path,
+    options: &ExportOptions,
     sketch_out: Option<&Path>,
     json: bool,
 ) -> anyhow::Result<()> {
-    write_mesh(&out.mesh, output)?;
+    write_mesh(&out.mesh, output, options)?;
     if let Some(p) = sketch_out {
         write_atomic(p, &out.sketch_png())?;
     }

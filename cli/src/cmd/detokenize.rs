@@ -13,7 +13,7 @@ pub struct Args {
     /// JSON file: the output of `meshpad tokenize --json` (`{"layout", "tokens"}`) or a bare
     /// array of token ids. Optional bos/eos are accepted.
     pub tokens: PathBuf,
-    /// Output file; its extension (.glb, .obj, .ply or .stl) picks the format.
+    /// Output file; its extension (.glb, .gltf, .obj, .ply or .stl) picks the format.
     #[arg(short, long)]
     pub output: PathBuf,
 }

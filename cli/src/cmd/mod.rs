@@ -12,6 +12,7 @@ pub mod generate;
 pub mod import;
 pub mod pool;
 pub mod remote;
+pub mod render;
 pub mod sequence;
 pub mod serve;
 pub mod sketch;

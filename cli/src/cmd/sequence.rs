@@ -22,7 +22,7 @@ pub struct Args {
     /// Output directory: step-NN.EXT, step-NN-sketch.png and summary.json.
     #[arg(long)]
     pub out: PathBuf,
-    /// Mesh format of the steps' files (glb, obj, ply or stl).
+    /// Mesh format of the steps' files (glb, gltf, obj, ply or stl).
     #[arg(long, default_value = "glb")]
     pub format: String,
     #[command(flatten)]
@@ -131,7 +131,7 @@ impl StepWriter {
     pub(super) fn step(&mut self, i: usize, out: &EditOutcome) {
         let mesh = self.dir.join(format!("step-{i:02}.{}", self.format));
         let sketch = self.dir.join(format!("step-{i:02}-sketch.png"));
-        let r = common::write_mesh(&out.mesh, &mesh)
+        let r = common::write_mesh(&out.mesh, &mesh, &Default::default())
             .and_then(|()| common::write_atomic(&sketch, &out.sketch_png()));
         if let Err(e) = r {
             self.failure.get_or_insert(e);
@@ -173,7 +173,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let text = std::fs::read_to_string(&args.manifest)
         .with_context(|| format!("reading {}", args.manifest.display()))?;
     let manifest = Manifest::parse(&text)?;
-    common::check_mesh_output(&PathBuf::from(format!("x.{}", args.format)))?;
+    common::check_mesh_output(&PathBuf::from(format!("x.{}", args.format)), false)?;
     let base = args.manifest.parent().unwrap_or(std::path::Path::new("."));
     let mut writer = StepWriter::new(&args.out, &args.format, false);
     let result = if let Some(url) = &args.server {

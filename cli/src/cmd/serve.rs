@@ -47,7 +47,8 @@ pub struct HealthArgs {
 /// Arguments of `meshpad demo`.
 #[derive(Debug, clap::Args)]
 pub struct DemoArgs {
-    /// Where the meshes (GLB), sketches and previews go.
+    /// Where the meshes (GLB), the sketches sent and regenerated, the previews and the run's
+    /// picture (run.png) go.
     #[arg(long, default_value = "demo")]
     pub out: PathBuf,
     #[command(flatten)]
@@ -242,6 +243,8 @@ async fn script(url: &str, out: &std::path::Path) -> anyhow::Result<()> {
         })
     };
     let chair = include_bytes!("../../../examples/sketches/chair.png").to_vec();
+    // What each step sent: written beside its results, and its input in the run's picture.
+    let mut sent: Vec<Vec<(&str, Vec<u8>)>> = vec![vec![("input", chair.clone())]];
 
     let t = Instant::now();
     let generated = client
@@ -282,6 +285,10 @@ async fn script(url: &str, out: &std::path::Path) -> anyhow::Result<()> {
         .map_err(server_error)?
         .into_inner();
     results.push(("2-erase", e1, t.elapsed()));
+    sent.push(vec![
+        ("old", to_png(&prev.sketch)),
+        ("new", to_png(&erased)),
+    ]);
 
     // Draw an armrest on the sketch the erase returned.
     let after = convert::edit_outcome(results[1].1.clone())?;
@@ -309,15 +316,24 @@ async fn script(url: &str, out: &std::path::Path) -> anyhow::Result<()> {
         .map_err(server_error)?
         .into_inner();
     results.push(("3-draw", e2, t.elapsed()));
+    sent.push(vec![
+        ("old", to_png(&after.sketch)),
+        ("new", to_png(&drawn)),
+    ]);
 
-    for (name, r, elapsed) in &results {
+    let mut rows = Vec::new();
+    for ((name, r, elapsed), sent) in results.iter().zip(&sent) {
         let o = convert::edit_outcome(r.clone())?;
+        for (what, bytes) in sent {
+            write(&out.join(format!("{name}-sent-{what}.png")), bytes)?;
+        }
         write(&out.join(format!("{name}.glb")), &r.glb)?;
         write(&out.join(format!("{name}-sketch.png")), &o.sketch_png())?;
-        write(
-            &out.join(format!("{name}-preview.png")),
-            &png(&shaded(&o.mesh, &camera, 256))?,
-        )?;
+        let preview = shaded(&o.mesh, &camera, TILE);
+        write(&out.join(format!("{name}-preview.png")), &png(&preview)?)?;
+        // The sketch the step read last (an edit's new one), the result, the next sketch.
+        let input = sent.last().map(|(_, b)| b.as_slice()).unwrap_or_default();
+        rows.push([tile(input)?, preview, tile(&o.sketch_png())?]);
         println!(
             "{name}: {} faces ({} removed, {} added) in {:.0} ms [{}]",
             o.stats.faces,
@@ -327,8 +343,43 @@ async fn script(url: &str, out: &std::path::Path) -> anyhow::Result<()> {
             o.timings.summary()
         );
     }
+    write(&out.join("run.png"), &png(&picture(&rows))?)?;
     println!("wrote {}", out.display());
     Ok(())
+}
+
+/// Side of one picture in `run.png` and of the previews.
+const TILE: u32 = 256;
+
+/// A sketch PNG scaled to a tile (nearest, so strokes stay crisp).
+fn tile(png: &[u8]) -> anyhow::Result<image::RgbImage> {
+    let img = image::load_from_memory(png)
+        .context("decoding a sketch")?
+        .to_rgb8();
+    Ok(image::imageops::resize(
+        &img,
+        TILE,
+        TILE,
+        image::imageops::FilterType::Nearest,
+    ))
+}
+
+/// The whole run in one picture: a row per step (input sketch, result, next sketch) on grey.
+fn picture(rows: &[[image::RgbImage; 3]]) -> image::RgbImage {
+    let gap = 8;
+    let n = rows.len() as u32;
+    let mut img = image::RgbImage::from_pixel(
+        3 * TILE + 2 * gap,
+        n * TILE + n.saturating_sub(1) * gap,
+        image::Rgb([200, 200, 200]),
+    );
+    for (r, row) in rows.iter().enumerate() {
+        for (c, t) in row.iter().enumerate() {
+            let (x, y) = (c as u32 * (TILE + gap), r as u32 * (TILE + gap));
+            image::imageops::replace(&mut img, t, i64::from(x), i64::from(y));
+        }
+    }
+    img
 }
 
 fn glam_vec(x: f32, y: f32, z: f32) -> meshpad_mesh::Vec3 {

@@ -1,90 +1,44 @@
-//! Export to GLB (one node, one indexed triangle primitive), OBJ, binary PLY and binary STL.
+//! Export to OBJ (with flat normals, optionally texture coordinates), binary PLY and binary
+//! STL. glTF is written in [`super::gltf_out`].
 
 use std::fmt::Write as _;
 
-use glam::Vec3;
-
+use super::surface::{atlas, face_normal};
 use crate::{ExportError, Mesh};
 
-/// GLB chunk types.
-const CHUNK_JSON: u32 = 0x4E4F_534A;
-const CHUNK_BIN: u32 = 0x004E_4942;
-
-pub(crate) fn glb(mesh: &Mesh) -> Result<Vec<u8>, ExportError> {
-    let too_large = || ExportError::TooLarge { format: "GLB" };
-    let nv = mesh.vertices().len();
-    let nf = mesh.faces().len();
-    let mut bin = Vec::with_capacity(nv * 12 + nf * 12);
-    for v in mesh.vertices() {
-        for c in v.to_array() {
-            bin.extend(c.to_le_bytes());
-        }
-    }
-    for f in mesh.faces() {
-        for i in f {
-            bin.extend(i.to_le_bytes());
-        }
-    }
-    let json = if nf == 0 {
-        // glTF forbids primitives without positions: an empty mesh is an empty scene.
-        serde_json::json!({
-            "asset": {"version": "2.0", "generator": "meshpad"},
-            "scene": 0,
-            "scenes": [{"nodes": []}],
-        })
-    } else {
-        let (lo, hi) = mesh.bounds().unwrap_or((Vec3::ZERO, Vec3::ZERO));
-        serde_json::json!({
-            "asset": {"version": "2.0", "generator": "meshpad"},
-            "scene": 0,
-            "scenes": [{"nodes": [0]}],
-            "nodes": [{"mesh": 0}],
-            "meshes": [{"primitives": [{"attributes": {"POSITION": 0}, "indices": 1, "mode": 4}]}],
-            "accessors": [
-                {"bufferView": 0, "componentType": 5126, "count": nv, "type": "VEC3",
-                 "min": lo.to_array(), "max": hi.to_array()},
-                {"bufferView": 1, "componentType": 5125, "count": nf * 3, "type": "SCALAR"},
-            ],
-            "bufferViews": [
-                {"buffer": 0, "byteOffset": 0, "byteLength": nv * 12, "target": 34962},
-                {"buffer": 0, "byteOffset": nv * 12, "byteLength": nf * 12, "target": 34963},
-            ],
-            "buffers": [{"byteLength": bin.len()}],
-        })
-    };
-    let mut json = json.to_string().into_bytes();
-    // Chunks are 4-byte aligned: JSON padded with spaces, BIN with zeros.
-    while json.len() % 4 != 0 {
-        json.push(b' ');
-    }
-    let has_bin = nf > 0;
-    let total = 12 + 8 + json.len() + if has_bin { 8 + bin.len() } else { 0 };
-    let total32 = u32::try_from(total).map_err(|_| too_large())?;
-    let mut out = Vec::with_capacity(total);
-    out.extend(b"glTF");
-    out.extend(2u32.to_le_bytes());
-    out.extend(total32.to_le_bytes());
-    out.extend((json.len() as u32).to_le_bytes());
-    out.extend(CHUNK_JSON.to_le_bytes());
-    out.extend(&json);
-    if has_bin {
-        out.extend((bin.len() as u32).to_le_bytes());
-        out.extend(CHUNK_BIN.to_le_bytes());
-        out.extend(&bin);
-    }
-    Ok(out)
-}
-
-pub(crate) fn obj(mesh: &Mesh) -> Vec<u8> {
+/// OBJ keeps positions and faces as they are (one `v` per vertex, in order): each face
+/// refers to its own normal (`vn`, one per face) and, with `uv`, to one `vt` per corner, whose
+/// `v` is flipped to OBJ's bottom-left origin.
+pub(crate) fn obj(mesh: &Mesh, uv: bool) -> Result<Vec<u8>, ExportError> {
     let mut s = String::from("# meshpad\n");
     for v in mesh.vertices() {
         // `{}` on f32 prints the shortest string that parses back to the same value.
         let _ = writeln!(s, "v {} {} {}", v.x, v.y, v.z);
     }
-    for f in mesh.faces() {
-        let _ = writeln!(s, "f {} {} {}", f[0] + 1, f[1] + 1, f[2] + 1);
+    for &f in mesh.faces() {
+        let n = face_normal(mesh.triangle(f));
+        let _ = writeln!(s, "vn {} {} {}", n.x, n.y, n.z);
     }
-    s.into_bytes()
+    let uvs = if uv { Some(atlas(mesh)?) } else { None };
+    for t in uvs.iter().flatten() {
+        let _ = writeln!(s, "vt {} {}", t[0], 1.0 - t[1]);
+    }
+    for (i, f) in mesh.faces().iter().enumerate() {
+        let n = i + 1;
+        s.push('f');
+        for (k, v) in f.iter().enumerate() {
+            match uvs {
+                Some(_) => {
+                    let _ = write!(s, " {}/{}/{n}", v + 1, 3 * i + k + 1);
+                }
+                None => {
+                    let _ = write!(s, " {}//{n}", v + 1);
+                }
+            }
+        }
+        s.push('\n');
+    }
+    Ok(s.into_bytes())
 }
 
 pub(crate) fn ply(mesh: &Mesh) -> Vec<u8> {
@@ -135,7 +89,7 @@ pub(crate) fn stl(mesh: &Mesh) -> Result<Vec<u8>, ExportError> {
 
 #[cfg(test)]
 mod tests {
-    use crate::io::{export_bytes, import_bytes, Format, Limits};
+    use crate::io::{export_bytes, export_bytes_with, import_bytes, ExportOptions, Format, Limits};
     use crate::{Mesh, Vec3};
 
     fn quad() -> Mesh {
@@ -154,22 +108,82 @@ mod tests {
     #[test]
     fn every_export_format_reimports_identically() {
         let m = quad();
-        for (ext, fmt) in [
-            ("glb", Format::Gltf),
-            ("obj", Format::Obj),
-            ("ply", Format::Ply),
-            ("stl", Format::Stl),
-        ] {
-            let bytes = export_bytes(&m, ext).unwrap();
-            let back = import_bytes(&bytes, fmt, &Limits::default()).unwrap();
-            assert_eq!(back, m, "{ext}");
+        for uv in [false, true] {
+            let options = ExportOptions { uv };
+            for (ext, fmt) in [
+                ("glb", Format::Gltf),
+                ("gltf", Format::Gltf),
+                ("obj", Format::Obj),
+                ("ply", Format::Ply),
+                ("stl", Format::Stl),
+            ] {
+                let bytes = export_bytes_with(&m, ext, &options).unwrap();
+                let back = import_bytes(&bytes, fmt, &Limits::default()).unwrap();
+                assert_eq!(back, m, "{ext} uv {uv}");
+            }
+        }
+    }
+
+    /// The attributes of the one primitive of a GLB, read by the `gltf` crate.
+    fn attributes(bytes: &[u8]) -> (Vec<[f32; 3]>, Vec<[f32; 3]>, Option<Vec<[f32; 2]>>) {
+        let g = gltf::Gltf::from_slice(bytes).unwrap();
+        let mesh = g.document.meshes().next().unwrap();
+        let prim = mesh.primitives().next().unwrap();
+        assert!(prim.material().index().is_some(), "no material");
+        let r = prim.reader(|_| g.blob.as_deref());
+        let idx: Vec<u32> = r.read_indices().unwrap().into_u32().collect();
+        let pos: Vec<[f32; 3]> = r.read_positions().unwrap().collect();
+        let nrm: Vec<[f32; 3]> = r.read_normals().unwrap().collect();
+        let uv = r.read_tex_coords(0).map(|t| {
+            idx.iter()
+                .map(|&i| t.clone().into_f32().nth(i as usize).unwrap())
+                .collect()
+        });
+        (
+            idx.iter().map(|&i| pos[i as usize]).collect(),
+            idx.iter().map(|&i| nrm[i as usize]).collect(),
+            uv,
+        )
+    }
+
+    #[test]
+    fn glb_carries_flat_normals_and_the_faces_positions_bit_for_bit() {
+        let m = quad();
+        for uv in [false, true] {
+            let bytes = export_bytes_with(&m, "glb", &ExportOptions { uv }).unwrap();
+            let (corners, normals, uvs) = attributes(&bytes);
+            assert_eq!(corners.len(), 3 * m.faces().len());
+            for (i, &f) in m.faces().iter().enumerate() {
+                let tri = m.triangle(f);
+                let n = (tri[1] - tri[0]).cross(tri[2] - tri[0]).normalize();
+                for k in 0..3 {
+                    let bits = |a: [f32; 3]| a.map(f32::to_bits);
+                    assert_eq!(bits(corners[3 * i + k]), bits(tri[k].to_array()));
+                    // One normal per face: the corners of a face share it.
+                    assert!(Vec3::from(normals[3 * i + k]).abs_diff_eq(n, 1e-6));
+                }
+            }
+            assert_eq!(uvs.is_some(), uv);
         }
     }
 
     #[test]
     fn empty_mesh_exports_to_valid_glb() {
         let bytes = export_bytes(&Mesh::default(), "glb").unwrap();
-        assert!(gltf::Gltf::from_slice(&bytes).is_ok());
+        if let Err(e) = gltf::Gltf::from_slice(&bytes) {
+            panic!("{e}: {}", String::from_utf8_lossy(&bytes));
+        }
         assert!(export_bytes(&Mesh::default(), "fbx").is_err());
+    }
+
+    #[test]
+    fn obj_faces_name_their_normals() {
+        let text = String::from_utf8(export_bytes(&quad(), "obj").unwrap()).unwrap();
+        assert_eq!(text.lines().filter(|l| l.starts_with("vn ")).count(), 2);
+        assert!(text.contains("\nf 1//1 2//1 3//1\n"), "{text}");
+        let uv = export_bytes_with(&quad(), "obj", &ExportOptions { uv: true }).unwrap();
+        let uv = String::from_utf8(uv).unwrap();
+        assert_eq!(uv.lines().filter(|l| l.starts_with("vt ")).count(), 6);
+        assert!(uv.contains("\nf 1/4/2 3/5/2 4/6/2\n"), "{uv}");
     }
 }

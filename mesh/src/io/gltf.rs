@@ -4,8 +4,11 @@
 //! The default scene (else the first; else every mesh once, untransformed) is flattened: each
 //! node's mesh is placed with the product of its ancestors' transforms. Triangle lists, strips
 //! and fans are read; point and line primitives are skipped (a file with nothing else is
-//! [`ImportError::LinesOnly`]). Sparse and quantized (non-float) positions are rejected.
+//! [`ImportError::LinesOnly`]). Sparse and quantized (non-float) positions are rejected. Within
+//! a primitive, vertices with bit-identical positions are welded: only positions are read, and
+//! the vertices split for the attributes import drops would otherwise leave every face apart.
 
+use std::collections::HashMap;
 use std::path::{Component, Path};
 
 use ::gltf::accessor::{DataType, Dimensions};
@@ -246,14 +249,25 @@ fn add_mesh(
         let count = pos.count();
         b.reserve_vertices(count as u64)?;
         let base = b.vertices.len() as u32;
+        // Vertices split only for attributes that import drops (normals, texture coordinates:
+        // meshpad's own flat-shaded files split every face) are welded where their positions
+        // are bit-identical, so the mesh comes back connected.
+        let mut weld: HashMap<[u32; 3], u32> = HashMap::new();
+        let mut slot = Vec::new();
         let mut err = None;
         for_each_element(&pos, buffers, |raw| {
             let c = |k: usize| {
                 f32::from_le_bytes([raw[4 * k], raw[4 * k + 1], raw[4 * k + 2], raw[4 * k + 3]])
             };
-            if let Err(e) = b.push_vertex(world.transform_point3(Vec3::new(c(0), c(1), c(2)))) {
-                err.get_or_insert(e);
+            let p = world.transform_point3(Vec3::new(c(0), c(1), c(2)));
+            let next = base + weld.len() as u32;
+            let at = *weld.entry(p.to_array().map(f32::to_bits)).or_insert(next);
+            if at == next {
+                if let Err(e) = b.push_vertex(p) {
+                    err.get_or_insert(e);
+                }
             }
+            slot.push(at);
         })?;
         if let Some(e) = err {
             return Err(e);
@@ -288,7 +302,7 @@ fn add_mesh(
             }
             .into());
         }
-        let tri = |i: usize| -> [u32; 3] { [0, 1, 2].map(|k| base + indices[i + k]) };
+        let tri = |i: usize| -> [u32; 3] { [0, 1, 2].map(|k| slot[indices[i + k] as usize]) };
         match mode {
             Mode::Triangles => {
                 b.reserve_faces(indices.len() as u64 / 3)?;
@@ -305,7 +319,8 @@ fn add_mesh(
             }
             Mode::TriangleFan => {
                 for k in 1..indices.len().saturating_sub(1) {
-                    b.push_face([base + indices[0], base + indices[k], base + indices[k + 1]])?;
+                    let at = |i: usize| slot[indices[i] as usize];
+                    b.push_face([at(0), at(k), at(k + 1)])?;
                 }
             }
             _ => {}

@@ -1,5 +1,11 @@
 //! File formats: import OBJ, PLY (ascii and binary), STL (ascii and binary), OFF, glTF 2.0 and
-//! GLB; export GLB, OBJ, PLY and STL. The format is chosen by file extension.
+//! GLB; export GLB, glTF, OBJ, PLY and STL. The format is chosen by file extension.
+//!
+//! GLB and glTF carry flat (per-face) normals for the low-poly look, a default PBR material and,
+//! with [`ExportOptions::uv`], texture coordinates from a chart atlas (`uvunwrap`); OBJ carries
+//! the same normals and coordinates. Vertices are split per face for the normals there, and
+//! positions are copied, so every face keeps its corners' positions bit for bit; reading such a
+//! file back welds bit-identical positions again (as for STL).
 //!
 //! Every importer enforces [`Limits`] before allocating anything proportional to the input: the
 //! file size is checked before it is read, declared element counts (PLY, OFF, STL, glTF
@@ -8,7 +14,8 @@
 //! hostile polygon cannot make import quadratic). Files without triangles are typed errors:
 //! [`ImportError::Empty`], [`ImportError::PointCloud`], [`ImportError::LinesOnly`].
 //!
-//! OBJ is read with `tobj` and glTF/GLB with `gltf`; STL is written with `stl_io`. PLY, STL and
+//! OBJ is read with `tobj` and glTF/GLB with `gltf` (whose document types also write glTF);
+//! STL is written with `stl_io`. PLY, STL and
 //! OFF are read here: PLY because the limits must apply between its header and its payload, STL
 //! because `stl_io`'s ascii/binary detection misreads common files, OFF because no maintained
 //! crate reads it.
@@ -21,10 +28,12 @@ use crate::{ExportError, ImportError, Mesh};
 mod builder;
 mod export;
 mod gltf;
+mod gltf_out;
 mod obj;
 mod off;
 mod ply;
 mod stl;
+mod surface;
 
 /// Size limits enforced before anything proportional to the input is allocated.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -148,27 +157,51 @@ pub(crate) fn read_limited(path: &Path, max_bytes: u64) -> Result<Vec<u8>, Impor
     Ok(bytes)
 }
 
-/// Exports a mesh, choosing the format by extension (glb, obj, ply, stl).
+/// What an export carries beyond positions and faces.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ExportOptions {
+    /// Texture coordinates from a chart atlas (glTF `TEXCOORD_0`, OBJ `vt`), for lightmaps and
+    /// textures. PLY and STL carry none.
+    pub uv: bool,
+}
+
+/// The export formats, by extension.
+pub const EXPORT_EXTENSIONS: [&str; 5] = ["glb", "gltf", "obj", "ply", "stl"];
+
+/// Exports a mesh, choosing the format by extension (glb, gltf, obj, ply, stl).
 pub fn export_path(mesh: &Mesh, path: &Path) -> Result<(), ExportError> {
-    let ext = extension(path);
-    let bytes = match ext.as_str() {
-        "glb" => export::glb(mesh)?,
-        "obj" => export::obj(mesh),
-        "ply" => export::ply(mesh),
-        "stl" => export::stl(mesh)?,
-        _ => return Err(ExportError::UnsupportedFormat { extension: ext }),
-    };
+    export_path_with(mesh, path, &ExportOptions::default())
+}
+
+/// [`export_path`] with [`ExportOptions`].
+pub fn export_path_with(
+    mesh: &Mesh,
+    path: &Path,
+    options: &ExportOptions,
+) -> Result<(), ExportError> {
+    let bytes = export_bytes_with(mesh, &extension(path), options)?;
     std::fs::write(path, bytes).map_err(|source| ExportError::Io {
         path: path.to_path_buf(),
         source,
     })
 }
 
-/// Encodes a mesh in memory in an export format (`"glb"`, `"obj"`, `"ply"` or `"stl"`).
+/// Encodes a mesh in memory in an export format (`"glb"`, `"gltf"`, `"obj"`, `"ply"` or
+/// `"stl"`).
 pub fn export_bytes(mesh: &Mesh, extension: &str) -> Result<Vec<u8>, ExportError> {
+    export_bytes_with(mesh, extension, &ExportOptions::default())
+}
+
+/// [`export_bytes`] with [`ExportOptions`].
+pub fn export_bytes_with(
+    mesh: &Mesh,
+    extension: &str,
+    options: &ExportOptions,
+) -> Result<Vec<u8>, ExportError> {
     match extension {
-        "glb" => export::glb(mesh),
-        "obj" => Ok(export::obj(mesh)),
+        "glb" => gltf_out::glb(mesh, options.uv),
+        "gltf" => gltf_out::gltf(mesh, options.uv),
+        "obj" => export::obj(mesh, options.uv),
         "ply" => Ok(export::ply(mesh)),
         "stl" => export::stl(mesh),
         other => Err(ExportError::UnsupportedFormat {

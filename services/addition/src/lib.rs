@@ -295,6 +295,7 @@ pub async fn run(
     let routes = meshpad_server::serve::builder(&args.common)?
         .add_service(health_service)
         .add_service(meshpad_server::health::reflection()?)
+        .add_service(meshpad_server::health::reflection_v1alpha()?)
         .add_service(
             pb::addition_server::AdditionServer::new(service.clone())
                 .max_decoding_message_size(max)

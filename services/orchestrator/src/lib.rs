@@ -178,6 +178,7 @@ pub async fn run(
     let routes = meshpad_server::serve::builder(&args.common)?
         .add_service(health_service)
         .add_service(meshpad_server::health::reflection()?)
+        .add_service(meshpad_server::health::reflection_v1alpha()?)
         .add_service(
             pb::orchestrator_server::OrchestratorServer::new(service)
                 .max_decoding_message_size(max)

@@ -1,4 +1,4 @@
-//! `grpc.health.v1` and server reflection. A service reports NOT_SERVING until its weights are
+//! `grpc.health.v1` and server reflection (v1 and v1alpha). A service reports NOT_SERVING until its weights are
 //! loaded and warmed up, and again while it drains; the overall status (`""`) follows the
 //! named services.
 
@@ -50,14 +50,27 @@ impl Health {
     }
 }
 
-/// Server reflection over `meshpad.v1` and `grpc.health.v1`.
+/// Server reflection (`grpc.reflection.v1`) over `meshpad.v1` and `grpc.health.v1`.
 pub fn reflection() -> anyhow::Result<
     tonic_reflection::server::v1::ServerReflectionServer<
         impl tonic_reflection::server::v1::ServerReflection,
     >,
 > {
-    Ok(tonic_reflection::server::Builder::configure()
+    Ok(reflection_builder().build_v1()?)
+}
+
+/// The same reflection as [`reflection`] under `grpc.reflection.v1alpha`, the version that
+/// Python's `grpcio-reflection`, older grpcurl releases and several GUI clients speak.
+pub fn reflection_v1alpha() -> anyhow::Result<
+    tonic_reflection::server::v1alpha::ServerReflectionServer<
+        impl tonic_reflection::server::v1alpha::ServerReflection,
+    >,
+> {
+    Ok(reflection_builder().build_v1alpha()?)
+}
+
+fn reflection_builder() -> tonic_reflection::server::Builder<'static> {
+    tonic_reflection::server::Builder::configure()
         .register_encoded_file_descriptor_set(meshpad_api::FILE_DESCRIPTOR_SET)
         .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-        .build_v1()?)
 }
