@@ -124,8 +124,11 @@ mod tests {
         }
     }
 
+    /// Per face corner: position, normal and (when present) texture coordinate.
+    type Corners = (Vec<[f32; 3]>, Vec<[f32; 3]>, Option<Vec<[f32; 2]>>);
+
     /// The attributes of the one primitive of a GLB, read by the `gltf` crate.
-    fn attributes(bytes: &[u8]) -> (Vec<[f32; 3]>, Vec<[f32; 3]>, Option<Vec<[f32; 2]>>) {
+    fn attributes(bytes: &[u8]) -> Corners {
         let g = gltf::Gltf::from_slice(bytes).unwrap();
         let mesh = g.document.meshes().next().unwrap();
         let prim = mesh.primitives().next().unwrap();
