@@ -13,6 +13,7 @@ pub mod import;
 pub mod pool;
 pub mod pool_dataset;
 pub mod remote;
+pub mod render;
 pub mod sequence;
 pub mod serve;
 pub mod sketch;
