@@ -60,7 +60,9 @@ pub use decode::batch::{AdditionRequest, DecodeBatch, SeqEvent, SeqId};
 pub use decode::constraint::{Constraint, CoordinateConstraint, CoordinateMask};
 pub use decode::generate::{generate, CancelToken, Generation};
 pub use decode::grammar::{Face, FinishReason};
-pub use decode::queue::{decode_all, DecodeStats, Decoded};
+pub use decode::queue::{
+    decode_all, BatchOptions, DecodeStats, Decoded, Occupancy, OCCUPANCY_BINS,
+};
 pub use decode::sampling::SamplingParams;
 pub use error::{DecodeError, LoadError};
 pub use models::addition::AdditionModel;

@@ -632,3 +632,77 @@ fn a_held_generation_on_vulkan_emits_only_allowed_vertices() {
         assert!(mask.allows([v[0], v[1], v[2]]), "{v:?} outside the mask");
     }
 }
+
+/// A valid kept body of `vertices` distinct vertices in one run.
+fn kept_body(vertices: usize) -> Vec<u16> {
+    (0..vertices)
+        .flat_map(|i| {
+            [
+                (i % 128) as u16 + 3,
+                ((i * 7 + i / 128) % 128) as u16 + 3,
+                (i / 128) as u16 + 3,
+            ]
+        })
+        .collect()
+}
+
+#[test]
+fn candidates_sharing_a_prefix_on_vulkan_prefill_once_and_sample_the_same_tokens() {
+    use meshpad_engine::config::Config;
+    use meshpad_engine::random::write_random_model;
+    use meshpad_engine::weights::WeightDtype;
+    use meshpad_engine::{decode_all, BatchOptions, ModelType};
+
+    let Some(be) = vk() else { return };
+    // A small random model: lavapipe runs the shaders on the CPU.
+    let mut c = Config::default_raw(ModelType::Addition);
+    c.image_size = 32;
+    c.patch_size = 8;
+    c.d_model = 64;
+    c.n_heads = 2;
+    c.d_ff = 128;
+    c.sketch_layers = 1;
+    c.layers = 2;
+    c.max_seq_len = 256;
+    let tmp = tempfile::tempdir().unwrap();
+    write_random_model(tmp.path(), &c, 7, WeightDtype::Bf16).unwrap();
+    let model = Arc::new(AdditionModel::load(tmp.path(), Arc::new(be.clone())).unwrap());
+    let req = |i: usize| AdditionRequest {
+        sketch: square_outline(32, 1),
+        view: Some(ViewAngles {
+            azimuth_deg: -45.0,
+            elevation_deg: 30.0,
+        }),
+        kept: kept_body(15),
+        sampling: SamplingParams {
+            temperature: 1.0,
+            top_k: 20,
+            top_p: 0.95,
+            seed: 40 + i as u64,
+        },
+        use_speculator: true,
+        max_faces: 3 + i,
+        min_new_tokens: 6 * i,
+        constraint: None,
+    };
+    let decode = |share: bool| {
+        let opts = BatchOptions {
+            max_batch: 3,
+            share_prefixes: share,
+        };
+        let (out, stats) = decode_all(&model, 5, req, opts, &CancelToken::new(), |_, _| {});
+        let tokens: Vec<Vec<u16>> = out
+            .into_iter()
+            .map(|d| {
+                assert!(d.error.is_none(), "{:?}", d.error);
+                d.tokens
+            })
+            .collect();
+        (tokens, stats.prefills)
+    };
+    let (shared, shared_prefills) = decode(true);
+    let (own, own_prefills) = decode(false);
+    assert_eq!((shared_prefills, own_prefills), (1, 5));
+    assert!(shared.iter().all(|t| !t.is_empty()));
+    assert_eq!(shared, own);
+}

@@ -170,6 +170,18 @@ pub trait Backend: Send + Sync + fmt::Debug + 'static {
     ) -> BackendResult<Self::KvCache>;
     /// Grows a cache to at least `slots` slots.
     fn kv_ensure_slots(&self, cache: &mut Self::KvCache, slots: usize) -> BackendResult<()>;
+    /// Copies the keys and values of positions `0..positions` (every layer and head) of slot
+    /// `src_slot` into slot `dst_slot` of `dst`: from `src`, another cache of this backend
+    /// made with the same shape, or with `None` from `dst` itself (then the slots differ).
+    /// Lets sequences that share a prefix prefill it once.
+    fn kv_copy_prefix(
+        &self,
+        src: Option<&Self::KvCache>,
+        src_slot: usize,
+        dst: &mut Self::KvCache,
+        dst_slot: usize,
+        positions: usize,
+    ) -> BackendResult<()>;
     /// Stores the keys and values of `qkv` (`[rows, 3d]`) at each sequence's positions, then
     /// `out = softmax(q k^T / sqrt(dh) + mask) v` per head (mask from [`AttnSeq::prefix`]).
     fn attention(

@@ -18,6 +18,14 @@
 //! host buffers are sized at creation for `max_batch` sequences per part; a step allocates
 //! nothing unless a part grows beyond that.
 //!
+//! Sequences with the same prefix (sketch, view and kept tokens: the candidates of one
+//! request) prefill it once: a joining sequence whose prefix a slot of the batch already
+//! holds (a live sequence's, or a free slot's not yet reused) takes that slot's keys and
+//! values ([`Backend::kv_copy_prefix`], or the free slot itself) instead of running the
+//! sketch encoder and the decoder over its prefix again. The copy is of the very numbers its
+//! own prefill would have written (a row's numbers do not depend on the batch), so its
+//! tokens are the same; [`DecodeBatch::set_prefix_sharing`] turns this off.
+//!
 //! A step that fails on the backend ([`DecodeError::Backend`]) ends every live sequence of
 //! the batch: their caches may be half-written, so none of them can continue. The batch stays
 //! usable for new sequences where the backend itself still is.
@@ -84,6 +92,37 @@ impl SeqEvent {
     }
 }
 
+/// What a slot's cache holds before the generated tokens: the prefix of the sequence
+/// prefilled into it. Sketch and view are compared bit for bit.
+#[derive(Debug, PartialEq, Eq)]
+struct Prefix {
+    sketch: Vec<u32>,
+    view: Option<[u32; 2]>,
+    kept: Vec<u16>,
+}
+
+impl Prefix {
+    fn of(req: &AdditionRequest) -> Prefix {
+        Prefix {
+            sketch: req.sketch.iter().map(|x| x.to_bits()).collect(),
+            view: req
+                .view
+                .map(|v| [v.azimuth_deg.to_bits(), v.elevation_deg.to_bits()]),
+            kept: req.kept.clone(),
+        }
+    }
+}
+
+/// How a joining sequence's cache slot gets its prefix.
+enum Fill {
+    /// A free slot of its part already holds it.
+    Reuse(usize),
+    /// Copied from (part, slot).
+    Copy(usize, usize),
+    /// Prefilled.
+    Prefill,
+}
+
 #[derive(Debug)]
 struct Seq {
     id: SeqId,
@@ -105,6 +144,8 @@ pub struct DecodeBatch<B: Backend> {
     parts: Vec<Mutex<Part<B>>>,
     next_id: SeqId,
     events: Vec<SeqEvent>,
+    share_prefixes: bool,
+    prefills: usize,
 }
 
 /// One part of a batch: its sequences, their cache and the scratch of their steps.
@@ -119,6 +160,8 @@ struct Part<B: Backend> {
     slots: usize,
     /// Slots no sequence uses.
     free_slots: Vec<usize>,
+    /// The prefix each slot's cache holds (`None`: unknown, e.g. after a failed prefill).
+    slot_prefix: Vec<Option<Arc<Prefix>>>,
     seqs: Vec<Seq>,
     /// The decoder's residual stream over the step's rows (starts as their embeddings).
     stream: B::Tensor,
@@ -169,8 +212,21 @@ impl<B: Backend> DecodeBatch<B> {
             parts,
             next_id: 0,
             events: Vec::with_capacity(nb),
+            share_prefixes: true,
+            prefills: 0,
             model,
         })
+    }
+
+    /// Whether sequences with the same prefix prefill it once (the default) or each its own
+    /// (see the module docs; the tokens are the same either way).
+    pub fn set_prefix_sharing(&mut self, on: bool) {
+        self.share_prefixes = on;
+    }
+
+    /// Prefills run so far: sequences that joined without a shared prefix.
+    pub fn prefills(&self) -> usize {
+        self.prefills
     }
 
     /// Live sequences.
@@ -204,30 +260,55 @@ impl<B: Backend> DecodeBatch<B> {
             });
         }
         // The part with the fewest sequences (the first of those).
-        let part = self
-            .parts
-            .iter_mut()
-            .map(|p| p.get_mut().unwrap_or_else(PoisonError::into_inner))
-            .min_by_key(|p| p.seqs.len())
+        let k = (0..self.parts.len())
+            .min_by_key(|&k| lock(&self.parts[k]).seqs.len())
             .expect("a batch has at least one part");
-        let slot = match part.free_slots.pop() {
-            Some(s) => s,
-            None => {
+        let (prefix, fill) = self.find_prefix(k, req);
+        let positions = cfg.prefix_len() + req.kept.len();
+        let be = &**self.model.backend();
+        let parts = &self.parts;
+        let mut part = lock(&parts[k]);
+        let slot = match fill {
+            Fill::Reuse(slot) => {
+                part.free_slots.retain(|&s| s != slot);
+                slot
+            }
+            _ => match part.free_slots.pop() {
+                Some(s) => s,
+                None => {
+                    let n = part.slots + 1;
+                    be.kv_ensure_slots(&mut part.cache, n)?;
+                    part.slots = n;
+                    part.slot_prefix.push(None);
+                    n - 1
+                }
+            },
+        };
+        // Unknown until filled.
+        part.slot_prefix[slot] = None;
+        let filled = match fill {
+            Fill::Reuse(_) => Ok(()),
+            Fill::Copy(j, src) if j == k => {
+                be.kv_copy_prefix(None, src, &mut part.cache, slot, positions)
+            }
+            Fill::Copy(j, src) => {
+                // Another part's mutex: never the one held.
+                let from = lock(&parts[j]);
+                be.kv_copy_prefix(Some(&from.cache), src, &mut part.cache, slot, positions)
+            }
+            Fill::Prefill => {
+                self.prefills += 1;
+                let ids = AdditionModel::<B>::token_ids(&req.kept, &[]);
                 self.model
-                    .backend()
-                    .kv_ensure_slots(&mut part.cache, part.slots + 1)?;
-                part.slots += 1;
-                part.slots - 1
+                    .prefill(&mut part.cache, slot, &req.sketch, req.view, &ids)
+                    .map(drop)
             }
         };
-        let ids = AdditionModel::<B>::token_ids(&req.kept, &[]);
-        if let Err(e) = self
-            .model
-            .prefill(&mut part.cache, slot, &req.sketch, req.view, &ids)
-        {
+        if let Err(e) = filled {
             part.free_slots.push(slot);
             return Err(e.into());
         }
+        part.slot_prefix[slot] = prefix;
         let id = self.next_id;
         self.next_id += 1;
         part.seqs.push(Seq {
@@ -248,6 +329,34 @@ impl<B: Backend> DecodeBatch<B> {
             n_pending: 1,
         });
         Ok(id)
+    }
+
+    /// Where a sequence joining part `k` finds its prefix, and the prefix to record for its
+    /// slot (`None` with sharing off).
+    fn find_prefix(&self, k: usize, req: &AdditionRequest) -> (Option<Arc<Prefix>>, Fill) {
+        if !self.share_prefixes {
+            return (None, Fill::Prefill);
+        }
+        let want = Prefix::of(req);
+        let mut copy = None;
+        for (j, p) in self.parts.iter().enumerate() {
+            let p = lock(p);
+            for (slot, held) in p.slot_prefix.iter().enumerate() {
+                let Some(held) = held.as_ref().filter(|h| ***h == want) else {
+                    continue;
+                };
+                if j == k && p.free_slots.contains(&slot) {
+                    return (Some(Arc::clone(held)), Fill::Reuse(slot));
+                }
+                if copy.is_none() {
+                    copy = Some((Arc::clone(held), j, slot));
+                }
+            }
+        }
+        match copy {
+            Some((held, j, slot)) => (Some(held), Fill::Copy(j, slot)),
+            None => (Some(Arc::new(want)), Fill::Prefill),
+        }
     }
 
     /// Removes (cancels) a sequence between steps.
@@ -320,6 +429,7 @@ impl<B: Backend> Part<B> {
             cache,
             slots: 0,
             free_slots: Vec::with_capacity(nb),
+            slot_prefix: Vec::with_capacity(nb),
             seqs: Vec::with_capacity(nb),
             stream: be.tensor(rows, d)?,
             hidden: be.tensor(rows, d)?,
@@ -341,9 +451,11 @@ impl<B: Backend> Part<B> {
         })
     }
 
-    /// Ends every sequence without an event (after a failed step) and frees their slots.
+    /// Ends every sequence without an event (after a failed step) and frees their slots,
+    /// whose caches are no longer trusted to hold their prefixes.
     fn drop_all(&mut self) {
         self.events.clear();
+        self.slot_prefix.iter_mut().for_each(|p| *p = None);
         for s in self.seqs.drain(..) {
             self.free_slots.push(s.slot);
         }
@@ -575,7 +687,19 @@ mod tests {
         reqs: &[AdditionRequest],
         stop: &[usize],
     ) -> Vec<Vec<u16>> {
+        run_shared(model, max_batch, reqs, stop, true).0
+    }
+
+    /// [`run`] with prefix sharing on or off; also returns the prefills the batch ran.
+    fn run_shared(
+        model: &Arc<AdditionModel<CpuBackend>>,
+        max_batch: usize,
+        reqs: &[AdditionRequest],
+        stop: &[usize],
+        share: bool,
+    ) -> (Vec<Vec<u16>>, usize) {
         let mut batch = DecodeBatch::new(Arc::clone(model), max_batch).unwrap();
+        batch.set_prefix_sharing(share);
         let ids: Vec<SeqId> = reqs.iter().map(|r| batch.add(r).unwrap()).collect();
         let mut tokens: HashMap<SeqId, Vec<u16>> = HashMap::new();
         let mut live: HashSet<SeqId> = ids.iter().copied().collect();
@@ -598,9 +722,97 @@ mod tests {
                 }
             }
         }
-        ids.iter()
+        let prefills = batch.prefills();
+        let tokens = ids
+            .iter()
             .map(|id| tokens.remove(id).unwrap_or_default())
+            .collect();
+        (tokens, prefills)
+    }
+
+    /// A valid kept body of `vertices` distinct vertices in one run.
+    fn kept(vertices: usize) -> Vec<u16> {
+        (0..vertices)
+            .flat_map(|i| {
+                [
+                    (i % 128) as u16 + COORD_OFFSET,
+                    ((i * 7 + i / 128) % 128) as u16 + COORD_OFFSET,
+                    (i / 128) as u16 + COORD_OFFSET,
+                ]
+            })
             .collect()
+    }
+
+    #[test]
+    fn candidates_sharing_a_prefix_prefill_it_once_and_sample_the_same_tokens() {
+        let (_dir, model) = model();
+        // The candidates of one request: one sketch, view and kept mesh, their own seeds.
+        let base = AdditionRequest {
+            kept: kept(20),
+            ..request(3, 0)
+        };
+        let cands: Vec<AdditionRequest> = (0..6)
+            .map(|c| AdditionRequest {
+                sampling: SamplingParams {
+                    seed: 100 + c,
+                    ..base.sampling
+                },
+                min_new_tokens: 5 * c as usize,
+                ..base.clone()
+            })
+            .collect();
+        let stop = [12, 40, 25, 60, 18, 33];
+        let (shared, shared_prefills) = run_shared(&model, 8, &cands, &stop, true);
+        let (own, own_prefills) = run_shared(&model, 8, &cands, &stop, false);
+        assert_eq!(shared_prefills, 1, "one prefill for one shared prefix");
+        assert_eq!(own_prefills, cands.len());
+        assert_eq!(shared, own);
+        for (i, r) in cands.iter().enumerate() {
+            let alone = run(&model, 1, std::slice::from_ref(r), &stop[i..=i]);
+            assert_eq!(shared[i], alone[0], "candidate {i}");
+            assert!(!alone[0].is_empty());
+        }
+    }
+
+    #[test]
+    fn a_joining_sequence_reuses_a_finished_slot_and_other_prefixes_still_prefill() {
+        let (_dir, model) = model();
+        let a = AdditionRequest {
+            kept: kept(12),
+            ..request(1, 0)
+        };
+        // Same sketch, other kept mesh: a different prefix.
+        let b = AdditionRequest {
+            kept: kept(13),
+            ..a.clone()
+        };
+        let mut batch = DecodeBatch::new(Arc::clone(&model), 2).unwrap();
+        let first = batch.add(&a).unwrap();
+        let other = batch.add(&b).unwrap();
+        assert_eq!(batch.prefills(), 2);
+        batch.remove(first).unwrap();
+        batch.remove(other).unwrap();
+        // Both slots are free and still hold their prefixes.
+        let again = AdditionRequest {
+            sampling: SamplingParams {
+                seed: 9,
+                ..a.sampling
+            },
+            ..a.clone()
+        };
+        batch.add(&again).unwrap();
+        batch.add(&b).unwrap();
+        assert_eq!(batch.prefills(), 2, "free slots with the prefix are reused");
+        let mut tokens = Vec::new();
+        for _ in 0..20 {
+            for ev in batch.step().unwrap() {
+                if ev.id == 2 {
+                    tokens.extend_from_slice(ev.tokens());
+                }
+            }
+        }
+        let alone = run(&model, 1, std::slice::from_ref(&again), &[tokens.len()]);
+        assert_eq!(tokens, alone[0]);
     }
 
     #[test]

@@ -30,8 +30,43 @@ pub struct Decoded {
     pub error: Option<DecodeError>,
 }
 
-/// Totals of one [`decode_all`] call.
+/// How [`decode_all`] batches: at most `max_batch` sequences at once, and whether requests
+/// with the same prefix prefill it once ([`DecodeBatch::set_prefix_sharing`]). A bare
+/// `usize` is `max_batch` with sharing on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BatchOptions {
+    /// Most sequences decoding together.
+    pub max_batch: usize,
+    /// Share prefilled prefixes between sequences.
+    pub share_prefixes: bool,
+}
+
+impl From<usize> for BatchOptions {
+    fn from(max_batch: usize) -> Self {
+        BatchOptions {
+            max_batch,
+            share_prefixes: true,
+        }
+    }
+}
+
+/// Occupancy bins of [`DecodeStats::occupancy`]: steps with 1, 2, ... sequences; the last
+/// bin also counts steps with more.
+pub const OCCUPANCY_BINS: usize = 32;
+
+/// The decode steps taken with one number of live sequences.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Occupancy {
+    /// Steps.
+    pub steps: usize,
+    /// Tokens they generated.
+    pub tokens: usize,
+    /// Their wall time, seconds.
+    pub seconds: f64,
+}
+
+/// Totals of one [`decode_all`] call.
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DecodeStats {
     /// Tokens generated over all requests.
     pub tokens: usize,
@@ -43,6 +78,25 @@ pub struct DecodeStats {
     pub prefill_seconds: f64,
     /// Seconds from the start to the first completed face of any request (0 if none).
     pub first_face_seconds: f64,
+    /// Prefills run (requests that joined without a prefix shared with another).
+    pub prefills: usize,
+    /// Decode steps by the sequences they advanced: `occupancy[n - 1]` holds the steps of
+    /// `n` live sequences (the last bin `OCCUPANCY_BINS` or more).
+    pub occupancy: [Occupancy; OCCUPANCY_BINS],
+}
+
+impl Default for DecodeStats {
+    fn default() -> Self {
+        DecodeStats {
+            tokens: 0,
+            steps: 0,
+            seconds: 0.0,
+            prefill_seconds: 0.0,
+            first_face_seconds: 0.0,
+            prefills: 0,
+            occupancy: [Occupancy::default(); OCCUPANCY_BINS],
+        }
+    }
 }
 
 impl DecodeStats {
@@ -61,13 +115,19 @@ impl DecodeStats {
         self.steps += other.steps;
         self.seconds += other.seconds;
         self.prefill_seconds += other.prefill_seconds;
+        self.prefills += other.prefills;
+        for (a, b) in self.occupancy.iter_mut().zip(&other.occupancy) {
+            a.steps += b.steps;
+            a.tokens += b.tokens;
+            a.seconds += b.seconds;
+        }
         if self.first_face_seconds == 0.0 {
             self.first_face_seconds = other.first_face_seconds;
         }
     }
 }
 
-/// Decodes requests `0..count`, `max_batch` at a time, in order. `request(i)` builds request
+/// Decodes requests `0..count`, `max_batch` at a time (see [`BatchOptions`]), in order. `request(i)` builds request
 /// `i` when it joins the batch (so thousands of queued requests do not each hold a sketch);
 /// `on_event(i, event)` sees every step's event of request `i`. Results come back in request
 /// order. A request the engine refuses is reported in its [`Decoded`] and does not stop the
@@ -77,12 +137,13 @@ pub fn decode_all<B: Backend>(
     model: &Arc<AdditionModel<B>>,
     count: usize,
     mut request: impl FnMut(usize) -> AdditionRequest,
-    max_batch: usize,
+    options: impl Into<BatchOptions>,
     cancel: &CancelToken,
     mut on_event: impl FnMut(usize, &SeqEvent),
 ) -> (Vec<Decoded>, DecodeStats) {
     let start = Instant::now();
-    let max_batch = max_batch.max(1);
+    let options = options.into();
+    let max_batch = options.max_batch.max(1);
     let mut out: Vec<Decoded> = vec![Decoded::default(); count];
     let mut stats = DecodeStats::default();
     let mut batch = match DecodeBatch::new(Arc::clone(model), max_batch.min(count).max(1)) {
@@ -95,6 +156,7 @@ pub fn decode_all<B: Backend>(
             return (out, stats);
         }
     };
+    batch.set_prefix_sharing(options.share_prefixes);
     let mut live: HashMap<SeqId, usize> = HashMap::new();
     let mut next = 0;
     loop {
@@ -121,6 +183,8 @@ pub fn decode_all<B: Backend>(
         if live.is_empty() {
             break;
         }
+        let stepping = Instant::now();
+        let width = live.len().min(OCCUPANCY_BINS);
         let events = match batch.step() {
             Ok(events) => events,
             // The batch dropped its sequences; later requests still get their own try.
@@ -132,6 +196,10 @@ pub fn decode_all<B: Backend>(
             }
         };
         stats.steps += 1;
+        let bin = &mut stats.occupancy[width - 1];
+        bin.steps += 1;
+        bin.seconds += stepping.elapsed().as_secs_f64();
+        bin.tokens += events.iter().map(|e| e.tokens().len()).sum::<usize>();
         if events.is_empty() {
             // Cannot happen with live sequences; stop rather than spin.
             break;
@@ -155,5 +223,6 @@ pub fn decode_all<B: Backend>(
         }
     }
     stats.seconds = start.elapsed().as_secs_f64();
+    stats.prefills = batch.prefills();
     (out, stats)
 }

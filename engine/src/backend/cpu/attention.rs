@@ -76,6 +76,15 @@ impl Buf {
         }
     }
 
+    /// Copies the first `n` values of `src` (same storage type).
+    fn copy_prefix_from(&mut self, src: &Buf, n: usize) {
+        match (self, src) {
+            (Buf::F32(d), Buf::F32(s)) => d[..n].copy_from_slice(&s[..n]),
+            (Buf::F16(d), Buf::F16(s)) => d[..n].copy_from_slice(&s[..n]),
+            _ => panic!("kv copy: precision mismatch"),
+        }
+    }
+
     /// Stores `xs` at `at..` (a value row).
     fn set_row(&mut self, at: usize, xs: &[f32]) {
         match self {
@@ -138,6 +147,51 @@ impl KvStore {
                 k: Buf::zeroed(self.precision, per),
                 v: Buf::zeroed(self.precision, per),
             });
+        }
+    }
+
+    /// Copies the keys and values of positions `0..positions` of slot `src_slot` into slot
+    /// `dst_slot`, from `src` (a store of the same shape and precision) or, with `None`, from
+    /// this store (then the slots differ). Position-major, those positions are the first
+    /// whole tiles of each buffer, so this is two contiguous copies; the rest of the last
+    /// tile comes along and is never read (later positions are written before they are
+    /// attended to).
+    ///
+    /// Panics on a shape, precision or slot mismatch, which the backend checks first.
+    pub fn copy_prefix(
+        &mut self,
+        src: Option<&KvStore>,
+        src_slot: usize,
+        dst_slot: usize,
+        positions: usize,
+    ) {
+        assert!(positions <= self.cap, "kv copy: positions");
+        let n = positions.div_ceil(LANES) * self.tile_stride();
+        match src {
+            Some(s) => {
+                assert!(
+                    (s.precision, s.layers, s.heads, s.dh, s.cap)
+                        == (self.precision, self.layers, self.heads, self.dh, self.cap),
+                    "kv copy: shape"
+                );
+                let from = &s.slots[src_slot];
+                let to = &mut self.slots[dst_slot];
+                to.k.copy_prefix_from(&from.k, n);
+                to.v.copy_prefix_from(&from.v, n);
+            }
+            None => {
+                assert_ne!(src_slot, dst_slot, "kv copy: same slot");
+                let (lo, hi) = (src_slot.min(dst_slot), src_slot.max(dst_slot));
+                let (a, b) = self.slots.split_at_mut(hi);
+                let (low, high) = (&mut a[lo], &mut b[0]);
+                let (from, to) = if src_slot < dst_slot {
+                    (&*low, high)
+                } else {
+                    (&*high, low)
+                };
+                to.k.copy_prefix_from(&from.k, n);
+                to.v.copy_prefix_from(&from.v, n);
+            }
         }
     }
 

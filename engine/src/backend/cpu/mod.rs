@@ -19,7 +19,9 @@ mod pool;
 mod simd;
 mod slab;
 
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
+use std::time::Instant;
 
 use self::attention::KvStore;
 pub use self::attention::{KvPrecision, MAX_HEAD_DIM};
@@ -77,6 +79,8 @@ pub struct CpuBackend {
     serial: Arc<ThreadPool>,
     /// Storage of the KV caches this backend makes.
     kv: KvPrecision,
+    /// Thread-nanoseconds spent in attention, shared with the `run_parts` views.
+    attention_ns: Arc<AtomicU64>,
 }
 
 impl CpuBackend {
@@ -97,6 +101,7 @@ impl CpuBackend {
             pool: Arc::new(ThreadPool::new(threads)),
             serial: Arc::new(ThreadPool::new(1)),
             kv: KvPrecision::default(),
+            attention_ns: Arc::new(AtomicU64::new(0)),
         }
     }
 
@@ -126,6 +131,13 @@ impl CpuBackend {
     /// Threads per kernel, the caller included.
     pub fn threads(&self) -> usize {
         self.pool.threads()
+    }
+
+    /// Thread-seconds spent in attention so far, by this backend and the views it hands
+    /// its parts: each call's wall time times the threads it ran on, so that against a
+    /// stretch of wall time times [`Self::threads`] it is attention's share of the cores.
+    pub fn attention_thread_seconds(&self) -> f64 {
+        self.attention_ns.load(Ordering::Relaxed) as f64 * 1e-9
     }
 
     /// The pool (for the kernel benchmarks).
@@ -376,6 +388,7 @@ impl Backend for CpuBackend {
             pool: Arc::clone(&self.serial),
             serial: Arc::clone(&self.serial),
             kv: self.kv,
+            attention_ns: Arc::clone(&self.attention_ns),
         };
         // The CPU backend's operations do not fail; the first error (if one ever did) wins.
         let first = std::sync::Mutex::new(Ok(()));
@@ -412,6 +425,23 @@ impl Backend for CpuBackend {
         Ok(())
     }
 
+    fn kv_copy_prefix(
+        &self,
+        src: Option<&KvStore>,
+        src_slot: usize,
+        dst: &mut KvStore,
+        dst_slot: usize,
+        positions: usize,
+    ) -> BackendResult<()> {
+        let src_slots = src.map_or(dst.slots(), KvStore::slots);
+        assert!(
+            src_slot < src_slots && dst_slot < dst.slots() && positions <= dst.capacity(),
+            "kv_copy_prefix: bad slot or length"
+        );
+        dst.copy_prefix(src, src_slot, dst_slot, positions);
+        Ok(())
+    }
+
     fn attention(
         &self,
         qkv: &CpuTensor,
@@ -421,6 +451,7 @@ impl Backend for CpuBackend {
         out: &mut CpuTensor,
     ) -> BackendResult<()> {
         out.set_rows(qkv.rows);
+        let start = Instant::now();
         attention::attention(
             self.isa,
             &self.pool,
@@ -430,6 +461,8 @@ impl Backend for CpuBackend {
             seqs,
             out.as_mut_slice(),
         );
+        let ns = start.elapsed().as_nanos() as u64 * self.pool.threads() as u64;
+        self.attention_ns.fetch_add(ns, Ordering::Relaxed);
         Ok(())
     }
 }

@@ -710,6 +710,50 @@ impl Backend for VulkanBackend {
         Ok(())
     }
 
+    fn kv_copy_prefix(
+        &self,
+        src: Option<&VulkanKvCache>,
+        src_slot: usize,
+        dst: &mut VulkanKvCache,
+        dst_slot: usize,
+        positions: usize,
+    ) -> BackendResult<()> {
+        let sh = dst.shape;
+        let (src_slots, same_shape) = src.map_or((dst.slots, true), |s| {
+            (
+                s.slots,
+                (s.shape.layers, s.shape.heads, s.shape.dh, s.shape.cap)
+                    == (sh.layers, sh.heads, sh.dh, sh.cap),
+            )
+        });
+        assert!(
+            same_shape
+                && src_slot < src_slots
+                && dst_slot < dst.slots
+                && positions <= sh.cap
+                && (src.is_some() || src_slot != dst_slot),
+            "kv_copy_prefix: bad slot, shape or length"
+        );
+        // `[slot][layer][head][position][dh]`: one region per (layer, head).
+        let block = sh.cap * sh.dh;
+        let regions: Vec<vk::BufferCopy> = (0..sh.layers * sh.heads)
+            .map(|lh| vk::BufferCopy {
+                src_offset: bytes((src_slot * sh.layers * sh.heads + lh) * block),
+                dst_offset: bytes((dst_slot * sh.layers * sh.heads + lh) * block),
+                size: bytes(positions * sh.dh),
+            })
+            .collect();
+        let (sk, sv) = match src {
+            Some(s) => (raw(&s.k), raw(&s.v)),
+            None => (raw(&dst.k), raw(&dst.v)),
+        };
+        let (dk, dv) = (raw(&dst.k), raw(&dst.v));
+        self.with(|k| {
+            k.rec.copy(k.ctx, sk, dk, &regions)?;
+            k.rec.copy(k.ctx, sv, dv, &regions)
+        })
+    }
+
     fn attention(
         &self,
         qkv: &VulkanTensor,
