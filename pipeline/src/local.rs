@@ -5,7 +5,8 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, PoisonError};
 
 use meshpad_engine::{
-    decode_all, AdditionModel, AdditionRequest, Backend, CancelToken, DeletionModel, ViewAngles,
+    decode_all, AdditionModel, AdditionRequest, Backend, BatchOptions, CancelToken, DeletionModel,
+    ViewAngles,
 };
 use meshpad_mesh::tokenizer;
 use meshpad_sketch::{mesh_vertex_features, Camera};
@@ -145,6 +146,7 @@ where
 pub struct LocalAdder<B: Backend> {
     model: Arc<AdditionModel<B>>,
     max_batch: usize,
+    share_prefixes: bool,
 }
 
 impl<B: Backend> LocalAdder<B> {
@@ -153,7 +155,16 @@ impl<B: Backend> LocalAdder<B> {
         LocalAdder {
             model,
             max_batch: max_batch.max(1),
+            share_prefixes: true,
         }
+    }
+
+    /// The same adder with the candidates of a request prefilling their shared prefix once
+    /// (the default) or each its own copy ([`BatchOptions::share_prefixes`]; the tokens
+    /// are the same either way, only the time differs).
+    pub fn with_prefix_sharing(mut self, on: bool) -> Self {
+        self.share_prefixes = on;
+        self
     }
 
     /// The model.
@@ -212,7 +223,10 @@ where
                     constraint: constraint.clone(),
                 }
             },
-            self.max_batch,
+            BatchOptions {
+                max_batch: self.max_batch,
+                share_prefixes: self.share_prefixes,
+            },
             cancel,
             |i, ev| {
                 if let Some(face) = ev.face {

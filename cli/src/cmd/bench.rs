@@ -56,6 +56,8 @@ use meshpad_sketch::{
 };
 use serde_json::{json, Value};
 
+use super::bench_requests::AttentionClock;
+
 /// The view of every benchmark request (the top-front-left evaluation view).
 pub const BENCH_VIEW: ViewAngles = ViewAngles {
     azimuth_deg: -45.0,
@@ -90,6 +92,14 @@ pub struct Args {
     /// check). The Vulkan backend's cache is f32.
     #[arg(long, value_enum, default_value_t = KvArg::F16)]
     kv: KvArg,
+    /// Also run the real requests of `meshpad bench --requests` (see `bench_requests.rs`:
+    /// the README chair's generation and a draw and an add on assimp-testmodels'
+    /// sphereWithHole, stage by stage); needs the shipped models.
+    #[arg(long)]
+    requests: bool,
+    /// Rounds of the request measurements; medians are reported.
+    #[arg(long, default_value_t = 5)]
+    request_repeat: usize,
     /// Backend: cpu, vulkan or auto (a Vulkan GPU if there is one, else the CPU).
     #[arg(long, env = "MESHPAD_BACKEND", default_value_t = BackendKind::Cpu)]
     backend: BackendKind,
@@ -198,7 +208,7 @@ fn request(cfg: &Config, seed: u64, use_speculator: bool, tokens: usize) -> Addi
 /// tokens; returns aggregate tokens/s over the decode steps. The batch is reused from round
 /// to round, as a service keeps one batch for its whole life: its cache slots and scratch
 /// are in memory already from the second round on.
-fn decode_rate<B: Backend>(
+pub(super) fn decode_rate<B: Backend>(
     batch: &mut DecodeBatch<B>,
     n: usize,
     spec: bool,
@@ -325,7 +335,7 @@ fn median_ms(runs: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::
 }
 
 /// The median of `xs` (not empty).
-fn median(mut xs: Vec<f64>) -> f64 {
+pub(super) fn median(mut xs: Vec<f64>) -> f64 {
     xs.sort_by(f64::total_cmp);
     let n = xs.len();
     if n % 2 == 1 {
@@ -441,8 +451,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.tokens == 0 {
         bail!("--tokens must be positive");
     }
-    if args.repeat == 0 {
-        bail!("--repeat must be positive");
+    if args.repeat == 0 || args.request_repeat == 0 {
+        bail!("--repeat and --request-repeat must be positive");
     }
     let cpu = || CpuBackend::new(args.threads.unwrap_or(0)).with_kv_precision(args.kv.into());
     let backend = super::common::open_backend(args.backend, cpu)?;
@@ -456,8 +466,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let tmp = std::env::temp_dir().join(format!("meshpad-bench-{}", std::process::id()));
     let result = match backend {
-        Selected::Cpu(b) => measure(&args, b, threads, &tmp),
-        Selected::Vulkan(b) => measure(&args, b, threads, &tmp),
+        Selected::Cpu(b) => {
+            let counter = Arc::clone(&b);
+            let clock: AttentionClock = Box::new(move || counter.attention_thread_seconds());
+            measure(&args, b, threads, &tmp, Some(&clock))
+        }
+        Selected::Vulkan(b) => measure(&args, b, threads, &tmp, None),
     };
     // The temporary model is only for this run.
     let _ = std::fs::remove_dir_all(&tmp);
@@ -472,13 +486,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Every figure of the report, on `backend` (`threads`: what the reference gets).
+/// Every figure of the report, on `backend` (`threads`: what the reference gets;
+/// `attention`: the backend's attention clock, where it has one).
 fn measure<B: Backend>(
     args: &Args,
     backend: Arc<B>,
     threads: usize,
     tmp: &Path,
-) -> anyhow::Result<Value> {
+    attention: Option<&AttentionClock>,
+) -> anyhow::Result<Value>
+where
+    AdditionModel<B>: Send + Sync,
+{
     let add_dir = resolve(
         args.model.as_deref(),
         "models/addition",
@@ -568,6 +587,26 @@ fn measure<B: Backend>(
         "hold_vertices_build_ms": round(holds.vertices_build_ms),
         "hold_faces_build_ms": round(holds.faces_build_ms),
     });
+    if args.requests {
+        if add_dir.random || del_dir.random {
+            bail!("--requests needs the shipped models (models/addition and models/deletion)");
+        }
+        let mut eight = DecodeBatch::new(Arc::clone(&model), 8)?;
+        decode_rate(&mut eight, 8, true, args.tokens)?;
+        let r = super::bench_requests::measure(
+            &model,
+            &backend,
+            &del_dir.path,
+            &mut eight,
+            args.tokens,
+            args.request_repeat,
+            threads,
+            attention,
+        )?;
+        if let (Value::Object(o), Value::Object(r)) = (&mut out, r) {
+            o.extend(r);
+        }
+    }
     if args.with_reference {
         let r = reference(&add_dir.path, threads, args.tokens)?;
         let rt = r

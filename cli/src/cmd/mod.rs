@@ -2,6 +2,7 @@
 
 pub mod batch;
 pub mod bench;
+pub mod bench_requests;
 pub mod chamfer;
 pub mod common;
 pub mod dataset;

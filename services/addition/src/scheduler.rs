@@ -366,6 +366,7 @@ impl<B: Backend> Loop<B> {
                     seconds: a.joined.map_or(0.0, |j| j.elapsed().as_secs_f64()),
                     prefill_seconds: a.prefill_seconds,
                     first_face_seconds: a.first_face.unwrap_or(0.0),
+                    ..DecodeStats::default()
                 };
                 let candidates = a
                     .results

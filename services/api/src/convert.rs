@@ -365,6 +365,8 @@ pub fn decode_stats(s: Option<&pb::DecodeStats>) -> DecodeStats {
         seconds: s.seconds,
         prefill_seconds: s.prefill_seconds,
         first_face_seconds: s.first_face_seconds,
+        // Not on the wire: the engine's own breakdown stays with the service.
+        ..DecodeStats::default()
     })
     .unwrap_or_default()
 }

@@ -1,0 +1,358 @@
+//! `meshpad bench --requests`: real requests through the shipped recipe, stage by stage,
+//! beside the bench's batch-8 decode rate measured in the same rounds.
+//!
+//! The requests are fixed: the README's generation (`examples/sketches/chair.png`, view
+//! top-front-left), and on Debian assimp-testmodels' `STL/sphereWithHole.stl` (285 faces,
+//! 1,064 kept tokens on the grid, view top-front) a draw (the old sketch is the pipeline's
+//! own render of the mesh, the new one adds a rectangle's outline at 70-92% of the width and
+//! 15-55% of the height, as `docs/measure/real-file-edits.sh` draws it) and an explicit add
+//! of that rectangle (kept strokes the render, new strokes the rectangle). Seed 0, the
+//! shipped settings (8 candidates).
+//!
+//! Each round decodes the batch-8 measure of `meshpad bench` once, then runs every request
+//! through two in-process pipelines over the same models: one whose candidates prefill their
+//! shared prefix once (the shipped adder) and one where each candidate prefills its own
+//! copy (the order alternates between rounds). An adder wrapper keeps the engine's totals of
+//! each call: prefill, decode steps by the number of sequences live in them, tokens; on the
+//! CPU backend, the thread time spent in attention. Figures are medians over rounds, ratios
+//! the medians of each round's own ratio.
+
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex, PoisonError};
+use std::time::Instant;
+
+use anyhow::{bail, Context};
+use meshpad_engine::{
+    AdditionModel, Backend, CancelToken, DecodeBatch, DecodeStats, DeletionModel,
+};
+use meshpad_mesh::Mesh;
+use meshpad_pipeline::input::{parse_view, SketchKind};
+use meshpad_pipeline::local::DEFAULT_MAX_BATCH;
+use meshpad_pipeline::models::FaceEvent;
+use meshpad_pipeline::{
+    AddRequest, Added, Adder, EditOutcome, LocalAdder, LocalDeleter, ModelError, Options, Pipeline,
+};
+use meshpad_sketch::{Bitmap, Camera, StrokeSet};
+use serde_json::{json, Value};
+
+use super::bench::{decode_rate, median};
+
+/// Where Debian's assimp-testmodels puts its models (`MESHPAD_ASSIMP_MODELS` overrides).
+fn assimp_models() -> PathBuf {
+    std::env::var_os("MESHPAD_ASSIMP_MODELS")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("/usr/share/assimp/models"))
+}
+
+/// An adder that keeps the engine's totals of its last call.
+struct Recording<B: Backend> {
+    inner: LocalAdder<B>,
+    last: Mutex<DecodeStats>,
+}
+
+impl<B: Backend + Send + Sync> Adder for Recording<B>
+where
+    AdditionModel<B>: Send + Sync,
+{
+    fn image_size(&self) -> u32 {
+        self.inner.image_size()
+    }
+
+    fn add_batch(
+        &self,
+        requests: &[AddRequest],
+        cancel: &CancelToken,
+        on_face: &mut (dyn FnMut(FaceEvent) + Send),
+    ) -> Result<Vec<Added>, ModelError> {
+        let out = self.inner.add_batch(requests, cancel, on_face)?;
+        if let Some(a) = out.first() {
+            *self.last.lock().unwrap_or_else(PoisonError::into_inner) = a.stats;
+        }
+        Ok(out)
+    }
+}
+
+/// One fixed request.
+enum Op {
+    Generate(StrokeSet),
+    Edit {
+        mesh: Mesh,
+        old: Bitmap,
+        new: Bitmap,
+    },
+    Add {
+        mesh: Mesh,
+        strokes: StrokeSet,
+    },
+}
+
+struct Request {
+    name: &'static str,
+    what: String,
+    camera: Camera,
+    op: Op,
+}
+
+impl Request {
+    fn run(&self, p: &Pipeline) -> anyhow::Result<EditOutcome> {
+        let (o, c) = (Options::default(), CancelToken::new());
+        let out = match &self.op {
+            Op::Generate(s) => p.generate(s, self.camera, &o, &c, &mut |_| {}),
+            Op::Edit { mesh, old, new } => p.edit(mesh, self.camera, old, new, &o, &c, &mut |_| {}),
+            Op::Add { mesh, strokes } => p.add(mesh, self.camera, strokes, &o, &c, &mut |_| {}),
+        };
+        out.with_context(|| format!("request {}", self.name))
+    }
+}
+
+/// The outline of the rectangle the real-file edits draw, at `size`.
+fn rectangle(size: u32) -> Bitmap {
+    let s = f64::from(size);
+    let (x0, x1) = ((s * 0.70) as i64, (s * 0.92) as i64);
+    let (y0, y1) = ((s * 0.15) as i64, (s * 0.55) as i64);
+    let mut b = Bitmap::new(size, size);
+    for x in x0..=x1 {
+        b.set(x, y0, true);
+        b.set(x, y1, true);
+    }
+    for y in y0..=y1 {
+        b.set(x0, y, true);
+        b.set(x1, y, true);
+    }
+    b
+}
+
+fn requests(p: &Pipeline, repo: &Path) -> anyhow::Result<Vec<Request>> {
+    let size = p.image_size();
+    let chair = repo.join("examples/sketches/chair.png");
+    let bytes = std::fs::read(&chair).with_context(|| format!("reading {}", chair.display()))?;
+    let sketch = meshpad_pipeline::input::read_sketch(&bytes, SketchKind::Drawing, size, "sketch")?;
+    let mut out = vec![Request {
+        name: "chair_generate",
+        what: "generate examples/sketches/chair.png, view top-front-left".into(),
+        camera: parse_view("top-front-left")?,
+        op: Op::Generate(sketch),
+    }];
+    let file = assimp_models().join("STL/sphereWithHole.stl");
+    if !file.is_file() {
+        bail!(
+            "{} not found (apt-get install assimp-testmodels, or set MESHPAD_ASSIMP_MODELS)",
+            file.display()
+        );
+    }
+    let mesh = super::common::read_mesh(&file)?;
+    let camera = parse_view("top-front")?;
+    let old = p.render_sketch(&mesh, camera)?;
+    let rect = rectangle(size);
+    let new = old.or(&rect)?;
+    out.push(Request {
+        name: "sphere_draw",
+        what: "edit STL/sphereWithHole.stl (285 faces), view top-front: a rectangle drawn on its render".into(),
+        camera,
+        op: Op::Edit {
+            mesh: mesh.clone(),
+            old: old.clone(),
+            new,
+        },
+    });
+    out.push(Request {
+        name: "sphere_add",
+        what: "add to STL/sphereWithHole.stl, view top-front: kept strokes its render, new strokes the rectangle".into(),
+        camera,
+        op: Op::Add {
+            mesh,
+            strokes: StrokeSet {
+                keep: old,
+                edit: rect,
+            },
+        },
+    });
+    Ok(out)
+}
+
+/// One run of one request.
+struct Sample {
+    wall_s: f64,
+    addition_s: f64,
+    rerank_s: f64,
+    stats: DecodeStats,
+    attention_s: Option<f64>,
+    result: EditOutcome,
+}
+
+impl Sample {
+    fn decode_s(&self) -> f64 {
+        self.stats.seconds - self.stats.prefill_seconds
+    }
+}
+
+/// Thread-seconds the backend spent in attention so far (the CPU backend's counter).
+pub type AttentionClock = Box<dyn Fn() -> f64>;
+
+/// Runs every request `rounds` times with and without prefix sharing, beside `batch8`
+/// (`tokens` per sequence) in each round.
+#[allow(clippy::too_many_arguments)]
+pub fn measure<B: Backend + Send + Sync>(
+    model: &Arc<AdditionModel<B>>,
+    backend: &Arc<B>,
+    deletion_dir: &Path,
+    batch8: &mut DecodeBatch<B>,
+    tokens: usize,
+    rounds: usize,
+    threads: usize,
+    attention: Option<&AttentionClock>,
+) -> anyhow::Result<Value>
+where
+    AdditionModel<B>: Send + Sync,
+{
+    let pipeline = |share: bool| -> anyhow::Result<(Pipeline, Arc<Recording<B>>)> {
+        let adder = Arc::new(Recording {
+            inner: LocalAdder::new(Arc::clone(model), DEFAULT_MAX_BATCH).with_prefix_sharing(share),
+            last: Mutex::new(DecodeStats::default()),
+        });
+        let deletion = DeletionModel::load(deletion_dir, Arc::clone(backend))
+            .with_context(|| format!("loading {}", deletion_dir.display()))?;
+        let deleter = LocalDeleter::new(deletion);
+        let p = Pipeline::new(Arc::new(deleter), Arc::clone(&adder) as Arc<dyn Adder>)?;
+        Ok((p, adder))
+    };
+    let shared = pipeline(true)?;
+    let own = pipeline(false)?;
+    let reqs = requests(&shared.0, Path::new("."))?;
+    let sample =
+        |(p, rec): &(Pipeline, Arc<Recording<B>>), r: &Request| -> anyhow::Result<Sample> {
+            let a0 = attention.map(|a| a());
+            let t = Instant::now();
+            let result = r.run(p)?;
+            let wall_s = t.elapsed().as_secs_f64();
+            let stage = |n: &str| {
+                result
+                    .timings
+                    .stages
+                    .iter()
+                    .filter(|s| s.name == n)
+                    .map(|s| s.ms / 1e3)
+                    .sum::<f64>()
+            };
+            Ok(Sample {
+                wall_s,
+                addition_s: stage("addition"),
+                rerank_s: stage("rerank"),
+                stats: *rec.last.lock().unwrap_or_else(PoisonError::into_inner),
+                attention_s: a0.zip(attention).map(|(a0, a)| a() - a0),
+                result,
+            })
+        };
+    // Warm-up: page in the weights, the caches, the renderer.
+    for r in &reqs {
+        sample(&shared, r)?;
+    }
+    let mut b8 = Vec::with_capacity(rounds);
+    let mut runs: Vec<(Vec<Sample>, Vec<Sample>)> =
+        reqs.iter().map(|_| Default::default()).collect();
+    for round in 0..rounds {
+        b8.push(decode_rate(batch8, 8, true, tokens)?);
+        for (r, (s, o)) in reqs.iter().zip(&mut runs) {
+            if round % 2 == 0 {
+                s.push(sample(&shared, r)?);
+                o.push(sample(&own, r)?);
+            } else {
+                o.push(sample(&own, r)?);
+                s.push(sample(&shared, r)?);
+            }
+        }
+    }
+    let mut out = serde_json::Map::new();
+    out.insert("request_rounds".into(), json!(rounds));
+    out.insert(
+        "request_batch8_tokens_per_s".into(),
+        json!(round2(median(b8.clone()))),
+    );
+    for (r, (s, o)) in reqs.iter().zip(&runs) {
+        out.insert(r.name.into(), report(r, s, o, &b8, threads));
+    }
+    Ok(Value::Object(out))
+}
+
+fn report(r: &Request, s: &[Sample], o: &[Sample], b8: &[f64], threads: usize) -> Value {
+    let med = |xs: &[Sample], f: &dyn Fn(&Sample) -> f64| median(xs.iter().map(f).collect());
+    let ms = |xs: &[Sample], f: &dyn Fn(&Sample) -> f64| round2(med(xs, f) * 1e3);
+    let ratio = |f: &dyn Fn(&Sample, f64) -> f64| {
+        round2(median(s.iter().zip(b8).map(|(x, &b)| f(x, b)).collect()))
+    };
+    let first = &s[0];
+    // The same tokens with and without sharing, in every round.
+    let same = s
+        .iter()
+        .chain(o)
+        .all(|x| x.result.mesh == first.result.mesh && x.stats.tokens == first.stats.tokens);
+    // Occupancy of the round with the median wall time.
+    let mut order: Vec<usize> = (0..s.len()).collect();
+    order.sort_by(|&a, &b| s[a].wall_s.total_cmp(&s[b].wall_s));
+    let mid = &s[order[order.len() / 2]];
+    let candidates = mid.result.stats.candidates.max(1);
+    let occupancy: Vec<Value> = mid
+        .stats
+        .occupancy
+        .iter()
+        .enumerate()
+        .filter(|(_, b)| b.steps > 0)
+        .map(|(i, b)| {
+            json!({
+                "live": i + 1,
+                "steps": b.steps,
+                "ms": round2(b.seconds * 1e3),
+                "tokens": b.tokens,
+                "tokens_per_s": round2(b.tokens as f64 / b.seconds.max(1e-9)),
+            })
+        })
+        .collect();
+    let below: f64 = mid.stats.occupancy[..candidates.min(mid.stats.occupancy.len()) - 1]
+        .iter()
+        .map(|b| b.seconds)
+        .sum();
+    let tokens = first.stats.tokens as f64;
+    let mut v = json!({
+        "what": r.what,
+        "candidates": first.result.stats.candidates,
+        "kept_faces": first.result.kept_faces,
+        "faces_added": first.result.stats.faces_added,
+        "tokens": first.stats.tokens,
+        "same_result_without_sharing": same,
+        "wall_ms": ms(s, &|x| x.wall_s),
+        "wall_ms_range": [
+            round2(s.iter().map(|x| x.wall_s).fold(f64::INFINITY, f64::min) * 1e3),
+            round2(s.iter().map(|x| x.wall_s).fold(0.0, f64::max) * 1e3),
+        ],
+        "addition_ms": ms(s, &|x| x.addition_s),
+        "rerank_ms": ms(s, &|x| x.rerank_s),
+        "other_stages_ms": ms(s, &|x| x.wall_s - x.addition_s - x.rerank_s),
+        "prefill_ms": ms(s, &|x| x.stats.prefill_seconds),
+        "prefills": first.stats.prefills,
+        "decode_ms": ms(s, &|x| x.decode_s()),
+        "decode_steps": first.stats.steps,
+        "decode_tokens_per_s": round2(med(s, &|x| tokens / x.decode_s())),
+        "addition_tokens_per_s": round2(med(s, &|x| tokens / x.addition_s)),
+        "decode_vs_batch8": ratio(&|x, b| tokens / x.decode_s() / b),
+        "addition_vs_batch8": ratio(&|x, b| tokens / x.addition_s / b),
+        "decode_share_below_full_width": round2(below / mid.decode_s()),
+        "occupancy_median_round": occupancy,
+        "unshared_wall_ms": ms(o, &|x| x.wall_s),
+        "unshared_prefill_ms": ms(o, &|x| x.stats.prefill_seconds),
+        "unshared_prefills": o[0].stats.prefills,
+        "sharing_wall_speedup": round2(median(
+            s.iter().zip(o).map(|(a, b)| b.wall_s / a.wall_s).collect()
+        )),
+    });
+    if first.attention_s.is_some() {
+        // Attention's share of the cores over the addition stage (prefill and decode).
+        v["attention_share_of_addition"] = json!(round2(med(s, &|x| {
+            x.attention_s.unwrap_or(0.0) / (x.addition_s * threads as f64)
+        })));
+    }
+    v
+}
+
+fn round2(x: f64) -> f64 {
+    (x * 100.0).round() / 100.0
+}
