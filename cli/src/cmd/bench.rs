@@ -9,7 +9,8 @@
 //! rounds and the ratios the medians of each round's own ratio, side by side in time. One
 //! batch of capacity 1 and one of capacity 8 serve every round (after a warm-up round of
 //! each), as a service keeps its batch, so the rounds time decoding, not first-touch page
-//! faults of fresh caches; `prefill_ms` is a prefill into a warm slot of such a batch.
+//! faults of fresh caches; `prefill_ms` is a prefill into a warm slot of such a batch (with
+//! prefix sharing off, so that the slot's own copy of the same prefix is not reused).
 //! `eos` is masked until that many tokens exist (the request's
 //! `min_new_tokens`), which is how the reference forces past `eos` too (it takes the best
 //! non-`eos` token). Batch 8 runs eight such requests (different sketches) in one batch and
@@ -28,6 +29,9 @@
 //! evaluation view), reported as `view` in the output; the reference gets the same. The
 //! deletion model's vertex features are computed once from the deletion sketch with
 //! `meshpad_sketch::vertex_features` in that view, outside the timed calls.
+//!
+//! `--requests` adds real requests through the shipped recipe, stage by stage, beside batch
+//! 8 (`bench_requests.rs`).
 //!
 //! Weights: `--model DIR` (an addition model directory), else `models/addition` if present,
 //! else a randomly initialised default-config model (seed 0, BF16) written to a temporary
@@ -525,6 +529,8 @@ where
     // Prefill into a batch's warm cache slot (a service's steady state); the first add
     // pages the slot and the weights in and is not timed.
     let mut pb = DecodeBatch::new(Arc::clone(&model), 1)?;
+    // Each add prefills: the free slot still holds the same prefix, which would be reused.
+    pb.set_prefix_sharing(false);
     let mut prefill = || -> anyhow::Result<()> {
         let id = pb.add(&request(&cfg, 0, true, 0))?;
         pb.remove(id)?;
