@@ -222,6 +222,7 @@ fn the_orchestrators_glb_passes_the_khronos_validator() {
                 new_sketch: std::fs::read(repo().join("examples/sketches/table.png")).unwrap(),
                 sampling,
                 output,
+                deletion_rule: None,
             })
             .await
             .unwrap()

@@ -174,7 +174,7 @@ def main():
         f"{names[1]} {pairs[:, 1].mean():.3f}; mean diff ({names[0]} - {names[1]}) "
         f"{diff.mean():+.3f}, bootstrap 95% [{lo:+.3f}, {hi:+.3f}] "
         f"({args.resamples} resamples, seed {args.seed}); "
-        f"{names[0]} better on {(diff < 0).sum()}, worse on {(diff > 0).sum()}"
+        f"{names[0]} lower on {(diff < 0).sum()}, higher on {(diff > 0).sum()}"
     )
 
 

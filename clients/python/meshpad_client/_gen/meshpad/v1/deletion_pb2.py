@@ -25,7 +25,7 @@ _sym_db = _symbol_database.Default()
 from . import types_pb2 as meshpad_dot_v1_dot_types__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x19meshpad/v1/deletion.proto\x12\nmeshpad.v1\x1a\x16meshpad/v1/types.proto\"\x80\x01\n\x0f\x44\x65letionRequest\x12\"\n\x04mesh\x18\x01 \x01(\x0b\x32\x14.meshpad.v1.GridMesh\x12)\n\x07strokes\x18\x02 \x01(\x0b\x32\x18.meshpad.v1.StrokePlanes\x12\x1e\n\x04view\x18\x03 \x01(\x0b\x32\x10.meshpad.v1.View\"z\n\x10\x44\x65letionResponse\x12\"\n\x04kept\x18\x01 \x01(\x0b\x32\x14.meshpad.v1.GridMesh\x12\x15\n\rremoved_faces\x18\x02 \x03(\r\x12\x13\n\x0bvertex_prob\x18\x03 \x03(\x02\x12\x16\n\x0evertex_deleted\x18\x04 \x03(\x08\x32\x8c\x01\n\x08\x44\x65letion\x12;\n\x04Info\x12\x1c.meshpad.v1.ModelInfoRequest\x1a\x15.meshpad.v1.ModelInfo\x12\x43\n\x06\x44\x65lete\x12\x1b.meshpad.v1.DeletionRequest\x1a\x1c.meshpad.v1.DeletionResponseb\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x19meshpad/v1/deletion.proto\x12\nmeshpad.v1\x1a\x16meshpad/v1/types.proto\"\x9c\x01\n\x0f\x44\x65letionRequest\x12\"\n\x04mesh\x18\x01 \x01(\x0b\x32\x14.meshpad.v1.GridMesh\x12)\n\x07strokes\x18\x02 \x01(\x0b\x32\x18.meshpad.v1.StrokePlanes\x12\x1e\n\x04view\x18\x03 \x01(\x0b\x32\x10.meshpad.v1.View\x12\x11\n\x04rule\x18\x04 \x01(\tH\x00\x88\x01\x01\x42\x07\n\x05_rule\"\x91\x01\n\x10\x44\x65letionResponse\x12\"\n\x04kept\x18\x01 \x01(\x0b\x32\x14.meshpad.v1.GridMesh\x12\x15\n\rremoved_faces\x18\x02 \x03(\r\x12\x13\n\x0bvertex_prob\x18\x03 \x03(\x02\x12\x16\n\x0evertex_deleted\x18\x04 \x03(\x08\x12\x15\n\rvertex_hidden\x18\x05 \x03(\x08\x32\x8c\x01\n\x08\x44\x65letion\x12;\n\x04Info\x12\x1c.meshpad.v1.ModelInfoRequest\x1a\x15.meshpad.v1.ModelInfo\x12\x43\n\x06\x44\x65lete\x12\x1b.meshpad.v1.DeletionRequest\x1a\x1c.meshpad.v1.DeletionResponseb\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -33,9 +33,9 @@ _builder.BuildTopDescriptorsAndMessages(DESCRIPTOR, 'meshpad.v1.deletion_pb2', _
 if not _descriptor._USE_C_DESCRIPTORS:
   DESCRIPTOR._loaded_options = None
   _globals['_DELETIONREQUEST']._serialized_start=66
-  _globals['_DELETIONREQUEST']._serialized_end=194
-  _globals['_DELETIONRESPONSE']._serialized_start=196
-  _globals['_DELETIONRESPONSE']._serialized_end=318
-  _globals['_DELETION']._serialized_start=321
-  _globals['_DELETION']._serialized_end=461
+  _globals['_DELETIONREQUEST']._serialized_end=222
+  _globals['_DELETIONRESPONSE']._serialized_start=225
+  _globals['_DELETIONRESPONSE']._serialized_end=370
+  _globals['_DELETION']._serialized_start=373
+  _globals['_DELETION']._serialized_end=513
 # @@protoc_insertion_point(module_scope)

@@ -25,7 +25,7 @@ _sym_db = _symbol_database.Default()
 from . import types_pb2 as meshpad_dot_v1_dot_types__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1dmeshpad/v1/orchestrator.proto\x12\nmeshpad.v1\x1a\x16meshpad/v1/types.proto\"\x88\x01\n\x0fGenerateRequest\x12\"\n\x06sketch\x18\x01 \x01(\x0b\x32\x12.meshpad.v1.Sketch\x12&\n\x08sampling\x18\x02 \x01(\x0b\x32\x14.meshpad.v1.Sampling\x12)\n\x06output\x18\x03 \x01(\x0b\x32\x19.meshpad.v1.OutputOptions\"\xc8\x01\n\x0b\x45\x64itRequest\x12\x1e\n\x04mesh\x18\x01 \x01(\x0b\x32\x10.meshpad.v1.Mesh\x12\x1e\n\x04view\x18\x02 \x01(\x0b\x32\x10.meshpad.v1.View\x12\x12\n\nold_sketch\x18\x03 \x01(\x0c\x12\x12\n\nnew_sketch\x18\x04 \x01(\x0c\x12&\n\x08sampling\x18\x05 \x01(\x0b\x32\x14.meshpad.v1.Sampling\x12)\n\x06output\x18\x06 \x01(\x0b\x32\x19.meshpad.v1.OutputOptions\"\xa3\x01\n\nAddRequest\x12\x1e\n\x04mesh\x18\x01 \x01(\x0b\x32\x10.meshpad.v1.Mesh\x12\"\n\x06sketch\x18\x02 \x01(\x0b\x32\x12.meshpad.v1.Sketch\x12&\n\x08sampling\x18\x03 \x01(\x0b\x32\x14.meshpad.v1.Sampling\x12)\n\x06output\x18\x04 \x01(\x0b\x32\x19.meshpad.v1.OutputOptions\"~\n\rDeleteRequest\x12\x1e\n\x04mesh\x18\x01 \x01(\x0b\x32\x10.meshpad.v1.Mesh\x12\"\n\x06sketch\x18\x02 \x01(\x0b\x32\x12.meshpad.v1.Sketch\x12)\n\x06output\x18\x03 \x01(\x0b\x32\x19.meshpad.v1.OutputOptions\"U\n\x13RenderSketchRequest\x12\x1e\n\x04mesh\x18\x01 \x01(\x0b\x32\x10.meshpad.v1.Mesh\x12\x1e\n\x04view\x18\x02 \x01(\x0b\x32\x10.meshpad.v1.View\"o\n\rImportRequest\x12\x0c\n\x04\x64\x61ta\x18\x01 \x01(\x0c\x12\x0e\n\x06\x66ormat\x18\x02 \x01(\t\x12\x1e\n\x04view\x18\x03 \x01(\x0b\x32\x10.meshpad.v1.View\x12 \n\x05\x66rame\x18\x04 \x01(\x0e\x32\x11.meshpad.v1.Frame\"h\n\x0eImportResponse\x12\x1e\n\x04mesh\x18\x01 \x01(\x0b\x32\x10.meshpad.v1.Mesh\x12\"\n\x06sketch\x18\x02 \x01(\x0b\x32\x12.meshpad.v1.Sketch\x12\x12\n\ngrid_faces\x18\x03 \x01(\r\"\xc3\x02\n\x0cSequenceStep\x12\x1f\n\x05start\x18\x01 \x01(\x0b\x32\x10.meshpad.v1.Mesh\x12\x1e\n\x04view\x18\x02 \x01(\x0b\x32\x10.meshpad.v1.View\x12&\n\x08sampling\x18\x03 \x01(\x0b\x32\x14.meshpad.v1.Sampling\x12)\n\x06output\x18\x04 \x01(\x0b\x32\x19.meshpad.v1.OutputOptions\x12&\n\x08generate\x18\x05 \x01(\x0b\x32\x12.meshpad.v1.SketchH\x00\x12(\n\x04\x65\x64it\x18\x06 \x01(\x0b\x32\x18.meshpad.v1.EditSketchesH\x00\x12!\n\x03\x61\x64\x64\x18\x07 \x01(\x0b\x32\x12.meshpad.v1.SketchH\x00\x12$\n\x06\x64\x65lete\x18\x08 \x01(\x0b\x32\x12.meshpad.v1.SketchH\x00\x42\x04\n\x02op\"6\n\x0c\x45\x64itSketches\x12\x12\n\nold_sketch\x18\x01 \x01(\x0c\x12\x12\n\nnew_sketch\x18\x02 \x01(\x0c\"G\n\x0eSequenceResult\x12\r\n\x05index\x18\x01 \x01(\r\x12&\n\x06result\x18\x02 \x01(\x0b\x32\x16.meshpad.v1.EditResult2\xcd\x03\n\x0cOrchestrator\x12?\n\x08Generate\x12\x1b.meshpad.v1.GenerateRequest\x1a\x16.meshpad.v1.EditResult\x12\x37\n\x04\x45\x64it\x12\x17.meshpad.v1.EditRequest\x1a\x16.meshpad.v1.EditResult\x12\x35\n\x03\x41\x64\x64\x12\x16.meshpad.v1.AddRequest\x1a\x16.meshpad.v1.EditResult\x12;\n\x06\x44\x65lete\x12\x19.meshpad.v1.DeleteRequest\x1a\x16.meshpad.v1.EditResult\x12\x43\n\x0cRenderSketch\x12\x1f.meshpad.v1.RenderSketchRequest\x1a\x12.meshpad.v1.Sketch\x12?\n\x06Import\x12\x19.meshpad.v1.ImportRequest\x1a\x1a.meshpad.v1.ImportResponse\x12I\n\rApplySequence\x12\x18.meshpad.v1.SequenceStep\x1a\x1a.meshpad.v1.SequenceResult(\x01\x30\x01\x62\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1dmeshpad/v1/orchestrator.proto\x12\nmeshpad.v1\x1a\x16meshpad/v1/types.proto\"\x88\x01\n\x0fGenerateRequest\x12\"\n\x06sketch\x18\x01 \x01(\x0b\x32\x12.meshpad.v1.Sketch\x12&\n\x08sampling\x18\x02 \x01(\x0b\x32\x14.meshpad.v1.Sampling\x12)\n\x06output\x18\x03 \x01(\x0b\x32\x19.meshpad.v1.OutputOptions\"\xf6\x01\n\x0b\x45\x64itRequest\x12\x1e\n\x04mesh\x18\x01 \x01(\x0b\x32\x10.meshpad.v1.Mesh\x12\x1e\n\x04view\x18\x02 \x01(\x0b\x32\x10.meshpad.v1.View\x12\x12\n\nold_sketch\x18\x03 \x01(\x0c\x12\x12\n\nnew_sketch\x18\x04 \x01(\x0c\x12&\n\x08sampling\x18\x05 \x01(\x0b\x32\x14.meshpad.v1.Sampling\x12)\n\x06output\x18\x06 \x01(\x0b\x32\x19.meshpad.v1.OutputOptions\x12\x1a\n\rdeletion_rule\x18\x07 \x01(\tH\x00\x88\x01\x01\x42\x10\n\x0e_deletion_rule\"\xa3\x01\n\nAddRequest\x12\x1e\n\x04mesh\x18\x01 \x01(\x0b\x32\x10.meshpad.v1.Mesh\x12\"\n\x06sketch\x18\x02 \x01(\x0b\x32\x12.meshpad.v1.Sketch\x12&\n\x08sampling\x18\x03 \x01(\x0b\x32\x14.meshpad.v1.Sampling\x12)\n\x06output\x18\x04 \x01(\x0b\x32\x19.meshpad.v1.OutputOptions\"\xac\x01\n\rDeleteRequest\x12\x1e\n\x04mesh\x18\x01 \x01(\x0b\x32\x10.meshpad.v1.Mesh\x12\"\n\x06sketch\x18\x02 \x01(\x0b\x32\x12.meshpad.v1.Sketch\x12)\n\x06output\x18\x03 \x01(\x0b\x32\x19.meshpad.v1.OutputOptions\x12\x1a\n\rdeletion_rule\x18\x04 \x01(\tH\x00\x88\x01\x01\x42\x10\n\x0e_deletion_rule\"U\n\x13RenderSketchRequest\x12\x1e\n\x04mesh\x18\x01 \x01(\x0b\x32\x10.meshpad.v1.Mesh\x12\x1e\n\x04view\x18\x02 \x01(\x0b\x32\x10.meshpad.v1.View\"o\n\rImportRequest\x12\x0c\n\x04\x64\x61ta\x18\x01 \x01(\x0c\x12\x0e\n\x06\x66ormat\x18\x02 \x01(\t\x12\x1e\n\x04view\x18\x03 \x01(\x0b\x32\x10.meshpad.v1.View\x12 \n\x05\x66rame\x18\x04 \x01(\x0e\x32\x11.meshpad.v1.Frame\"h\n\x0eImportResponse\x12\x1e\n\x04mesh\x18\x01 \x01(\x0b\x32\x10.meshpad.v1.Mesh\x12\"\n\x06sketch\x18\x02 \x01(\x0b\x32\x12.meshpad.v1.Sketch\x12\x12\n\ngrid_faces\x18\x03 \x01(\r\"\xf1\x02\n\x0cSequenceStep\x12\x1f\n\x05start\x18\x01 \x01(\x0b\x32\x10.meshpad.v1.Mesh\x12\x1e\n\x04view\x18\x02 \x01(\x0b\x32\x10.meshpad.v1.View\x12&\n\x08sampling\x18\x03 \x01(\x0b\x32\x14.meshpad.v1.Sampling\x12)\n\x06output\x18\x04 \x01(\x0b\x32\x19.meshpad.v1.OutputOptions\x12&\n\x08generate\x18\x05 \x01(\x0b\x32\x12.meshpad.v1.SketchH\x00\x12(\n\x04\x65\x64it\x18\x06 \x01(\x0b\x32\x18.meshpad.v1.EditSketchesH\x00\x12!\n\x03\x61\x64\x64\x18\x07 \x01(\x0b\x32\x12.meshpad.v1.SketchH\x00\x12$\n\x06\x64\x65lete\x18\x08 \x01(\x0b\x32\x12.meshpad.v1.SketchH\x00\x12\x1a\n\rdeletion_rule\x18\t \x01(\tH\x01\x88\x01\x01\x42\x04\n\x02opB\x10\n\x0e_deletion_rule\"6\n\x0c\x45\x64itSketches\x12\x12\n\nold_sketch\x18\x01 \x01(\x0c\x12\x12\n\nnew_sketch\x18\x02 \x01(\x0c\"G\n\x0eSequenceResult\x12\r\n\x05index\x18\x01 \x01(\r\x12&\n\x06result\x18\x02 \x01(\x0b\x32\x16.meshpad.v1.EditResult2\xcd\x03\n\x0cOrchestrator\x12?\n\x08Generate\x12\x1b.meshpad.v1.GenerateRequest\x1a\x16.meshpad.v1.EditResult\x12\x37\n\x04\x45\x64it\x12\x17.meshpad.v1.EditRequest\x1a\x16.meshpad.v1.EditResult\x12\x35\n\x03\x41\x64\x64\x12\x16.meshpad.v1.AddRequest\x1a\x16.meshpad.v1.EditResult\x12;\n\x06\x44\x65lete\x12\x19.meshpad.v1.DeleteRequest\x1a\x16.meshpad.v1.EditResult\x12\x43\n\x0cRenderSketch\x12\x1f.meshpad.v1.RenderSketchRequest\x1a\x12.meshpad.v1.Sketch\x12?\n\x06Import\x12\x19.meshpad.v1.ImportRequest\x1a\x1a.meshpad.v1.ImportResponse\x12I\n\rApplySequence\x12\x18.meshpad.v1.SequenceStep\x1a\x1a.meshpad.v1.SequenceResult(\x01\x30\x01\x62\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -35,23 +35,23 @@ if not _descriptor._USE_C_DESCRIPTORS:
   _globals['_GENERATEREQUEST']._serialized_start=70
   _globals['_GENERATEREQUEST']._serialized_end=206
   _globals['_EDITREQUEST']._serialized_start=209
-  _globals['_EDITREQUEST']._serialized_end=409
-  _globals['_ADDREQUEST']._serialized_start=412
-  _globals['_ADDREQUEST']._serialized_end=575
-  _globals['_DELETEREQUEST']._serialized_start=577
-  _globals['_DELETEREQUEST']._serialized_end=703
-  _globals['_RENDERSKETCHREQUEST']._serialized_start=705
-  _globals['_RENDERSKETCHREQUEST']._serialized_end=790
-  _globals['_IMPORTREQUEST']._serialized_start=792
-  _globals['_IMPORTREQUEST']._serialized_end=903
-  _globals['_IMPORTRESPONSE']._serialized_start=905
-  _globals['_IMPORTRESPONSE']._serialized_end=1009
-  _globals['_SEQUENCESTEP']._serialized_start=1012
-  _globals['_SEQUENCESTEP']._serialized_end=1335
-  _globals['_EDITSKETCHES']._serialized_start=1337
-  _globals['_EDITSKETCHES']._serialized_end=1391
-  _globals['_SEQUENCERESULT']._serialized_start=1393
-  _globals['_SEQUENCERESULT']._serialized_end=1464
-  _globals['_ORCHESTRATOR']._serialized_start=1467
-  _globals['_ORCHESTRATOR']._serialized_end=1928
+  _globals['_EDITREQUEST']._serialized_end=455
+  _globals['_ADDREQUEST']._serialized_start=458
+  _globals['_ADDREQUEST']._serialized_end=621
+  _globals['_DELETEREQUEST']._serialized_start=624
+  _globals['_DELETEREQUEST']._serialized_end=796
+  _globals['_RENDERSKETCHREQUEST']._serialized_start=798
+  _globals['_RENDERSKETCHREQUEST']._serialized_end=883
+  _globals['_IMPORTREQUEST']._serialized_start=885
+  _globals['_IMPORTREQUEST']._serialized_end=996
+  _globals['_IMPORTRESPONSE']._serialized_start=998
+  _globals['_IMPORTRESPONSE']._serialized_end=1102
+  _globals['_SEQUENCESTEP']._serialized_start=1105
+  _globals['_SEQUENCESTEP']._serialized_end=1474
+  _globals['_EDITSKETCHES']._serialized_start=1476
+  _globals['_EDITSKETCHES']._serialized_end=1530
+  _globals['_SEQUENCERESULT']._serialized_start=1532
+  _globals['_SEQUENCERESULT']._serialized_end=1603
+  _globals['_ORCHESTRATOR']._serialized_start=1606
+  _globals['_ORCHESTRATOR']._serialized_end=2067
 # @@protoc_insertion_point(module_scope)

@@ -17,20 +17,22 @@ class GenerateRequest(_message.Message):
     def __init__(self, sketch: _Optional[_Union[_types_pb2.Sketch, _Mapping]] = ..., sampling: _Optional[_Union[_types_pb2.Sampling, _Mapping]] = ..., output: _Optional[_Union[_types_pb2.OutputOptions, _Mapping]] = ...) -> None: ...
 
 class EditRequest(_message.Message):
-    __slots__ = ("mesh", "view", "old_sketch", "new_sketch", "sampling", "output")
+    __slots__ = ("mesh", "view", "old_sketch", "new_sketch", "sampling", "output", "deletion_rule")
     MESH_FIELD_NUMBER: _ClassVar[int]
     VIEW_FIELD_NUMBER: _ClassVar[int]
     OLD_SKETCH_FIELD_NUMBER: _ClassVar[int]
     NEW_SKETCH_FIELD_NUMBER: _ClassVar[int]
     SAMPLING_FIELD_NUMBER: _ClassVar[int]
     OUTPUT_FIELD_NUMBER: _ClassVar[int]
+    DELETION_RULE_FIELD_NUMBER: _ClassVar[int]
     mesh: _types_pb2.Mesh
     view: _types_pb2.View
     old_sketch: bytes
     new_sketch: bytes
     sampling: _types_pb2.Sampling
     output: _types_pb2.OutputOptions
-    def __init__(self, mesh: _Optional[_Union[_types_pb2.Mesh, _Mapping]] = ..., view: _Optional[_Union[_types_pb2.View, _Mapping]] = ..., old_sketch: _Optional[bytes] = ..., new_sketch: _Optional[bytes] = ..., sampling: _Optional[_Union[_types_pb2.Sampling, _Mapping]] = ..., output: _Optional[_Union[_types_pb2.OutputOptions, _Mapping]] = ...) -> None: ...
+    deletion_rule: str
+    def __init__(self, mesh: _Optional[_Union[_types_pb2.Mesh, _Mapping]] = ..., view: _Optional[_Union[_types_pb2.View, _Mapping]] = ..., old_sketch: _Optional[bytes] = ..., new_sketch: _Optional[bytes] = ..., sampling: _Optional[_Union[_types_pb2.Sampling, _Mapping]] = ..., output: _Optional[_Union[_types_pb2.OutputOptions, _Mapping]] = ..., deletion_rule: _Optional[str] = ...) -> None: ...
 
 class AddRequest(_message.Message):
     __slots__ = ("mesh", "sketch", "sampling", "output")
@@ -45,14 +47,16 @@ class AddRequest(_message.Message):
     def __init__(self, mesh: _Optional[_Union[_types_pb2.Mesh, _Mapping]] = ..., sketch: _Optional[_Union[_types_pb2.Sketch, _Mapping]] = ..., sampling: _Optional[_Union[_types_pb2.Sampling, _Mapping]] = ..., output: _Optional[_Union[_types_pb2.OutputOptions, _Mapping]] = ...) -> None: ...
 
 class DeleteRequest(_message.Message):
-    __slots__ = ("mesh", "sketch", "output")
+    __slots__ = ("mesh", "sketch", "output", "deletion_rule")
     MESH_FIELD_NUMBER: _ClassVar[int]
     SKETCH_FIELD_NUMBER: _ClassVar[int]
     OUTPUT_FIELD_NUMBER: _ClassVar[int]
+    DELETION_RULE_FIELD_NUMBER: _ClassVar[int]
     mesh: _types_pb2.Mesh
     sketch: _types_pb2.Sketch
     output: _types_pb2.OutputOptions
-    def __init__(self, mesh: _Optional[_Union[_types_pb2.Mesh, _Mapping]] = ..., sketch: _Optional[_Union[_types_pb2.Sketch, _Mapping]] = ..., output: _Optional[_Union[_types_pb2.OutputOptions, _Mapping]] = ...) -> None: ...
+    deletion_rule: str
+    def __init__(self, mesh: _Optional[_Union[_types_pb2.Mesh, _Mapping]] = ..., sketch: _Optional[_Union[_types_pb2.Sketch, _Mapping]] = ..., output: _Optional[_Union[_types_pb2.OutputOptions, _Mapping]] = ..., deletion_rule: _Optional[str] = ...) -> None: ...
 
 class RenderSketchRequest(_message.Message):
     __slots__ = ("mesh", "view")
@@ -85,7 +89,7 @@ class ImportResponse(_message.Message):
     def __init__(self, mesh: _Optional[_Union[_types_pb2.Mesh, _Mapping]] = ..., sketch: _Optional[_Union[_types_pb2.Sketch, _Mapping]] = ..., grid_faces: _Optional[int] = ...) -> None: ...
 
 class SequenceStep(_message.Message):
-    __slots__ = ("start", "view", "sampling", "output", "generate", "edit", "add", "delete")
+    __slots__ = ("start", "view", "sampling", "output", "generate", "edit", "add", "delete", "deletion_rule")
     START_FIELD_NUMBER: _ClassVar[int]
     VIEW_FIELD_NUMBER: _ClassVar[int]
     SAMPLING_FIELD_NUMBER: _ClassVar[int]
@@ -94,6 +98,7 @@ class SequenceStep(_message.Message):
     EDIT_FIELD_NUMBER: _ClassVar[int]
     ADD_FIELD_NUMBER: _ClassVar[int]
     DELETE_FIELD_NUMBER: _ClassVar[int]
+    DELETION_RULE_FIELD_NUMBER: _ClassVar[int]
     start: _types_pb2.Mesh
     view: _types_pb2.View
     sampling: _types_pb2.Sampling
@@ -102,7 +107,8 @@ class SequenceStep(_message.Message):
     edit: EditSketches
     add: _types_pb2.Sketch
     delete: _types_pb2.Sketch
-    def __init__(self, start: _Optional[_Union[_types_pb2.Mesh, _Mapping]] = ..., view: _Optional[_Union[_types_pb2.View, _Mapping]] = ..., sampling: _Optional[_Union[_types_pb2.Sampling, _Mapping]] = ..., output: _Optional[_Union[_types_pb2.OutputOptions, _Mapping]] = ..., generate: _Optional[_Union[_types_pb2.Sketch, _Mapping]] = ..., edit: _Optional[_Union[EditSketches, _Mapping]] = ..., add: _Optional[_Union[_types_pb2.Sketch, _Mapping]] = ..., delete: _Optional[_Union[_types_pb2.Sketch, _Mapping]] = ...) -> None: ...
+    deletion_rule: str
+    def __init__(self, start: _Optional[_Union[_types_pb2.Mesh, _Mapping]] = ..., view: _Optional[_Union[_types_pb2.View, _Mapping]] = ..., sampling: _Optional[_Union[_types_pb2.Sampling, _Mapping]] = ..., output: _Optional[_Union[_types_pb2.OutputOptions, _Mapping]] = ..., generate: _Optional[_Union[_types_pb2.Sketch, _Mapping]] = ..., edit: _Optional[_Union[EditSketches, _Mapping]] = ..., add: _Optional[_Union[_types_pb2.Sketch, _Mapping]] = ..., delete: _Optional[_Union[_types_pb2.Sketch, _Mapping]] = ..., deletion_rule: _Optional[str] = ...) -> None: ...
 
 class EditSketches(_message.Message):
     __slots__ = ("old_sketch", "new_sketch")
