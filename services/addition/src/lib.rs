@@ -113,7 +113,7 @@ impl AdditionService {
 async fn until_done(rx: &mut mpsc::UnboundedReceiver<Event>) -> Result<Added, Status> {
     while let Some(e) = rx.recv().await {
         if let Event::Done(r) = e {
-            return r.map_err(|e| status::from_model(&e, "addition"));
+            return (*r).map_err(|e| status::from_model(&e, "addition"));
         }
     }
     Err(Status::internal("the batching thread dropped the request"))
@@ -190,7 +190,7 @@ impl pb::addition_server::Addition for AdditionService {
                             })),
                         },
                         Event::Done(r) => {
-                            return r
+                            return (*r)
                                 .map(|a| pb::AdditionEvent {
                                     event: Some(pb::addition_event::Event::Done(
                                         convert::addition_response_pb(&a),

@@ -39,8 +39,9 @@ pub enum Event {
         /// Candidates finished.
         finished: usize,
     },
-    /// The last event: every candidate, or why the request failed.
-    Done(Result<Added, ModelError>),
+    /// The last event: every candidate, or why the request failed (boxed: the decoding
+    /// totals are large beside the other events).
+    Done(Box<Result<Added, ModelError>>),
 }
 
 /// A validated request on its way to the batch.
@@ -233,7 +234,7 @@ impl<B: Backend> Loop<B> {
         self.waiting
             .fetch_sub(before - self.queue.len(), Ordering::SeqCst);
         match result {
-            Some(r) => a.send(Event::Done(r)),
+            Some(r) => a.send(Event::Done(Box::new(r))),
             None => a
                 .job
                 .span
