@@ -29,6 +29,20 @@ for f in "$tmp"/meshpad/v1/*.py "$tmp"/meshpad/v1/*.pyi; do
     sed -E 's/^from meshpad\.v1 import /from . import /' "$f" >"$f.new"
     mv "$f.new" "$f"
 done
+# The package is a client: protoc's server half (the Servicer base classes, whose methods only
+# raise NotImplementedError, and add_*Servicer_to_server) is dropped, so nothing in it is a stub.
+"$python" - "$tmp"/meshpad/v1/*_pb2_grpc.py <<'PY'
+import re, sys
+server = re.compile(r"(class \w+Servicer\b|def add_\w+Servicer_to_server\b)")
+for path in sys.argv[1:]:
+    kept, skip = [], False
+    for line in open(path).read().splitlines(keepends=True):
+        if line.strip() and not line[0].isspace():
+            skip = bool(server.match(line))
+        if not skip:
+            kept.append(line)
+    open(path, "w").write("".join(kept))
+PY
 touch "$tmp/__init__.py" "$tmp/meshpad/__init__.py" "$tmp/meshpad/v1/__init__.py"
 
 rm -rf "$out"

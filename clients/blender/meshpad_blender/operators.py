@@ -81,19 +81,19 @@ class _Call:
 
 
 class _MeshPadOperator:
-    """What the three operators share: the blocking and the modal way of making the call."""
+    """What the three operators share: the blocking and the modal way of making the call.
+
+    Each operator mixing it in defines two methods:
+
+    - ``prepare(context) -> Callable[[client], result]`` reads the inputs (main thread) and
+      returns the call to make with a client (any thread);
+    - ``apply(context, result) -> str`` puts the result into Blender (main thread) and returns
+      the report's text.
+    """
 
     bl_options = {"REGISTER", "UNDO"}
     # What the status bar says while waiting.
     doing = "working"
-
-    def prepare(self, context: bpy.types.Context) -> Callable[[Any], Any]:
-        """Reads the inputs (main thread); the call to make with a client (any thread)."""
-        raise NotImplementedError
-
-    def apply(self, context: bpy.types.Context, result: Any) -> str:
-        """Puts the result into Blender (main thread); the report's text."""
-        raise NotImplementedError
 
     def _client(self, context: bpy.types.Context) -> Any:
         return deps.client().MeshPad(

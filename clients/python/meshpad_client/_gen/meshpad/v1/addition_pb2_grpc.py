@@ -52,56 +52,6 @@ class AdditionStub:
                 _registered_method=True)
 
 
-class AdditionServicer:
-    """Missing associated documentation comment in .proto file."""
-
-    def Info(self, request, context):
-        """The loaded model.
-        """
-        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
-        context.set_details('Method not implemented!')
-        raise NotImplementedError('Method not implemented!')
-
-    def Add(self, request, context):
-        """Samples every candidate and returns their tokens.
-        """
-        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
-        context.set_details('Method not implemented!')
-        raise NotImplementedError('Method not implemented!')
-
-    def AddStream(self, request, context):
-        """The same, with each face streamed as soon as it is generated and progress between.
-        """
-        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
-        context.set_details('Method not implemented!')
-        raise NotImplementedError('Method not implemented!')
-
-
-def add_AdditionServicer_to_server(servicer, server):
-    rpc_method_handlers = {
-            'Info': grpc.unary_unary_rpc_method_handler(
-                    servicer.Info,
-                    request_deserializer=meshpad_dot_v1_dot_types__pb2.ModelInfoRequest.FromString,
-                    response_serializer=meshpad_dot_v1_dot_types__pb2.ModelInfo.SerializeToString,
-            ),
-            'Add': grpc.unary_unary_rpc_method_handler(
-                    servicer.Add,
-                    request_deserializer=meshpad_dot_v1_dot_addition__pb2.AdditionRequest.FromString,
-                    response_serializer=meshpad_dot_v1_dot_addition__pb2.AdditionResponse.SerializeToString,
-            ),
-            'AddStream': grpc.unary_stream_rpc_method_handler(
-                    servicer.AddStream,
-                    request_deserializer=meshpad_dot_v1_dot_addition__pb2.AdditionRequest.FromString,
-                    response_serializer=meshpad_dot_v1_dot_addition__pb2.AdditionEvent.SerializeToString,
-            ),
-    }
-    generic_handler = grpc.method_handlers_generic_handler(
-            'meshpad.v1.Addition', rpc_method_handlers)
-    server.add_generic_rpc_handlers((generic_handler,))
-    server.add_registered_method_handlers('meshpad.v1.Addition', rpc_method_handlers)
-
-
- # This class is part of an EXPERIMENTAL API.
 class Addition:
     """Missing associated documentation comment in .proto file."""
 

@@ -47,44 +47,6 @@ class DeletionStub:
                 _registered_method=True)
 
 
-class DeletionServicer:
-    """Missing associated documentation comment in .proto file."""
-
-    def Info(self, request, context):
-        """The loaded model.
-        """
-        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
-        context.set_details('Method not implemented!')
-        raise NotImplementedError('Method not implemented!')
-
-    def Delete(self, request, context):
-        """Per-vertex deletion probabilities and the faces they remove.
-        """
-        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
-        context.set_details('Method not implemented!')
-        raise NotImplementedError('Method not implemented!')
-
-
-def add_DeletionServicer_to_server(servicer, server):
-    rpc_method_handlers = {
-            'Info': grpc.unary_unary_rpc_method_handler(
-                    servicer.Info,
-                    request_deserializer=meshpad_dot_v1_dot_types__pb2.ModelInfoRequest.FromString,
-                    response_serializer=meshpad_dot_v1_dot_types__pb2.ModelInfo.SerializeToString,
-            ),
-            'Delete': grpc.unary_unary_rpc_method_handler(
-                    servicer.Delete,
-                    request_deserializer=meshpad_dot_v1_dot_deletion__pb2.DeletionRequest.FromString,
-                    response_serializer=meshpad_dot_v1_dot_deletion__pb2.DeletionResponse.SerializeToString,
-            ),
-    }
-    generic_handler = grpc.method_handlers_generic_handler(
-            'meshpad.v1.Deletion', rpc_method_handlers)
-    server.add_generic_rpc_handlers((generic_handler,))
-    server.add_registered_method_handlers('meshpad.v1.Deletion', rpc_method_handlers)
-
-
- # This class is part of an EXPERIMENTAL API.
 class Deletion:
     """Missing associated documentation comment in .proto file."""
 
