@@ -12,7 +12,8 @@ y and z of each vertex, which the speculator draws (so its log-probabilities sta
 them), against a frozen copy of the starting model; plus `--sft-weight` times the chosen
 sequence's per-token negative log-likelihood, which keeps the chosen outputs likely in absolute
 terms (DPO alone can lower both). Writes RUN/export (config.json + model.safetensors, bf16) and
-RUN/log.csv.
+RUN/log.csv; RUN/checkpoint.pt every `--checkpoint-every` steps, from which a rerun with the
+same arguments resumes.
 """
 
 from __future__ import annotations
@@ -75,6 +76,7 @@ def main(argv=None) -> None:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--threads", type=int, default=0)
     ap.add_argument("--no-bf16", action="store_true")
+    ap.add_argument("--checkpoint-every", type=int, default=20)
     a = ap.parse_args(argv)
 
     torch.set_num_threads(a.threads or os.cpu_count() or 1)
@@ -98,14 +100,24 @@ def main(argv=None) -> None:
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(a.seed)
     order = np.concatenate([rng.permutation(n_pairs) for _ in range(int(np.ceil(a.epochs)) + 1)])
-    log = open(out / "log.csv", "w", newline="")
+    ckpt = out / "checkpoint.pt"
+    start = 0
+    if ckpt.exists():
+        state = torch.load(ckpt, weights_only=False)
+        policy.load_state_dict(state["policy"])
+        opt.load_state_dict(state["opt"])
+        sched.load_state_dict(state["sched"])
+        start = state["step"]
+        print(f"resumed at step {start}", flush=True)
+    log = open(out / "log.csv", "a" if start else "w", newline="")
     w = csv.writer(log)
-    w.writerow(["step", "elapsed_s", "lr", "loss", "dpo", "sft", "margin", "accuracy",
-                "chosen_shift", "rejected_shift"])
+    if not start:
+        w.writerow(["step", "elapsed_s", "lr", "loss", "dpo", "sft", "margin", "accuracy",
+                    "chosen_shift", "rejected_shift"])
     t0 = time.time()
     print(f"dpo: {n_pairs} pairs, {steps} steps of {a.pairs_per_step}, beta {a.beta}, "
           f"sft weight {a.sft_weight}, lr {a.lr}", flush=True)
-    for step in range(steps):
+    for step in range(start, steps):
         pairs = order[step * a.pairs_per_step:(step + 1) * a.pairs_per_step]
         ids = np.concatenate([2 * pairs, 2 * pairs + 1])
         b = collate_addition(sh, ids)
@@ -133,6 +145,11 @@ def main(argv=None) -> None:
             print(f"step {step + 1}/{steps} {time.time() - t0:.0f}s loss {loss.item():.4f} "
                   f"dpo {dpo.item():.4f} sft {sft.item():.4f} margin {margin.mean().item():.2f}",
                   flush=True)
+        if (step + 1) % a.checkpoint_every == 0 and step + 1 < steps:
+            tmp = ckpt.with_suffix(".tmp")
+            torch.save({"policy": policy.state_dict(), "opt": opt.state_dict(),
+                        "sched": sched.state_dict(), "step": step + 1}, tmp)
+            tmp.replace(ckpt)
     policy.eval()
     export_model(policy, out / "export", torch.bfloat16)
     print(f"exported {out / 'export'}", flush=True)
