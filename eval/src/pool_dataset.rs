@@ -47,6 +47,10 @@ pub enum ExportTargets {
     /// A preference pair, two records of the same input: the best candidate, then the
     /// farthest usable one (items whose candidates are all equally near give none).
     Pair,
+    /// Every usable candidate, in pool order, each listed in `candidates.jsonl` with its
+    /// item, CD and stroke Chamfer: the data for scoring candidates with a model (reranking
+    /// studies), not a training set.
+    All,
 }
 
 /// What to export and where.
@@ -76,6 +80,31 @@ struct LineCandidate {
     finish: String,
     valid: bool,
     cd_1e3: Option<f64>,
+    #[serde(default)]
+    sketch: Option<LineSketch>,
+}
+
+/// A candidate's request-time sketch measures, as much as the export reads.
+#[derive(Debug, Clone, Deserialize)]
+struct LineSketch {
+    chamfer_1e3: f64,
+}
+
+/// One record of an [`ExportTargets::All`] export (a line of `candidates.jsonl`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CandidateRecord {
+    /// Record number in the shards.
+    pub record: usize,
+    /// The pool item.
+    pub train_seed: u64,
+    /// The pool item's training sample index.
+    pub index: u64,
+    /// The candidate's position among the item's candidates (pools merged in file order).
+    pub candidate: usize,
+    /// Its 3D CD x1e-3 to the ground truth.
+    pub cd_1e3: f64,
+    /// Its stroke Chamfer x1e-3, what the shipped rerank minimises.
+    pub sketch_chamfer_1e3: Option<f64>,
 }
 
 /// One pool line, as much as the export reads.
@@ -127,6 +156,8 @@ enum Skip {
 /// The records of one item, and the CDs the summary averages.
 struct Exported {
     records: Vec<ShardRecord>,
+    /// With [`ExportTargets::All`], each record's candidate (`record` still unnumbered).
+    listed: Vec<CandidateRecord>,
     best_cd: f64,
     candidate_cds: Vec<f64>,
 }
@@ -160,12 +191,19 @@ fn ranked(line: &Line) -> Option<(&LineCandidate, &LineCandidate, Vec<f64>)> {
     let usable: Vec<(&LineCandidate, f64)> = line
         .candidates
         .iter()
-        .filter(|c| c.valid && c.finish == "eos")
-        .filter_map(|c| c.cd_1e3.filter(|d| d.is_finite()).map(|d| (c, d)))
+        .filter_map(|c| usable_cd(c).map(|d| (c, d)))
         .collect();
     let best = usable.iter().min_by(|a, b| a.1.total_cmp(&b.1))?.0;
     let worst = usable.iter().max_by(|a, b| a.1.total_cmp(&b.1))?.0;
     Some((best, worst, usable.iter().map(|u| u.1).collect()))
+}
+
+/// A candidate's CD when it is usable as a target: valid, ended on eos, scored.
+fn usable_cd(c: &LineCandidate) -> Option<f64> {
+    (c.valid && c.finish == "eos")
+        .then_some(c.cd_1e3)
+        .flatten()
+        .filter(|d| d.is_finite())
 }
 
 /// A candidate's tokens in canonical order: re-tokenized from its decoded mesh.
@@ -205,14 +243,40 @@ fn export_line(line: &Line, cfg: &ExportConfig) -> Result<Result<Exported, Skip>
             ),
         });
     }
-    let chosen_tokens = canonical(best, line.index)?;
     let kept_tokens = tokenize(&job.kept).tokens;
-    let second = match cfg.targets {
-        ExportTargets::Best => None,
-        ExportTargets::BestAndTruth => Some(tokenize(&prepared.target).tokens),
-        ExportTargets::Pair => Some(canonical(worst, line.index)?),
+    let mut listed = Vec::new();
+    let targets = match cfg.targets {
+        ExportTargets::Best => vec![canonical(best, line.index)?],
+        ExportTargets::BestAndTruth => vec![
+            canonical(best, line.index)?,
+            tokenize(&prepared.target).tokens,
+        ],
+        ExportTargets::Pair => vec![canonical(best, line.index)?, canonical(worst, line.index)?],
+        ExportTargets::All => {
+            let mut all = Vec::new();
+            for (k, c) in line.candidates.iter().enumerate() {
+                let Some(cd) = usable_cd(c) else { continue };
+                let tokens = canonical(c, line.index)?;
+                if kept_tokens.len() + tokens.len() + 2 > cfg.max_seq_len {
+                    continue;
+                }
+                listed.push(CandidateRecord {
+                    record: 0,
+                    train_seed: line.train_seed,
+                    index: line.index,
+                    candidate: k,
+                    cd_1e3: cd,
+                    sketch_chamfer_1e3: c.sketch.as_ref().map(|s| s.chamfer_1e3),
+                });
+                all.push(tokens);
+            }
+            all
+        }
     };
-    let longest = chosen_tokens.len().max(second.as_ref().map_or(0, Vec::len));
+    if targets.is_empty() {
+        return Ok(Err(Skip::TooLong));
+    }
+    let longest = targets.iter().map(Vec::len).max().unwrap_or(0);
     if kept_tokens.len() + longest + 2 > cfg.max_seq_len {
         return Ok(Err(Skip::TooLong));
     }
@@ -247,10 +311,9 @@ fn export_line(line: &Line, cfg: &ExportConfig) -> Result<Result<Exported, Skip>
         view: [job.camera.azimuth_deg(), job.camera.elevation_deg()],
         scratch: kept_tokens.is_empty(),
     };
-    let mut records = vec![record(chosen_tokens)];
-    records.extend(second.map(record));
     Ok(Ok(Exported {
-        records,
+        records: targets.into_iter().map(record).collect(),
+        listed,
         best_cd,
         candidate_cds,
     }))
@@ -299,6 +362,7 @@ pub fn export_pool(cfg: &ExportConfig) -> Result<ExportSummary, EvalError> {
         pools: cfg.pools.clone(),
     };
     let mut records = Vec::new();
+    let mut listed = Vec::new();
     let (mut best_sum, mut cand_sum, mut cand_n) = (0.0, 0.0, 0usize);
     for o in outcomes {
         match o? {
@@ -307,6 +371,10 @@ pub fn export_pool(cfg: &ExportConfig) -> Result<ExportSummary, EvalError> {
                 best_sum += e.best_cd;
                 cand_sum += e.candidate_cds.iter().sum::<f64>();
                 cand_n += e.candidate_cds.len();
+                for mut c in e.listed {
+                    c.record = listed.len();
+                    listed.push(c);
+                }
                 records.extend(e.records);
             }
             Err(Skip::NoCandidate) => summary.items_without_candidate += 1,
@@ -338,6 +406,15 @@ pub fn export_pool(cfg: &ExportConfig) -> Result<ExportSummary, EvalError> {
             file,
             count: chunk.len(),
         });
+    }
+    if cfg.targets == ExportTargets::All {
+        let path = cfg.out.join("candidates.jsonl");
+        let mut text = String::new();
+        for c in &listed {
+            text.push_str(&serde_json::to_string(c)?);
+            text.push('\n');
+        }
+        std::fs::write(&path, text).map_err(io(&path))?;
     }
     let summary_path = cfg.out.join("pool-export.json");
     std::fs::write(&summary_path, serde_json::to_vec_pretty(&summary)?)
@@ -394,7 +471,8 @@ mod tests {
     }
 
     fn candidate(tokens: &[u16], finish: &str, cd: f64) -> serde_json::Value {
-        json!({"tokens": tokens, "finish": finish, "valid": true, "cd_1e3": cd, "faces": 1})
+        json!({"tokens": tokens, "finish": finish, "valid": true, "cd_1e3": cd, "faces": 1,
+               "sketch": {"chamfer_1e3": cd / 2.0}})
     }
 
     fn write_pool(path: &Path, items: &[serde_json::Value]) {
@@ -491,6 +569,37 @@ mod tests {
         assert_eq!(records[0].target_tokens, truth(&edit.1));
         assert_eq!(records[1].target_tokens, lone);
         assert_eq!(records[0].sketch, records[1].sketch);
+
+        // Every usable candidate, in pool order, each listed with its item and CD; the one
+        // that did not end on eos is left out.
+        let mut cfg = config(&dir, vec![a.clone(), b.clone()], ExportTargets::All);
+        cfg.out = dir.join("all");
+        let s = export_pool(&cfg).unwrap();
+        assert_eq!((s.items_exported, s.records), (2, 4));
+        let records = read_shard(&cfg.out.join("shard-00000.safetensors")).unwrap();
+        let listed: Vec<serde_json::Value> =
+            std::fs::read_to_string(cfg.out.join("candidates.jsonl"))
+                .unwrap()
+                .lines()
+                .map(|l| serde_json::from_str(l).unwrap())
+                .collect();
+        assert_eq!(listed.len(), 4);
+        for (k, l) in listed.iter().enumerate() {
+            assert_eq!(l["record"], k);
+        }
+        let edit_rows: Vec<_> = listed.iter().filter(|l| l["index"] == edit.0).collect();
+        assert_eq!(
+            edit_rows
+                .iter()
+                .map(|l| (
+                    l["candidate"].as_u64().unwrap(),
+                    l["cd_1e3"].as_f64().unwrap()
+                ))
+                .collect::<Vec<_>>(),
+            vec![(0, 50.0), (2, 2.0)]
+        );
+        let r2 = edit_rows[1]["record"].as_u64().unwrap() as usize;
+        assert_eq!(records[r2].target_tokens, truth(&edit.1));
 
         // Nothing usable is an error, not an empty dataset.
         let c = dir.join("c.jsonl");

@@ -26,8 +26,12 @@ pub struct Args {
     #[arg(long, conflicts_with = "pairs")]
     pub with_truth: bool,
     /// Preference pairs: each item's best candidate, then its farthest (records 2k, 2k + 1).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "all")]
     pub pairs: bool,
+    /// Every usable candidate as a record, listed in candidates.jsonl with its item, CD and
+    /// stroke Chamfer (for scoring candidates with a model, not for training).
+    #[arg(long, conflicts_with = "with_truth")]
+    pub all: bool,
     /// Directory holding addition/, whose image size and sequence limit the data follow.
     #[arg(long, env = "MESHPAD_MODELS")]
     pub models: Option<PathBuf>,
@@ -48,9 +52,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         image_size: u32::try_from(config.image_size).context("image_size")?,
         max_seq_len: config.max_seq_len,
         max_cd_1e3: args.max_cd,
-        targets: match (args.with_truth, args.pairs) {
-            (true, _) => ExportTargets::BestAndTruth,
-            (_, true) => ExportTargets::Pair,
+        targets: match (args.with_truth, args.pairs, args.all) {
+            (true, _, _) => ExportTargets::BestAndTruth,
+            (_, true, _) => ExportTargets::Pair,
+            (_, _, true) => ExportTargets::All,
             _ => ExportTargets::Best,
         },
         threads: args.threads,
