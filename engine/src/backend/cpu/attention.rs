@@ -27,6 +27,7 @@ use super::pool::ThreadPool;
 use super::simd::{Simd, LANES};
 pub use crate::backend::AttnSeq;
 use half::slice::{HalfBitsSliceExt, HalfFloatSliceExt};
+use std::sync::atomic::{AtomicU64, Ordering};
 
 /// Largest head width the kernel supports.
 pub const MAX_HEAD_DIM: usize = 256;
@@ -103,6 +104,39 @@ impl Buf {
 struct Slot {
     k: Buf,
     v: Buf,
+    /// What positions `0..origin.len` hold.
+    origin: Origin,
+}
+
+/// Names the contents of a slot's first positions: two slots with the same `id` hold the same
+/// keys and values (bit for bit, every layer) at the positions below both their `len`s. A
+/// prefill (a write from position 0) gives a slot a new id; a copied prefix takes its
+/// source's; a write below `len` cuts `len` there, and a write at or above it changes
+/// nothing the id names.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Origin {
+    id: u64,
+    len: usize,
+}
+
+impl Origin {
+    /// An id no other slot of any store has held.
+    fn fresh(len: usize) -> Self {
+        static NEXT: AtomicU64 = AtomicU64::new(1);
+        Self {
+            id: NEXT.fetch_add(1, Ordering::Relaxed),
+            len,
+        }
+    }
+
+    /// After positions `pos0..pos0 + rows` were written.
+    fn written(&mut self, pos0: usize, rows: usize) {
+        if pos0 == 0 {
+            *self = Origin::fresh(rows);
+        } else {
+            self.len = self.len.min(pos0);
+        }
+    }
 }
 
 /// Key/value storage for a set of sequences ("slots"), each up to `capacity` positions.
@@ -114,6 +148,8 @@ pub struct KvStore {
     dh: usize,
     cap: usize,
     slots: Vec<Slot>,
+    /// The last attention call's tasks (kept for their buffers).
+    plan: Plan,
 }
 
 impl KvStore {
@@ -134,6 +170,7 @@ impl KvStore {
             dh,
             cap,
             slots: Vec::new(),
+            plan: Plan::default(),
         };
         s.ensure_slots(slots);
         s
@@ -146,6 +183,7 @@ impl KvStore {
             self.slots.push(Slot {
                 k: Buf::zeroed(self.precision, per),
                 v: Buf::zeroed(self.precision, per),
+                origin: Origin::fresh(0),
             });
         }
     }
@@ -178,6 +216,10 @@ impl KvStore {
                 let to = &mut self.slots[dst_slot];
                 to.k.copy_prefix_from(&from.k, n);
                 to.v.copy_prefix_from(&from.v, n);
+                to.origin = Origin {
+                    id: from.origin.id,
+                    len: from.origin.len.min(positions),
+                };
             }
             None => {
                 assert_ne!(src_slot, dst_slot, "kv copy: same slot");
@@ -191,6 +233,10 @@ impl KvStore {
                 };
                 to.k.copy_prefix_from(&from.k, n);
                 to.v.copy_prefix_from(&from.v, n);
+                to.origin = Origin {
+                    id: from.origin.id,
+                    len: from.origin.len.min(positions),
+                };
             }
         }
     }
@@ -224,6 +270,13 @@ impl KvStore {
 
 /// Writes the keys and values of `qkv` (`[rows, 3d]`: q, k, v) into the cache, then
 /// computes `out` (`[rows, d]`) for every sequence of `seqs` at `layer`.
+///
+/// Sequences whose slots hold the same prefix (the candidates of one request, whose caches
+/// were copied from one prefill: see [`Origin`]) attend over its whole tiles together, tile
+/// by tile for all their rows, so that each tile is read from memory once per step instead
+/// of once per candidate; each row then goes on over its own positions from the softmax
+/// state it reached. A row goes through the same blocks in the same order either way, so its
+/// output is bit for bit what attending alone gives.
 ///
 /// Panics only on inconsistent sizes or positions, which the backend checks first.
 pub fn attention(
@@ -263,39 +316,138 @@ pub fn attention(
                 slot.v.set_row(vr, v);
             }
         }
+        slot.origin.written(s.pos0, s.rows);
     }
-    // Tasks: (sequence, head, group of up to GROUP consecutive rows). A group shares one pass
-    // over the head's keys and values (a vertex step's three rows read the cache once).
-    let tasks_total: usize = seqs.iter().map(|s| s.rows.div_ceil(GROUP) * h).sum();
-    if tasks_total == 0 {
-        return;
-    }
-    let keys: usize = seqs.iter().map(|s| s.rows * (s.pos0 + s.rows)).sum();
-    let threads = if keys * h * dh < 1 << 15 {
-        1
-    } else {
-        pool.threads()
-    };
-    let kv_ref: &KvStore = kv;
-    let out_ptr = OutPtr(out.as_mut_ptr());
-    pool.run(threads, &|t| {
-        let t0 = tasks_total * t / threads;
-        let t1 = tasks_total * (t + 1) / threads;
-        let job = Job {
-            kv: kv_ref,
-            layer,
-            qkv,
-            seqs,
-            out: out_ptr,
-            t0,
-            t1,
+    let mut plan = std::mem::take(&mut kv.plan);
+    plan.build(&kv.slots, seqs, h);
+    if !plan.work.is_empty() {
+        let keys: usize = seqs.iter().map(|s| s.rows * (s.pos0 + s.rows)).sum();
+        let threads = if keys * h * dh < 1 << 15 {
+            1
+        } else {
+            pool.threads()
         };
-        attention_task(isa, &job);
-    });
+        let tasks_total = plan.work.len();
+        let kv_ref: &KvStore = kv;
+        let out_ptr = OutPtr(out.as_mut_ptr());
+        pool.run(threads, &|t| {
+            let job = Job {
+                kv: kv_ref,
+                plan: &plan,
+                layer,
+                qkv,
+                seqs,
+                out: out_ptr,
+                t0: tasks_total * t / threads,
+                t1: tasks_total * (t + 1) / threads,
+            };
+            attention_task(isa, &job);
+        });
+    }
+    kv.plan = plan;
 }
 
 /// Query rows attended together in one pass over the keys.
 const GROUP: usize = 4;
+
+/// Most rows of one shared task (a candidate's vertex step is 3 rows: five candidates).
+const UNIT_ROWS: usize = 16;
+
+/// Shared tiles walked by every row of a shared task before the next ones (8 tiles of f16
+/// keys and values at `dh = 64` are 64 KiB: they stay in L2 while the rows pass over them).
+const CHUNK_TILES: usize = 8;
+
+/// The tasks of one attention call; built per call in buffers the store keeps, so that a
+/// decode step allocates nothing once they have grown.
+#[derive(Debug, Clone, Default)]
+struct Plan {
+    /// Every task; the threads take equal shares of it, in order.
+    work: Vec<Work>,
+    /// The sequences (indices into the call's `seqs`) of every shared unit, unit after unit.
+    members: Vec<usize>,
+    units: Vec<Unit>,
+}
+
+/// One task: a group of rows at one head.
+#[derive(Debug, Clone, Copy)]
+enum Work {
+    /// Rows `group * GROUP..` (at most [`GROUP`]) of sequence `seq` over its own slot.
+    Rows {
+        seq: usize,
+        head: usize,
+        group: usize,
+    },
+    /// Every row of shared unit `unit`.
+    Shared { unit: usize, head: usize },
+}
+
+/// Sequences whose slots hold the same keys and values over their first `tiles` tiles.
+#[derive(Debug, Clone, Copy)]
+struct Unit {
+    /// Its sequences: `members[first..first + count]`.
+    first: usize,
+    count: usize,
+    tiles: usize,
+}
+
+impl Plan {
+    fn build(&mut self, slots: &[Slot], seqs: &[AttnSeq], heads: usize) {
+        self.work.clear();
+        self.members.clear();
+        self.units.clear();
+        // A sequence can attend over its slot's shared prefix with others when that prefix
+        // has a whole tile and every row of it comes after the prefix (so sees all of it).
+        let shares = |s: &AttnSeq| {
+            let o = slots[s.slot].origin;
+            o.len >= LANES && s.pos0 >= o.len && s.rows <= GROUP
+        };
+        for (i, si) in seqs.iter().enumerate() {
+            if !shares(si) || self.members.contains(&i) {
+                continue;
+            }
+            let id = slots[si.slot].origin.id;
+            let first = self.members.len();
+            let (mut rows, mut tiles) = (0, usize::MAX);
+            for (j, sj) in seqs.iter().enumerate().skip(i) {
+                let o = slots[sj.slot].origin;
+                if o.id != id || !shares(sj) || self.members[..first].contains(&j) {
+                    continue;
+                }
+                if rows + sj.rows > UNIT_ROWS {
+                    break;
+                }
+                self.members.push(j);
+                rows += sj.rows;
+                tiles = tiles.min(o.len / LANES);
+            }
+            let count = self.members.len() - first;
+            if count < 2 {
+                // Alone, it is a plain task.
+                self.members.truncate(first);
+                continue;
+            }
+            self.units.push(Unit {
+                first,
+                count,
+                tiles,
+            });
+        }
+        // Head by head, so that each thread's share mixes shared and plain tasks alike.
+        for head in 0..heads {
+            for unit in 0..self.units.len() {
+                self.work.push(Work::Shared { unit, head });
+            }
+            for (seq, s) in seqs.iter().enumerate() {
+                if self.members.contains(&seq) {
+                    continue;
+                }
+                for group in 0..s.rows.div_ceil(GROUP) {
+                    self.work.push(Work::Rows { seq, head, group });
+                }
+            }
+        }
+    }
+}
 
 #[derive(Clone, Copy)]
 struct OutPtr(*mut f32);
@@ -307,6 +459,7 @@ unsafe impl Sync for OutPtr {}
 
 struct Job<'a> {
     kv: &'a KvStore,
+    plan: &'a Plan,
     layer: usize,
     qkv: &'a [f32],
     seqs: &'a [AttnSeq],
@@ -316,121 +469,221 @@ struct Job<'a> {
 }
 
 isa_entry!(
-    /// One thread's share of (sequence, head, row group) tasks, compiled for `isa`.
+    /// One thread's share of the plan's tasks, compiled for `isa`.
     attention_task => attention_task_generic(j: &Job<'_>) -> ()
 );
 
-/// One row group of one head: pre-scaled queries, visible key counts, output pointers.
-struct Group {
-    q: [[f32; MAX_HEAD_DIM]; GROUP],
-    visible: [usize; GROUP],
-    out: [*mut f32; GROUP],
+/// The rows of one task at one head: pre-scaled queries, visible key counts, output pointers.
+struct Rows {
+    q: [[f32; MAX_HEAD_DIM]; UNIT_ROWS],
+    visible: [usize; UNIT_ROWS],
+    out: [*mut f32; UNIT_ROWS],
+}
+
+impl Rows {
+    /// Puts row `r` of `seq` at `head` in place `k`.
+    fn load(&mut self, k: usize, j: &Job<'_>, seq: &AttnSeq, r: usize, head: usize) {
+        let (h, dh) = (j.kv.heads, j.kv.dh);
+        let d = h * dh;
+        let scale = 1.0 / (dh as f32).sqrt();
+        let row = seq.row0 + r;
+        let pos = seq.pos0 + r;
+        self.visible[k] = (if pos < seq.prefix {
+            seq.prefix
+        } else {
+            pos + 1
+        })
+        .min(j.kv.cap);
+        let qs = &j.qkv[row * 3 * d + head * dh..row * 3 * d + (head + 1) * dh];
+        for (dst, &src) in self.q[k].iter_mut().zip(qs) {
+            *dst = src * scale;
+        }
+        // SAFETY: (row, head) belongs to this task alone; the slice [row * d + head * dh,
+        // +dh) lies inside `out` (checked by `attention`).
+        self.out[k] = unsafe { j.out.0.add(row * d + head * dh) };
+    }
+}
+
+/// One query row's online softmax so far: running maximum, running sum of exponentials, and
+/// the unnormalised weighted sum of values.
+#[derive(Clone, Copy)]
+struct RowState<V: Copy, const NC: usize> {
+    acc: [V; NC],
+    m: f32,
+    l: f32,
+}
+
+impl<V: Copy, const NC: usize> RowState<V, NC> {
+    #[inline(always)]
+    fn new<S: Simd<V = V>>(s: S) -> Self {
+        Self {
+            acc: [s.zero(); NC],
+            m: f32::NEG_INFINITY,
+            l: 0.0,
+        }
+    }
 }
 
 #[inline(always)]
 fn attention_task_generic<S: Simd>(s: S, j: &Job<'_>) {
-    let (h, dh, cap) = (j.kv.heads, j.kv.dh, j.kv.cap);
-    let d = h * dh;
-    let scale = 1.0 / (dh as f32).sqrt();
-    let mut g = Group {
-        q: [[0.0; MAX_HEAD_DIM]; GROUP],
-        visible: [0; GROUP],
-        out: [std::ptr::null_mut(); GROUP],
-    };
-    let mut index = 0usize;
-    for seq in j.seqs {
-        let groups = seq.rows.div_ceil(GROUP);
-        let n = groups * h;
-        if index + n <= j.t0 {
-            index += n;
-            continue;
-        }
-        if index >= j.t1 {
-            break;
-        }
-        let slot = &j.kv.slots[seq.slot];
-        let lo = j.t0.saturating_sub(index);
-        let hi = (j.t1 - index).min(n);
-        for task in lo..hi {
-            let (head, grp) = (task / groups, task % groups);
-            let r0 = grp * GROUP;
-            let nr = (seq.rows - r0).min(GROUP);
-            for k in 0..nr {
-                let row = seq.row0 + r0 + k;
-                let pos = seq.pos0 + r0 + k;
-                g.visible[k] = (if pos < seq.prefix {
-                    seq.prefix
-                } else {
-                    pos + 1
-                })
-                .min(cap);
-                let qs = &j.qkv[row * 3 * d + head * dh..row * 3 * d + (head + 1) * dh];
-                for (dst, &src) in g.q[k].iter_mut().zip(qs) {
-                    *dst = src * scale;
-                }
-                // SAFETY: (row, head) belongs to this task alone; the slice
-                // [row * d + head * dh, +dh) lies inside `out` (checked by `attention`).
-                g.out[k] = unsafe { j.out.0.add(row * d + head * dh) };
+    if j.t0 >= j.t1 {
+        return;
+    }
+    macro_rules! go {
+        ($e:ty) => {
+            match j.kv.dh.div_ceil(LANES) {
+                1 => tasks::<S, $e, 1>(s, j),
+                2 => tasks::<S, $e, 2>(s, j),
+                3 | 4 => tasks::<S, $e, 4>(s, j),
+                _ => tasks::<S, $e, 8>(s, j),
             }
-            let base = j.kv.head_offset(j.layer, head);
-            let ts = j.kv.tile_stride();
-            let end = base + (cap / LANES - 1) * ts + dh * LANES;
-            match (&slot.k, &slot.v) {
-                (Buf::F32(k), Buf::F32(v)) => {
-                    attend_group(s, &g, nr, dh, &k[base..end], &v[base..end], cap, ts);
-                }
-                (Buf::F16(k), Buf::F16(v)) => {
-                    attend_group(s, &g, nr, dh, &k[base..end], &v[base..end], cap, ts);
-                }
-                _ => unreachable!("a slot's keys and values share one precision"),
-            }
-        }
-        index += n;
+        };
+    }
+    match j.kv.precision {
+        KvPrecision::F32 => go!(f32),
+        KvPrecision::F16 => go!(u16),
     }
 }
 
-/// [`attend`] monomorphised for the group's row count and the head width.
+/// The keys and values of (slot, the job's layer, head): tiles [`KvStore::tile_stride`] apart.
+#[inline(always)]
+fn head_kv<'a, E: KvElem>(j: &Job<'a>, slot: usize, head: usize) -> (&'a [E], &'a [E]) {
+    let base = j.kv.head_offset(j.layer, head);
+    let end = base + (j.kv.cap / LANES - 1) * j.kv.tile_stride() + j.kv.dh * LANES;
+    let slot = &j.kv.slots[slot];
+    (&E::of(&slot.k)[base..end], &E::of(&slot.v)[base..end])
+}
+
+/// Runs the job's tasks; `NC` 32-lane chunks cover `dh`.
+///
+/// A plain task is a unit of one sequence with nothing shared, so both kinds run the same
+/// segments: the shared tiles chunk by chunk (every row over each chunk while it is in
+/// cache), then each member's rows over that member's own positions, after which its rows
+/// are done.
+#[inline(always)]
+fn tasks<S: Simd, E: KvElem, const NC: usize>(s: S, j: &Job<'_>) {
+    let (dh, ts) = (j.kv.dh, j.kv.tile_stride());
+    let mut g = Rows {
+        q: [[0.0; MAX_HEAD_DIM]; UNIT_ROWS],
+        visible: [0; UNIT_ROWS],
+        out: [std::ptr::null_mut(); UNIT_ROWS],
+    };
+    let mut st = [RowState::<S::V, NC>::new(s); UNIT_ROWS];
+    for &w in &j.plan.work[j.t0..j.t1] {
+        let single;
+        // (sequences, head, shared tiles, the row group of a plain task)
+        let (members, head, tiles, group): (&[usize], usize, usize, Option<usize>) = match w {
+            Work::Rows { seq, head, group } => {
+                single = [seq];
+                (&single, head, 0, Some(group))
+            }
+            Work::Shared { unit, head } => {
+                let u = j.plan.units[unit];
+                let m = &j.plan.members[u.first..u.first + u.count];
+                (m, head, u.tiles, None)
+            }
+        };
+        let rows_of = |seq: &AttnSeq| match group {
+            Some(k) => k * GROUP..(k * GROUP + GROUP).min(seq.rows),
+            None => 0..seq.rows,
+        };
+        let mut n = 0;
+        for &m in members {
+            let seq = &j.seqs[m];
+            for r in rows_of(seq) {
+                g.load(n, j, seq, r, head);
+                st[n] = RowState::new(s);
+                n += 1;
+            }
+        }
+        let end = tiles * LANES;
+        let chunk = CHUNK_TILES * LANES;
+        let chunks = end.div_ceil(chunk);
+        let mut r0 = 0;
+        for k in 0..chunks + members.len() {
+            let (rows, slot, b0, limit) = if k < chunks {
+                // Every member's slot holds these tiles; the first one's are read.
+                let slot = j.seqs[members[0]].slot;
+                (0..n, slot, k * chunk, ((k + 1) * chunk).min(end))
+            } else {
+                let seq = &j.seqs[members[k - chunks]];
+                let nr = rows_of(seq).len();
+                r0 += nr;
+                (r0 - nr..r0, seq.slot, end, usize::MAX)
+            };
+            let (kt, v) = head_kv::<E>(j, slot, head);
+            passes(s, &g, rows.clone(), dh, kt, v, ts, b0, limit, &mut st);
+            if k >= chunks {
+                for r in rows {
+                    finish(s, &st[r], dh, g.out[r]);
+                }
+            }
+        }
+    }
+}
+
+/// The rows `rows` of `g` over the keys from `b0` (a multiple of 32) up to `limit` or each
+/// pass's farthest visible key, whichever is nearer; `st` holds the state of `g`'s rows
+/// from row 0.
+///
+/// Rows attend together, sharing each key and value load, as far as their score and
+/// accumulator vectors fit the registers: four rows with AVX-512's 32, two with AVX2's 16
+/// (a 32-lane vector is four AVX2 registers; three rows spilled every accumulator).
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn attend_group<S: Simd, E: KvElem>(
+fn passes<S: Simd, E: KvElem, const NC: usize>(
     s: S,
-    g: &Group,
-    nr: usize,
+    g: &Rows,
+    rows: std::ops::Range<usize>,
     dh: usize,
     kt: &[E],
     v: &[E],
-    cap: usize,
     ts: usize,
+    b0: usize,
+    limit: usize,
+    st: &mut [RowState<S::V, NC>],
 ) {
-    // Rows attend together, sharing each key and value load, as far as their score and
-    // accumulator vectors fit the registers: four rows with AVX-512's 32, two with AVX2's
-    // 16 (a 32-lane vector is four AVX2 registers; three rows spilled every accumulator).
     let per_pass = if S::MR_MAX >= 4 { 4 } else { 2 };
-    macro_rules! go {
-        ($nc:literal) => {{
-            let mut r0 = 0;
-            while r0 < nr {
-                let rows = (nr - r0).min(per_pass);
-                match rows {
-                    1 => attend::<S, E, $nc, 1>(s, g, r0, dh, kt, v, cap, ts),
-                    2 => attend::<S, E, $nc, 2>(s, g, r0, dh, kt, v, cap, ts),
-                    3 => attend::<S, E, $nc, 3>(s, g, r0, dh, kt, v, cap, ts),
-                    _ => attend::<S, E, $nc, 4>(s, g, r0, dh, kt, v, cap, ts),
-                }
-                r0 += rows;
-            }
-        }};
+    let mut r0 = rows.start;
+    while r0 < rows.end {
+        let n = (rows.end - r0).min(per_pass);
+        let b1 = g.visible[r0..r0 + n]
+            .iter()
+            .copied()
+            .max()
+            .unwrap_or(0)
+            .min(limit);
+        let (q, vis, st) = (&g.q[r0..], &g.visible[r0..], &mut st[r0..]);
+        match n {
+            1 => attend::<S, E, NC, 1>(s, q, vis, dh, kt, v, ts, b0, b1, st),
+            2 => attend::<S, E, NC, 2>(s, q, vis, dh, kt, v, ts, b0, b1, st),
+            3 => attend::<S, E, NC, 3>(s, q, vis, dh, kt, v, ts, b0, b1, st),
+            _ => attend::<S, E, NC, 4>(s, q, vis, dh, kt, v, ts, b0, b1, st),
+        }
+        r0 += n;
     }
-    match dh.div_ceil(LANES) {
-        1 => go!(1),
-        2 => go!(2),
-        3 | 4 => go!(4),
-        _ => go!(8),
+}
+
+/// Writes a row's output: its weighted sum of values over its sum of weights.
+#[inline(always)]
+fn finish<S: Simd, const NC: usize>(s: S, st: &RowState<S::V, NC>, dh: usize, out: *mut f32) {
+    let inv = s.splat(if st.l > 0.0 { 1.0 / st.l } else { 0.0 });
+    for (c, a) in st.acc.iter().enumerate() {
+        let c0 = c * LANES;
+        if c0 >= dh {
+            break;
+        }
+        let valid = (dh - c0).min(LANES);
+        // SAFETY: `out` is valid for dh values (set by the task for this row).
+        unsafe { s.store_partial(out.add(c0), s.mul(*a, inv), valid) };
     }
 }
 
 /// A cache element type: f32, or f16 bit patterns.
 trait KvElem: Copy {
+    /// The values of a buffer of this type.
+    fn of(buf: &Buf) -> &[Self];
+
     /// Loads 32 consecutive values as f32.
     ///
     /// # Safety
@@ -446,6 +699,14 @@ trait KvElem: Copy {
 
 impl KvElem for f32 {
     #[inline(always)]
+    fn of(buf: &Buf) -> &[Self] {
+        match buf {
+            Buf::F32(b) => b,
+            Buf::F16(_) => unreachable!("a store holds one precision"),
+        }
+    }
+
+    #[inline(always)]
     unsafe fn load<S: Simd>(s: S, p: *const Self) -> S::V {
         // SAFETY: forwarded contract.
         unsafe { s.load(p) }
@@ -459,6 +720,14 @@ impl KvElem for f32 {
 }
 
 impl KvElem for u16 {
+    #[inline(always)]
+    fn of(buf: &Buf) -> &[Self] {
+        match buf {
+            Buf::F16(b) => b,
+            Buf::F32(_) => unreachable!("a store holds one precision"),
+        }
+    }
+
     #[inline(always)]
     unsafe fn load<S: Simd>(s: S, p: *const Self) -> S::V {
         // SAFETY: forwarded contract.
@@ -476,60 +745,64 @@ impl KvElem for u16 {
     }
 }
 
-/// Hints the cache line of `buf[i]` into L1 (nothing when `i` is out of bounds).
+/// Hints the cache line of `buf[i]` into L1, unchecked: the callers' offsets are in bounds,
+/// a prefetch of any address is harmless, and a bounds check would be a compare and branch
+/// per prefetch (128 a tile).
 #[inline(always)]
 fn prefetch<T>(buf: &[T], i: usize) {
     #[cfg(target_arch = "x86_64")]
-    if let Some(x) = buf.get(i) {
-        // SAFETY: a prefetch is only a hint and never faults; the address is in bounds anyway.
-        unsafe {
-            std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(
-                std::ptr::from_ref(x).cast(),
-            );
-        }
+    // SAFETY: a prefetch is only a hint and never faults, whatever the address; `wrapping_add`
+    // keeps the pointer arithmetic defined.
+    unsafe {
+        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(
+            buf.as_ptr().wrapping_add(i).cast(),
+        );
     }
     #[cfg(not(target_arch = "x86_64"))]
     let _ = (buf, i);
 }
 
-/// Softmax attention of the `R` pre-scaled queries `r0..r0 + R` of the group over their
-/// visible cached keys, one pass over the keys for all of them (online softmax per row);
-/// `NC` 32-lane chunks cover `dh`.
+/// Online-softmax attention of the `R` pre-scaled queries `q[..R]` over the keys at
+/// positions `b0..b1` (`b0` a multiple of 32, `b1` at most the capacity), one pass over the
+/// keys for all of them, carrying each row's state `st[r]` in and out; keys past a row's
+/// `visible[r]` do not count. `NC` 32-lane chunks cover `dh`.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn attend<S: Simd, E: KvElem, const NC: usize, const R: usize>(
     s: S,
-    g: &Group,
-    r0: usize,
+    qs: &[[f32; MAX_HEAD_DIM]],
+    visible: &[usize],
     dh: usize,
     kt: &[E],
     v: &[E],
-    cap: usize,
     ts: usize,
+    b0: usize,
+    b1: usize,
+    st: &mut [RowState<S::V, NC>],
 ) {
-    let n_max = g.visible[r0..r0 + R]
-        .iter()
-        .copied()
-        .max()
-        .unwrap_or(0)
-        .min(cap);
+    debug_assert!(b0 % LANES == 0 && b1 <= (kt.len() - dh * LANES) / ts * LANES + LANES);
     let mut acc = [[s.zero(); NC]; R];
     let mut m = [f32::NEG_INFINITY; R];
     let mut l = [0.0f32; R];
+    for r in 0..R {
+        acc[r] = st[r].acc;
+        m[r] = st[r].m;
+        l[r] = st[r].l;
+    }
     let mut p = [[0.0f32; LANES]; R];
     // The queries cut to `dh`, so that the key loop's index needs no bounds check.
     let mut q: [&[f32]; R] = [&[]; R];
     for r in 0..R {
-        q[r] = &g.q[r0 + r][..dh];
+        q[r] = &qs[r][..dh];
     }
-    let mut b = 0;
-    while b < n_max {
-        let nb = (n_max - b).min(LANES);
+    let mut b = b0;
+    while b < b1 {
+        let nb = (b1 - b).min(LANES);
         // The next block's key tile and value rows (both `32 * dh` contiguous values) are
         // fetched while this block computes: the cache of a batch lives in L3, and the
         // hardware prefetchers stop at every 4 KiB page (one key tile at dh = 32).
         let tb = (b / LANES) * ts;
-        let next = (b + LANES < n_max).then_some(tb + ts);
+        let next = (b + LANES < b1).then_some(tb + ts);
         let mut sc = [s.zero(); R];
         // One prefetch per cache line: 32 values are two lines in f32, one in f16.
         let wide = std::mem::size_of::<E>() > 2;
@@ -543,8 +816,8 @@ fn attend<S: Simd, E: KvElem, const NC: usize, const R: usize>(
                     prefetch(v, o + 16);
                 }
             }
-            // SAFETY: jq < dh and b / 32 < cap / 32 (cap and b are multiples of 32 and
-            // b < n_max <= cap), so the 32 keys of tile b / 32 at row jq, offset
+            // SAFETY: jq < dh and b / 32 < cap / 32 (b is a multiple of 32 below
+            // b1 <= cap), so the 32 keys of tile b / 32 at row jq, offset
             // (b / 32) * ts + jq * 32, lie inside kt ((cap / 32 - 1) * ts + dh * 32 values).
             let kv = unsafe { E::load(s, kt.as_ptr().add(tb + jq * LANES)) };
             for r in 0..R {
@@ -552,8 +825,8 @@ fn attend<S: Simd, E: KvElem, const NC: usize, const R: usize>(
             }
         }
         for r in 0..R {
-            // Lanes past this row's visible keys (or past n_max) do not count.
-            let valid = g.visible[r0 + r].saturating_sub(b).min(LANES);
+            // Lanes past this row's visible keys (or past b1) do not count.
+            let valid = visible[r].saturating_sub(b).min(LANES);
             let scr = if valid < LANES {
                 s.mask_tail(sc[r], valid, f32::NEG_INFINITY)
             } else {
@@ -565,16 +838,23 @@ fn attend<S: Simd, E: KvElem, const NC: usize, const R: usize>(
                 p[r] = [0.0; LANES];
                 continue;
             }
-            let rescale = (m[r] - m_new).exp();
             let e = s.exp(s.sub(scr, s.splat(m_new)));
-            l[r] = l[r] * rescale + s.reduce_sum(e);
-            let rv = s.splat(rescale);
-            for a in acc[r].iter_mut() {
-                *a = s.mul(*a, rv);
+            // Over a long context the maximum rarely moves, and where it does not, the
+            // rescale is exp(0) = 1, whose products change nothing: skipping them (and the
+            // call to `exp`, around which the accumulators would be spilled) leaves every
+            // value as it was.
+            if m_new != m[r] {
+                let rescale = (m[r] - m_new).exp();
+                l[r] *= rescale;
+                let rv = s.splat(rescale);
+                for a in acc[r].iter_mut() {
+                    *a = s.mul(*a, rv);
+                }
+                m[r] = m_new;
             }
+            l[r] += s.reduce_sum(e);
             // SAFETY: `p[r]` holds 32 writable values.
             unsafe { s.store(p[r].as_mut_ptr(), e) };
-            m[r] = m_new;
         }
         // Chunk by chunk, so that only one chunk's accumulators are live (R x 4 registers
         // on AVX2); each accumulator still sums over the keys in order.
@@ -619,16 +899,11 @@ fn attend<S: Simd, E: KvElem, const NC: usize, const R: usize>(
         b += LANES;
     }
     for r in 0..R {
-        let inv = s.splat(if l[r] > 0.0 { 1.0 / l[r] } else { 0.0 });
-        for (c, a) in acc[r].iter().enumerate() {
-            let c0 = c * LANES;
-            if c0 >= dh {
-                break;
-            }
-            let valid = (dh - c0).min(LANES);
-            // SAFETY: `g.out[r]` is valid for dh values (set by the task for this row).
-            unsafe { s.store_partial(g.out[r0 + r].add(c0), s.mul(*a, inv), valid) };
-        }
+        st[r] = RowState {
+            acc: acc[r],
+            m: m[r],
+            l: l[r],
+        };
     }
 }
 
@@ -763,6 +1038,178 @@ mod tests {
                         "{} {precision:?} incremental: {g} vs {w}",
                         isa.name()
                     );
+                }
+            }
+        }
+    }
+
+    /// One row's attention over `keys` and `values` (each `[n][dh]`), in f64.
+    fn reference_row(q: &[f32], keys: &[Vec<f32>], values: &[Vec<f32>]) -> Vec<f32> {
+        let dh = q.len();
+        let scores: Vec<f64> = keys
+            .iter()
+            .map(|k| {
+                q.iter()
+                    .zip(k)
+                    .map(|(a, b)| f64::from(*a) * f64::from(*b))
+                    .sum::<f64>()
+                    / (dh as f64).sqrt()
+            })
+            .collect();
+        let mx = scores.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let e: Vec<f64> = scores.iter().map(|s| (s - mx).exp()).collect();
+        let z: f64 = e.iter().sum();
+        (0..dh)
+            .map(|j| {
+                let acc: f64 = e.iter().zip(values).map(|(w, v)| w * f64::from(v[j])).sum();
+                (acc / z) as f32
+            })
+            .collect()
+    }
+
+    #[test]
+    fn candidates_sharing_a_long_prefix_attend_bit_for_bit_as_alone() {
+        // The shipped shape (4 heads of 64) and a head width with a partial chunk; a kept
+        // mesh of about a thousand tokens after the sketch, then decode steps of 1 to 3 rows.
+        let pool = ThreadPool::new(2);
+        let mut seed = 5u64;
+        let mut rnd = move || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 40) as f32 / (1u64 << 24) as f32) * 4.0 - 2.0
+        };
+        for &(heads, dh, prefix_rows) in &[(4, 64, 1_077), (2, 40, 300)] {
+            let d = heads * dh;
+            let (sketch, cands, steps) = (65, 4, 24);
+            let prefill: Vec<f32> = (0..prefix_rows * 3 * d).map(|_| rnd()).collect();
+            let step_rows = |step: usize, c: usize| (step + c) % 3 + 1;
+            let decode: Vec<Vec<Vec<f32>>> = (0..steps)
+                .map(|step| {
+                    (0..cands)
+                        .map(|c| (0..step_rows(step, c) * 3 * d).map(|_| rnd()).collect())
+                        .collect()
+                })
+                .collect();
+            for (precision, isa) in [KvPrecision::F32, KvPrecision::F16]
+                .into_iter()
+                .flat_map(|p| Isa::available().into_iter().map(move |i| (p, i)))
+            {
+                let cap = prefix_rows + steps * 3;
+                let prefill_seq = |slot| AttnSeq {
+                    slot,
+                    row0: 0,
+                    rows: prefix_rows,
+                    pos0: 0,
+                    prefix: sketch,
+                };
+                let mut scratch = vec![0.0; prefix_rows * d];
+                // Shared: one prefill, copied into the other slots (what `DecodeBatch` does).
+                let mut shared = KvStore::new(precision, 1, heads, dh, cap, cands);
+                attention(
+                    isa,
+                    &pool,
+                    &mut shared,
+                    0,
+                    &prefill,
+                    &[prefill_seq(0)],
+                    &mut scratch,
+                );
+                for c in 1..cands {
+                    shared.copy_prefix(None, 0, c, prefix_rows);
+                }
+                // Alone: every slot prefilled on its own, so no two share an origin.
+                let mut alone = KvStore::new(precision, 1, heads, dh, cap, cands);
+                for c in 0..cands {
+                    attention(
+                        isa,
+                        &pool,
+                        &mut alone,
+                        0,
+                        &prefill,
+                        &[prefill_seq(c)],
+                        &mut scratch,
+                    );
+                }
+                let round = |x: f32| match precision {
+                    KvPrecision::F16 => half::f16::from_f32(x).to_f32(),
+                    KvPrecision::F32 => x,
+                };
+                let kv_of = |row: &[f32], head: usize, part: usize| -> Vec<f32> {
+                    row[part * d + head * dh..part * d + (head + 1) * dh]
+                        .iter()
+                        .map(|&x| round(x))
+                        .collect()
+                };
+                // Each candidate's keys and values so far, per head, for the reference.
+                let mut ctx: Vec<Vec<(Vec<Vec<f32>>, Vec<Vec<f32>>)>> = (0..cands)
+                    .map(|_| {
+                        (0..heads)
+                            .map(|head| {
+                                let rows = prefill.chunks(3 * d);
+                                (
+                                    rows.clone().map(|r| kv_of(r, head, 1)).collect(),
+                                    rows.map(|r| kv_of(r, head, 2)).collect(),
+                                )
+                            })
+                            .collect()
+                    })
+                    .collect();
+                let mut pos = vec![prefix_rows; cands];
+                for (step, per) in decode.iter().enumerate() {
+                    let mut qkv = Vec::new();
+                    let mut seqs = Vec::new();
+                    for (c, rows) in per.iter().enumerate() {
+                        let n = step_rows(step, c);
+                        seqs.push(AttnSeq {
+                            slot: c,
+                            row0: qkv.len() / (3 * d),
+                            rows: n,
+                            pos0: pos[c],
+                            prefix: sketch,
+                        });
+                        qkv.extend_from_slice(rows);
+                    }
+                    let total = qkv.len() / (3 * d);
+                    let (mut a, mut b) = (vec![0.0; total * d], vec![0.0; total * d]);
+                    attention(isa, &pool, &mut shared, 0, &qkv, &seqs, &mut a);
+                    attention(isa, &pool, &mut alone, 0, &qkv, &seqs, &mut b);
+                    assert_eq!(
+                        shared.plan.units.len(),
+                        1,
+                        "the candidates attend as one unit"
+                    );
+                    assert!(alone.plan.units.is_empty(), "no two slots share an origin");
+                    let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(
+                        bits(&a),
+                        bits(&b),
+                        "{} {precision:?} step {step}",
+                        isa.name()
+                    );
+                    for (c, s) in seqs.iter().enumerate() {
+                        for r in 0..s.rows {
+                            let row = &qkv[(s.row0 + r) * 3 * d..(s.row0 + r + 1) * 3 * d];
+                            for head in 0..heads {
+                                let (ks, vs) = &mut ctx[c][head];
+                                ks.push(kv_of(row, head, 1));
+                                vs.push(kv_of(row, head, 2));
+                                if step % 8 != 7 {
+                                    continue;
+                                }
+                                let want = reference_row(&row[head * dh..(head + 1) * dh], ks, vs);
+                                let got = &a[(s.row0 + r) * d + head * dh..][..dh];
+                                for (g, w) in got.iter().zip(&want) {
+                                    assert!(
+                                        (g - w).abs() < 1e-5,
+                                        "{} {precision:?}: {g} vs {w}",
+                                        isa.name()
+                                    );
+                                }
+                            }
+                        }
+                        pos[c] += s.rows;
+                    }
                 }
             }
         }
