@@ -780,7 +780,7 @@ fn attend<S: Simd, E: KvElem, const NC: usize, const R: usize>(
     b1: usize,
     st: &mut [RowState<S::V, NC>],
 ) {
-    debug_assert!(b0 % LANES == 0 && b1 <= (kt.len() - dh * LANES) / ts * LANES + LANES);
+    debug_assert!(b0.is_multiple_of(LANES) && b1 <= (kt.len() - dh * LANES) / ts * LANES + LANES);
     let mut acc = [[s.zero(); NC]; R];
     let mut m = [f32::NEG_INFINITY; R];
     let mut l = [0.0f32; R];
@@ -1142,7 +1142,8 @@ mod tests {
                         .collect()
                 };
                 // Each candidate's keys and values so far, per head, for the reference.
-                let mut ctx: Vec<Vec<(Vec<Vec<f32>>, Vec<Vec<f32>>)>> = (0..cands)
+                type Rows = Vec<Vec<f32>>;
+                let mut ctx: Vec<Vec<(Rows, Rows)>> = (0..cands)
                     .map(|_| {
                         (0..heads)
                             .map(|head| {
