@@ -24,7 +24,10 @@
 //! values ([`Backend::kv_copy_prefix`], or the free slot itself) instead of running the
 //! sketch encoder and the decoder over its prefix again. The copy is of the very numbers its
 //! own prefill would have written (a row's numbers do not depend on the batch), so its
-//! tokens are the same; [`DecodeBatch::set_prefix_sharing`] turns this off.
+//! tokens are the same; [`DecodeBatch::set_prefix_sharing`] turns this off. The CPU backend
+//! also knows which slots hold copies of one prefill and, at every step, reads that
+//! prefix's keys and values once for all of a part's candidates instead of once each
+//! (`backend/cpu/attention.rs`), with the same numbers.
 //!
 //! A step that fails on the backend ([`DecodeError::Backend`]) ends every live sequence of
 //! the batch: their caches may be half-written, so none of them can continue. The batch stays

@@ -1,5 +1,7 @@
 //! Attention over the KV cache, fused: scores, online softmax and the weighted sum of values
-//! in one pass over the keys, for one (sequence, head, query row) per task.
+//! in one pass over the keys, for a group of query rows of one head per task. Slots filled
+//! from one prefill (the candidates of a request) are known as such (`Origin`), and their
+//! rows attend over that prefix together, each tile read once for all of them.
 //!
 //! Cache layout, per slot: position-major tiles of 32 positions, each holding every layer
 //! and head, `K[cap / 32][layer][head][dh][32]` (keys transposed within the tile) and
@@ -272,7 +274,7 @@ impl KvStore {
 /// computes `out` (`[rows, d]`) for every sequence of `seqs` at `layer`.
 ///
 /// Sequences whose slots hold the same prefix (the candidates of one request, whose caches
-/// were copied from one prefill: see [`Origin`]) attend over its whole tiles together, tile
+/// were copied from one prefill: see `Origin`) attend over its whole tiles together, tile
 /// by tile for all their rows, so that each tile is read from memory once per step instead
 /// of once per candidate; each row then goes on over its own positions from the softmax
 /// state it reached. A row goes through the same blocks in the same order either way, so its
