@@ -150,6 +150,78 @@ fn bench_attention(c: &mut Criterion) {
     g.finish();
 }
 
+/// A draw's decode step at the shipped shape: 8 candidates of 3 rows each over a 1,129-position
+/// prefix (sketch and a 1,064-token kept mesh) and 280 positions of their own, with the prefix
+/// copied from one prefill (as `DecodeBatch` does: the candidates attend over it together) or
+/// prefilled into each slot on its own (each candidate reads its own copy). Same numbers.
+fn bench_attention_shared_prefix(c: &mut Criterion) {
+    let pool = ThreadPool::new(2);
+    let isa = Isa::detect();
+    let (layers, h, dh) = (4usize, 4usize, 64usize);
+    let d = h * dh;
+    let (prefix, own, cands, per) = (1_129usize, 280usize, 8usize, 3usize);
+    let mut g = c.benchmark_group(format!("attention-{}", isa.name()));
+    let fill = values(prefix * 3 * d, 3);
+    let tail = values(own * 3 * d, 5);
+    let qkv = values(cands * per * 3 * d, 4);
+    for shared in [true, false] {
+        let mut kv = KvStore::new(KvPrecision::F16, layers, h, dh, 2112, cands);
+        let mut o = vec![0.0; prefix * d];
+        let seq = |slot, rows, pos0| AttnSeq {
+            slot,
+            row0: 0,
+            rows,
+            pos0,
+            prefix: 65,
+        };
+        for slot in 0..cands {
+            if shared && slot > 0 {
+                kv.copy_prefix(None, 0, slot, prefix);
+            } else {
+                attention(
+                    isa,
+                    &pool,
+                    &mut kv,
+                    0,
+                    &fill,
+                    &[seq(slot, prefix, 0)],
+                    &mut o,
+                );
+            }
+            attention(
+                isa,
+                &pool,
+                &mut kv,
+                0,
+                &tail,
+                &[seq(slot, own, prefix)],
+                &mut o,
+            );
+        }
+        let seqs: Vec<AttnSeq> = (0..cands)
+            .map(|s| AttnSeq {
+                slot: s,
+                row0: s * per,
+                rows: per,
+                pos0: prefix + own,
+                prefix: 65,
+            })
+            .collect();
+        let mut out = vec![0.0; cands * per * d];
+        let ctx = prefix + own;
+        g.throughput(Throughput::Elements((4 * cands * per * ctx * d) as u64));
+        let name = if shared {
+            "draw-step-shared-prefix"
+        } else {
+            "draw-step-own-prefix"
+        };
+        g.bench_function(BenchmarkId::new(name, cands * per), |b| {
+            b.iter(|| attention(isa, &pool, &mut kv, 0, &qkv, &seqs, &mut out))
+        });
+    }
+    g.finish();
+}
+
 fn bench_norm(c: &mut Criterion) {
     let isa = Isa::detect();
     let d = 256;
@@ -190,6 +262,6 @@ fn bench_norm(c: &mut Criterion) {
 criterion_group! {
     name = kernels;
     config = Criterion::default().sample_size(20).warm_up_time(std::time::Duration::from_millis(300)).measurement_time(std::time::Duration::from_secs(1));
-    targets = bench_gemm, bench_gemm_stream, bench_attention, bench_norm
+    targets = bench_gemm, bench_gemm_stream, bench_attention, bench_attention_shared_prefix, bench_norm
 }
 criterion_main!(kernels);
