@@ -1,7 +1,8 @@
 //! `meshpad-addition`: the addition model behind `meshpad.v1.Addition`.
 //!
-//! Owns the service: request validation before any queueing, admission, step-level
-//! continuous batching of every candidate of every request ([`scheduler`]), faces streamed as
+//! Owns the service: request validation before any queueing, admission by the priority and
+//! tenant the orchestrator forwards, step-level continuous batching of every candidate of
+//! every request, interactive first and batch shared fairly between tenants ([`scheduler`]), faces streamed as
 //! they are generated, deadlines and cancellation (a caller that goes away stops its
 //! sequences within one step), health (NOT_SERVING until the weights are loaded and a
 //! warm-up generation has run). It does not own the model or decoding (`meshpad-engine`) or
@@ -25,7 +26,9 @@ use meshpad_mesh::QuantizedMesh;
 use meshpad_pipeline::local::{default_models_dir, load_addition, DEFAULT_MAX_BATCH};
 use meshpad_pipeline::{AddRequest, Added, SketchHold};
 use meshpad_server::metrics::observe;
-use meshpad_server::{deadline, Admission, CommonArgs, Drain, Health, ModelArgs, Permit};
+use meshpad_server::{
+    deadline, Caller, CommonArgs, Drain, FairAdmission, FairPermit, Health, ModelArgs,
+};
 use meshpad_sketch::{Bitmap, Camera, StrokeSet};
 use tokio::sync::mpsc;
 use tokio_stream::Stream;
@@ -50,6 +53,10 @@ pub struct Args {
     /// Sequences (candidates) decoded together in one batch.
     #[arg(long, env = "MESHPAD_MAX_BATCH", default_value_t = DEFAULT_MAX_BATCH)]
     pub max_batch: usize,
+    /// Sequences of batch requests in the decode batch at most (default: three quarters of
+    /// --max-batch), so interactive requests always find room to join at once.
+    #[arg(long, env = "MESHPAD_BATCH_MAX_SEQUENCES")]
+    pub batch_max_sequences: Option<usize>,
     #[command(flatten)]
     #[allow(missing_docs)]
     pub model: ModelArgs,
@@ -67,7 +74,7 @@ struct Loaded {
 #[derive(Clone)]
 pub struct AdditionService {
     loaded: Arc<OnceLock<Loaded>>,
-    admission: Admission,
+    admission: FairAdmission,
 }
 
 impl std::fmt::Debug for AdditionService {
@@ -91,12 +98,13 @@ impl AdditionService {
     async fn start(
         &self,
         req: Request<pb::AdditionRequest>,
-    ) -> Result<(Permit, mpsc::UnboundedReceiver<Event>, Option<Instant>), Status> {
+    ) -> Result<(FairPermit, mpsc::UnboundedReceiver<Event>, Option<Instant>), Status> {
         let deadline = deadline::of(req.metadata());
+        let caller = Caller::forwarded(req.metadata());
         let loaded = self.loaded()?;
         let request = convert::addition_request(req.get_ref(), loaded.info.image_size)
             .map_err(|e| status::from_pipeline(&e))?;
-        let permit = deadline::within(deadline, self.admission.admit()).await?;
+        let permit = deadline::within(deadline, self.admission.admit(&caller)).await?;
         let (tx, rx) = mpsc::unbounded_channel();
         loaded
             .scheduler
@@ -104,6 +112,7 @@ impl AdditionService {
                 request,
                 events: tx,
                 span: tracing::Span::current(),
+                caller,
             })
             .map_err(|e| status::from_model(&e, "addition"))?;
         Ok((permit, rx, deadline))
@@ -242,7 +251,10 @@ fn start<B: Backend>(args: &Args, dir: &Path, backend: Arc<B>) -> anyhow::Result
         max_seq_len: cfg.max_seq_len as u32,
         weights: dir.join("addition").display().to_string(),
     };
-    let scheduler = Scheduler::start(model, args.max_batch)?;
+    let batch_max = args
+        .batch_max_sequences
+        .unwrap_or(args.max_batch.max(1) * 3 / 4);
+    let scheduler = Scheduler::start(model, args.max_batch, batch_max)?;
     Ok(Loaded { scheduler, info })
 }
 
@@ -271,6 +283,7 @@ async fn warm_up(loaded: &Loaded) -> anyhow::Result<()> {
         },
         events: tx,
         span: tracing::Span::current(),
+        caller: Caller::anonymous(meshpad_server::Priority::Interactive),
     })?;
     until_done(&mut rx)
         .await
@@ -287,9 +300,10 @@ pub async fn run(
 ) -> anyhow::Result<()> {
     let (health, health_service) = Health::new(&[SERVICE]).await;
     drain.watch(&health);
+    meshpad_server::serve::spawn_health(&args.common, health_service.clone(), &drain).await?;
     let service = AdditionService {
         loaded: Arc::new(OnceLock::new()),
-        admission: Admission::new(args.common.max_concurrent, args.common.max_queue),
+        admission: FairAdmission::new(args.common.bounds()),
     };
     let max = args.common.max_message_bytes();
     let routes = meshpad_server::serve::builder(&args.common)?

@@ -4,6 +4,12 @@
 //! one step), and waiting sequences join. While others are decoding, at most one joins per
 //! step, so a joining prefill delays the running sequences by one prefill at most instead of
 //! a whole request's worth.
+//!
+//! Which waiting sequence joins next: an interactive request's (oldest first) before any
+//! batch request's; among batch requests, the tenant with the fewest sequences in the batch
+//! (oldest first among equals), so a tenant with many clients does not crowd out one with
+//! few. Batch sequences fill at most `batch_max` places of the batch, so an interactive
+//! request finds room the step it arrives instead of waiting for a batch candidate to end.
 
 use std::collections::{HashMap, VecDeque};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -18,6 +24,7 @@ use meshpad_pipeline::constraint::sketch_constraint;
 use meshpad_pipeline::local::view_angles;
 use meshpad_pipeline::{AddRequest, Added, CandidateTokens, ModelError};
 use meshpad_server::metrics as m;
+use meshpad_server::{Caller, Priority, Tenant};
 use tokio::sync::mpsc as tmpsc;
 
 /// What a request hears back while it decodes.
@@ -52,6 +59,8 @@ pub struct Job {
     pub events: tmpsc::UnboundedSender<Event>,
     /// The request's span, entered whenever the scheduler works for it.
     pub span: tracing::Span,
+    /// Who it is for: its priority and tenant decide when its candidates join.
+    pub caller: Caller,
 }
 
 /// The handle requests are submitted through.
@@ -63,20 +72,23 @@ pub struct Scheduler {
 }
 
 impl Scheduler {
-    /// Starts the batching thread over `model`, decoding up to `max_batch` sequences at once.
-    /// Fails if the batch's device buffers cannot be made or the thread cannot start.
+    /// Starts the batching thread over `model`, decoding up to `max_batch` sequences at once,
+    /// at most `batch_max` of them batch requests' (at least 1). Fails if the batch's device
+    /// buffers cannot be made or the thread cannot start.
     pub fn start<B: Backend>(
         model: Arc<AdditionModel<B>>,
         max_batch: usize,
+        batch_max: usize,
     ) -> std::io::Result<Scheduler> {
         let (tx, rx) = mpsc::channel();
         let waiting = Arc::new(AtomicUsize::new(0));
         let w = Arc::clone(&waiting);
         let max_batch = max_batch.max(1);
+        let batch_max = batch_max.clamp(1, max_batch);
         let batch = DecodeBatch::new(model, max_batch).map_err(std::io::Error::other)?;
         let thread = std::thread::Builder::new()
             .name("addition-batch".into())
-            .spawn(move || Loop::new(batch, max_batch, w).run(&rx))?;
+            .spawn(move || Loop::new(batch, max_batch, batch_max, w).run(&rx))?;
         Ok(Scheduler {
             tx,
             waiting,
@@ -135,6 +147,7 @@ impl Active {
 struct Loop<B: Backend> {
     batch: DecodeBatch<B>,
     max_batch: usize,
+    batch_max: usize,
     waiting: Arc<AtomicUsize>,
     jobs: HashMap<u64, Active>,
     next_job: u64,
@@ -143,10 +156,16 @@ struct Loop<B: Backend> {
 }
 
 impl<B: Backend> Loop<B> {
-    fn new(batch: DecodeBatch<B>, max_batch: usize, waiting: Arc<AtomicUsize>) -> Self {
+    fn new(
+        batch: DecodeBatch<B>,
+        max_batch: usize,
+        batch_max: usize,
+        waiting: Arc<AtomicUsize>,
+    ) -> Self {
         Loop {
             batch,
             max_batch,
+            batch_max,
             waiting,
             jobs: HashMap::new(),
             next_job: 0,
@@ -241,11 +260,43 @@ impl<B: Backend> Loop<B> {
         }
     }
 
+    fn priority(&self, job: u64) -> Priority {
+        self.jobs
+            .get(&job)
+            .map_or(Priority::Interactive, |a| a.job.caller.priority)
+    }
+
+    /// The place in the queue of the candidate that joins next, if any may: see the module.
+    fn next(&self) -> Option<usize> {
+        let live = self.live.values().map(|&(id, _, _)| id);
+        let pick = pick_next(
+            self.queue.iter().map(|&(id, _)| {
+                let a = self.jobs.get(&id);
+                (
+                    id,
+                    a.map_or(Priority::Interactive, |a| a.job.caller.priority),
+                    a.map(|a| &a.job.caller.tenant),
+                )
+            }),
+            live.map(|id| {
+                (
+                    self.priority(id),
+                    self.jobs.get(&id).map(|a| &a.job.caller.tenant),
+                )
+            }),
+            self.batch_max,
+        );
+        pick
+    }
+
     fn admit(&mut self) {
         let running = !self.live.is_empty();
         let mut joined = 0;
         while self.live.len() < self.max_batch && !(running && joined >= 1) {
-            let Some((id, c)) = self.queue.pop_front() else {
+            let Some(i) = self.next() else {
+                break;
+            };
+            let Some((id, c)) = self.queue.remove(i) else {
                 break;
             };
             self.waiting.fetch_sub(1, Ordering::SeqCst);
@@ -389,5 +440,81 @@ impl<B: Backend> Loop<B> {
                 self.finish_job(id, Some(Ok(Added { candidates, stats })));
             }
         }
+    }
+}
+
+/// The index in `queue` (job, priority, tenant; oldest first) of the candidate to join next,
+/// given the sequences in the batch (`live`: priority, tenant) and the most that may be
+/// batch requests': the oldest interactive one, else the oldest of the batch tenant with the
+/// fewest live sequences while batch is under its bound.
+fn pick_next<'a>(
+    queue: impl Iterator<Item = (u64, Priority, Option<&'a Tenant>)>,
+    live: impl Iterator<Item = (Priority, Option<&'a Tenant>)>,
+    batch_max: usize,
+) -> Option<usize> {
+    let queue: Vec<_> = queue.collect();
+    if let Some(i) = queue
+        .iter()
+        .position(|&(_, p, _)| p == Priority::Interactive)
+    {
+        return Some(i);
+    }
+    let mut per_tenant: HashMap<Option<&Tenant>, usize> = HashMap::new();
+    let mut batch = 0;
+    for (p, t) in live {
+        if p == Priority::Batch {
+            batch += 1;
+            *per_tenant.entry(t).or_default() += 1;
+        }
+    }
+    if batch >= batch_max {
+        return None;
+    }
+    let mut best: Option<(usize, usize)> = None;
+    for (i, &(_, _, t)) in queue.iter().enumerate() {
+        let n = per_tenant.get(&t).copied().unwrap_or(0);
+        if best.is_none_or(|(_, b)| n < b) {
+            best = Some((i, n));
+        }
+    }
+    best.map(|(i, _)| i)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use meshpad_server::Policy;
+
+    fn tenant(name: &str) -> Tenant {
+        // Tenants are only made by authentication; a forwarded header is how a test gets one.
+        let mut m = tonic::metadata::MetadataMap::new();
+        Caller::new(Tenant::anonymous(), Priority::Batch, Policy::default()).forward(&mut m);
+        m.insert(meshpad_server::caller::TENANT_HEADER, name.parse().unwrap());
+        Caller::forwarded(&m).tenant
+    }
+
+    #[test]
+    fn interactive_joins_first_then_the_batch_tenant_with_fewest_sequences() {
+        let (big, small) = (tenant("big"), tenant("small"));
+        let (b, i) = (Priority::Batch, Priority::Interactive);
+        let queue = [(1, b, Some(&big)), (2, b, Some(&small)), (3, i, Some(&big))];
+        let live = [(b, Some(&big)), (b, Some(&big))];
+        assert_eq!(pick_next(queue.into_iter(), live.into_iter(), 8), Some(2));
+        // Without the interactive one: small, which has no sequence in the batch.
+        assert_eq!(
+            pick_next(queue[..2].iter().copied(), live.into_iter(), 8),
+            Some(1)
+        );
+        // Batch at its bound: nothing of batch joins, interactive still does.
+        assert_eq!(
+            pick_next(queue[..2].iter().copied(), live.into_iter(), 2),
+            None
+        );
+        assert_eq!(pick_next(queue.into_iter(), live.into_iter(), 2), Some(2));
+        // Equals: the oldest.
+        assert_eq!(
+            pick_next(queue[..2].iter().copied(), std::iter::empty(), 8),
+            Some(0)
+        );
     }
 }

@@ -21,7 +21,7 @@ use meshpad_mesh::QuantizedMesh;
 use meshpad_pipeline::local::{default_models_dir, load_deletion};
 use meshpad_pipeline::{DeleteRequest, Deleter, GenerationSettings, LocalDeleter, PipelineError};
 use meshpad_server::metrics::{observe, DELETION_DURATION};
-use meshpad_server::{deadline, Admission, CommonArgs, Drain, Health, ModelArgs};
+use meshpad_server::{deadline, Caller, CommonArgs, Drain, FairAdmission, Health, ModelArgs};
 use meshpad_sketch::{Bitmap, Camera, StrokeSet};
 use tonic::{Request, Response, Status};
 
@@ -56,7 +56,9 @@ struct Loaded {
 #[derive(Clone)]
 pub struct DeletionService {
     loaded: Arc<OnceLock<Loaded>>,
-    admission: Admission,
+    /// By the priority and tenant the orchestrator forwards: an artist's deletion does not
+    /// queue behind a batch storm's.
+    admission: FairAdmission,
 }
 
 impl std::fmt::Debug for DeletionService {
@@ -83,6 +85,7 @@ impl DeletionService {
         req: Request<pb::DeletionRequest>,
     ) -> Result<pb::DeletionResponse, Status> {
         let deadline = deadline::of(req.metadata());
+        let caller = Caller::forwarded(req.metadata());
         let loaded = self.loaded()?;
         let size = loaded.info.image_size;
         let r = req.into_inner();
@@ -97,7 +100,7 @@ impl DeletionService {
             .map_err(|e| invalid(&e))?
             .unwrap_or(GenerationSettings::shipped_default().deletion_rule);
         deadline::within(deadline, async {
-            let _permit = self.admission.admit().await?;
+            let _permit = self.admission.admit(&caller).await?;
             let cancel = CancelToken::new();
             let _cancel_on_drop = CancelOnDrop(cancel.clone());
             let loaded = Arc::clone(&self.loaded);
@@ -224,9 +227,10 @@ pub async fn run(
 ) -> anyhow::Result<()> {
     let (health, health_service) = Health::new(&[SERVICE]).await;
     drain.watch(&health);
+    meshpad_server::serve::spawn_health(&args.common, health_service.clone(), &drain).await?;
     let service = DeletionService {
         loaded: Arc::new(OnceLock::new()),
-        admission: Admission::new(args.common.max_concurrent, args.common.max_queue),
+        admission: FairAdmission::new(args.common.bounds()),
     };
     let max = args.common.max_message_bytes();
     let routes = meshpad_server::serve::builder(&args.common)?

@@ -19,7 +19,9 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use meshpad_api::pb;
-use meshpad_server::{client, Admission, CommonArgs, Drain, Health};
+use meshpad_server::auth::{Auth, Authenticate};
+use meshpad_server::{client, Admission, CommonArgs, Drain, FairAdmission, Health};
+use tonic::service::interceptor::InterceptedService;
 use tonic::transport::Channel;
 use tonic_health::pb::health_check_response::ServingStatus;
 use tonic_health::pb::health_client::HealthClient;
@@ -58,6 +60,19 @@ pub struct Args {
     /// PEM CA certificate to verify the model services' TLS certificates (https:// URLs).
     #[arg(long, env = "MESHPAD_TLS_CA")]
     pub tls_ca: Option<PathBuf>,
+    /// PEM certificate chain the orchestrator presents to the model services (mutual TLS:
+    /// theirs --tls-client-ca verifies it); with --tls-client-key.
+    #[arg(long, env = "MESHPAD_TLS_CLIENT_CERT", requires = "tls_client_key")]
+    pub tls_client_cert: Option<PathBuf>,
+    /// PEM private key of --tls-client-cert.
+    #[arg(long, env = "MESHPAD_TLS_CLIENT_KEY", requires = "tls_client_cert")]
+    pub tls_client_key: Option<PathBuf>,
+    /// Tenants file: SHA-256 hashes of bearer tokens with the tenant each names, and the
+    /// tenants' limits (batch-only, max-concurrent=N, share=N); read again when it changes.
+    /// With it (or --tls-client-ca) every call but health and reflection must authenticate.
+    #[arg(long, env = "MESHPAD_TENANTS")]
+    pub tenants: Option<PathBuf>,
+
     #[command(flatten)]
     #[allow(missing_docs)]
     pub common: CommonArgs,
@@ -160,14 +175,23 @@ pub async fn run(
 ) -> anyhow::Result<()> {
     let (health, health_service) = Health::new(&[SERVICE]).await;
     drain.watch(&health);
-    let tls = client::tls(args.tls_ca.as_deref())?;
+    meshpad_server::serve::spawn_health(&args.common, health_service.clone(), &drain).await?;
+    let auth = Auth::new(args.tenants.as_deref(), args.common.tls_client_ca.is_some())?;
+    if !auth.is_on() {
+        tracing::warn!("no --tenants nor --tls-client-ca: every caller is let in, as anonymous");
+    }
+    let identity = args
+        .tls_client_cert
+        .as_deref()
+        .zip(args.tls_client_key.as_deref());
+    let tls = client::tls_with_identity(args.tls_ca.as_deref(), identity)?;
     let addition = client::balanced(&args.addition, tls.clone())?;
     let deletion = client::balanced(&args.deletion, tls)?;
     let backends = Arc::new(tokio::sync::OnceCell::new());
     let max = args.common.max_message_bytes();
     let service = OrchestratorService::new(
         Arc::clone(&backends),
-        Admission::new(args.common.max_concurrent, args.common.max_queue),
+        FairAdmission::new(args.common.bounds()),
         // Rendering and importing run on this process's cores alone: one call per core.
         Admission::new(
             std::thread::available_parallelism().map_or(2, |n| n.get()),
@@ -175,15 +199,20 @@ pub async fn run(
         ),
         max,
     );
-    let routes = meshpad_server::serve::builder(&args.common)?
+    // With a tenants file a client may authenticate by token alone, so TLS lets a client
+    // without a certificate through; the interceptor then asks for one or the other.
+    let routes = meshpad_server::serve::builder_with(&args.common, args.tenants.is_some())?
+        // Health and reflection stay open: probes and tools carry no credentials.
         .add_service(health_service)
         .add_service(meshpad_server::health::reflection()?)
         .add_service(meshpad_server::health::reflection_v1alpha()?)
-        .add_service(
+        // Authentication in front of the API only, before any decoding of the body.
+        .add_service(InterceptedService::new(
             pb::orchestrator_server::OrchestratorServer::new(service)
                 .max_decoding_message_size(max)
                 .max_encoding_message_size(max),
-        );
+            Authenticate(auth),
+        ));
     let watching = tokio::spawn(watch_backends(
         addition,
         deletion,

@@ -29,6 +29,9 @@ pub struct CallContext {
     pub request_id: String,
     /// Largest message either way.
     pub max_message_bytes: usize,
+    /// Who the client request is from: its tenant and priority go on to the model services,
+    /// whose batching schedules by them.
+    pub caller: meshpad_server::Caller,
 }
 
 impl CallContext {
@@ -41,6 +44,7 @@ impl CallContext {
             r.metadata_mut()
                 .insert(meshpad_server::request_id::HEADER, v);
         }
+        self.caller.forward(r.metadata_mut());
         r
     }
 

@@ -1,4 +1,5 @@
-//! `meshpad.v1.Orchestrator`: each call validates its request, is admitted, and runs the
+//! `meshpad.v1.Orchestrator`: each call (already authenticated: its [`Caller`] is in the
+//! request's extensions) validates its request, is admitted by priority and tenant, and runs the
 //! pipeline on a blocking thread over [`RemoteDeleter`] and [`RemoteAdder`] bound to the
 //! call's deadline and request id. Nothing is kept between calls.
 
@@ -13,8 +14,9 @@ use meshpad_pipeline::input::{self, SketchKind};
 use meshpad_pipeline::{
     EditOutcome, Options, OutputFrame, Pipeline, PipelineError, SequenceState, SequenceStep, Step,
 };
-use meshpad_server::metrics::{observe, record_request};
-use meshpad_server::{deadline, request_id, Admission};
+use meshpad_server::auth::caller_of;
+use meshpad_server::metrics::{observe_for, record_request_for};
+use meshpad_server::{deadline, request_id, Admission, Caller, FairAdmission};
 use meshpad_sketch::Camera;
 use tokio::sync::mpsc;
 use tokio_stream::{Stream, StreamExt};
@@ -38,8 +40,9 @@ pub struct Backends {
 #[derive(Debug, Clone)]
 pub struct OrchestratorService {
     backends: Arc<tokio::sync::OnceCell<Backends>>,
-    /// Calls that use the models: Generate, Edit, Add, Delete, ApplySequence.
-    admission: Admission,
+    /// Calls that use the models: Generate, Edit, Add, Delete, ApplySequence; by priority
+    /// and tenant.
+    admission: FairAdmission,
     /// Calls this process does alone (RenderSketch, Import), so they never queue behind
     /// generations that take seconds.
     local: Admission,
@@ -49,6 +52,7 @@ pub struct OrchestratorService {
 struct Call {
     pipeline: Pipeline,
     deadline: Option<Instant>,
+    caller: Caller,
 }
 
 /// Cancels the pipeline when the call's future is dropped (caller gone, deadline passed).
@@ -71,7 +75,7 @@ impl OrchestratorService {
     /// calls that use the models, `local` those that do not.
     pub fn new(
         backends: Arc<tokio::sync::OnceCell<Backends>>,
-        admission: Admission,
+        admission: FairAdmission,
         local: Admission,
         max_message_bytes: usize,
     ) -> OrchestratorService {
@@ -89,11 +93,13 @@ impl OrchestratorService {
             .get()
             .ok_or_else(|| Status::unavailable("the model services are not reachable yet"))?;
         let deadline = deadline::of(req.metadata());
+        let caller = caller_of(req);
         let ctx = Arc::new(CallContext {
             runtime: tokio::runtime::Handle::current(),
             deadline,
             request_id: request_id::of(req.metadata()),
             max_message_bytes: self.max_message_bytes,
+            caller: caller.clone(),
         });
         let pipeline = Pipeline::new(
             Arc::new(RemoteDeleter {
@@ -108,19 +114,23 @@ impl OrchestratorService {
             }),
         )
         .map_err(invalid)?;
-        Ok(Call { pipeline, deadline })
+        Ok(Call {
+            pipeline,
+            deadline,
+            caller,
+        })
     }
 
-    /// Admits the call through `admission` and runs `work` on a blocking thread within its
-    /// deadline.
-    async fn run<T: Send + 'static>(
+    /// Admits the call (`admit` gives its place) and runs `work` on a blocking thread within
+    /// its deadline.
+    async fn run<T: Send + 'static, P>(
         &self,
-        admission: &Admission,
+        admit: impl std::future::Future<Output = Result<P, Status>>,
         deadline: Option<Instant>,
         work: impl FnOnce(&CancelToken) -> Result<T, Status> + Send + 'static,
     ) -> Result<T, Status> {
         deadline::within(deadline, async {
-            let _permit = admission.admit().await?;
+            let _permit = admit.await?;
             let cancel = CancelToken::new();
             let _guard = CancelOnDrop(cancel.clone());
             let span = tracing::Span::current();
@@ -342,7 +352,8 @@ impl OrchestratorService {
         &self,
         req: Request<R>,
     ) -> Result<Response<pb::EditResult>, Status> {
-        observe(R::METHOD, async {
+        let caller = caller_of(&req);
+        observe_for(R::METHOD, &caller, async {
             let call = self.call(&req)?;
             let r = req.into_inner();
             let glb = wants_glb(r.output());
@@ -350,7 +361,8 @@ impl OrchestratorService {
             options.deletion_rule =
                 convert::deletion_rule(r.deletion_rule(), "deletion_rule").map_err(invalid)?;
             let p = call.pipeline;
-            self.run(&self.admission, call.deadline, move |cancel| {
+            let admit = self.admission.admit(&call.caller);
+            self.run(admit, call.deadline, move |cancel| {
                 let out = r.apply(&p, &options, cancel).map_err(invalid)?;
                 outcome(&out, glb)
             })
@@ -392,11 +404,12 @@ impl pb::orchestrator_server::Orchestrator for OrchestratorService {
         &self,
         req: Request<pb::RenderSketchRequest>,
     ) -> Result<Response<pb::Sketch>, Status> {
-        observe("Orchestrator/RenderSketch", async {
+        let caller = caller_of(&req);
+        observe_for("Orchestrator/RenderSketch", &caller, async {
             let call = self.call(&req)?;
             let r = req.into_inner();
             let p = call.pipeline;
-            self.run(&self.local, call.deadline, move |_| {
+            self.run(self.local.admit(), call.deadline, move |_| {
                 let mesh = convert::mesh(r.mesh.as_ref(), "mesh").map_err(invalid)?;
                 let camera = convert::camera(r.view.as_ref(), "view").map_err(invalid)?;
                 let b = p.render_sketch(&mesh, camera).map_err(invalid)?;
@@ -412,11 +425,12 @@ impl pb::orchestrator_server::Orchestrator for OrchestratorService {
         &self,
         req: Request<pb::ImportRequest>,
     ) -> Result<Response<pb::ImportResponse>, Status> {
-        observe("Orchestrator/Import", async {
+        let caller = caller_of(&req);
+        observe_for("Orchestrator/Import", &caller, async {
             let call = self.call(&req)?;
             let r = req.into_inner();
             let p = call.pipeline;
-            self.run(&self.local, call.deadline, move |_| {
+            self.run(self.local.admit(), call.deadline, move |_| {
                 let ext = r.format.rsplit('.').next().unwrap_or_default();
                 let format = Format::from_extension(ext).ok_or_else(|| {
                     status::invalid_argument(
@@ -453,7 +467,13 @@ impl pb::orchestrator_server::Orchestrator for OrchestratorService {
         let call = match self.call(&req) {
             Ok(c) => c,
             Err(s) => {
-                record_request("Orchestrator/ApplySequence", s.code(), started.elapsed());
+                let caller = caller_of(&req);
+                record_request_for(
+                    "Orchestrator/ApplySequence",
+                    &caller,
+                    s.code(),
+                    started.elapsed(),
+                );
                 return Err(s);
             }
         };
@@ -477,8 +497,9 @@ impl pb::orchestrator_server::Orchestrator for OrchestratorService {
                     let p = p.clone();
                     let glb = wants_glb(msg.output.as_ref());
                     let i = index;
+                    let admit = this.admission.admit(&call.caller);
                     let (st, result) = this
-                        .run(&this.admission, None, move |cancel| {
+                        .run(admit, None, move |cancel| {
                             let mut st = st;
                             let step = sequence_step(&msg, p.image_size()).map_err(|e| {
                                 let s = invalid(e);
@@ -516,7 +537,14 @@ impl pb::orchestrator_server::Orchestrator for OrchestratorService {
             };
             let r = deadline::within(call.deadline, work).await;
             let code = r.as_ref().map_or_else(|s| s.code(), |()| tonic::Code::Ok);
-            span.in_scope(|| record_request("Orchestrator/ApplySequence", code, started.elapsed()));
+            span.in_scope(|| {
+                record_request_for(
+                    "Orchestrator/ApplySequence",
+                    &call.caller,
+                    code,
+                    started.elapsed(),
+                )
+            });
             if let Err(s) = r {
                 let _ = tx.send(Err(s)).await;
             }

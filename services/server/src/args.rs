@@ -29,6 +29,10 @@ pub struct CommonArgs {
     /// Requests that may wait for a place; past it, RESOURCE_EXHAUSTED at once.
     #[arg(long, env = "MESHPAD_MAX_QUEUE", default_value_t = 32)]
     pub max_queue: usize,
+    /// Places of --max-concurrent that only interactive requests may take, so batch work
+    /// never holds them all (at most --max-concurrent - 1).
+    #[arg(long, env = "MESHPAD_INTERACTIVE_RESERVE", default_value_t = 2)]
+    pub interactive_reserve: usize,
     /// Largest request or response message, MiB.
     #[arg(long, env = "MESHPAD_MAX_MESSAGE_MIB", default_value_t = 64)]
     pub max_message_mib: usize,
@@ -38,6 +42,15 @@ pub struct CommonArgs {
     /// PEM private key of --tls-cert.
     #[arg(long, env = "MESHPAD_TLS_KEY", requires = "tls_cert")]
     pub tls_key: Option<PathBuf>,
+    /// PEM CA certificate(s): require every client to present a certificate signed by one
+    /// (mutual TLS; needs --tls-cert). The orchestrator takes the tenant from it, and accepts
+    /// a bearer token instead when --tenants is given too.
+    #[arg(long, env = "MESHPAD_TLS_CLIENT_CA", requires = "tls_cert")]
+    pub tls_client_ca: Option<PathBuf>,
+    /// Also serve `grpc.health.v1` alone, in plain text, on this address: Kubernetes' gRPC
+    /// probes speak no TLS, so a server behind mutual TLS needs it for its probes.
+    #[arg(long, env = "MESHPAD_HEALTH_LISTEN")]
+    pub health_listen: Option<SocketAddr>,
     /// Log format.
     #[arg(long, env = "MESHPAD_LOG_FORMAT", value_enum, default_value_t = LogFormat::Json)]
     pub log_format: LogFormat,
@@ -57,6 +70,15 @@ impl CommonArgs {
     /// The message size limit in bytes.
     pub fn max_message_bytes(&self) -> usize {
         self.max_message_mib.saturating_mul(1 << 20)
+    }
+
+    /// The admission bounds: --max-concurrent, --max-queue, --interactive-reserve.
+    pub fn bounds(&self) -> crate::Bounds {
+        crate::Bounds {
+            max_concurrent: self.max_concurrent,
+            max_queue: self.max_queue,
+            interactive_reserve: self.interactive_reserve,
+        }
     }
 
     /// The drain grace period.

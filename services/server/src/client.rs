@@ -8,19 +8,39 @@ use std::net::SocketAddr;
 use std::time::{Duration, Instant};
 
 use tonic::transport::channel::Change;
-use tonic::transport::{Certificate, Channel, ClientTlsConfig, Endpoint};
+use tonic::transport::{Certificate, Channel, ClientTlsConfig, Endpoint, Identity};
 
 /// How often names are resolved again.
 pub const RESOLVE_INTERVAL: Duration = Duration::from_secs(5);
 
 /// TLS for a client: the CA that signed the server's certificate.
 pub fn tls(ca_pem: Option<&std::path::Path>) -> anyhow::Result<Option<ClientTlsConfig>> {
-    let Some(path) = ca_pem else { return Ok(None) };
-    let pem =
-        std::fs::read(path).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", path.display()))?;
-    Ok(Some(
-        ClientTlsConfig::new().ca_certificate(Certificate::from_pem(pem)),
-    ))
+    tls_with_identity(ca_pem, None)
+}
+
+fn read(path: &std::path::Path) -> anyhow::Result<Vec<u8>> {
+    std::fs::read(path).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", path.display()))
+}
+
+/// TLS for a client verifying the server against `ca_pem` and, with `identity` (PEM
+/// certificate chain and key), presenting a client certificate for mutual TLS. `None` when
+/// neither is given; an identity without a CA verifies the server against the system roots.
+pub fn tls_with_identity(
+    ca_pem: Option<&std::path::Path>,
+    identity: Option<(&std::path::Path, &std::path::Path)>,
+) -> anyhow::Result<Option<ClientTlsConfig>> {
+    if ca_pem.is_none() && identity.is_none() {
+        return Ok(None);
+    }
+    let mut t = ClientTlsConfig::new();
+    match ca_pem {
+        Some(path) => t = t.ca_certificate(Certificate::from_pem(read(path)?)),
+        None => t = t.with_enabled_roots(),
+    }
+    if let Some((cert, key)) = identity {
+        t = t.identity(Identity::from_pem(read(cert)?, read(key)?));
+    }
+    Ok(Some(t))
 }
 
 fn endpoint(uri: String, tls: Option<&ClientTlsConfig>) -> anyhow::Result<Endpoint> {

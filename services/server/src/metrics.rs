@@ -104,6 +104,46 @@ pub fn record_request(method: &'static str, code: tonic::Code, elapsed: Duration
         .record(elapsed.as_secs_f64());
 }
 
+/// Records a finished request of `method` from `caller`: the request metrics with the
+/// caller's `tenant` and `priority` as labels too (tenants are the names in the tenants file
+/// or the client CA's certificates, so the labels stay few).
+pub fn record_request_for(
+    method: &'static str,
+    caller: &crate::Caller,
+    code: tonic::Code,
+    elapsed: Duration,
+) {
+    let code = code_name(code);
+    let tenant = caller.tenant.as_str().to_owned();
+    let priority = caller.priority.as_str();
+    metrics::counter!(REQUEST_COUNT, "method" => method, "code" => code, "tenant" => tenant.clone(), "priority" => priority)
+        .increment(1);
+    metrics::histogram!(REQUEST_DURATION, "method" => method, "code" => code, "tenant" => tenant, "priority" => priority)
+        .record(elapsed.as_secs_f64());
+}
+
+/// [`observe`] for a request from `caller`, recorded with [`record_request_for`].
+pub async fn observe_for<T>(
+    method: &'static str,
+    caller: &crate::Caller,
+    work: impl std::future::Future<Output = Result<T, tonic::Status>>,
+) -> Result<T, tonic::Status> {
+    let start = std::time::Instant::now();
+    let out = work.await;
+    let code = out.as_ref().map_or_else(|s| s.code(), |_| tonic::Code::Ok);
+    record_request_for(method, caller, code, start.elapsed());
+    if let Err(s) = &out {
+        tracing::info!(
+            method,
+            tenant = %caller.tenant,
+            code = code_name(s.code()),
+            message = s.message(),
+            "request failed"
+        );
+    }
+    out
+}
+
 /// Times `work` and records it as a request of `method`.
 pub async fn observe<T>(
     method: &'static str,

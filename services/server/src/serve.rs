@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use tokio::sync::watch;
 use tonic::transport::server::Server;
-use tonic::transport::{Identity, ServerTlsConfig};
+use tonic::transport::{Certificate, Identity, ServerTlsConfig};
 use tower::layer::util::{Identity as NoLayer, Stack};
 
 use crate::request_id::RequestIdLayer;
@@ -16,19 +16,65 @@ use crate::{CommonArgs, Health};
 /// The server every service adds its routes to.
 pub type Builder = Server<Stack<RequestIdLayer, NoLayer>>;
 
-/// A server with TLS when configured and the request-id layer.
+/// A server with TLS when configured (requiring client certificates signed by
+/// `--tls-client-ca` when given) and the request-id layer.
 pub fn builder(args: &CommonArgs) -> anyhow::Result<Builder> {
+    builder_with(args, false)
+}
+
+/// [`builder`], where `certificate_optional` lets a client without a certificate through
+/// TLS (the orchestrator with a tenants file: a bearer token identifies it instead, and
+/// authentication refuses a call with neither). A certificate that is presented is verified
+/// either way.
+pub fn builder_with(args: &CommonArgs, certificate_optional: bool) -> anyhow::Result<Builder> {
     let mut server = Server::builder();
     if let (Some(cert), Some(key)) = (&args.tls_cert, &args.tls_key) {
         let read = |p: &std::path::Path| {
             std::fs::read(p).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", p.display()))
         };
         let identity = Identity::from_pem(read(cert)?, read(key)?);
-        server = server.tls_config(ServerTlsConfig::new().identity(identity))?;
+        let mut tls = ServerTlsConfig::new().identity(identity);
+        if let Some(ca) = &args.tls_client_ca {
+            tls = tls
+                .client_ca_root(Certificate::from_pem(read(ca)?))
+                .client_auth_optional(certificate_optional);
+        }
+        server = server.tls_config(tls)?;
     }
     Ok(server
         .http2_keepalive_interval(Some(Duration::from_secs(30)))
         .layer(RequestIdLayer))
+}
+
+/// With `--health-listen`, serves `health` alone in plain text there until `drain` fires:
+/// the probes' port of a server whose main port requires TLS or client certificates.
+pub async fn spawn_health<H>(
+    args: &CommonArgs,
+    health: tonic_health::pb::health_server::HealthServer<H>,
+    drain: &Drain,
+) -> anyhow::Result<()>
+where
+    H: tonic_health::pb::health_server::Health,
+{
+    let Some(addr) = args.health_listen else {
+        return Ok(());
+    };
+    let listener = tokio::net::TcpListener::bind(addr)
+        .await
+        .map_err(|e| anyhow::anyhow!("cannot listen on {addr} (--health-listen): {e}"))?;
+    tracing::info!(%addr, "serving plain-text health for probes");
+    let incoming = tokio_stream::wrappers::TcpListenerStream::new(listener);
+    let fired = drain.fired();
+    tokio::spawn(async move {
+        if let Err(e) = Server::builder()
+            .add_service(health)
+            .serve_with_incoming_shutdown(incoming, fired)
+            .await
+        {
+            tracing::error!(error = %e, "the health listener failed");
+        }
+    });
+    Ok(())
 }
 
 /// SIGTERM or Ctrl-C.
