@@ -23,9 +23,19 @@ pub const DEFAULT_DURATION_S: f64 = 10.0;
 #[derive(Debug, Parser)]
 #[command(name = "meshpad-loadtest", version)]
 pub struct Args {
-    /// The orchestrator, http://HOST:PORT; HOST must resolve to loopback addresses only.
+    /// The orchestrator, http://HOST:PORT or https://HOST:PORT; HOST must resolve to loopback
+    /// addresses only.
     #[arg(long, env = "MESHPAD_SERVER", default_value = "http://127.0.0.1:50050")]
     pub target: String,
+    /// With an https:// target: the CA certificate (PEM) to verify it against (default: the
+    /// system's roots), for the name in --target.
+    #[arg(long, env = "MESHPAD_TLS_CA")]
+    pub tls_ca: Option<std::path::PathBuf>,
+    #[command(flatten)]
+    pub auth: meshpad_server::client::ClientAuthArgs,
+    /// The priority every request asks for: interactive or batch.
+    #[arg(long, default_value = "interactive", value_parser = priority)]
+    pub priority: meshpad_server::Priority,
     /// Closed-loop: the number of workers. Open-loop: the number of connections the
     /// scheduled requests are spread over (requests in flight are not capped).
     #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..=1024))]
@@ -79,6 +89,14 @@ impl Args {
         } else {
             "closed-loop"
         }
+    }
+}
+
+fn priority(s: &str) -> Result<meshpad_server::Priority, String> {
+    match s {
+        "interactive" => Ok(meshpad_server::Priority::Interactive),
+        "batch" => Ok(meshpad_server::Priority::Batch),
+        _ => Err("interactive or batch".into()),
     }
 }
 

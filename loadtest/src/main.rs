@@ -56,12 +56,28 @@ fn run(args: &Args, target: &Target) -> anyhow::Result<()> {
         .build()?;
     rt.block_on(async {
         let url = target.reachable().await?;
+        let tls = if target.tls {
+            let t = meshpad_server::client::tls_with_identity(
+                args.tls_ca.as_deref(),
+                args.auth.identity(),
+            )?
+            .unwrap_or_else(|| tonic::transport::ClientTlsConfig::new().with_enabled_roots());
+            // The checked address is dialled; the certificate is verified for the name given.
+            Some(t.domain_name(target.host.clone()))
+        } else {
+            None
+        };
+        let credentials = args.auth.credentials(args.priority)?;
         let clients: Vec<runner::Client> = (0..args.concurrency)
             .map(|_| {
+                let channel = meshpad_server::client::single(&url, tls.as_ref())?;
                 Ok(
-                    OrchestratorClient::new(meshpad_server::client::single(&url, None)?)
-                        .max_decoding_message_size(MAX_MESSAGE)
-                        .max_encoding_message_size(MAX_MESSAGE),
+                    OrchestratorClient::new(meshpad_server::client::with_credentials(
+                        channel,
+                        credentials.clone(),
+                    ))
+                    .max_decoding_message_size(MAX_MESSAGE)
+                    .max_encoding_message_size(MAX_MESSAGE),
                 )
             })
             .collect::<anyhow::Result<_>>()?;

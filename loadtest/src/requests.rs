@@ -4,10 +4,8 @@
 use std::time::Duration;
 
 use anyhow::Context as _;
-use meshpad_api::pb::orchestrator_client::OrchestratorClient;
 use meshpad_api::{convert, pb};
 use meshpad_sketch::{Bitmap, Camera, StrokeSet, View};
-use tonic::transport::Channel;
 
 use crate::args::{Args, Op};
 
@@ -146,7 +144,7 @@ impl Fixtures {
     /// Generates the chair through the target and derives the edits' sketches from the
     /// sketch it returns.
     pub async fn build(
-        client: &mut OrchestratorClient<Channel>,
+        client: &mut crate::runner::Client,
         args: &Args,
     ) -> anyhow::Result<Fixtures> {
         let mut r = tonic::Request::new(generate(SKETCHES[0].1, args.seed, args));

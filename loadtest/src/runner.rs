@@ -7,10 +7,10 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use meshpad_api::pb::orchestrator_client::OrchestratorClient;
+use meshpad_server::client::AuthChannel;
 use tokio::sync::watch;
 use tokio::task::JoinSet;
 use tokio::time::Instant;
-use tonic::transport::Channel;
 
 use crate::args::Args;
 use crate::report::Recorder;
@@ -21,7 +21,7 @@ use crate::requests::{Request, Workload};
 const DEADLINE_SLACK: Duration = Duration::from_secs(1);
 
 /// The client every request goes through.
-pub type Client = OrchestratorClient<Channel>;
+pub type Client = OrchestratorClient<AuthChannel>;
 
 /// What one run gives back.
 #[derive(Debug)]

@@ -17,6 +17,10 @@ pub struct Target {
     pub url: String,
     /// Every address the host resolved to, in resolver order.
     pub addrs: Vec<SocketAddr>,
+    /// The host as given: the name a TLS certificate is verified against.
+    pub host: String,
+    /// https: the channels speak TLS.
+    pub tls: bool,
 }
 
 /// True for 127.0.0.0/8, ::1 and IPv4-mapped loopback.
@@ -30,7 +34,8 @@ pub fn is_loopback(ip: IpAddr) -> bool {
 }
 
 impl Target {
-    /// Parses `url` (`http://HOST:PORT`; `HOST:PORT` alone means http), resolves its host
+    /// Parses `url` (`http://HOST:PORT` or `https://...`; `HOST:PORT` alone means http),
+    /// resolves its host
     /// and refuses it unless it resolves to loopback addresses only. Errors here are the
     /// caller's bad arguments.
     pub fn resolve(url: &str) -> anyhow::Result<Target> {
@@ -42,13 +47,14 @@ impl Target {
         let uri: Uri = full
             .parse()
             .map_err(|e| anyhow::anyhow!("--target {url:?} is not a URL: {e}"))?;
-        match uri.scheme_str() {
-            Some("http") => {}
+        let tls = match uri.scheme_str() {
+            Some("http") => false,
+            Some("https") => true,
             Some(other) => anyhow::bail!(
-                "--target {url:?}: scheme {other:?} is not supported (only http on loopback)"
+                "--target {url:?}: scheme {other:?} is not supported (http or https on loopback)"
             ),
             None => anyhow::bail!("--target {url:?}: no scheme"),
-        }
+        };
         if !matches!(uri.path(), "" | "/") {
             anyhow::bail!("--target {url:?}: a path is not allowed");
         }
@@ -57,7 +63,7 @@ impl Target {
             .ok_or_else(|| anyhow::anyhow!("--target {url:?}: no host"))?
             .trim_matches(|c| c == '[' || c == ']')
             .to_owned();
-        let port = uri.port_u16().unwrap_or(80);
+        let port = uri.port_u16().unwrap_or(if tls { 443 } else { 80 });
         let addrs: Vec<SocketAddr> = match host.parse::<IpAddr>() {
             Ok(ip) => vec![SocketAddr::new(ip, port)],
             Err(_) => (host.as_str(), port)
@@ -89,6 +95,8 @@ impl Target {
         Ok(Target {
             url: url.to_owned(),
             addrs,
+            host,
+            tls,
         })
     }
 
@@ -97,7 +105,10 @@ impl Target {
         let mut failures = Vec::new();
         for &a in &self.addrs {
             match tokio::time::timeout(CONNECT_TIMEOUT, tokio::net::TcpStream::connect(a)).await {
-                Ok(Ok(_)) => return Ok(format!("http://{a}")),
+                Ok(Ok(_)) => {
+                    let scheme = if self.tls { "https" } else { "http" };
+                    return Ok(format!("{scheme}://{a}"));
+                }
                 Ok(Err(e)) => failures.push(format!("{a}: {e}")),
                 Err(_) => failures.push(format!("{a}: no answer within {CONNECT_TIMEOUT:?}")),
             }
@@ -124,6 +135,8 @@ mod tests {
             "http://[::1]:50050",
             "http://[::ffff:127.0.0.1]:9",
             "http://localhost:50050/",
+            "https://localhost:50050",
+            "https://127.0.0.1:50050",
         ] {
             let t = Target::resolve(ok).unwrap_or_else(|e| panic!("{ok}: {e}"));
             assert!(t.addrs.iter().all(|a| is_loopback(a.ip())), "{ok}");
@@ -137,7 +150,8 @@ mod tests {
             "http://10.0.0.1:1",
             "http://[2001:db8::1]:1",
             "http://0.0.0.0:50050",
-            "https://127.0.0.1:50050",
+            "https://192.0.2.1:50050",
+            "ftp://127.0.0.1:50050",
             "http://127.0.0.1:50050/meshpad",
             "not a url",
         ] {

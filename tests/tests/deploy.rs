@@ -1120,15 +1120,24 @@ fn check_service(w: &Workload, c: &Value, r: &Run, p: &mut Problems) -> Option<(
             return None;
         }
     };
+    // The plain-text health port, when the gRPC port speaks TLS.
+    let health = r
+        .setting("--health-listen")
+        .as_deref()
+        .and_then(bind_port)
+        .map(|(port, _)| port);
     // Ports the container declares are the ones it binds.
     let ports = list(c, "/ports");
     for port in ports {
         let n = get(port, "/containerPort").as_u64().unwrap_or_default() as u16;
         let name = text(port, "/name");
-        p.check(n == grpc || n == metrics, || {
-            format!("{who}: containerPort {n} ({name}) is neither --listen ({grpc}) nor --metrics-listen ({metrics})")
+        p.check(n == grpc || n == metrics || Some(n) == health, || {
+            format!("{who}: containerPort {n} ({name}) is neither --listen ({grpc}) nor --metrics-listen ({metrics}) nor --health-listen ({health:?})")
         });
         match name {
+            "health" => p.check(Some(n) == health, || {
+                format!("{who}: port health is {n}, --health-listen binds {health:?}")
+            }),
             "grpc" => p.check(n == grpc, || {
                 format!("{who}: port grpc is {n}, --listen binds {grpc}")
             }),
@@ -1174,9 +1183,18 @@ fn check_service(w: &Workload, c: &Value, r: &Run, p: &mut Problems) -> Option<(
             Value::Number(n) => n.as_u64().map(|n| n as u16),
             _ => resolve_port(port, c),
         };
-        p.check(n == Some(grpc), || {
-            format!("{who}: {probe} {kind} port {port} is not the --listen port {grpc}")
-        });
+        // Kubernetes' gRPC probes speak no TLS: behind --tls-cert they must ask the
+        // plain-text --health-listen port, else they ask --listen.
+        let tls = r.setting("--tls-cert").is_some();
+        if kind == "grpc" && tls {
+            p.check(health.is_some() && n == health, || {
+                format!("{who}: {probe} grpc port {port} speaks TLS (--tls-cert); probes need the plain-text --health-listen port ({health:?})")
+            });
+        } else {
+            p.check(n == Some(grpc) || (n.is_some() && n == health), || {
+                format!("{who}: {probe} {kind} port {port} is neither the --listen port {grpc} nor --health-listen ({health:?})")
+            });
+        }
         // Readiness must be the service's own health (NOT_SERVING until warm and while
         // draining); so must the model services' startup and liveness.
         p.check(
@@ -2447,4 +2465,155 @@ fn the_checks_catch_mistakes() {
         }
     });
     found(check_network, &d, "not only the orchestrator's pods");
+}
+
+/// The Secret volume a file path lies in, as (Secret name, key): the path must be under a
+/// read-only volumeMount of `c` whose volume is a Secret with that key (all keys, or one of its
+/// `items`).
+fn secret_file(w: &Workload, c: &Value, path: &str) -> Option<(String, String)> {
+    let mount = list(c, "/volumeMounts").iter().find(|m| {
+        let dir = text(m, "/mountPath").trim_end_matches('/');
+        path.strip_prefix(dir)
+            .is_some_and(|rest| rest.starts_with('/'))
+    })?;
+    if get(mount, "/readOnly") != &Value::Bool(true) {
+        return None;
+    }
+    let file = path[text(mount, "/mountPath").trim_end_matches('/').len() + 1..].to_owned();
+    let volume = list(w.spec(), "/volumes")
+        .iter()
+        .find(|v| text(v, "/name") == text(mount, "/name"))?;
+    let secret = text(volume, "/secret/secretName");
+    if secret.is_empty() {
+        return None;
+    }
+    let items = list(volume, "/secret/items");
+    let key = if items.is_empty() {
+        file
+    } else {
+        text(items.iter().find(|i| text(i, "/path") == file)?, "/key").to_owned()
+    };
+    Some((secret.to_owned(), key))
+}
+
+/// The cert-manager Certificates of deploy/k8s/cert-manager: Secret name -> Certificate.
+fn certificates() -> BTreeMap<String, Value> {
+    let path = deploy().join("k8s/cert-manager/certificates.yaml");
+    let yaml = std::fs::read(&path).unwrap();
+    let docs = yaml_to_json(&yaml).unwrap();
+    docs.as_array()
+        .unwrap()
+        .iter()
+        .filter(|d| text(d, "/kind") == "Certificate")
+        .map(|d| (text(d, "/spec/secretName").to_owned(), d.clone()))
+        .collect()
+}
+
+#[test]
+fn the_overlays_authenticate_clients_and_run_mutual_tls_between_the_services() {
+    let certs = certificates();
+    let mut p = Problems::default();
+    for o in overlays() {
+        let docs = render(&o).unwrap();
+        let mut op = Problems::default();
+        let mut model_urls = Vec::new();
+        for w in workloads(&docs) {
+            for c in w.containers() {
+                let Some(r) = run_of(&w, c, &mut op) else {
+                    continue;
+                };
+                let who = r.who.clone();
+                // Every credential the binary reads is a file of a mounted Secret.
+                let secret = |flag: &str, op: &mut Problems| -> Option<(String, String)> {
+                    let Some(path) = r.setting(flag) else {
+                        op.add(format!("{who}: no {flag}"));
+                        return None;
+                    };
+                    let s = secret_file(&w, c, &path);
+                    op.check(s.is_some(), || {
+                        format!("{who}: {flag} {path} is no file of a read-only Secret volume")
+                    });
+                    s
+                };
+                let model = MODEL_OF.iter().any(|(b, _)| *b == r.binary);
+                if model || r.binary == ORCHESTRATOR {
+                    let tls = secret("--tls-cert", &mut op);
+                    secret("--tls-key", &mut op);
+                    // cert-manager makes the certificate; its server names include the
+                    // Service a client dials (the deployment's name).
+                    if let Some((name, _)) = &tls {
+                        match certs.get(name) {
+                            None => op.add(format!("{who}: Secret {name} is made by no Certificate of deploy/k8s/cert-manager")),
+                            Some(cert) => op.check(
+                                list(cert, "/spec/dnsNames").iter().any(|d| d == w.name()),
+                                || format!("{who}: Certificate {name} has no dnsName {}", w.name()),
+                            ),
+                        }
+                    }
+                    secret("--tls-client-ca", &mut op);
+                }
+                if model {
+                    op.check(r.setting("--health-listen").is_some(), || {
+                        format!("{who}: requires client certificates but has no --health-listen for the probes")
+                    });
+                }
+                if r.binary == ORCHESTRATOR {
+                    secret("--tenants", &mut op);
+                    secret("--tls-ca", &mut op);
+                    let client = secret("--tls-client-cert", &mut op);
+                    secret("--tls-client-key", &mut op);
+                    if let Some((name, _)) = &client {
+                        let usages = certs.get(name).map(|c| list(c, "/spec/usages").to_vec());
+                        op.check(
+                            usages.is_some_and(|u| u.iter().any(|x| x == "client auth")),
+                            || format!("{who}: its client certificate ({name}) is not made for client auth"),
+                        );
+                    }
+                    for flag in ["--addition", "--deletion"] {
+                        let url = r.setting(flag).unwrap_or_default();
+                        op.check(url.starts_with("https://"), || {
+                            format!("{who}: {flag} {url} is not https: the model services require mutual TLS")
+                        });
+                        model_urls.push(url);
+                    }
+                }
+            }
+        }
+        op.check(model_urls.len() == 2, || {
+            format!("the orchestrator's model service URLs: {model_urls:?}")
+        });
+        p.0.extend(op.0.into_iter().map(|m| format!("{o}: {m}")));
+    }
+    // The batch job authenticates too.
+    let docs = render("batch").unwrap();
+    let mut bp = Problems::default();
+    let mut batch = 0;
+    for w in workloads(&docs) {
+        for c in w.containers() {
+            let Some(r) = run_of(&w, c, &mut bp) else {
+                continue;
+            };
+            if r.sub.as_deref() == Some("batch") {
+                batch += 1;
+                let server = r.setting("--server").unwrap_or_default();
+                bp.check(server.starts_with("https://"), || {
+                    format!("{}: --server {server} is not https", r.who)
+                });
+                let ca = r.setting("--tls-ca").unwrap_or_default();
+                bp.check(secret_file(&w, c, &ca).is_some(), || {
+                    format!("{}: --tls-ca {ca:?} is no file of a Secret volume", r.who)
+                });
+                let token = list(c, "/env")
+                    .iter()
+                    .find(|e| text(e, "/name") == "MESHPAD_TOKEN");
+                bp.check(
+                    token.is_some_and(|e| !text(e, "/valueFrom/secretKeyRef/name").is_empty()),
+                    || format!("{}: no MESHPAD_TOKEN from a Secret (secretKeyRef)", r.who),
+                );
+            }
+        }
+    }
+    bp.check(batch >= 1, || "no container runs meshpad batch".to_owned());
+    p.0.extend(bp.0.into_iter().map(|m| format!("batch: {m}")));
+    p.finish("authentication and mutual TLS");
 }

@@ -22,7 +22,6 @@ use anyhow::{bail, Context as _};
 use meshpad_api::pb::orchestrator_client::OrchestratorClient;
 use meshpad_api::{convert, pb};
 use meshpad_pipeline::manifest::Manifest;
-use tonic::transport::Channel;
 
 use super::common;
 use super::remote::{exit_code, server_error};
@@ -40,6 +39,8 @@ pub struct Args {
     /// With an https:// server: the CA certificate (PEM) to verify it against.
     #[arg(long, env = "MESHPAD_TLS_CA")]
     pub tls_ca: Option<PathBuf>,
+    #[command(flatten)]
+    pub auth: meshpad_server::client::ClientAuthArgs,
     /// Output directory: OUT/<id>/ per sequence, OUT/batch-<I>-of-<N>.json per shard.
     #[arg(long, env = "MESHPAD_BATCH_OUT")]
     pub out: PathBuf,
@@ -206,7 +207,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let partial = args.out.join(".partial");
     std::fs::create_dir_all(&partial).with_context(|| format!("creating {}", partial.display()))?;
 
-    let remote = super::remote::Remote::connect(&args.server, args.tls_ca.as_deref())?;
+    // Every sequence runs as batch work: interactive callers go first.
+    let remote = super::remote::Remote::connect(
+        &args.server,
+        args.tls_ca.as_deref(),
+        &args.auth,
+        meshpad_server::Priority::Batch,
+    )?;
     let base = args
         .manifest
         .parent()
@@ -322,7 +329,7 @@ impl std::error::Error for Failed {}
 /// What every sequence task shares.
 #[derive(Debug)]
 struct Job {
-    channel: Channel,
+    channel: meshpad_server::client::AuthChannel,
     base: PathBuf,
     out: PathBuf,
     format: String,

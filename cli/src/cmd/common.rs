@@ -135,6 +135,8 @@ pub struct RunArgs {
     /// With an https:// server: the CA certificate (PEM) to verify it against.
     #[arg(long, env = "MESHPAD_TLS_CA", requires = "server")]
     pub tls_ca: Option<PathBuf>,
+    #[command(flatten)]
+    pub auth: meshpad_server::client::ClientAuthArgs,
 }
 
 impl RunArgs {
@@ -147,7 +149,12 @@ impl RunArgs {
         check_mesh_output(&self.output, self.uv)?;
         Ok(Some((
             camera,
-            super::remote::Remote::connect(url, self.tls_ca.as_deref())?,
+            super::remote::Remote::connect(
+                url,
+                self.tls_ca.as_deref(),
+                &self.auth,
+                meshpad_server::Priority::Interactive,
+            )?,
         )))
     }
 

@@ -9,8 +9,9 @@ use anyhow::Context as _;
 use meshpad_api::pb::orchestrator_client::OrchestratorClient;
 use meshpad_api::{convert, pb};
 use meshpad_pipeline::{EditOutcome, Options};
+use meshpad_server::client::{AuthChannel, ClientAuthArgs};
+use meshpad_server::Priority;
 use meshpad_sketch::Camera;
-use tonic::transport::Channel;
 use tonic_health::pb::health_check_response::ServingStatus;
 use tonic_health::pb::health_client::HealthClient;
 use tonic_health::pb::HealthCheckRequest;
@@ -22,14 +23,21 @@ const MAX_MESSAGE: usize = 64 << 20;
 #[derive(Debug)]
 pub struct Remote {
     runtime: tokio::runtime::Runtime,
-    channel: Channel,
+    channel: AuthChannel,
 }
 
 impl Remote {
     /// Connects (lazily: an unreachable server shows on the first call), verifying an
-    /// https:// server against `ca` (PEM) when given.
-    pub fn connect(url: &str, ca: Option<&Path>) -> anyhow::Result<Remote> {
-        let tls = meshpad_server::client::tls(ca)?;
+    /// https:// server against `ca` (PEM) when given, authenticating as `auth` says, every
+    /// call at `priority`.
+    pub fn connect(
+        url: &str,
+        ca: Option<&Path>,
+        auth: &ClientAuthArgs,
+        priority: Priority,
+    ) -> anyhow::Result<Remote> {
+        let tls = meshpad_server::client::tls_with_identity(ca, auth.identity())?;
+        let credentials = auth.credentials(priority)?;
         let runtime = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(2)
             .enable_all()
@@ -39,11 +47,12 @@ impl Remote {
             meshpad_server::client::single(url, tls.as_ref())
                 .with_context(|| format!("--server {url}"))?
         };
+        let channel = meshpad_server::client::with_credentials(channel, credentials);
         Ok(Remote { runtime, channel })
     }
 
     /// The channel to the orchestrator, for calls of the caller's own.
-    pub fn channel(&self) -> Channel {
+    pub fn channel(&self) -> AuthChannel {
         self.channel.clone()
     }
 
@@ -52,7 +61,7 @@ impl Remote {
         self.runtime.block_on(f)
     }
 
-    fn client(&self) -> OrchestratorClient<Channel> {
+    fn client(&self) -> OrchestratorClient<AuthChannel> {
         OrchestratorClient::new(self.channel.clone())
             .max_decoding_message_size(MAX_MESSAGE)
             .max_encoding_message_size(MAX_MESSAGE)

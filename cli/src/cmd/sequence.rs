@@ -33,6 +33,8 @@ pub struct Args {
     /// With an https:// server: the CA certificate (PEM) to verify it against.
     #[arg(long, env = "MESHPAD_TLS_CA", requires = "server")]
     pub tls_ca: Option<PathBuf>,
+    #[command(flatten)]
+    pub auth: meshpad_server::client::ClientAuthArgs,
 }
 
 /// The manifest's steps as `ApplySequence` messages, the files' bytes as they are.
@@ -181,13 +183,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let steps = remote_steps(&manifest, base)?;
         std::fs::create_dir_all(&args.out)
             .with_context(|| format!("creating {}", args.out.display()))?;
-        super::remote::Remote::connect(url, args.tls_ca.as_deref())?.sequence(
-            steps,
-            &mut |i, out| {
-                writer.step(i, out);
-                Ok(())
-            },
-        )
+        super::remote::Remote::connect(
+            url,
+            args.tls_ca.as_deref(),
+            &args.auth,
+            meshpad_server::Priority::Interactive,
+        )?
+        .sequence(steps, &mut |i, out| {
+            writer.step(i, out);
+            Ok(())
+        })
     } else {
         let pipeline = args.model.pipeline()?;
         let seq = manifest.load(base, pipeline.image_size())?;

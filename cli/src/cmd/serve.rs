@@ -39,6 +39,8 @@ pub struct HealthArgs {
     /// With an https:// server: the CA certificate (PEM) to verify it against.
     #[arg(long, env = "MESHPAD_TLS_CA")]
     pub tls_ca: Option<std::path::PathBuf>,
+    #[command(flatten)]
+    pub auth: meshpad_server::client::ClientAuthArgs,
     /// Seconds to wait for an answer.
     #[arg(long, default_value_t = 5.0)]
     pub timeout: f64,
@@ -185,7 +187,12 @@ pub fn serve(args: ServeArgs) -> anyhow::Result<()> {
 
 /// Runs `meshpad health`.
 pub fn health(args: HealthArgs) -> anyhow::Result<()> {
-    let remote = Remote::connect(&args.server, args.tls_ca.as_deref())?;
+    let remote = Remote::connect(
+        &args.server,
+        args.tls_ca.as_deref(),
+        &args.auth,
+        meshpad_server::Priority::Interactive,
+    )?;
     match remote.serving(Duration::from_secs_f64(args.timeout.max(0.1))) {
         Ok(true) => {
             println!("SERVING");

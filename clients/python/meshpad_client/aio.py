@@ -6,6 +6,8 @@ feeds an orchestrator that runs several at once.
 
 from __future__ import annotations
 
+import os
+
 from typing import Any, Callable, Optional
 
 import grpc
@@ -32,11 +34,20 @@ class AsyncMeshPad:
         timeout: float = 300.0,
         retry: Optional[Retry] = None,
         credentials: Optional[grpc.ChannelCredentials] = None,
+        token: Optional[str] = None,
+        priority: str = "interactive",
+        root_certificates: "Optional[str | bytes | os.PathLike[str]]" = None,
+        client_cert: "Optional[str | bytes | os.PathLike[str]]" = None,
+        client_key: "Optional[str | bytes | os.PathLike[str]]" = None,
     ) -> None:
         self.target = target
         self.timeout = timeout
         self.retry = retry
-        address, creds = requests.channel_credentials(target, credentials)
+        # Kept out of repr and logs: only the metadata holds the token.
+        self._metadata = requests.call_metadata(token, priority)
+        address, creds = requests.channel_credentials(
+            target, credentials, root_certificates, client_cert, client_key
+        )
         if creds is None:
             self._channel = grpc.aio.insecure_channel(address, options=requests.CHANNEL_OPTIONS)
         else:
@@ -60,7 +71,9 @@ class AsyncMeshPad:
     async def _call(self, method: Callable[..., Any], request: Any) -> Any:
         async def once() -> Any:
             try:
-                return await method(request, timeout=self.timeout)
+                return await method(
+                    request, timeout=self.timeout, metadata=self._metadata
+                )
             except grpc.aio.AioRpcError as e:
                 raise MeshPadError.from_rpc_error(e) from None
 

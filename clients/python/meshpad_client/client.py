@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 from typing import Any, Callable, Optional
 
 import grpc
@@ -24,6 +26,12 @@ class MeshPad:
     deadline in seconds of every call; generation can take a while on a CPU, hence the
     generous default. With ``retry``, calls the server asks to retry are retried (see
     :class:`Retry`).
+
+    Authentication: ``token`` (default ``$MESHPAD_TOKEN``) goes with every call as
+    ``authorization: Bearer ...``; for mutual TLS, ``client_cert`` and ``client_key`` (PEM
+    bytes or paths) are presented, the server verified against ``root_certificates``.
+    ``priority`` is ``"interactive"`` (someone waits for the answer) or ``"batch"``
+    (replays and pipelines, served after interactive work).
     """
 
     def __init__(
@@ -32,11 +40,20 @@ class MeshPad:
         timeout: float = 300.0,
         retry: Optional[Retry] = None,
         credentials: Optional[grpc.ChannelCredentials] = None,
+        token: Optional[str] = None,
+        priority: str = "interactive",
+        root_certificates: "Optional[str | bytes | os.PathLike[str]]" = None,
+        client_cert: "Optional[str | bytes | os.PathLike[str]]" = None,
+        client_key: "Optional[str | bytes | os.PathLike[str]]" = None,
     ) -> None:
         self.target = target
         self.timeout = timeout
         self.retry = retry
-        address, creds = requests.channel_credentials(target, credentials)
+        # Kept out of repr and logs: only the metadata holds the token.
+        self._metadata = requests.call_metadata(token, priority)
+        address, creds = requests.channel_credentials(
+            target, credentials, root_certificates, client_cert, client_key
+        )
         if creds is None:
             self._channel = grpc.insecure_channel(address, options=requests.CHANNEL_OPTIONS)
         else:
@@ -61,7 +78,9 @@ class MeshPad:
         # One place turns a failed call into MeshPadError, with the deadline and retries.
         def once() -> Any:
             try:
-                return method(request, timeout=self.timeout)
+                return method(
+                    request, timeout=self.timeout, metadata=self._metadata
+                )
             except grpc.RpcError as e:
                 raise MeshPadError.from_rpc_error(e) from None
 

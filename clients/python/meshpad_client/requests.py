@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 from typing import Optional
 
 import grpc
@@ -36,14 +38,54 @@ def parse_target(target: str) -> tuple[str, bool]:
     return t, False
 
 
+PRIORITIES = ("interactive", "batch")
+
+
+def _read(pem: "Optional[str | bytes | os.PathLike[str]]") -> Optional[bytes]:
+    """PEM given as bytes, or the path of a file holding it."""
+    if pem is None or isinstance(pem, bytes):
+        return pem
+    with open(pem, "rb") as f:
+        return f.read()
+
+
 def channel_credentials(
-    target: str, credentials: Optional[grpc.ChannelCredentials]
+    target: str,
+    credentials: Optional[grpc.ChannelCredentials],
+    root_certificates: "Optional[str | bytes | os.PathLike[str]]" = None,
+    client_cert: "Optional[str | bytes | os.PathLike[str]]" = None,
+    client_key: "Optional[str | bytes | os.PathLike[str]]" = None,
 ) -> tuple[str, Optional[grpc.ChannelCredentials]]:
-    """The address to dial and the credentials for it (None: plaintext)."""
+    """The address to dial and the credentials for it (None: plaintext).
+
+    For an https target: ``credentials`` as given, else TLS verified against
+    ``root_certificates`` (PEM bytes or a path; default the system's roots), presenting
+    ``client_cert`` and ``client_key`` for mutual TLS when both are given.
+    """
+    if (client_cert is None) != (client_key is None):
+        raise ValueError("client_cert and client_key go together")
     address, tls = parse_target(target)
     if credentials is None and tls:
-        credentials = grpc.ssl_channel_credentials()
+        credentials = grpc.ssl_channel_credentials(
+            root_certificates=_read(root_certificates),
+            private_key=_read(client_key),
+            certificate_chain=_read(client_cert),
+        )
+    elif not tls and client_cert is not None:
+        raise ValueError("a client certificate needs an https:// target")
     return address, credentials
+
+
+def call_metadata(token: Optional[str], priority: str) -> tuple[tuple[str, str], ...]:
+    """The metadata of every call: the bearer token (``token``, else ``$MESHPAD_TOKEN``)
+    and the priority (``interactive`` or ``batch``)."""
+    if priority not in PRIORITIES:
+        raise ValueError(f"priority is 'interactive' or 'batch', not {priority!r}")
+    token = token if token is not None else os.environ.get("MESHPAD_TOKEN")
+    md: list[tuple[str, str]] = [("x-meshpad-priority", priority)]
+    if token:
+        md.append(("authorization", f"Bearer {token.strip()}"))
+    return tuple(md)
 
 
 def sampling(

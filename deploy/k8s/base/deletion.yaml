@@ -60,12 +60,21 @@ spec:
             - --log-format=json
             - --drain-grace-secs=10
             - --drain-timeout-secs=60
+            # Mutual TLS: only callers with a certificate of the internal CA (the
+            # orchestrator) are served; see docs/operations.md.
+            - --tls-cert=/etc/meshpad/tls/tls.crt
+            - --tls-key=/etc/meshpad/tls/tls.key
+            - --tls-client-ca=/etc/meshpad/tls/ca.crt
+            - --health-listen=0.0.0.0:8081
           ports:
             - name: grpc
               containerPort: 50052
               protocol: TCP
             - name: metrics
               containerPort: 9090
+              protocol: TCP
+            - name: health
+              containerPort: 8081
               protocol: TCP
           env:
             - name: RUST_LOG
@@ -78,20 +87,22 @@ spec:
               cpu: "2"
               memory: 2Gi
           # NOT_SERVING until the weights are loaded and warmed up: up to 5 minutes.
+          # Kubernetes' gRPC probes speak no TLS: they ask the plain-text health port
+          # (--health-listen), which serves grpc.health.v1 and nothing else.
           startupProbe:
             grpc:
-              port: 50052
+              port: 8081
             periodSeconds: 5
             failureThreshold: 60
           readinessProbe:
             grpc:
-              port: 50052
+              port: 8081
             periodSeconds: 5
             failureThreshold: 1
             timeoutSeconds: 2
           livenessProbe:
             grpc:
-              port: 50052
+              port: 8081
             periodSeconds: 10
             failureThreshold: 6
             timeoutSeconds: 5
@@ -103,10 +114,17 @@ spec:
           volumeMounts:
             - name: tmp
               mountPath: /tmp
+            - name: tls
+              mountPath: /etc/meshpad/tls
+              readOnly: true
       volumes:
         - name: tmp
           emptyDir:
             sizeLimit: 256Mi
+        # tls.crt, tls.key and ca.crt, as cert-manager writes them (deploy/k8s/cert-manager).
+        - name: tls
+          secret:
+            secretName: meshpad-deletion-tls
 ---
 # Headless: DNS answers with every ready pod's address and the orchestrator balances over them
 # (a ClusterIP would pin each long-lived HTTP/2 connection to one pod).

@@ -53,8 +53,21 @@ spec:
             - --listen=0.0.0.0:50050
             - --metrics-listen=0.0.0.0:9090
             # Headless Services: every ready pod's address is used.
-            - --addition=http://meshpad-addition:50051
-            - --deletion=http://meshpad-deletion:50052
+            - --addition=https://meshpad-addition:50051
+            - --deletion=https://meshpad-deletion:50052
+            # To the model services: verify them against the internal CA and present the
+            # orchestrator's certificate (mutual TLS).
+            - --tls-ca=/etc/meshpad/tls/ca.crt
+            - --tls-client-cert=/etc/meshpad/tls/tls.crt
+            - --tls-client-key=/etc/meshpad/tls/tls.key
+            # To clients: TLS with the same certificate; a bearer token from the tenants file
+            # or a certificate of the client CA names the tenant.
+            - --tls-cert=/etc/meshpad/tls/tls.crt
+            - --tls-key=/etc/meshpad/tls/tls.key
+            - --tls-client-ca=/etc/meshpad/client-ca/ca.crt
+            - --tenants=/etc/meshpad/tenants/tenants
+            - --interactive-reserve=8
+            - --health-listen=0.0.0.0:8081
             - --max-concurrent=32
             - --max-queue=128
             - --log-format=json
@@ -67,6 +80,9 @@ spec:
             - name: metrics
               containerPort: 9090
               protocol: TCP
+            - name: health
+              containerPort: 8081
+              protocol: TCP
           env:
             - name: RUST_LOG
               value: info
@@ -78,9 +94,10 @@ spec:
               cpu: "2"
               memory: 1Gi
           # Serving once both model services serve; not ready while either is down.
+          # Kubernetes' gRPC probes speak no TLS: the plain-text health port.
           readinessProbe:
             grpc:
-              port: 50050
+              port: 8081
             periodSeconds: 5
             failureThreshold: 1
             timeoutSeconds: 2
@@ -100,10 +117,36 @@ spec:
           volumeMounts:
             - name: tmp
               mountPath: /tmp
+            - name: tls
+              mountPath: /etc/meshpad/tls
+              readOnly: true
+            - name: client-ca
+              mountPath: /etc/meshpad/client-ca
+              readOnly: true
+            # A directory mount, not subPath: the kubelet swaps a changed Secret in and the
+            # orchestrator reads the file again (revoking a token needs no restart).
+            - name: tenants
+              mountPath: /etc/meshpad/tenants
+              readOnly: true
       volumes:
         - name: tmp
           emptyDir:
             sizeLimit: 256Mi
+        - name: tls
+          secret:
+            secretName: meshpad-orchestrator-tls
+        # ca.crt: the CA of the clients' certificates (may be the same as the internal CA).
+        - name: client-ca
+          secret:
+            secretName: meshpad-client-ca
+            # Only the CA's certificate: its key stays where client certificates are signed.
+            items:
+              - key: ca.crt
+                path: ca.crt
+        # tenants: token hashes and tenants' limits (docs/operations.md).
+        - name: tenants
+          secret:
+            secretName: meshpad-tenants
 ---
 apiVersion: v1
 kind: Service

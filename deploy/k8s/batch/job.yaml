@@ -55,7 +55,8 @@ spec:
           args:
             - batch
             - /data/manifest.jsonl
-            - --server=http://meshpad-orchestrator:50050
+            - --server=https://meshpad-orchestrator:50050
+            - --tls-ca=/etc/meshpad/tls/ca.crt
             - --out=/data/out
             - --concurrency=4
           env:
@@ -63,6 +64,12 @@ spec:
               value: "8"
             - name: RUST_LOG
               value: info
+            # The batch tenant's token (its line in the tenants file says batch-only).
+            - name: MESHPAD_TOKEN
+              valueFrom:
+                secretKeyRef:
+                  name: meshpad-batch-token
+                  key: token
           resources:
             requests:
               cpu: 250m
@@ -80,6 +87,9 @@ spec:
               mountPath: /data
             - name: tmp
               mountPath: /tmp
+            - name: tls
+              mountPath: /etc/meshpad/tls
+              readOnly: true
       volumes:
         - name: data
           persistentVolumeClaim:
@@ -87,3 +97,10 @@ spec:
         - name: tmp
           emptyDir:
             sizeLimit: 256Mi
+        # Only ca.crt is used: the CA that signed the orchestrator's certificate.
+        - name: tls
+          secret:
+            secretName: meshpad-orchestrator-tls
+            items:
+              - key: ca.crt
+                path: ca.crt

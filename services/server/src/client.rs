@@ -10,6 +10,92 @@ use std::time::{Duration, Instant};
 use tonic::transport::channel::Change;
 use tonic::transport::{Certificate, Channel, ClientTlsConfig, Endpoint, Identity};
 
+/// The flags of a client of the orchestrator: how it authenticates.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct ClientAuthArgs {
+    /// Bearer token to authenticate with (sent as `authorization: Bearer TOKEN`).
+    #[arg(long, env = "MESHPAD_TOKEN", hide_env_values = true)]
+    pub token: Option<String>,
+    /// PEM certificate chain to present to the server (mutual TLS); with --tls-client-key.
+    #[arg(long, env = "MESHPAD_TLS_CLIENT_CERT", requires = "tls_client_key")]
+    pub tls_client_cert: Option<std::path::PathBuf>,
+    /// PEM private key of --tls-client-cert.
+    #[arg(long, env = "MESHPAD_TLS_CLIENT_KEY", requires = "tls_client_cert")]
+    pub tls_client_key: Option<std::path::PathBuf>,
+}
+
+impl ClientAuthArgs {
+    /// The client certificate and key, when given.
+    pub fn identity(&self) -> Option<(&std::path::Path, &std::path::Path)> {
+        self.tls_client_cert
+            .as_deref()
+            .zip(self.tls_client_key.as_deref())
+    }
+
+    /// The credentials every call carries: the token and `priority`.
+    pub fn credentials(&self, priority: crate::Priority) -> anyhow::Result<Credentials> {
+        Credentials::new(self.token.as_deref(), priority)
+    }
+}
+
+/// What a client adds to every call: its bearer token (if any) and its priority.
+#[derive(Clone)]
+pub struct Credentials {
+    authorization: Option<tonic::metadata::AsciiMetadataValue>,
+    priority: crate::Priority,
+}
+
+impl std::fmt::Debug for Credentials {
+    // Never the token: a Debug print of a client ends up in logs.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Credentials")
+            .field("token", &self.authorization.as_ref().map(|_| "<redacted>"))
+            .field("priority", &self.priority)
+            .finish()
+    }
+}
+
+impl Credentials {
+    /// `token` (sent as a bearer token) and `priority`; an error for a token that cannot be
+    /// a header value (the message does not repeat it).
+    pub fn new(token: Option<&str>, priority: crate::Priority) -> anyhow::Result<Credentials> {
+        let authorization = token
+            .map(|t| {
+                let mut v: tonic::metadata::AsciiMetadataValue = format!("Bearer {}", t.trim())
+                    .parse()
+                    .map_err(|_| anyhow::anyhow!("the token holds characters a header cannot"))?;
+                v.set_sensitive(true);
+                anyhow::Ok(v)
+            })
+            .transpose()?;
+        Ok(Credentials {
+            authorization,
+            priority,
+        })
+    }
+}
+
+impl tonic::service::Interceptor for Credentials {
+    fn call(&mut self, mut req: tonic::Request<()>) -> Result<tonic::Request<()>, tonic::Status> {
+        if let Some(v) = &self.authorization {
+            req.metadata_mut().insert("authorization", v.clone());
+        }
+        req.metadata_mut().insert(
+            crate::caller::PRIORITY_HEADER,
+            tonic::metadata::MetadataValue::from_static(self.priority.as_str()),
+        );
+        Ok(req)
+    }
+}
+
+/// A channel whose calls carry [`Credentials`].
+pub type AuthChannel = tonic::service::interceptor::InterceptedService<Channel, Credentials>;
+
+/// `channel` with `credentials` on every call.
+pub fn with_credentials(channel: Channel, credentials: Credentials) -> AuthChannel {
+    tonic::service::interceptor::InterceptedService::new(channel, credentials)
+}
+
 /// How often names are resolved again.
 pub const RESOLVE_INTERVAL: Duration = Duration::from_secs(5);
 
