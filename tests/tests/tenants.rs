@@ -132,6 +132,15 @@ fn generate(seed: u64, max_faces: u32) -> pb::GenerateRequest {
     }
 }
 
+/// What a client reports for a connection the server closed at the transport (a broken
+/// HTTP/2 preface, a failed or refused TLS handshake): never OK, never a handler's status.
+const TRANSPORT: &[Code] = &[
+    Code::Unknown,
+    Code::Unavailable,
+    Code::Internal,
+    Code::Cancelled,
+];
+
 async fn render_code(c: &mut OrchestratorClient<AuthChannel>) -> Code {
     let mut r = tonic::Request::new(render());
     r.set_timeout(Duration::from_secs(20));
@@ -196,7 +205,7 @@ fn tokens_missing_wrong_or_revoked_are_refused_and_nothing_is_served() {
 
         // Revoke the artists' token: once the file is read again it is refused, while the
         // farm's goes on.
-        std::fs::write(&tenants, format!("farm {}\n", token_hash(b))).unwrap();
+        std::fs::write(&tenants, format!("farm {} batch-only\n", token_hash(b))).unwrap();
         let end = Instant::now() + Duration::from_secs(30);
         while render_code(&mut artist).await == Code::Ok {
             assert!(Instant::now() < end, "the revoked token still works");
@@ -258,14 +267,21 @@ fn mutual_tls_names_the_tenant_and_refuses_plain_text_and_other_cas() {
     rt.block_on(async {
         let before = served(&cluster).await;
         let plain = url.replace("https://localhost", "http://127.0.0.1");
-        let cases: [(&str, OrchestratorClient<AuthChannel>); 3] = [
+        // Plain text and another CA's certificate fail at the transport: the server closes
+        // the connection, which the client reports as one of TRANSPORT depending on when it
+        // notices (in TLS 1.3 a refused client certificate shows only on the first read after
+        // the handshake); TLS without a certificate gets through to health, but its
+        // API call is UNAUTHENTICATED. None reaches a handler.
+        let cases: [(&str, OrchestratorClient<AuthChannel>, &[Code]); 3] = [
             (
                 "plain text",
                 client_of(&plain, None, None, None, Priority::Interactive),
+                TRANSPORT,
             ),
             (
                 "TLS without a certificate",
                 client_of(&url, Some(&cert), None, None, Priority::Interactive),
+                &[Code::Unauthenticated],
             ),
             (
                 "a certificate of another CA",
@@ -276,12 +292,15 @@ fn mutual_tls_names_the_tenant_and_refuses_plain_text_and_other_cas() {
                     None,
                     Priority::Interactive,
                 ),
+                TRANSPORT,
             ),
         ];
-        for (what, mut c) in cases {
-            let code = render_code(&mut c).await;
-            // The handshake (or the HTTP/2 preface) fails: the call never reaches a handler.
-            assert_eq!(code, Code::Unavailable, "{what}");
+        for (what, mut c, want) in cases {
+            let got = render_code(&mut c).await;
+            assert!(
+                want.contains(&got),
+                "{what}: {got:?}, expected one of {want:?}"
+            );
         }
         assert_eq!(served(&cluster).await, before, "a refused call was served");
 
@@ -311,7 +330,7 @@ fn mutual_tls_names_the_tenant_and_refuses_plain_text_and_other_cas() {
             .info(r)
             .await
             .unwrap_err();
-        assert_eq!(refused.code(), Code::Unavailable, "{refused:?}");
+        assert!(TRANSPORT.contains(&refused.code()), "{refused:?}");
     });
 }
 

@@ -199,9 +199,10 @@ pub async fn run(
         ),
         max,
     );
-    // With a tenants file a client may authenticate by token alone, so TLS lets a client
-    // without a certificate through; the interceptor then asks for one or the other.
-    let routes = meshpad_server::serve::builder_with(&args.common, args.tenants.is_some())?
+    // TLS lets a client without a certificate through (a certificate presented is verified):
+    // health and reflection stay open to probes and tools, a token may stand in for a
+    // certificate, and the interceptor refuses API calls with neither.
+    let routes = meshpad_server::serve::builder_with(&args.common, true)?
         // Health and reflection stay open: probes and tools carry no credentials.
         .add_service(health_service)
         .add_service(meshpad_server::health::reflection()?)

@@ -42,9 +42,10 @@ pub struct CommonArgs {
     /// PEM private key of --tls-cert.
     #[arg(long, env = "MESHPAD_TLS_KEY", requires = "tls_cert")]
     pub tls_key: Option<PathBuf>,
-    /// PEM CA certificate(s): require every client to present a certificate signed by one
-    /// (mutual TLS; needs --tls-cert). The orchestrator takes the tenant from it, and accepts
-    /// a bearer token instead when --tenants is given too.
+    /// PEM CA certificate(s) of client certificates (mutual TLS; needs --tls-cert). The model
+    /// services refuse a connection without a certificate signed by one; the orchestrator
+    /// takes the tenant from it (its common name) and refuses API calls (not health or
+    /// reflection) with neither such a certificate nor a token of --tenants.
     #[arg(long, env = "MESHPAD_TLS_CLIENT_CA", requires = "tls_cert")]
     pub tls_client_ca: Option<PathBuf>,
     /// Also serve `grpc.health.v1` alone, in plain text, on this address: Kubernetes' gRPC
