@@ -43,8 +43,10 @@ echo "== interactive Edit alone, ${secs} s" >&2
 lt --token "$itok" --mix edit=1 --concurrency 1 --duration "$secs" >"$out/alone.json"
 
 echo "== interactive Edit beside $batch batch clients, ${secs} s" >&2
+# Batch calls get a batch job's deadline (meshpad batch: 600 s), not an artist's 30 s: they
+# are meant to wait behind interactive work.
 lt --token "$btok" --priority batch --mix generate=1,edit=1 --concurrency "$batch" \
-  --duration "$((secs + 20))" >"$out/storm-batch.json" &
+  --deadline-ms 300000 --duration "$((secs + 20))" >"$out/storm-batch.json" &
 storm=$!
 sleep 10   # the storm is under way
 lt --token "$itok" --mix edit=1 --concurrency 1 --duration "$secs" >"$out/storm-interactive.json"

@@ -2327,6 +2327,44 @@ fn the_checks_catch_mistakes() {
     let workloads_check: fn(&[Value], &mut Problems) = |d, p| {
         check_workloads(d, p);
     };
+    // Authentication and mutual TLS: a missing tenants file, a certificate outside any Secret,
+    // a model service reached in plain text, a gRPC probe on a TLS port.
+    found(
+        check_auth,
+        &broken(&|d| {
+            container(d, "meshpad-orchestrator", &|c| {
+                args(c, "--tenants=", "--log-format=json")
+            })
+        }),
+        "no --tenants",
+    );
+    found(
+        check_auth,
+        &broken(&|d| {
+            container(d, "meshpad-addition", &|c| {
+                args(c, "--tls-cert=", "--tls-cert=/tmp/tls.crt")
+            })
+        }),
+        "--tls-cert /tmp/tls.crt is no file of a read-only Secret volume",
+    );
+    found(
+        check_auth,
+        &broken(&|d| {
+            container(d, "meshpad-orchestrator", &|c| {
+                args(c, "--addition=", "--addition=http://meshpad-addition:50051")
+            })
+        }),
+        "is not https",
+    );
+    found(
+        workloads_check,
+        &broken(&|d| {
+            container(d, "meshpad-deletion", &|c| {
+                c["readinessProbe"]["grpc"]["port"] = 50052.into();
+            })
+        }),
+        "speaks TLS (--tls-cert)",
+    );
     // A Dockerfile with a missing source, a root user, a flag no binary takes and a binary the
     // workspace does not build.
     let original = std::fs::read_to_string(deploy().join("docker/Dockerfile")).unwrap();
@@ -2509,79 +2547,87 @@ fn certificates() -> BTreeMap<String, Value> {
         .collect()
 }
 
+/// The authentication and mutual-TLS wiring of an overlay: every credential a service reads is
+/// a file of a mounted Secret, made by a Certificate of deploy/k8s/cert-manager where it is one;
+/// the orchestrator authenticates clients and reaches the model services over https, which
+/// require client certificates and probe on a plain-text health port.
+fn check_auth(docs: &[Value], op: &mut Problems) {
+    let certs = certificates();
+    let mut model_urls = Vec::new();
+    for w in workloads(docs) {
+        for c in w.containers() {
+            let Some(r) = run_of(&w, c, op) else {
+                continue;
+            };
+            let who = r.who.clone();
+            // Every credential the binary reads is a file of a mounted Secret.
+            let secret = |flag: &str, op: &mut Problems| -> Option<(String, String)> {
+                let Some(path) = r.setting(flag) else {
+                    op.add(format!("{who}: no {flag}"));
+                    return None;
+                };
+                let s = secret_file(&w, c, &path);
+                op.check(s.is_some(), || {
+                    format!("{who}: {flag} {path} is no file of a read-only Secret volume")
+                });
+                s
+            };
+            let model = MODEL_OF.iter().any(|(b, _)| *b == r.binary);
+            if model || r.binary == ORCHESTRATOR {
+                let tls = secret("--tls-cert", op);
+                secret("--tls-key", op);
+                // cert-manager makes the certificate; its server names include the
+                // Service a client dials (the deployment's name).
+                if let Some((name, _)) = &tls {
+                    match certs.get(name) {
+                        None => op.add(format!("{who}: Secret {name} is made by no Certificate of deploy/k8s/cert-manager")),
+                        Some(cert) => op.check(
+                            list(cert, "/spec/dnsNames").iter().any(|d| d == w.name()),
+                            || format!("{who}: Certificate {name} has no dnsName {}", w.name()),
+                        ),
+                    }
+                }
+                secret("--tls-client-ca", op);
+            }
+            if model {
+                op.check(r.setting("--health-listen").is_some(), || {
+                    format!("{who}: requires client certificates but has no --health-listen for the probes")
+                });
+            }
+            if r.binary == ORCHESTRATOR {
+                secret("--tenants", op);
+                secret("--tls-ca", op);
+                let client = secret("--tls-client-cert", op);
+                secret("--tls-client-key", op);
+                if let Some((name, _)) = &client {
+                    let usages = certs.get(name).map(|c| list(c, "/spec/usages").to_vec());
+                    op.check(
+                        usages.is_some_and(|u| u.iter().any(|x| x == "client auth")),
+                        || format!("{who}: its client certificate ({name}) is not made for client auth"),
+                    );
+                }
+                for flag in ["--addition", "--deletion"] {
+                    let url = r.setting(flag).unwrap_or_default();
+                    op.check(url.starts_with("https://"), || {
+                        format!("{who}: {flag} {url} is not https: the model services require mutual TLS")
+                    });
+                    model_urls.push(url);
+                }
+            }
+        }
+    }
+    op.check(model_urls.len() == 2, || {
+        format!("the orchestrator's model service URLs: {model_urls:?}")
+    });
+}
+
 #[test]
 fn the_overlays_authenticate_clients_and_run_mutual_tls_between_the_services() {
-    let certs = certificates();
     let mut p = Problems::default();
     for o in overlays() {
         let docs = render(&o).unwrap();
         let mut op = Problems::default();
-        let mut model_urls = Vec::new();
-        for w in workloads(&docs) {
-            for c in w.containers() {
-                let Some(r) = run_of(&w, c, &mut op) else {
-                    continue;
-                };
-                let who = r.who.clone();
-                // Every credential the binary reads is a file of a mounted Secret.
-                let secret = |flag: &str, op: &mut Problems| -> Option<(String, String)> {
-                    let Some(path) = r.setting(flag) else {
-                        op.add(format!("{who}: no {flag}"));
-                        return None;
-                    };
-                    let s = secret_file(&w, c, &path);
-                    op.check(s.is_some(), || {
-                        format!("{who}: {flag} {path} is no file of a read-only Secret volume")
-                    });
-                    s
-                };
-                let model = MODEL_OF.iter().any(|(b, _)| *b == r.binary);
-                if model || r.binary == ORCHESTRATOR {
-                    let tls = secret("--tls-cert", &mut op);
-                    secret("--tls-key", &mut op);
-                    // cert-manager makes the certificate; its server names include the
-                    // Service a client dials (the deployment's name).
-                    if let Some((name, _)) = &tls {
-                        match certs.get(name) {
-                            None => op.add(format!("{who}: Secret {name} is made by no Certificate of deploy/k8s/cert-manager")),
-                            Some(cert) => op.check(
-                                list(cert, "/spec/dnsNames").iter().any(|d| d == w.name()),
-                                || format!("{who}: Certificate {name} has no dnsName {}", w.name()),
-                            ),
-                        }
-                    }
-                    secret("--tls-client-ca", &mut op);
-                }
-                if model {
-                    op.check(r.setting("--health-listen").is_some(), || {
-                        format!("{who}: requires client certificates but has no --health-listen for the probes")
-                    });
-                }
-                if r.binary == ORCHESTRATOR {
-                    secret("--tenants", &mut op);
-                    secret("--tls-ca", &mut op);
-                    let client = secret("--tls-client-cert", &mut op);
-                    secret("--tls-client-key", &mut op);
-                    if let Some((name, _)) = &client {
-                        let usages = certs.get(name).map(|c| list(c, "/spec/usages").to_vec());
-                        op.check(
-                            usages.is_some_and(|u| u.iter().any(|x| x == "client auth")),
-                            || format!("{who}: its client certificate ({name}) is not made for client auth"),
-                        );
-                    }
-                    for flag in ["--addition", "--deletion"] {
-                        let url = r.setting(flag).unwrap_or_default();
-                        op.check(url.starts_with("https://"), || {
-                            format!("{who}: {flag} {url} is not https: the model services require mutual TLS")
-                        });
-                        model_urls.push(url);
-                    }
-                }
-            }
-        }
-        op.check(model_urls.len() == 2, || {
-            format!("the orchestrator's model service URLs: {model_urls:?}")
-        });
+        check_auth(&docs, &mut op);
         p.0.extend(op.0.into_iter().map(|m| format!("{o}: {m}")));
     }
     // The batch job authenticates too.
