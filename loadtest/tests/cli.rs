@@ -66,7 +66,9 @@ fn bad_arguments_exit_2() {
         &["--concurrency", "0"],
         &["--requests", "0"],
         &["--duration", "-1"],
-        &["--target", "https://127.0.0.1:50050"],
+        &["--target", "ftp://127.0.0.1:50050"],
+        &["--priority", "urgent"],
+        &["--tls-client-cert", "c.pem"],
     ] {
         let o = loadtest(args);
         assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
@@ -80,11 +82,14 @@ fn nothing_listening_is_a_clear_error() {
         .local_addr()
         .unwrap()
         .port();
-    let url = format!("http://127.0.0.1:{port}");
-    let o = loadtest(&["--target", &url, "--requests", "1", "--json"]);
-    let err = stderr(&o);
-    assert_eq!(o.status.code(), Some(1), "{err}");
-    assert!(err.contains("cannot connect to"), "{err}");
-    assert!(err.contains(&port.to_string()), "{err}");
-    assert!(o.stdout.is_empty(), "printed a report: {err}");
+    // https targets are taken (TLS load), so they too reach the connection attempt.
+    for scheme in ["http", "https"] {
+        let url = format!("{scheme}://127.0.0.1:{port}");
+        let o = loadtest(&["--target", &url, "--requests", "1", "--json"]);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(1), "{err}");
+        assert!(err.contains("cannot connect to"), "{err}");
+        assert!(err.contains(&port.to_string()), "{err}");
+        assert!(o.stdout.is_empty(), "printed a report: {err}");
+    }
 }

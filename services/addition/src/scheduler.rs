@@ -269,7 +269,7 @@ impl<B: Backend> Loop<B> {
     /// The place in the queue of the candidate that joins next, if any may: see the module.
     fn next(&self) -> Option<usize> {
         let live = self.live.values().map(|&(id, _, _)| id);
-        let pick = pick_next(
+        pick_next(
             self.queue.iter().map(|&(id, _)| {
                 let a = self.jobs.get(&id);
                 (
@@ -285,8 +285,7 @@ impl<B: Backend> Loop<B> {
                 )
             }),
             self.batch_max,
-        );
-        pick
+        )
     }
 
     fn admit(&mut self) {
