@@ -83,10 +83,11 @@ pub fn from_model(e: &ModelError, model: &str) -> Status {
 
 /// Whether a call failed because the connection did: UNAVAILABLE, or an error the transport
 /// made on this side (a peer that died mid-stream shows as UNKNOWN or INTERNAL with the
-/// HTTP/2 error as its source; a status the peer sent has no source).
+/// HTTP/2 error as its source, one that died before answering as CANCELLED with hyper's
+/// "connection closed"; a status the peer sent has no source).
 pub fn is_unavailable(s: &Status) -> bool {
     s.code() == Code::Unavailable
-        || (matches!(s.code(), Code::Unknown | Code::Internal)
+        || (matches!(s.code(), Code::Unknown | Code::Internal | Code::Cancelled)
             && std::error::Error::source(s).is_some())
 }
 
@@ -98,13 +99,14 @@ pub fn to_model(s: &Status) -> ModelError {
         .and_then(|b| b.field_violations.first().map(|v| v.description.clone()))
         .unwrap_or_else(|| s.message().to_owned());
     match s.code() {
+        // A connection that closed is the service gone, not the caller cancelling.
+        _ if is_unavailable(s) => ModelError::Unavailable(msg),
         Code::Cancelled => ModelError::Cancelled,
         Code::DeadlineExceeded => ModelError::DeadlineExceeded,
         Code::InvalidArgument | Code::OutOfRange | Code::FailedPrecondition => {
             ModelError::Rejected(msg)
         }
         Code::ResourceExhausted => ModelError::Overloaded(msg),
-        _ if is_unavailable(s) => ModelError::Unavailable(msg),
         _ => ModelError::Internal(format!("{}: {msg}", s.code())),
     }
 }
