@@ -88,7 +88,23 @@ pub fn from_model(e: &ModelError, model: &str) -> Status {
 pub fn is_unavailable(s: &Status) -> bool {
     s.code() == Code::Unavailable
         || (matches!(s.code(), Code::Unknown | Code::Internal | Code::Cancelled)
-            && std::error::Error::source(s).is_some())
+            && broken_connection(s))
+}
+
+/// The status carries a transport error as its source, and not this side's own timeout (a
+/// call past its grpc-timeout is CANCELLED with `TimeoutExpired` as the source: that is the
+/// deadline, not the peer).
+fn broken_connection(s: &Status) -> bool {
+    let mut source = std::error::Error::source(s);
+    let mut any = false;
+    while let Some(e) = source {
+        if e.is::<tonic::TimeoutExpired>() {
+            return false;
+        }
+        any = true;
+        source = e.source();
+    }
+    any
 }
 
 /// A model service's status as the pipeline's model error.
