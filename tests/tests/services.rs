@@ -412,10 +412,14 @@ fn every_operation_over_grpc() {
             "streamed and unary differ"
         );
 
-        // Metrics in TGI's and vLLM's style.
+        // Metrics in TGI's and vLLM's style; the orchestrator's carry the caller's tenant
+        // (anonymous: this cluster authenticates no one) and priority.
         let m = metrics(&cluster.orchestrator.metrics).await.unwrap();
         assert!(
-            m.contains("meshpad_request_count{method=\"Orchestrator/Generate\",code=\"OK\"}"),
+            m.contains(
+                "meshpad_request_count{method=\"Orchestrator/Generate\",code=\"OK\",\
+                 tenant=\"anonymous\",priority=\"interactive\"}"
+            ),
             "{m}"
         );
         assert!(m.contains("meshpad_request_duration_seconds_bucket"), "{m}");
