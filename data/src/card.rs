@@ -76,7 +76,7 @@ impl SplitStats {
             *s.per_category.entry(x.category.name()).or_default() += 1;
             s.count += 1;
             s.scratch += usize::from(x.is_scratch());
-            s.drawn_scratch += usize::from(x.volumes == VolumePair::SCRATCH);
+            s.drawn_scratch += usize::from(x.volumes == VolumePair::SCRATCH && !x.part_edit);
             s.complete_faces.push(x.complete.faces().len());
             s.addition_tokens.push(x.addition_len());
             s.deletion_tokens.push(x.deletion_len());

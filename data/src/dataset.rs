@@ -168,6 +168,7 @@ pub fn write_dataset(
         seed: config.seed,
         count: config.count,
         scratch_fraction: config.sample.scratch_fraction,
+        part_fraction: config.sample.part_fraction,
         categories: Category::ALL.iter().map(|c| c.name().to_string()).collect(),
         shards,
     };

@@ -25,6 +25,7 @@
 use std::collections::HashSet;
 
 use glam::Vec3;
+use meshpad_mesh::parts::Parts;
 use meshpad_mesh::{ops, tokenizer, Mesh, QuantizedMesh};
 use meshpad_sketch::camera::{TRAIN_AZIMUTH_DEG, TRAIN_ELEVATION_DEG};
 use meshpad_sketch::{
@@ -48,6 +49,15 @@ pub const COVERAGE_LIMIT: f64 = 0.95;
 const VOLUME_ATTEMPTS: u32 = 24;
 /// Shapes drawn per sample before giving up with [`DataError::Exhausted`].
 const SHAPE_ATTEMPTS: u32 = 16;
+/// Most parts one part edit erases (four legs of a table).
+const PART_EDIT_MAX_PARTS: usize = 4;
+/// Probability that a part edit's next part is one touching those already drawn (a backrest
+/// and its frame) rather than any other.
+const PART_EDIT_TOUCHING: f64 = 0.7;
+/// Largest share of `M_c`'s faces one part edit erases, so something substantial is kept.
+const PART_EDIT_MAX_SHARE: f64 = 0.7;
+/// Fewest erased-stroke pixels a part edit's sketch must show.
+const PART_EDIT_MIN_PIXELS: usize = 8;
 
 /// Knobs of sample generation; [`SampleConfig::default`] is what training uses.
 #[derive(Debug, Clone, PartialEq)]
@@ -63,6 +73,13 @@ pub struct SampleConfig {
     /// Whether the sketch is augmented (affine, elastic, stroke width, jitter). Evaluation can
     /// turn it off to get the clean sketch of the mesh.
     pub augment: bool,
+    /// Probability that an editing sample erases whole parts instead of cropping by volumes:
+    /// `M = M_c`, `M_r` one to four parts of `M_c` ([`Parts`], preferring parts that touch the
+    /// ones already drawn), `M_k` the rest. Artists erase a backrest or the legs, not a slab
+    /// through the seat, and the kept parts that touch an erased one are the hard negatives
+    /// the deletion model must learn to keep. `0` (the default) draws nothing for it, so every
+    /// sample of a default dataset is the crop edit it always was.
+    pub part_fraction: f64,
 }
 
 impl Default for SampleConfig {
@@ -72,6 +89,7 @@ impl Default for SampleConfig {
             image_size: 128,
             max_seq_len: 2048,
             augment: true,
+            part_fraction: 0.0,
         }
     }
 }
@@ -83,6 +101,12 @@ impl SampleConfig {
             return Err(DataError::InvalidConfig {
                 field: "scratch_fraction",
                 reason: format!("{} is outside [0, 1]", self.scratch_fraction),
+            });
+        }
+        if !(0.0..=1.0).contains(&self.part_fraction) {
+            return Err(DataError::InvalidConfig {
+                field: "part_fraction",
+                reason: format!("{} is outside [0, 1]", self.part_fraction),
             });
         }
         if self.image_size == 0 || !self.image_size.is_multiple_of(8) || self.image_size > 1024 {
@@ -123,8 +147,11 @@ pub struct EditSample {
     pub kept: QuantizedMesh,
     /// `M_r = M \ M_k`: never empty.
     pub edited: QuantizedMesh,
-    /// The volumes after the rules ([`VolumePair::SCRATCH`] for generation from scratch).
+    /// The volumes after the rules ([`VolumePair::SCRATCH`] for generation from scratch and for
+    /// part edits, whose `M` is all of `M_c`).
     pub volumes: VolumePair,
+    /// Whether `M_r` is whole parts of `M_c` ([`SampleConfig::part_fraction`]).
+    pub part_edit: bool,
     /// Azimuth of the view in degrees.
     pub azimuth_deg: f32,
     /// Elevation of the view in degrees.
@@ -222,6 +249,8 @@ pub fn build_sample(
     let category = category_of(index);
     // Drawn once, before any retry, so redraws do not bias the scratch fraction.
     let scratch = rng.random_bool(config.scratch_fraction);
+    // Drawn only when asked for, so a dataset without part edits keeps its old streams.
+    let part_edit = !scratch && config.part_fraction > 0.0 && rng.random_bool(config.part_fraction);
     let range = shapes::seed_range(split);
     for _ in 0..SHAPE_ATTEMPTS {
         let shape_seed = rng.random_range(range.clone());
@@ -239,10 +268,17 @@ pub fn build_sample(
             continue;
         }
         let ctx = ShapeContext::new(&complete, azimuth_deg, elevation_deg)?;
-        let crop = if scratch {
-            ctx.scratch_crop(config)?
+        let (crop, part_edit) = if scratch {
+            (ctx.scratch_crop(config)?, false)
+        } else if part_edit {
+            // A shape of one part (or whose parts the view hides) still makes a crop edit
+            // rather than spending the redraws.
+            match ctx.part_crop(&mut rng, config)? {
+                Some(c) => (Some(c), true),
+                None => (ctx.edit_crop(&mut rng, config)?, false),
+            }
         } else {
-            ctx.edit_crop(&mut rng, config)?
+            (ctx.edit_crop(&mut rng, config)?, false)
         };
         let Some(crop) = crop else {
             continue;
@@ -272,6 +308,7 @@ pub fn build_sample(
             kept: crop.kept,
             edited: crop.edited,
             volumes: crop.volumes,
+            part_edit,
             azimuth_deg,
             elevation_deg,
             strokes,
@@ -429,6 +466,92 @@ impl<'a> ShapeContext<'a> {
                 kept,
                 edited,
                 mesh_tokens,
+                kept_tokens,
+                target_tokens,
+                strokes,
+                render,
+            }));
+        }
+        Ok(None)
+    }
+
+    /// A part edit: `M = M_c`, `M_r` whole parts; `None` when no draw gives a usable sample
+    /// (fewer than two parts, or every draw erases too much or nothing visible).
+    fn part_crop(
+        &self,
+        rng: &mut ChaCha8Rng,
+        config: &SampleConfig,
+    ) -> Result<Option<Crop>, DataError> {
+        let parts = Parts::of_faces(self.complete.faces());
+        if parts.count < 2 {
+            return Ok(None);
+        }
+        let by_part = parts.faces_by_part();
+        // Parts that share a grid vertex touch: a backrest and the seat it stands on.
+        let mut part_vertices: Vec<HashSet<u32>> = vec![HashSet::new(); parts.count];
+        for (f, &p) in self.complete.faces().iter().zip(&parts.face_part) {
+            part_vertices[p as usize].extend(f.iter().copied());
+        }
+        let faces = self.complete.faces().len();
+        let mesh_tokens = tokenizer::tokenize(self.complete);
+        if mesh_tokens.tokens.len() + 2 > config.max_seq_len {
+            return Ok(None);
+        }
+        for _ in 0..VOLUME_ATTEMPTS {
+            let want = rng.random_range(1..=PART_EDIT_MAX_PARTS.min(parts.count - 1));
+            let mut chosen = vec![rng.random_range(0..parts.count)];
+            while chosen.len() < want {
+                let touching: Vec<usize> = (0..parts.count)
+                    .filter(|p| !chosen.contains(p))
+                    .filter(|&p| {
+                        chosen
+                            .iter()
+                            .any(|&c| !part_vertices[c].is_disjoint(&part_vertices[p]))
+                    })
+                    .collect();
+                let next = if !touching.is_empty() && rng.random_bool(PART_EDIT_TOUCHING) {
+                    touching[rng.random_range(0..touching.len())]
+                } else {
+                    let rest: Vec<usize> =
+                        (0..parts.count).filter(|p| !chosen.contains(p)).collect();
+                    rest[rng.random_range(0..rest.len())]
+                };
+                chosen.push(next);
+            }
+            let mut edited_mask = vec![false; faces];
+            for &p in &chosen {
+                for &f in &by_part[p] {
+                    edited_mask[f] = true;
+                }
+            }
+            let erased = edited_mask.iter().filter(|&&e| e).count();
+            if erased as f64 > PART_EDIT_MAX_SHARE * faces as f64 {
+                continue;
+            }
+            let kept_mask: Vec<bool> = edited_mask.iter().map(|&e| !e).collect();
+            let kept = self.complete.select_faces(&kept_mask);
+            let edited = self.complete.select_faces(&edited_mask);
+            if edited.is_empty() || kept.is_empty() {
+                continue;
+            }
+            let kept_tokens = tokenizer::tokenize(&kept).tokens;
+            let target_tokens = tokenizer::tokenize(&edited).tokens;
+            if kept_tokens.len() + target_tokens.len() + 2 > config.max_seq_len {
+                continue;
+            }
+            let all = vec![true; faces];
+            let (strokes, render) = self.strokes(&all, &edited_mask, config)?;
+            // An erased part the view does not show has no stroke to erase: not an edit a
+            // user can make.
+            if strokes.edit.count() < PART_EDIT_MIN_PIXELS {
+                continue;
+            }
+            return Ok(Some(Crop {
+                volumes: VolumePair::SCRATCH,
+                mesh: self.complete.clone(),
+                kept,
+                edited,
+                mesh_tokens: mesh_tokens.clone(),
                 kept_tokens,
                 target_tokens,
                 strokes,

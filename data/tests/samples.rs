@@ -242,3 +242,54 @@ fn a_bad_config_is_an_error_not_a_panic() {
     };
     assert!(build_sample(Split::Train, 0, 0, &bad).is_err());
 }
+
+/// Part edits: `M = M_c`, `M_r` whole parts of it (a union of `Parts` of `M_c`), something kept,
+/// and the erased parts visible in the sketch.
+#[test]
+fn part_edits_erase_whole_parts() {
+    use meshpad_mesh::parts::Parts;
+    let cfg = SampleConfig {
+        scratch_fraction: 0.0,
+        part_fraction: 1.0,
+        augment: false,
+        ..config()
+    };
+    let mut part_edits = 0;
+    for i in 0..2 * Category::ALL.len() as u64 {
+        let s = build_sample(Split::Train, 25, i, &cfg).expect("sample");
+        assert!(!s.is_scratch(), "sample {i}: a part edit keeps something");
+        if !s.part_edit {
+            continue;
+        }
+        part_edits += 1;
+        assert_eq!(s.mesh, s.complete, "sample {i}: a part edit does not crop");
+        let edited = face_keys(&s.edited);
+        let parts = Parts::of_faces(s.complete.faces());
+        for faces in parts.faces_by_part() {
+            let gone = faces
+                .iter()
+                .filter(|&&f| {
+                    let mut k = s.complete.faces()[f].map(|v| s.complete.vertices()[v as usize]);
+                    k.sort_unstable();
+                    edited.contains(&k)
+                })
+                .count();
+            assert!(
+                gone == 0 || gone == faces.len(),
+                "sample {i}: a part is erased in part"
+            );
+        }
+        assert!(s.strokes.edit.count() > 0, "sample {i}: nothing to erase");
+    }
+    // Most shapes have several parts; a one-part shape falls back to a crop edit.
+    assert!(part_edits >= Category::ALL.len(), "{part_edits} part edits");
+}
+
+/// Without part edits asked for, no sample is one (and the crop draws are the old ones).
+#[test]
+fn default_config_makes_no_part_edits() {
+    for i in 0..8 {
+        let s = build_sample(Split::Train, 25, i, &config()).expect("sample");
+        assert!(!s.part_edit);
+    }
+}

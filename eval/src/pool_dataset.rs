@@ -351,6 +351,7 @@ pub fn export_pool(cfg: &ExportConfig) -> Result<ExportSummary, EvalError> {
         seed: lines[0].train_seed,
         count: records.len(),
         scratch_fraction: summary.scratch_records as f64 / records.len() as f64,
+        part_fraction: 0.0,
         categories: Category::ALL.iter().map(|c| c.name().to_string()).collect(),
         shards,
     };

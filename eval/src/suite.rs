@@ -8,7 +8,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use image::RgbImage;
-use meshpad_data::sample::EditSample;
+use meshpad_data::sample::{EditSample, SampleConfig};
 use meshpad_data::shapes::{novel, Category, Split};
 use meshpad_engine::{CancelToken, CpuBackend, DecodeStats, DeletionRule, RuleKind};
 use meshpad_mesh::metrics::{chamfer_1e3, topology, TopologyStats};
@@ -91,6 +91,9 @@ pub struct EvalConfig {
     pub generation_only: bool,
     /// Also score the part rules of [`crate::deletion::sweep_rules`] (for tuning on val).
     pub deletion_sweep: bool,
+    /// Editing samples erase whole parts of the shape (`SampleConfig::part_fraction` 1)
+    /// instead of the corpus's volume crops: the edit an artist makes.
+    pub part_edits: bool,
 }
 
 impl EvalConfig {
@@ -103,6 +106,15 @@ impl EvalConfig {
     /// `deletion_limit`.
     pub fn deletion_samples(&self) -> usize {
         self.deletion_limit.max(self.addition_samples())
+    }
+
+    /// The sample configuration of the editing samples: [`clean_config`], with part edits
+    /// when [`EvalConfig::part_edits`] asks for them.
+    fn edit_config(&self, image_size: u32, max_seq_len: usize) -> SampleConfig {
+        SampleConfig {
+            part_fraction: if self.part_edits { 1.0 } else { 0.0 },
+            ..clean_config(image_size, max_seq_len)
+        }
     }
 
     /// The defaults of `meshpad eval` for `models`.
@@ -122,6 +134,7 @@ impl EvalConfig {
             gallery_rows: 6,
             generation_only: false,
             deletion_sweep: false,
+            part_edits: false,
         }
     }
 }
@@ -280,7 +293,7 @@ fn test_set(cfg: &EvalConfig, size: u32, max_seq_len: usize) -> Result<TestSet, 
                 *split,
                 cfg.test_seed,
                 cfg.deletion_samples(),
-                &sample_config,
+                &cfg.edit_config(size, max_seq_len),
             )?,
             meshes_imported: None,
             failures: Vec::new(),
@@ -407,7 +420,7 @@ pub fn evaluate_deletion(
             split,
             cfg.test_seed,
             cfg.deletion_samples(),
-            &clean_config(dcfg.image_size as u32, dcfg.max_seq_len),
+            &cfg.edit_config(dcfg.image_size as u32, dcfg.max_seq_len),
         )?;
         progress(&format!(
             "test set: {} editing samples ({:.1} s)",

@@ -126,5 +126,10 @@ pub fn editing_samples(
     limit: usize,
     config: &SampleConfig,
 ) -> Result<Vec<EditSample>, EvalError> {
-    first_samples(split, seed, limit, config, |s| !s.is_scratch())
+    // Asked for part edits only, a shape that cannot make one (a crop edit in its place) is
+    // passed over, so the set is what it says.
+    let parts_only = config.part_fraction >= 1.0;
+    first_samples(split, seed, limit, config, |s| {
+        !s.is_scratch() && (!parts_only || s.part_edit)
+    })
 }

@@ -17,6 +17,13 @@ candidate the rule picks among the sample's candidates (as the report's rerank s
 
     python3 training/pool/paired.py --report eval/report.json --rules learned,stroke-chamfer
 
+or two `meshpad eval --deletion-only` studies of the same samples (two deletion models), one
+rule of theirs (its index in `rules`) and one per-sample list (vertex_f1, face_f1,
+opened_edges, damage_edges):
+
+    python3 training/pool/paired.py --deletion new/deletion.json shipped/deletion.json \
+        --rule 1 --field vertex_f1
+
 `--candidates N` ranks only each sample's first N candidates. The learned rule reads the
 constants of pipeline/src/rerank.rs through training/pool/fit_rerank.py's feature list, so a
 report written before the rule existed can still be scored against it.
@@ -132,19 +139,39 @@ def from_reports(path, field):
     return [((s["index"], s["category"], s["view"]), s.get(field)) for s in report["per_sample"]]
 
 
+def from_deletion(path, rule, field):
+    """(sample key, `field` of rule number `rule`) per sample of a deletion study, and the rule."""
+    study = json.load(open(path))
+    return ([((s["index"], s["category"]), s[field][rule]) for s in study["per_sample"]],
+            study["rules"][rule]["rule"])
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("lists", nargs="*", help="two per-sample lists: A and B")
     ap.add_argument("--report", help="a meshpad eval report.json")
     ap.add_argument("--reports", nargs=2, metavar=("A", "B"),
                     help="two meshpad eval report.json files of the same samples")
-    ap.add_argument("--field", default="cd_1e3", help="per-sample field with --reports")
+    ap.add_argument("--deletion", nargs=2, metavar=("A", "B"),
+                    help="two meshpad eval --deletion-only deletion.json files of the same samples")
+    ap.add_argument("--rule", type=int, default=0, help="rule index with --deletion")
+    ap.add_argument("--field", default="cd_1e3",
+                    help="per-sample field with --reports or --deletion")
     ap.add_argument("--rules", default="learned,stroke-chamfer", help="A,B with --report")
     ap.add_argument("--candidates", type=int, default=0, help="first N candidates only")
     ap.add_argument("--resamples", type=int, default=10000)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
-    if args.reports:
+    if args.deletion:
+        names = args.deletion
+        (a, ra), (b, rb) = (from_deletion(d, args.rule, args.field) for d in args.deletion)
+        if [k for k, _ in a] != [k for k, _ in b]:
+            sys.exit("the studies do not hold the same samples in the same order")
+        if ra != rb:
+            sys.exit(f"rule {args.rule} differs between the studies: {ra} and {rb}")
+        print(f"rule {args.rule}: {json.dumps(ra)}; field {args.field}")
+        a, b = [v for _, v in a], [v for _, v in b]
+    elif args.reports:
         names = args.reports
         a, b = (from_reports(r, args.field) for r in args.reports)
         if [s for s, _ in a] != [s for s, _ in b]:

@@ -30,6 +30,10 @@ pub struct Args {
     /// Fraction of samples that are generation from scratch (M_k empty).
     #[arg(long, default_value_t = 0.3)]
     pub scratch_fraction: f64,
+    /// Fraction of editing samples that erase whole parts of the shape instead of cropping it
+    /// by volumes (0: crop edits only, the corpus the shipped models were trained on).
+    #[arg(long, default_value_t = 0.0)]
+    pub part_fraction: f64,
     /// Samples per shard file.
     #[arg(long, default_value_t = DEFAULT_SHARD_SIZE)]
     pub shard_size: usize,
@@ -52,6 +56,7 @@ fn parse_split(s: &str) -> Result<Split, String> {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let sample = SampleConfig {
         scratch_fraction: args.scratch_fraction,
+        part_fraction: args.part_fraction,
         augment: !args.no_augment,
         ..SampleConfig::default()
     };

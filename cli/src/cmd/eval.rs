@@ -81,6 +81,10 @@ pub struct Args {
     /// Also score a sweep of part-rule parameters (for tuning on --split val).
     #[arg(long)]
     pub deletion_sweep: bool,
+    /// Editing samples erase whole parts of the shape instead of cropping it by volumes (the
+    /// default, the corpus's edits): the artist's erase, a test set of its own.
+    #[arg(long)]
+    pub part_edits: bool,
     /// Measure deletion alone (every rule on the same model outputs) and write OUT/deletion.json.
     #[arg(long, conflicts_with_all = ["meshes", "generation_only"])]
     pub deletion_only: bool,
@@ -161,6 +165,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     cfg.max_batch = args.max_batch;
     cfg.generation_only = args.generation_only;
     cfg.deletion_sweep = args.deletion_sweep;
+    cfg.part_edits = args.part_edits;
     let quiet = args.quiet;
     if args.deletion_only {
         let study = evaluate_deletion(&cfg, &mut |line| {

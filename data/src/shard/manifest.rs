@@ -47,6 +47,10 @@ pub struct Manifest {
     /// (not in format version 1's first draft); readers that do not know it ignore it.
     #[serde(default)]
     pub scratch_fraction: f64,
+    /// Probability that an editing sample erases whole parts (`SampleConfig::part_fraction`).
+    /// Additive field: absent in older manifests, which had none.
+    #[serde(default)]
+    pub part_fraction: f64,
     /// Category names; a shard's `category` tensor indexes this list.
     pub categories: Vec<String>,
     /// The shards, in sample order.
@@ -104,6 +108,7 @@ mod tests {
             seed: 7,
             count: 3,
             scratch_fraction: 0.3,
+            part_fraction: 0.0,
             categories: vec!["chair".into(), "table".into()],
             shards: vec![
                 ShardEntry {
