@@ -38,6 +38,27 @@ def last_row(path: Path) -> dict:
 EVALUATION_HEADING = "## Evaluation (held-out test split)"
 
 
+def rule_name(rule: dict) -> str:
+    """A deletion rule of a study in words: `vertex` or `part` with its settings."""
+    settings = ", ".join(f"{k.replace('_', ' ')} {v:g}" for k, v in rule.items() if k != "rule")
+    return f"{rule['rule']} ({settings})"
+
+
+def study_section(rep: dict, label: str) -> list[str]:
+    """The rules of a `meshpad eval --deletion-only` study (deletion.json) as a table."""
+    lines = [f"{label}:", "",
+             "| rule | samples | vertex P / R / F1 | face P / R / F1 | damage edges | part accuracy |",
+             "| --- | ---: | --- | --- | ---: | ---: |"]
+    for r in rep["rules"][:2]:
+        lines.append(
+            f"| {rule_name(r['rule'])} | {r['samples']} | {r['vertex_precision']:.3f} / "
+            f"{r['vertex_recall']:.3f} / {r['vertex_f1']:.3f} | {r['face_precision']:.3f} / "
+            f"{r['face_recall']:.3f} / {r['face_f1']:.3f} | {r['damage_edges_mean']:.2f} | "
+            f"{r['part_accuracy']:.3f} |")
+    lines.append("")
+    return lines
+
+
 def evaluation_section(rep: dict, kind: str) -> list[str]:
     keys = ADDITION_KEYS if kind == "addition" else DELETION_KEYS
     lines = [EVALUATION_HEADING, "",
@@ -77,6 +98,11 @@ def main(argv=None) -> None:
     ap.add_argument("run", type=Path, nargs="?")
     ap.add_argument("out", type=Path, nargs="?")
     ap.add_argument("--report", type=Path)
+    ap.add_argument("--study", type=Path, action="append", default=[], metavar="DELETION_JSON",
+                    help="a `meshpad eval --deletion-only` deletion.json (repeatable), with "
+                         "--study-label for each")
+    ap.add_argument("--study-label", action="append", default=[],
+                    help="what a --study measured, with its command")
     ap.add_argument("--data-note", default="")
     a = ap.parse_args(argv)
     if a.evaluation_only:
@@ -160,6 +186,12 @@ def main(argv=None) -> None:
     ]
     if a.report and a.report.exists():
         lines += evaluation_section(json.loads(a.report.read_text()), summary["model_type"])
+    if a.study:
+        if len(a.study_label) != len(a.study):
+            ap.error("give one --study-label per --study")
+        lines += [EVALUATION_HEADING, ""]
+        for path, label in zip(a.study, a.study_label):
+            lines += study_section(json.loads(path.read_text()), label)
     (a.out / "MODEL_CARD.md").write_text("\n".join(lines) + "\n")
     print(f"wrote {a.out}")
 

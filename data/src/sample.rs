@@ -12,7 +12,10 @@
 //! 4. otherwise draw `L_a`, `L_b` ([`crate::volume`]), crop `M = crop(M_c, L_a u L_b)` and
 //!    `M_k = crop(M_c, L_a)`, `M_r = M \ M_k`. `L_b` becomes all of space when it nests in
 //!    `L_a`, when the crop leaves `M_r` empty (nesting as far as this mesh's vertices can
-//!    tell), or when the silhouette of `M` covers more than 95% of `M_c`'s in the view;
+//!    tell), or when the silhouette of `M` covers more than 95% of `M_c`'s in the view. With
+//!    probability [`SampleConfig::part_fraction`] (0 by default) an editing sample is a part
+//!    edit instead: `M = M_c` and `M_r` is one to four whole parts of it
+//!    ([`meshpad_mesh::parts::Parts`]), with erased strokes to show for them;
 //! 5. render `M`, extract its edge map, split the strokes by the dilated visibility mask of
 //!    `M_r` into `I_k` and `I_r`, augment them;
 //! 6. tokenize `M_k`, `M_r` and `M`, label every token of `M` (data/SHARDS.md) and compute

@@ -66,5 +66,5 @@ pub use decode::queue::{
 pub use decode::sampling::SamplingParams;
 pub use error::{DecodeError, LoadError};
 pub use models::addition::AdditionModel;
-pub use models::deletion::{deletion_mask, DeletionMask, DeletionModel};
+pub use models::deletion::{deletion_mask, DeletionMask, DeletionModel, MAX_DELETION_WINDOWS};
 pub use models::deletion_rule::{Decision, DeletionRule, PartRule, RuleKind};

@@ -12,7 +12,7 @@ use meshpad_engine::{
     generate, AdditionModel, AdditionRequest, CancelToken, CpuBackend, DecodeBatch, DecodeError,
     DeletionModel, FinishReason, LoadError, ModelType, SamplingParams, VertexCounts, ViewAngles,
 };
-use meshpad_mesh::tokenizer::detokenize;
+use meshpad_mesh::tokenizer::{detokenize, SPLIT};
 use safetensors::SafeTensors;
 
 fn small(kind: ModelType) -> RawConfig {
@@ -434,4 +434,62 @@ fn schema_2_tensors_are_checked_by_name() {
         Err(LoadError::Config { field, .. }) => assert_eq!(field, "schema_version"),
         other => panic!("{other:?}"),
     }
+}
+
+/// A body longer than the context is scored in windows of whole runs, a run longer than a
+/// window in overlapping pieces: one logit per vertex occurrence, each the one its window gives.
+#[test]
+fn deletion_beyond_the_context_runs_in_windows() {
+    let dir = model_dir(ModelType::Deletion, WeightDtype::F16);
+    let model = DeletionModel::load(dir.path(), Arc::new(CpuBackend::new(1))).unwrap();
+    let max = model.config().max_seq_len;
+    let sketch = request(0, false).sketch;
+    let run = |n: usize, k: usize| -> Vec<u16> {
+        (0..n)
+            .flat_map(|j| {
+                let j = (j + k) as u16;
+                [3 + j % 100, 30 + j % 50, 60 + (7 * j) % 60]
+            })
+            .collect()
+    };
+    let counts = |body: &[u16]| -> Vec<VertexCounts> {
+        (0..body.len())
+            .map(|t| match body[t] {
+                // Features follow the tokens, so a window's rows are the body's.
+                SPLIT => [0; 9],
+                x => [(x % 4) as u8, 1, 2, 3, 4, 5, 6, 7, 0],
+            })
+            .collect()
+    };
+    let predict = |body: &[u16]| {
+        model
+            .predict(&sketch, Some(view(0)), body, Some(&counts(body)))
+            .unwrap()
+    };
+    let join = |runs: &[Vec<u16>]| -> Vec<u16> {
+        let mut out = Vec::new();
+        for (i, r) in runs.iter().enumerate() {
+            if i > 0 {
+                out.push(SPLIT);
+            }
+            out.extend_from_slice(r);
+        }
+        out
+    };
+    // Three runs of 40 vertices: 362 tokens, windows [a & b] and [c].
+    let (a, b, c) = (run(40, 0), run(40, 40), run(40, 80));
+    let body = join(&[a.clone(), b.clone(), c.clone()]);
+    assert!(body.len() + 2 > max);
+    let p = predict(&body);
+    assert_eq!(p.len(), 120);
+    assert_eq!(p[..80], predict(&join(&[a, b]))[..]);
+    assert_eq!(p[80..], predict(&c)[..]);
+    // One run of 100 vertices (300 tokens): pieces of at most (max - 2) / 3 vertices that
+    // overlap by two.
+    let long = run(100, 0);
+    let p = predict(&long);
+    assert_eq!(p.len(), 100);
+    let cap = (max - 2) / 3;
+    assert_eq!(p[..cap], predict(&long[..3 * cap])[..]);
+    assert_eq!(p[cap..], predict(&long[3 * (cap - 2)..])[2..]);
 }

@@ -389,9 +389,27 @@ fn meshes_past_the_limits_are_refused() {
         matches!(err, PipelineError::InvalidArgument { field: "mesh", .. }),
         "{err}"
     );
-    // Within it, but longer on the grid than the models' sequence: the model refuses it, a
-    // fault of the request, not of the service.
+    // Longer on the grid than the deletion model's context: deletion runs in windows of it,
+    // and an erase removes faces.
     let (v, f) = shapes::uv_sphere(64, 32);
+    let long = Mesh::new(v, f).unwrap();
+    let old = mesh_sketch(&long, &cam, p.image_size()).unwrap();
+    let out = p
+        .edit(
+            &long,
+            cam,
+            &old,
+            &erase_top(&old, 64),
+            &opts(0),
+            &CancelToken::new(),
+            &mut |_| {},
+        )
+        .unwrap();
+    assert!(!out.removed_faces.is_empty());
+    // Within the input limit, but longer than the deletion windows reach
+    // (meshpad_engine::MAX_DELETION_WINDOWS): the model refuses it, a fault of the request,
+    // not of the service.
+    let (v, f) = shapes::uv_sphere(256, 128);
     let big = Mesh::new(v, f).unwrap();
     let old = mesh_sketch(&big, &cam, p.image_size()).unwrap();
     let err = p

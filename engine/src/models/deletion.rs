@@ -31,10 +31,10 @@ use meshpad_mesh::tokenizer::Tokens;
 use meshpad_mesh::QuantizedMesh;
 
 use crate::backend::{Act, AttnSeq, Backend};
-use crate::conditioning::{check_vertex_counts, VertexCounts, ViewAngles};
+use crate::conditioning::{check_vertex_counts, VertexCounts, ViewAngles, VERTEX_FEATURES};
 use crate::config::{Config, ModelType};
 use crate::error::{DecodeError, LoadError};
-use crate::layout::{segment_ids, vertex_occurrences, BOS, EOS};
+use crate::layout::{segment_ids, vertex_occurrences, BOS, EOS, SPLIT};
 use crate::models::addition::open_dir;
 use crate::models::block::Scratch;
 use crate::models::decoder::Decoder;
@@ -90,6 +90,9 @@ impl<B: Backend> DeletionModel<B> {
     /// required ([`DecodeError::MissingVertexCounts`]) when the model has vertex features;
     /// when given, they must have `body.len()` rows ([`DecodeError::VertexCountsLength`])
     /// with every count at most `2r + 1` ([`DecodeError::VertexCountRange`]).
+    ///
+    /// A body longer than the context is scored in windows of it (see `predict_windows`), up to
+    /// [`MAX_DELETION_WINDOWS`] of them; a longer one is [`DecodeError::SequenceTooLong`].
     pub fn predict_logits(
         &self,
         sketch: &[f32],
@@ -107,6 +110,75 @@ impl<B: Backend> DeletionModel<B> {
             }
             None => {}
         }
+        if body.len() + 2 > self.cfg.max_seq_len {
+            let max = MAX_DELETION_WINDOWS * self.cfg.max_seq_len.saturating_sub(2);
+            if body.len() > max {
+                return Err(DecodeError::SequenceTooLong {
+                    tokens: body.len() + 2,
+                    max: max + 2,
+                });
+            }
+            return self.predict_windows(sketch, view, body, counts, &starts);
+        }
+        self.predict_window(sketch, view, body, counts, &starts)
+    }
+
+    /// [`Self::predict_logits`] of a body longer than the context, in windows that fit it.
+    ///
+    /// A generated mesh at the default face budget can be longer than the deletion model's
+    /// context (the addition model's budget counts faces, not tokens). Each window is whole
+    /// runs joined by `&` (a run is a strip of faces, so every face stays whole in one
+    /// window); a run longer than a window is cut at vertices into pieces that overlap by two
+    /// vertices, so every face (three consecutive vertices) is still whole in some piece, and
+    /// each vertex occurrence takes its logit from the piece that holds it with the most
+    /// context before it. A window sees only its own faces: the logits of a split mesh are
+    /// not those of one pass with a longer context, which no shipped model has.
+    fn predict_windows(
+        &self,
+        sketch: &[f32],
+        view: Option<ViewAngles>,
+        body: &[u16],
+        counts: Option<&[VertexCounts]>,
+        starts: &[usize],
+    ) -> Result<Vec<f32>, DecodeError> {
+        let window = self.cfg.max_seq_len.saturating_sub(2);
+        let mut out = Vec::with_capacity(starts.len());
+        for pieces in windows(body, window) {
+            let mut wbody = Vec::with_capacity(window);
+            let mut wcounts = Vec::with_capacity(window);
+            for (k, piece) in pieces.iter().enumerate() {
+                if k > 0 {
+                    wbody.push(SPLIT);
+                    wcounts.push([0; VERTEX_FEATURES]);
+                }
+                wbody.extend_from_slice(&body[piece.tokens.clone()]);
+                if let Some(c) = counts {
+                    wcounts.extend_from_slice(&c[piece.tokens.clone()]);
+                }
+            }
+            let wstarts = vertex_occurrences(&wbody)?;
+            let logits =
+                self.predict_window(sketch, view, &wbody, counts.map(|_| &wcounts[..]), &wstarts)?;
+            let mut next = logits.into_iter();
+            for piece in &pieces {
+                let vertices = piece.tokens.len() / 3;
+                // The first `skip` vertices' logits come from the previous piece.
+                out.extend(next.by_ref().take(vertices).skip(piece.skip));
+            }
+        }
+        debug_assert_eq!(out.len(), starts.len());
+        Ok(out)
+    }
+
+    /// One pass over a body that fits the context; `starts` are its vertex occurrences.
+    fn predict_window(
+        &self,
+        sketch: &[f32],
+        view: Option<ViewAngles>,
+        body: &[u16],
+        counts: Option<&[VertexCounts]>,
+        starts: &[usize],
+    ) -> Result<Vec<f32>, DecodeError> {
         let cfg = &self.cfg;
         let t = body.len() + 2;
         if t > cfg.max_seq_len {
@@ -286,6 +358,70 @@ pub fn deletion_mask(
         vertex_deleted,
         face_deleted,
     })
+}
+
+/// Most context-sized windows one deletion runs in ([`DeletionModel::predict_logits`]): about
+/// 32k tokens at a 2048-token context, some 8,000 faces, well past the addition model's face
+/// budget; a longer mesh is refused as too long rather than held for minutes of windows.
+pub const MAX_DELETION_WINDOWS: usize = 16;
+
+/// A run's tokens (or a piece of a long run) in a deletion window; its first `skip` vertices'
+/// logits are taken from the piece before it.
+#[derive(Debug, Clone, PartialEq)]
+struct Piece {
+    tokens: std::ops::Range<usize>,
+    skip: usize,
+}
+
+/// Vertices two consecutive pieces of one run share, so every face of the run is whole in one.
+const PIECE_OVERLAP: usize = 2;
+
+/// Splits a validated body (runs of whole vertices joined by `&`) into windows of at most
+/// `window` tokens, each a list of pieces to join by `&`; pieces cover every vertex
+/// occurrence once (past their `skip`), in body order.
+fn windows(body: &[u16], window: usize) -> Vec<Vec<Piece>> {
+    // A piece needs a face (three vertices), and a cut must advance past the overlap.
+    let cap = (window / 3).max(PIECE_OVERLAP + 1);
+    let mut pieces = Vec::new();
+    let mut start = 0;
+    for end in body
+        .iter()
+        .enumerate()
+        .filter(|&(_, &t)| t == SPLIT)
+        .map(|(i, _)| i)
+        .chain(std::iter::once(body.len()))
+    {
+        let vertices = (end - start) / 3;
+        let mut first = 0;
+        loop {
+            let last = (first + cap).min(vertices);
+            pieces.push(Piece {
+                tokens: start + 3 * first..start + 3 * last,
+                skip: if first == 0 { 0 } else { PIECE_OVERLAP },
+            });
+            if last == vertices {
+                break;
+            }
+            first = last - PIECE_OVERLAP;
+        }
+        start = end + 1;
+    }
+    let mut out: Vec<Vec<Piece>> = Vec::new();
+    let mut len = 0;
+    for piece in pieces {
+        let add = piece.tokens.len();
+        match out.last_mut() {
+            Some(w) if len + 1 + add <= window => {
+                w.push(piece);
+                len += 1 + add;
+            }
+            _ => {
+                out.push(vec![piece]);
+                len = add;
+            }
+        }
+    }
+    out
 }
 
 #[cfg(test)]
