@@ -746,21 +746,16 @@ fn a_real_file_imported_then_edited() {
         );
         assert_kept_exactly(&mesh, &e);
 
-        // A file past what the models can read is the caller's problem, and says so.
-        let spider = std::fs::read("/usr/share/assimp/models/OBJ/spider.obj").unwrap();
-        let big = c
-            .import(pb::ImportRequest {
-                data: spider,
-                format: "obj".into(),
-                view,
-                frame: 0,
-            })
-            .await
-            .unwrap()
-            .into_inner();
+        // A mesh within the input limit but past what the deletion model's windows reach
+        // (meshpad_engine::MAX_DELETION_WINDOWS) is the caller's problem, and says so.
+        let (v, f) = shapes::uv_sphere(256, 128);
+        let big = pb::Mesh {
+            positions: v.iter().flat_map(|p| [p.x, p.y, p.z]).collect(),
+            indices: f.iter().flatten().copied().collect(),
+        };
         let s = c
             .edit(pb::EditRequest {
-                mesh: big.mesh,
+                mesh: Some(big),
                 view,
                 old_sketch: Vec::new(),
                 new_sketch: png(&Bitmap::new(old.width(), old.height())),
