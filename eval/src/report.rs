@@ -106,6 +106,12 @@ pub struct SampleRecord {
     pub cd_1e3_no_spec: Option<f64>,
     /// CD of the retrieved training shape.
     pub retrieval_cd_1e3: Option<f64>,
+    /// Stroke Chamfer x1e-3 of the retrieved training shapes' sketches, closest first (the
+    /// shapes each candidate's `neighbour_cd_1e3` is measured against).
+    pub neighbour_sketch_cd_1e3: Vec<f64>,
+    /// Symmetric 3D Chamfer x1e-3 between candidates `a < b` at `[a][b]` (the upper triangle;
+    /// `None` below it and where either is invalid).
+    pub pairwise_cd_1e3: Vec<Vec<Option<f64>>>,
     /// Sketch alignment of the chosen output.
     pub sketch_cd_1e3: Option<f64>,
     /// Share of the chosen output's rendered coverage outside the input's silhouette

@@ -122,6 +122,17 @@ impl RetrievalIndex {
         sketch: &Bitmap,
         camera: &Camera,
     ) -> Result<Option<Retrieved>, EvalError> {
+        Ok(self.query_k(sketch, camera, 1)?.into_iter().next())
+    }
+
+    /// The `k` training shapes whose sketches from `camera` are closest to `sketch`, closest
+    /// first (fewer when the prefilter keeps fewer).
+    pub fn query_k(
+        &mut self,
+        sketch: &Bitmap,
+        camera: &Camera,
+        k: usize,
+    ) -> Result<Vec<Retrieved>, EvalError> {
         let q_pooled = pooled(sketch, POOL_CELLS);
         let query = SketchDistance::new(sketch);
         let entries = self.entries(camera)?;
@@ -131,21 +142,26 @@ impl RetrievalIndex {
             .map(|(i, e)| (l2(&q_pooled, &e.pooled), i))
             .collect();
         let keep = RERANK.min(order.len());
-        if keep == 0 {
-            return Ok(None);
+        if keep == 0 || k == 0 {
+            return Ok(Vec::new());
         }
         order.select_nth_unstable_by(keep - 1, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-        let best = order[..keep]
+        let mut exact: Vec<(f64, usize)> = order[..keep]
             .par_iter()
             .map(|&(_, i)| (query.chamfer_1e3(&entries[i].strokes), i))
-            .min_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-        Ok(best.and_then(|(d, i)| {
-            self.shapes.get(i).map(|m| Retrieved {
-                index: i,
-                mesh: m.clone(),
-                sketch_cd_1e3: d,
+            .collect();
+        exact.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        Ok(exact
+            .into_iter()
+            .take(k)
+            .filter_map(|(d, i)| {
+                self.shapes.get(i).map(|m| Retrieved {
+                    index: i,
+                    mesh: m.clone(),
+                    sketch_cd_1e3: d,
+                })
             })
-        }))
+            .collect())
     }
 }
 
@@ -195,5 +211,11 @@ mod tests {
         let hit = index.query(&sketch, &cam).unwrap().unwrap();
         assert_eq!(hit.sketch_cd_1e3, 0.0);
         assert_eq!(hit.mesh, target);
+        let top = index.query_k(&sketch, &cam, 3).unwrap();
+        assert_eq!(top.len(), 3);
+        assert_eq!(top[0], hit);
+        assert!(top
+            .windows(2)
+            .all(|w| w[0].sketch_cd_1e3 <= w[1].sketch_cd_1e3));
     }
 }

@@ -31,7 +31,7 @@ use crate::report::{
     gallery, write_report, EditRecord, GalleryRow, ImportFailure, Report, RunInfo, SampleRecord,
     Timings, TopologySummary, TopologyTable,
 };
-use crate::rerank_study::{study, CandidateRecord};
+use crate::rerank_study::{study, CandidateRecord, NEIGHBOURS};
 use crate::retrieval::{RetrievalIndex, Retrieved};
 use crate::testset::{clean_config, editing_samples, scratch_items, ScratchItem};
 use crate::user_meshes;
@@ -518,10 +518,11 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
     // Retrieval baseline.
     let t = Instant::now();
     let mut index = RetrievalIndex::build(cfg.retrieval_size, cfg.train_seed, size)?;
-    let retrieved: Vec<Option<Retrieved>> = items
+    let neighbours: Vec<Vec<Retrieved>> = items
         .iter()
-        .map(|it| index.query(&it.strokes.all(), &Camera::view(it.view)))
+        .map(|it| index.query_k(&it.strokes.all(), &Camera::view(it.view), NEIGHBOURS))
         .collect::<Result<_, _>>()?;
+    let retrieved: Vec<Option<Retrieved>> = neighbours.iter().map(|n| n.first().cloned()).collect();
     timings.retrieval_s = t.elapsed().as_secs_f64();
     progress(&format!(
         "retrieval: {} training shapes ({:.1} s)",
@@ -549,17 +550,43 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
     let candidate_records: Vec<Vec<CandidateRecord>> = items
         .par_iter()
         .zip(&gen)
-        .map(|(it, o)| {
+        .zip(&neighbours)
+        .map(|((it, o), near)| {
             o.candidates
                 .iter()
                 .map(|c| {
                     let faces = c.added.as_ref().map_or(0, |m| m.faces().len());
-                    CandidateRecord::new(cd(c.added.as_ref(), &it.target), faces, c.sketch)
+                    let mut r =
+                        CandidateRecord::new(cd(c.added.as_ref(), &it.target), faces, c.sketch);
+                    for (slot, n) in r.neighbour_cd_1e3.iter_mut().zip(near) {
+                        *slot = cd(c.added.as_ref(), &n.mesh);
+                    }
+                    r
                 })
                 .collect()
         })
         .collect();
     let rerank = study(&candidate_records, cfg.settings.rerank);
+    // Candidates against each other in 3D: what a consensus (minimum Bayes risk) choice reads.
+    let pairwise: Vec<Vec<Vec<Option<f64>>>> = gen
+        .par_iter()
+        .map(|o| {
+            let c = &o.candidates;
+            (0..c.len())
+                .map(|a| {
+                    (0..c.len())
+                        .map(|b| match a.cmp(&b) {
+                            std::cmp::Ordering::Less => {
+                                cd(c[a].added.as_ref(), c[b].added.as_ref()?)
+                            }
+                            std::cmp::Ordering::Equal => Some(0.0).filter(|_| c[a].added.is_some()),
+                            std::cmp::Ordering::Greater => None,
+                        })
+                        .collect()
+                })
+                .collect()
+        })
+        .collect();
     let per_item: Vec<[Option<f64>; 4]> = items
         .par_iter()
         .enumerate()
@@ -639,6 +666,8 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
             cd_1e3_single: c1,
             cd_1e3_no_spec: cn,
             retrieval_cd_1e3: cr,
+            neighbour_sketch_cd_1e3: neighbours[i].iter().map(|n| n.sketch_cd_1e3).collect(),
+            pairwise_cd_1e3: pairwise[i].clone(),
             sketch_cd_1e3: best.and_then(|b| b.sketch_cd_1e3()),
             outside_silhouette: outside[i][0],
             target_outside_silhouette: outside[i][3],
