@@ -72,9 +72,11 @@ CMD ["--listen", "0.0.0.0:50052", "--metrics-listen", "0.0.0.0:9090", "--models"
 
 FROM runtime-${VARIANT} AS orchestrator
 COPY --from=builder /out/meshpad-orchestrator /usr/local/bin/meshpad-orchestrator
+# The shape prior the reranking reads (6 MB); the orchestrator holds no model weights.
+COPY models/prior /models/prior
 EXPOSE 50050 9090
 ENTRYPOINT ["/usr/local/bin/meshpad-orchestrator"]
-CMD ["--listen", "0.0.0.0:50050", "--metrics-listen", "0.0.0.0:9090"]
+CMD ["--listen", "0.0.0.0:50050", "--metrics-listen", "0.0.0.0:9090", "--prior", "/models/prior"]
 
 # The meshpad command: a client of the services (the batch Job), or in process on the baked-in
 # models.
@@ -82,6 +84,7 @@ FROM runtime-${VARIANT} AS cli
 COPY --from=builder /out/meshpad /usr/local/bin/meshpad
 COPY models/addition /models/addition
 COPY models/deletion /models/deletion
+COPY models/prior /models/prior
 ENV MESHPAD_MODELS=/models
 ENTRYPOINT ["/usr/local/bin/meshpad"]
 CMD ["--help"]

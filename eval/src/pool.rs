@@ -347,6 +347,9 @@ pub(crate) fn prepare(
             camera,
             kept: s.kept.clone(),
             seed: index,
+            // No prior: its shapes are these very training shapes, so the item's own target
+            // would be its nearest neighbour.
+            neighbours: Vec::new(),
         };
         (job, s.edited)
     } else {

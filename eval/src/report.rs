@@ -106,12 +106,9 @@ pub struct SampleRecord {
     pub cd_1e3_no_spec: Option<f64>,
     /// CD of the retrieved training shape.
     pub retrieval_cd_1e3: Option<f64>,
-    /// Stroke Chamfer x1e-3 of the retrieved training shapes' sketches, closest first (the
-    /// shapes each candidate's `neighbour_cd_1e3` is measured against).
-    pub neighbour_sketch_cd_1e3: Vec<f64>,
-    /// Symmetric 3D Chamfer x1e-3 between candidates `a < b` at `[a][b]` (the upper triangle;
-    /// `None` below it and where either is invalid).
-    pub pairwise_cd_1e3: Vec<Vec<Option<f64>>>,
+    /// Shapes of the prior the sample's candidates were compared with (0: the prior was not
+    /// used, or no shape's sketch came near enough).
+    pub neighbours: usize,
     /// Sketch alignment of the chosen output.
     pub sketch_cd_1e3: Option<f64>,
     /// Share of the chosen output's rendered coverage outside the input's silhouette
@@ -157,6 +154,8 @@ pub struct EditRecord {
 pub struct Timings {
     /// Building the test set.
     pub test_set_s: f64,
+    /// Finding each generation job's neighbours in the shape prior.
+    pub prior_s: f64,
     /// Generation with the shipped settings (decode + rerank).
     pub generation_s: f64,
     /// Generation without the speculator.
@@ -190,6 +189,8 @@ pub struct RunInfo {
     pub addition_model: String,
     /// Deletion model: width, blocks, threshold.
     pub deletion_model: String,
+    /// Shapes in the models' shape prior (0: none shipped with them).
+    pub prior_shapes: usize,
     /// `--limit` (user meshes: meshes, each giving five samples).
     pub limit: usize,
     /// Test dataset seed.

@@ -34,13 +34,10 @@ pub struct CandidateRecord {
     pub boundary_edge_ratio: Option<f64>,
     /// The scored mesh's edges shared by more than two faces.
     pub non_manifold_edges: Option<usize>,
-    /// 3D Chamfer x1e-3 to each of the sample's [`NEIGHBOURS`] retrieved training shapes,
-    /// closest sketch first: what a reranking by the corpus's nearest shapes would read.
-    pub neighbour_cd_1e3: [Option<f64>; NEIGHBOURS],
+    /// Mean 3D Chamfer x1e-3 to the shape prior's neighbours of the sample (`None` without
+    /// them), what [`Rerank::Neighbours`] reads.
+    pub neighbour_cd_1e3: Option<f64>,
 }
-
-/// Retrieved training shapes each candidate is compared with in 3D.
-pub const NEIGHBOURS: usize = 4;
 
 impl CandidateRecord {
     /// The record of a candidate with 3D Chamfer `cd_1e3`, `faces` faces and sketch scores
@@ -56,7 +53,7 @@ impl CandidateRecord {
             scored_faces: sketch.map(|s| s.faces),
             boundary_edge_ratio: sketch.map(|s| s.boundary_edge_ratio),
             non_manifold_edges: sketch.map(|s| s.non_manifold_edges),
-            neighbour_cd_1e3: [None; NEIGHBOURS],
+            neighbour_cd_1e3: sketch.and_then(|s| s.neighbour_cd_1e3),
         }
     }
 
@@ -69,6 +66,7 @@ impl CandidateRecord {
             faces: self.scored_faces?,
             boundary_edge_ratio: self.boundary_edge_ratio?,
             non_manifold_edges: self.non_manifold_edges?,
+            neighbour_cd_1e3: self.neighbour_cd_1e3,
         })
     }
 }
@@ -237,6 +235,7 @@ mod tests {
                 faces: 10,
                 boundary_edge_ratio: 0.1,
                 non_manifold_edges: 0,
+                neighbour_cd_1e3: None,
             }),
         )
     }

@@ -14,7 +14,9 @@ use meshpad_engine::{CancelToken, CpuBackend, DecodeStats, DeletionRule, RuleKin
 use meshpad_mesh::metrics::{chamfer_1e3, topology, TopologyStats};
 use meshpad_mesh::{io, QuantizedMesh};
 use meshpad_pipeline::local::DEFAULT_MAX_BATCH;
-use meshpad_pipeline::{generate_jobs, GenerationSettings, Job, LocalAdder, LocalDeleter, Outcome};
+use meshpad_pipeline::{
+    generate_jobs, GenerationSettings, Job, LocalAdder, LocalDeleter, Outcome, ShapePrior,
+};
 use meshpad_sketch::Camera;
 use rayon::prelude::*;
 
@@ -25,13 +27,13 @@ use crate::metrics::{
     chamfer_in_frame_1e3, coverage_outside_silhouette, kept_faces_preserved, Confusion, Mean,
     CD_SAMPLES, CD_SEED,
 };
-use crate::models::{load_addition, load_deletion};
+use crate::models::{load_addition, load_deletion, load_prior};
 use crate::render::shaded;
 use crate::report::{
     gallery, write_report, EditRecord, GalleryRow, ImportFailure, Report, RunInfo, SampleRecord,
     Timings, TopologySummary, TopologyTable,
 };
-use crate::rerank_study::{study, CandidateRecord, NEIGHBOURS};
+use crate::rerank_study::{study, CandidateRecord};
 use crate::retrieval::{RetrievalIndex, Retrieved};
 use crate::testset::{clean_config, editing_samples, scratch_items, ScratchItem};
 use crate::user_meshes;
@@ -323,12 +325,15 @@ struct Editing {
 }
 
 /// Addition on `edits` and deletion on `del_edits`, with the shipped deleter and adder.
+// The product's three parts (adder, deleter, prior) travel apart, as the pipeline takes them.
+#[allow(clippy::too_many_arguments)]
 fn editing(
     cfg: &EvalConfig,
     adder: &LocalAdder<CpuBackend>,
     deleter: &LocalDeleter<CpuBackend>,
     edits: &[EditSample],
     del_edits: &[EditSample],
+    prior: Option<&ShapePrior>,
     timings: &mut Timings,
     progress: &mut (dyn FnMut(&str) + Send),
 ) -> Result<Editing, EvalError> {
@@ -342,7 +347,9 @@ fn editing(
                 camera: Camera::new(s.azimuth_deg, s.elevation_deg)?,
                 kept: s.kept.clone(),
                 seed: s.index,
-            })
+                neighbours: Vec::new(),
+            }
+            .with_prior(prior, cfg.settings.rerank)?)
         })
         .collect::<Result<_, EvalError>>()?;
     let (added, add_stats) = generate_jobs(adder, &edit_jobs, &cfg.settings, &cancel, &mut |_| {})?;
@@ -455,6 +462,7 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
     let deleter = LocalDeleter::new(deletion);
     let cancel = CancelToken::new();
     let size = acfg.image_size as u32;
+    let prior = load_prior(&cfg.models)?;
 
     // Test set.
     let t = Instant::now();
@@ -478,10 +486,15 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
     ));
 
     // Generation: shipped settings, then without the speculator.
+    let t = Instant::now();
     let jobs: Vec<Job> = items
         .iter()
-        .map(|it| Job::scratch(&it.strokes, Camera::view(it.view), it.index))
-        .collect();
+        .map(|it| {
+            Job::scratch(&it.strokes, Camera::view(it.view), it.index)
+                .with_prior(prior.as_deref(), cfg.settings.rerank)
+        })
+        .collect::<Result<_, _>>()?;
+    timings.prior_s = t.elapsed().as_secs_f64();
     let t = Instant::now();
     let (gen, gen_stats) = generate_jobs(&adder, &jobs, &cfg.settings, &cancel, &mut |_| {})?;
     timings.generation_s = t.elapsed().as_secs_f64();
@@ -517,12 +530,11 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
 
     // Retrieval baseline.
     let t = Instant::now();
-    let mut index = RetrievalIndex::build(cfg.retrieval_size, cfg.train_seed, size)?;
-    let neighbours: Vec<Vec<Retrieved>> = items
+    let index = RetrievalIndex::build(cfg.retrieval_size, cfg.train_seed, size)?;
+    let retrieved: Vec<Option<Retrieved>> = items
         .iter()
-        .map(|it| index.query_k(&it.strokes.all(), &Camera::view(it.view), NEIGHBOURS))
+        .map(|it| index.query(&it.strokes.all(), &Camera::view(it.view)))
         .collect::<Result<_, _>>()?;
-    let retrieved: Vec<Option<Retrieved>> = neighbours.iter().map(|n| n.first().cloned()).collect();
     timings.retrieval_s = t.elapsed().as_secs_f64();
     progress(&format!(
         "retrieval: {} training shapes ({:.1} s)",
@@ -538,6 +550,7 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
             &deleter,
             edits,
             del_edits,
+            prior.as_deref(),
             &mut timings,
             progress,
         )?
@@ -550,43 +563,17 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
     let candidate_records: Vec<Vec<CandidateRecord>> = items
         .par_iter()
         .zip(&gen)
-        .zip(&neighbours)
-        .map(|((it, o), near)| {
+        .map(|(it, o)| {
             o.candidates
                 .iter()
                 .map(|c| {
                     let faces = c.added.as_ref().map_or(0, |m| m.faces().len());
-                    let mut r =
-                        CandidateRecord::new(cd(c.added.as_ref(), &it.target), faces, c.sketch);
-                    for (slot, n) in r.neighbour_cd_1e3.iter_mut().zip(near) {
-                        *slot = cd(c.added.as_ref(), &n.mesh);
-                    }
-                    r
+                    CandidateRecord::new(cd(c.added.as_ref(), &it.target), faces, c.sketch)
                 })
                 .collect()
         })
         .collect();
     let rerank = study(&candidate_records, cfg.settings.rerank);
-    // Candidates against each other in 3D: what a consensus (minimum Bayes risk) choice reads.
-    let pairwise: Vec<Vec<Vec<Option<f64>>>> = gen
-        .par_iter()
-        .map(|o| {
-            let c = &o.candidates;
-            (0..c.len())
-                .map(|a| {
-                    (0..c.len())
-                        .map(|b| match a.cmp(&b) {
-                            std::cmp::Ordering::Less => {
-                                cd(c[a].added.as_ref(), c[b].added.as_ref()?)
-                            }
-                            std::cmp::Ordering::Equal => Some(0.0).filter(|_| c[a].added.is_some()),
-                            std::cmp::Ordering::Greater => None,
-                        })
-                        .collect()
-                })
-                .collect()
-        })
-        .collect();
     let per_item: Vec<[Option<f64>; 4]> = items
         .par_iter()
         .enumerate()
@@ -666,8 +653,7 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
             cd_1e3_single: c1,
             cd_1e3_no_spec: cn,
             retrieval_cd_1e3: cr,
-            neighbour_sketch_cd_1e3: neighbours[i].iter().map(|n| n.sketch_cd_1e3).collect(),
-            pairwise_cd_1e3: pairwise[i].clone(),
+            neighbours: jobs[i].neighbours.len(),
             sketch_cd_1e3: best.and_then(|b| b.sketch_cd_1e3()),
             outside_silhouette: outside[i][0],
             target_outside_silhouette: outside[i][3],
@@ -851,6 +837,7 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
                 "d_model {}, {} blocks, threshold {}",
                 dcfg.d_model, dcfg.layers, dcfg.delete_threshold
             ),
+            prior_shapes: prior.as_ref().map_or(0, |p| p.len()),
             limit: cfg.limit,
             test_seed: cfg.test_seed,
             train_seed: cfg.train_seed,

@@ -92,6 +92,14 @@ pub enum PipelineError {
     /// Encoding a mesh failed.
     #[error("encoding the mesh failed")]
     Export(#[from] meshpad_mesh::ExportError),
+    /// The shape prior's file cannot be read or written.
+    #[error("shape prior {path}: {reason}")]
+    Prior {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
 }
 
 impl PipelineError {

@@ -49,6 +49,7 @@ pub mod local;
 pub mod manifest;
 pub mod models;
 pub mod ops;
+pub mod prior;
 pub mod recipe;
 pub mod render;
 pub mod rerank;
@@ -64,6 +65,7 @@ pub use ops::{
     Change, EditOutcome, Imported, Options, OutputFrame, Pipeline, SequenceState, SequenceStep,
     Stage, Stats, Step, Timings,
 };
+pub use prior::ShapePrior;
 pub use recipe::{generate_jobs, Candidate, Job, Outcome};
 pub use rerank::{Rerank, SketchMatch};
 pub use settings::{GenerationSettings, SHIPPED_PART_RULE};

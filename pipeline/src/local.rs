@@ -22,6 +22,8 @@ use crate::settings::SHIPPED_PART_RULE;
 pub const ADDITION_DIR: &str = "addition";
 /// Sub-directory of the deletion model.
 pub const DELETION_DIR: &str = "deletion";
+/// Sub-directory of the shape prior ([`crate::prior`]).
+pub const PRIOR_DIR: &str = "prior";
 
 /// Sequences decoded together by default: enough rows per step to amortise the weight reads
 /// on a CPU, few enough that the KV caches stay small.
@@ -66,6 +68,16 @@ pub fn load_addition<B: Backend>(
     AdditionModel::load(&dir, backend)
         .map(Arc::new)
         .map_err(|source| PipelineError::Load { dir, source })
+}
+
+/// Loads `models/prior`; `None` when the directory has no prior file (the neighbours rule
+/// then falls back to the stroke Chamfer), an error when the file is there but broken.
+pub fn load_prior(models: &Path) -> Result<Option<Arc<crate::prior::ShapePrior>>, PipelineError> {
+    let dir = models.join(PRIOR_DIR);
+    if !dir.join(crate::prior::PRIOR_FILE).is_file() {
+        return Ok(None);
+    }
+    crate::prior::ShapePrior::load(&dir).map(|p| Some(Arc::new(p)))
 }
 
 /// Loads `models/deletion`.

@@ -16,6 +16,7 @@ use crate::error::PipelineError;
 use crate::frame::{Frame, ModelCopy};
 use crate::input::{check_grid, check_mesh, check_mesh_size};
 use crate::models::{Adder, DeleteRequest, Deleter, FaceEvent};
+use crate::prior::ShapePrior;
 use crate::recipe::{generate_jobs, Job};
 use crate::render::mesh_sketch;
 use crate::settings::GenerationSettings;
@@ -239,6 +240,7 @@ impl SequenceState {
 pub struct Pipeline {
     deleter: Arc<dyn Deleter>,
     adder: Arc<dyn Adder>,
+    prior: Option<Arc<ShapePrior>>,
     settings: GenerationSettings,
     diff: DiffOptions,
 }
@@ -248,6 +250,7 @@ impl std::fmt::Debug for Pipeline {
         f.debug_struct("Pipeline")
             .field("settings", &self.settings)
             .field("image_size", &self.image_size())
+            .field("prior_shapes", &self.prior.as_ref().map(|p| p.len()))
             .finish_non_exhaustive()
     }
 }
@@ -271,9 +274,22 @@ impl Pipeline {
         Ok(Pipeline {
             deleter,
             adder,
+            prior: None,
             settings: GenerationSettings::shipped_default(),
             diff: DiffOptions::default(),
         })
+    }
+
+    /// The same pipeline with a shape prior, which [`crate::Rerank::Neighbours`] (the shipped
+    /// rule) reads; without one that rule falls back to the stroke Chamfer.
+    pub fn with_prior(mut self, prior: Option<Arc<ShapePrior>>) -> Pipeline {
+        self.prior = prior;
+        self
+    }
+
+    /// The shape prior, if the pipeline has one.
+    pub fn prior(&self) -> Option<&Arc<ShapePrior>> {
+        self.prior.as_ref()
     }
 
     /// The same pipeline with other default settings.
@@ -612,7 +628,11 @@ impl Pipeline {
                 // The remaining mesh, in the same frame as the input (its sketch's frame).
                 kept: kept_grid.unwrap_or_else(|| copy.grid().clone()),
                 seed: options.seed,
+                neighbours: Vec::new(),
             };
+            let job = timings.time("prior", || {
+                job.with_prior(self.prior.as_deref(), settings.rerank)
+            })?;
             let t = Instant::now();
             let (mut outcomes, decode) = generate_jobs(
                 &*self.adder,

@@ -12,6 +12,7 @@ use rayon::prelude::*;
 
 use crate::error::PipelineError;
 use crate::models::{AddRequest, Adder, CandidateTokens, FaceEvent};
+use crate::prior::ShapePrior;
 use crate::rerank::{Rerank, SketchMatch, SketchTarget};
 use crate::settings::GenerationSettings;
 
@@ -32,6 +33,9 @@ pub struct Job {
     pub kept: QuantizedMesh,
     /// Seed of candidate 0 (see [`crate::settings::candidate_seed`]).
     pub seed: u64,
+    /// The shape prior's shapes nearest to the sketch ([`crate::ShapePrior::neighbours`]),
+    /// which [`Rerank::Neighbours`] compares the candidates with; empty: none known.
+    pub neighbours: Vec<QuantizedMesh>,
 }
 
 impl Job {
@@ -47,7 +51,21 @@ impl Job {
             camera,
             kept: QuantizedMesh::empty(),
             seed,
+            neighbours: Vec::new(),
         }
+    }
+
+    /// The same job with the neighbours `prior` finds for its strokes (kept and new) in its
+    /// view, when `rule` reads them and a prior is given; unchanged otherwise.
+    pub fn with_prior(
+        mut self,
+        prior: Option<&ShapePrior>,
+        rule: Rerank,
+    ) -> Result<Job, PipelineError> {
+        if let Some(p) = prior.filter(|_| rule.uses_prior()) {
+            self.neighbours = p.neighbours(&self.strokes.all(), &self.camera)?;
+        }
+        Ok(self)
     }
 }
 
@@ -172,7 +190,7 @@ pub fn rerank(
             let merged = added.as_ref().map(|a| ops::merge(&job.kept, a));
             let sketch = merged
                 .as_ref()
-                .map(|m| target.score(m, &job.camera, size))
+                .map(|m| target.score(m, &job.camera, size, &job.neighbours))
                 .transpose()?;
             Ok(Candidate {
                 tokens: d.tokens,

@@ -16,6 +16,7 @@ use meshpad_sketch::{Bitmap, Camera};
 use serde::Serialize;
 
 use crate::error::PipelineError;
+use crate::prior::neighbour_cd_1e3;
 use crate::render::grid_render;
 
 /// How far (Chebyshev pixels at the model's image size) a stroke pixel may lie from an edge
@@ -45,6 +46,9 @@ pub struct SketchMatch {
     pub boundary_edge_ratio: f64,
     /// Its edges shared by more than two faces.
     pub non_manifold_edges: usize,
+    /// Mean 3D Chamfer x1e-3 to the job's neighbours, the prior's shapes nearest to the sketch
+    /// ([`crate::prior::neighbour_cd_1e3`]); `None` when the job has none.
+    pub neighbour_cd_1e3: Option<f64>,
 }
 
 impl SketchMatch {
@@ -77,12 +81,14 @@ impl SketchTarget {
         }
     }
 
-    /// Scores the render of `mesh` in `camera`'s view, `size` pixels square.
+    /// Scores the render of `mesh` in `camera`'s view, `size` pixels square, and its distance
+    /// to `neighbours` in 3D.
     pub fn score(
         &self,
         mesh: &QuantizedMesh,
         camera: &Camera,
         size: u32,
+        neighbours: &[QuantizedMesh],
     ) -> Result<SketchMatch, PipelineError> {
         let render = grid_render(mesh, camera, size)?;
         let chamfer_1e3 = self
@@ -104,6 +110,7 @@ impl SketchTarget {
             faces: mesh.faces().len(),
             boundary_edge_ratio: edges.boundary_ratio(),
             non_manifold_edges: edges.non_manifold_edges,
+            neighbour_cd_1e3: neighbour_cd_1e3(mesh, neighbours),
         })
     }
 }
@@ -125,17 +132,27 @@ pub enum Rerank {
     /// The highest [`learned_score`], a linear score fitted on candidate pools to prefer the
     /// candidate closest to the target in 3D; ties to the lower stroke Chamfer.
     Learned,
+    /// The lowest mean 3D Chamfer to the prior's shapes nearest to the sketch
+    /// ([`SketchMatch::neighbour_cd_1e3`], [`crate::prior`]); ties, and jobs without
+    /// neighbours, to the lower stroke Chamfer.
+    Neighbours,
 }
 
 impl Rerank {
     /// Every rule, in the order reports list them.
-    pub const ALL: [Rerank; 5] = [
+    pub const ALL: [Rerank; 6] = [
         Rerank::StrokeChamfer,
         Rerank::Silhouette,
         Rerank::FScore,
         Rerank::ChamferSilhouette,
         Rerank::Learned,
+        Rerank::Neighbours,
     ];
+
+    /// Whether the rule reads the jobs' neighbours (the shape prior).
+    pub fn uses_prior(self) -> bool {
+        self == Rerank::Neighbours
+    }
 
     /// The rule's name, as the CLI and reports spell it.
     pub fn name(self) -> &'static str {
@@ -145,6 +162,7 @@ impl Rerank {
             Rerank::FScore => "f-score",
             Rerank::ChamferSilhouette => "chamfer-silhouette",
             Rerank::Learned => "learned",
+            Rerank::Neighbours => "neighbours",
         }
     }
 
@@ -184,6 +202,10 @@ impl Rerank {
             Rerank::Learned => valid
                 .iter()
                 .map(|(_, s)| (-learned_score(s), s.chamfer_1e3))
+                .collect(),
+            Rerank::Neighbours => valid
+                .iter()
+                .map(|(_, s)| (s.neighbour_cd_1e3.unwrap_or(f64::INFINITY), s.chamfer_1e3))
                 .collect(),
         };
         valid
@@ -303,6 +325,7 @@ mod tests {
             faces: 20,
             boundary_edge_ratio: 0.2,
             non_manifold_edges: 0,
+            neighbour_cd_1e3: None,
         })
     }
 
@@ -319,6 +342,13 @@ mod tests {
         assert_eq!(Rerank::FScore.choose(&scores), Some(2));
         // Ranks by CD 0,2,1 and by IoU 2,1,0: sums 2,3,1.
         assert_eq!(Rerank::ChamferSilhouette.choose(&scores), Some(3));
+        // Without neighbours the prior's rule is the stroke Chamfer's; with them it takes the
+        // candidate nearest them.
+        assert_eq!(Rerank::Neighbours.choose(&scores), Some(1));
+        let mut near = scores;
+        near[3].as_mut().unwrap().neighbour_cd_1e3 = Some(3.0);
+        near[2].as_mut().unwrap().neighbour_cd_1e3 = Some(2.0);
+        assert_eq!(Rerank::Neighbours.choose(&near), Some(2));
         assert_eq!(Rerank::Silhouette.choose(&[None, None]), None);
         assert_eq!(Rerank::StrokeChamfer.choose(&[]), None);
     }

@@ -70,7 +70,11 @@ impl GenerationSettings {
             top_p: 1.0,
             use_speculator: true,
             max_faces: 768,
-            rerank: Rerank::StrokeChamfer,
+            // On the val split (100 samples, 8 candidates, paired), the candidate nearest in 3D to
+            // the training shapes whose sketches match the input (crate::prior) is 18.9 closer
+            // to the target than the stroke Chamfer's choice (75.3 -> 56.4, 95% interval
+            // -25.2..-13.1), within 1 of the oracle of the same candidates (docs/performance.md).
+            rerank: Rerank::Neighbours,
             // On the val split (100 samples, paired), the vertex hold at a 2 px margin halves
             // the geometry outside the sketch (17.2% -> 8.0% of the coverage) at an unchanged
             // CD (-0.9, 95% interval -9.5..7.7) and about 1% of decode speed

@@ -11,7 +11,7 @@ use meshpad_mesh::io::{self, ExportOptions, Format};
 use meshpad_mesh::Mesh;
 use meshpad_pipeline::input::{self, SketchKind};
 use meshpad_pipeline::local::{
-    default_models_dir, load_addition, load_deletion, DEFAULT_MAX_BATCH,
+    default_models_dir, load_addition, load_deletion, load_prior, DEFAULT_MAX_BATCH,
 };
 use meshpad_pipeline::{
     EditOutcome, LocalAdder, LocalDeleter, Options, OutputFrame, Pipeline, RuleKind,
@@ -61,7 +61,7 @@ fn local_pipeline<B: Backend>(models: &Path, backend: Arc<B>) -> anyhow::Result<
         DEFAULT_MAX_BATCH,
     );
     let deleter = LocalDeleter::new(load_deletion(models, backend)?);
-    Ok(Pipeline::new(Arc::new(deleter), Arc::new(adder))?)
+    Ok(Pipeline::new(Arc::new(deleter), Arc::new(adder))?.with_prior(load_prior(models)?))
 }
 
 /// Sampling and output options of the generating subcommands.

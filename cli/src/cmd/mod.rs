@@ -13,6 +13,7 @@ pub mod generate;
 pub mod import;
 pub mod pool;
 pub mod pool_dataset;
+pub mod prior;
 pub mod remote;
 pub mod render;
 pub mod sequence;

@@ -10,6 +10,8 @@ use anyhow::Context as _;
 use clap::Parser as _;
 use meshpad_api::pb::orchestrator_client::OrchestratorClient;
 use meshpad_api::{convert, pb};
+use meshpad_pipeline::local::{default_models_dir, PRIOR_DIR};
+use meshpad_pipeline::prior::PRIOR_FILE;
 use meshpad_pipeline::render::shaded;
 use meshpad_server::{telemetry, Drain, LogFormat};
 use meshpad_sketch::{edge_map, shapes, Camera, CpuRenderer, Renderer, StrokeSet, View};
@@ -100,16 +102,26 @@ async fn start(listen: SocketAddr, model: &common::ModelArgs) -> anyhow::Result<
     };
     let a = meshpad_addition::Args::try_parse_from(args("meshpad-addition", model_flags(model)))?;
     let d = meshpad_deletion::Args::try_parse_from(args("meshpad-deletion", model_flags(model)))?;
+    let mut orchestrator_flags: Vec<String> = vec![
+        "--addition".into(),
+        addition.clone(),
+        "--deletion".into(),
+        deletion.clone(),
+        "--log-format".into(),
+        "text".into(),
+    ];
+    // The models' shape prior, where they ship one (random test models do not).
+    let prior = model
+        .models
+        .clone()
+        .unwrap_or_else(default_models_dir)
+        .join(PRIOR_DIR);
+    if prior.join(PRIOR_FILE).is_file() {
+        orchestrator_flags.extend(["--prior".to_owned(), prior.display().to_string()]);
+    }
     let o = meshpad_orchestrator::Args::try_parse_from(args(
         "meshpad-orchestrator",
-        vec![
-            "--addition".into(),
-            addition.clone(),
-            "--deletion".into(),
-            deletion.clone(),
-            "--log-format".into(),
-            "text".into(),
-        ],
+        orchestrator_flags,
     ))?;
     let drains: Vec<Drain> = (0..3).map(|_| Drain::manual()).collect();
     let tasks = vec![

@@ -55,6 +55,8 @@ spec:
             # Headless Services: every ready pod's address is used.
             - --addition=https://meshpad-addition:50051
             - --deletion=https://meshpad-deletion:50052
+            # The shape prior baked into the image: the shipped reranking reads it.
+            - --prior=/models/prior
             # To the model services: verify them against the internal CA and present the
             # orchestrator's certificate (mutual TLS).
             - --tls-ca=/etc/meshpad/tls/ca.crt

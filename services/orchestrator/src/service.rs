@@ -11,6 +11,7 @@ use meshpad_api::{convert, pb, status};
 use meshpad_engine::CancelToken;
 use meshpad_mesh::io::Format;
 use meshpad_pipeline::input::{self, SketchKind};
+use meshpad_pipeline::ShapePrior;
 use meshpad_pipeline::{
     EditOutcome, Options, OutputFrame, Pipeline, PipelineError, SequenceState, SequenceStep, Step,
 };
@@ -47,6 +48,8 @@ pub struct OrchestratorService {
     /// generations that take seconds.
     local: Admission,
     max_message_bytes: usize,
+    /// The shape prior the shipped reranking reads; none: it falls back to the stroke Chamfer.
+    prior: Option<Arc<ShapePrior>>,
 }
 
 struct Call {
@@ -84,7 +87,14 @@ impl OrchestratorService {
             admission,
             local,
             max_message_bytes,
+            prior: None,
         }
+    }
+
+    /// The same service reranking with `prior` ([`meshpad_pipeline::prior`]).
+    pub fn with_prior(mut self, prior: Option<Arc<ShapePrior>>) -> OrchestratorService {
+        self.prior = prior;
+        self
     }
 
     fn call<T>(&self, req: &Request<T>) -> Result<Call, Status> {
@@ -113,7 +123,8 @@ impl OrchestratorService {
                 ctx,
             }),
         )
-        .map_err(invalid)?;
+        .map_err(invalid)?
+        .with_prior(self.prior.clone());
         Ok(Call {
             pipeline,
             deadline,

@@ -1,0 +1,432 @@
+//! The shape prior: complete shapes of the training corpus, the ones whose sketches in a
+//! request's view lie nearest to its strokes ([`ShapePrior::nearest`]), and how far a
+//! candidate lies from them in 3D ([`neighbour_cd_1e3`]), which [`crate::Rerank::Neighbours`]
+//! reads.
+//!
+//! A single view cannot say how deep an object is; the candidates of a request differ most
+//! in what the view hides, and the stroke Chamfer cannot tell them apart there. Shapes whose
+//! sketches look like the request's do know, so the candidate closest to them in 3D is the
+//! likeliest to be right where the sketch is silent. Where no shape's sketch comes near the
+//! strokes ([`PRIOR_MAX_SKETCH_CD`]), the prior says nothing and the stroke Chamfer decides.
+//!
+//! Matching is two stage: a 16x16 pooled L2 prefilter keeps the [`PREFILTER`] closest, then
+//! the exact symmetric 2D Chamfer (the sketch alignment metric) orders them. The renders of one
+//! view are kept for the next request in the same view (an edit loop keeps its view), up to
+//! [`CACHED_VIEWS`] views.
+//!
+//! The shapes ship in `models/prior/shapes.safetensors` (`meshpad prior` writes it from the
+//! training corpus): the grid vertices and faces of every shape, exactly as the training
+//! samples build them.
+
+use std::collections::VecDeque;
+use std::path::Path;
+use std::sync::{Arc, Mutex};
+
+use meshpad_mesh::metrics::chamfer_1e3;
+use meshpad_mesh::QuantizedMesh;
+use meshpad_sketch::distance::SketchDistance;
+use meshpad_sketch::{Bitmap, Camera};
+use rayon::prelude::*;
+use safetensors::tensor::TensorView;
+use safetensors::{Dtype, SafeTensors};
+
+use crate::error::PipelineError;
+use crate::render::grid_edge_sketch;
+
+/// Cells per side of the pooled prefilter descriptor.
+pub const POOL_CELLS: usize = 16;
+/// Shapes of the prefilter compared exactly.
+pub const PREFILTER: usize = 64;
+/// Views whose renders are kept.
+pub const CACHED_VIEWS: usize = 8;
+/// Nearest shapes a candidate is compared with.
+pub const PRIOR_NEIGHBOURS: usize = 4;
+/// The stroke Chamfer x1e-3 between a request's strokes and its nearest shape's sketch beyond
+/// which the prior is not used. On the validation split the nearest shape's sketch lies at
+/// most 17.1 from the strokes (median 6.6); past 30 the sketch resembles no shape the corpus
+/// holds.
+pub const PRIOR_MAX_SKETCH_CD: f64 = 30.0;
+/// Surface samples per mesh of the 3D Chamfer between a candidate and a neighbour, and its seed.
+pub const NEIGHBOUR_CD_SAMPLES: usize = 2048;
+const NEIGHBOUR_CD_SEED: u64 = 0;
+
+/// The prior's file name in its directory.
+pub const PRIOR_FILE: &str = "shapes.safetensors";
+
+/// A shape of the prior near a sketch.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Neighbour {
+    /// Its position in the prior.
+    pub index: usize,
+    /// The complete shape, on the grid.
+    pub mesh: QuantizedMesh,
+    /// Stroke Chamfer x1e-3 between the sketch and the shape's sketch in the same view.
+    pub sketch_cd_1e3: f64,
+}
+
+#[derive(Debug)]
+struct Entry {
+    pooled: Vec<f32>,
+    strokes: SketchDistance,
+}
+
+/// A view's azimuth and elevation bits and the sketch size.
+type ViewKey = (u32, u32, u32);
+
+/// Complete training shapes, for the nearest to a sketch.
+#[derive(Debug)]
+pub struct ShapePrior {
+    shapes: Vec<QuantizedMesh>,
+    views: Mutex<VecDeque<(ViewKey, Arc<Vec<Entry>>)>>,
+}
+
+impl ShapePrior {
+    /// A prior over `shapes` (empty ones are dropped).
+    pub fn new(shapes: Vec<QuantizedMesh>) -> ShapePrior {
+        ShapePrior {
+            shapes: shapes.into_iter().filter(|s| !s.is_empty()).collect(),
+            views: Mutex::new(VecDeque::new()),
+        }
+    }
+
+    /// Reads the prior in `dir` ([`PRIOR_FILE`]).
+    pub fn load(dir: &Path) -> Result<ShapePrior, PipelineError> {
+        let path = dir.join(PRIOR_FILE);
+        let bad = |reason: String| PipelineError::Prior {
+            path: path.clone(),
+            reason,
+        };
+        let bytes = std::fs::read(&path).map_err(|e| bad(e.to_string()))?;
+        let st = SafeTensors::deserialize(&bytes).map_err(|e| bad(e.to_string()))?;
+        let column = |name: &str, dtype: Dtype| -> Result<Vec<u8>, PipelineError> {
+            let t = st.tensor(name).map_err(|e| bad(format!("{name}: {e}")))?;
+            if t.dtype() != dtype {
+                return Err(bad(format!(
+                    "{name} is {:?}, expected {dtype:?}",
+                    t.dtype()
+                )));
+            }
+            Ok(t.data().to_vec())
+        };
+        let u64s = |b: Vec<u8>| -> Vec<u64> {
+            b.chunks_exact(8)
+                .map(|c| u64::from_le_bytes(c.try_into().unwrap_or_default()))
+                .collect()
+        };
+        let vertices = column("vertices", Dtype::U8)?;
+        let faces: Vec<u32> = column("faces", Dtype::U32)?
+            .chunks_exact(4)
+            .map(|c| u32::from_le_bytes(c.try_into().unwrap_or_default()))
+            .collect();
+        let v_off = u64s(column("vertex_offsets", Dtype::U64)?);
+        let f_off = u64s(column("face_offsets", Dtype::U64)?);
+        if v_off.len() != f_off.len() || v_off.is_empty() {
+            return Err(bad("vertex and face offsets disagree".into()));
+        }
+        let mut shapes = Vec::with_capacity(v_off.len() - 1);
+        for i in 0..v_off.len() - 1 {
+            let (v0, v1) = (v_off[i] as usize, v_off[i + 1] as usize);
+            let (f0, f1) = (f_off[i] as usize, f_off[i + 1] as usize);
+            if v0 > v1 || f0 > f1 || v1 * 3 > vertices.len() || f1 * 3 > faces.len() {
+                return Err(bad(format!("shape {i}'s offsets are out of range")));
+            }
+            let v = vertices[v0 * 3..v1 * 3]
+                .chunks_exact(3)
+                .map(|c| [c[0], c[1], c[2]])
+                .collect();
+            let f = faces[f0 * 3..f1 * 3]
+                .chunks_exact(3)
+                .map(|c| [c[0], c[1], c[2]])
+                .collect();
+            let mesh =
+                QuantizedMesh::from_grid(v, f).map_err(|e| bad(format!("shape {i}: {e}")))?;
+            shapes.push(mesh);
+        }
+        Ok(ShapePrior::new(shapes))
+    }
+
+    /// Writes `shapes` as a prior file at `path`.
+    pub fn save(shapes: &[QuantizedMesh], path: &Path) -> Result<(), PipelineError> {
+        let bad = |reason: String| PipelineError::Prior {
+            path: path.to_path_buf(),
+            reason,
+        };
+        let (mut vertices, mut faces) = (Vec::new(), Vec::new());
+        let (mut v_off, mut f_off) = (vec![0u64], vec![0u64]);
+        for s in shapes {
+            vertices.extend(s.vertices().iter().flatten());
+            faces.extend(s.faces().iter().flatten().flat_map(|i| i.to_le_bytes()));
+            v_off.push(v_off[v_off.len() - 1] + s.vertices().len() as u64);
+            f_off.push(f_off[f_off.len() - 1] + s.faces().len() as u64);
+        }
+        let le = |v: &[u64]| -> Vec<u8> { v.iter().flat_map(|x| x.to_le_bytes()).collect() };
+        let (v_off, f_off) = (le(&v_off), le(&f_off));
+        let n = shapes.len();
+        let nv = vertices.len() / 3;
+        let nf = faces.len() / 12;
+        let views = [
+            ("vertices", Dtype::U8, vec![nv, 3], &vertices[..]),
+            ("faces", Dtype::U32, vec![nf, 3], &faces[..]),
+            ("vertex_offsets", Dtype::U64, vec![n + 1], &v_off[..]),
+            ("face_offsets", Dtype::U64, vec![n + 1], &f_off[..]),
+        ]
+        .into_iter()
+        .map(|(name, dtype, shape, data)| {
+            TensorView::new(dtype, shape, data)
+                .map(|t| (name, t))
+                .map_err(|e| bad(e.to_string()))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+        safetensors::serialize_to_file(views, None, path).map_err(|e| bad(e.to_string()))
+    }
+
+    /// Shapes in the prior.
+    pub fn len(&self) -> usize {
+        self.shapes.len()
+    }
+
+    /// True without shapes.
+    pub fn is_empty(&self) -> bool {
+        self.shapes.is_empty()
+    }
+
+    /// The shapes, in the prior's order.
+    pub fn shapes(&self) -> &[QuantizedMesh] {
+        &self.shapes
+    }
+
+    fn entries(&self, camera: &Camera, size: u32) -> Result<Arc<Vec<Entry>>, PipelineError> {
+        let key = (
+            camera.azimuth_deg().to_bits(),
+            camera.elevation_deg().to_bits(),
+            size,
+        );
+        let cached = self.views.lock().ok().and_then(|v| {
+            v.iter()
+                .find(|(k, _)| *k == key)
+                .map(|(_, e)| Arc::clone(e))
+        });
+        if let Some(e) = cached {
+            return Ok(e);
+        }
+        let entries = Arc::new(
+            self.shapes
+                .par_iter()
+                .map(|m| {
+                    let edges = grid_edge_sketch(m, camera, size)?;
+                    Ok(Entry {
+                        pooled: pooled(&edges, POOL_CELLS),
+                        strokes: SketchDistance::pixels_only(&edges),
+                    })
+                })
+                .collect::<Result<Vec<_>, PipelineError>>()?,
+        );
+        if let Ok(mut views) = self.views.lock() {
+            if !views.iter().any(|(k, _)| *k == key) {
+                if views.len() >= CACHED_VIEWS {
+                    views.pop_front();
+                }
+                views.push_back((key, Arc::clone(&entries)));
+            }
+        }
+        Ok(entries)
+    }
+
+    /// The `k` shapes whose sketches from `camera`, at `sketch`'s size, are closest to
+    /// `sketch`, closest first (fewer when the prior holds fewer).
+    pub fn nearest(
+        &self,
+        sketch: &Bitmap,
+        camera: &Camera,
+        k: usize,
+    ) -> Result<Vec<Neighbour>, PipelineError> {
+        if k == 0 || self.shapes.is_empty() {
+            return Ok(Vec::new());
+        }
+        let q_pooled = pooled(sketch, POOL_CELLS);
+        let query = SketchDistance::new(sketch);
+        let entries = self.entries(camera, sketch.width())?;
+        let mut order: Vec<(f32, usize)> = entries
+            .iter()
+            .enumerate()
+            .map(|(i, e)| (l2(&q_pooled, &e.pooled), i))
+            .collect();
+        let keep = PREFILTER.min(order.len());
+        order.select_nth_unstable_by(keep - 1, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let mut exact: Vec<(f64, usize)> = order[..keep]
+            .par_iter()
+            .map(|&(_, i)| (query.chamfer_1e3(&entries[i].strokes), i))
+            .collect();
+        exact.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        Ok(exact
+            .into_iter()
+            .take(k)
+            .map(|(d, i)| Neighbour {
+                index: i,
+                mesh: self.shapes[i].clone(),
+                sketch_cd_1e3: d,
+            })
+            .collect())
+    }
+
+    /// The shapes [`crate::Rerank::Neighbours`] compares a request's candidates with: the
+    /// [`PRIOR_NEIGHBOURS`] nearest to `sketch` in `camera`'s view, or none when even the
+    /// nearest lies past [`PRIOR_MAX_SKETCH_CD`].
+    pub fn neighbours(
+        &self,
+        sketch: &Bitmap,
+        camera: &Camera,
+    ) -> Result<Vec<QuantizedMesh>, PipelineError> {
+        let near = self.nearest(sketch, camera, PRIOR_NEIGHBOURS)?;
+        if near
+            .first()
+            .is_none_or(|n| n.sketch_cd_1e3 > PRIOR_MAX_SKETCH_CD)
+        {
+            return Ok(Vec::new());
+        }
+        Ok(near.into_iter().map(|n| n.mesh).collect())
+    }
+}
+
+/// Mean 3D Chamfer x1e-3 ([`chamfer_1e3`], both meshes normalised) between `mesh` and each of
+/// `neighbours`; `None` without neighbours or where no distance can be measured.
+pub fn neighbour_cd_1e3(mesh: &QuantizedMesh, neighbours: &[QuantizedMesh]) -> Option<f64> {
+    if neighbours.is_empty() {
+        return None;
+    }
+    let m = mesh.to_mesh();
+    let d: Vec<f64> = neighbours
+        .iter()
+        .filter_map(|n| chamfer_1e3(&m, &n.to_mesh(), NEIGHBOUR_CD_SAMPLES, NEIGHBOUR_CD_SEED).ok())
+        .collect();
+    (d.len() == neighbours.len()).then(|| d.iter().sum::<f64>() / d.len() as f64)
+}
+
+/// The share of stroke pixels in each of `cells x cells` blocks, row-major.
+pub fn pooled(bitmap: &Bitmap, cells: usize) -> Vec<f32> {
+    let (w, h) = (bitmap.width() as usize, bitmap.height() as usize);
+    let cells = cells.max(1);
+    let mut out = vec![0.0f32; cells * cells];
+    if w == 0 || h == 0 {
+        return out;
+    }
+    for (i, _) in bitmap.pixels().iter().enumerate().filter(|(_, &p)| p) {
+        let (x, y) = (i % w, i / w);
+        out[(y * cells / h) * cells + x * cells / w] += 1.0;
+    }
+    let per_cell = (w * h) as f32 / (cells * cells) as f32;
+    out.iter_mut().for_each(|v| *v /= per_cell);
+    out
+}
+
+fn l2(a: &[f32], b: &[f32]) -> f32 {
+    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use meshpad_sketch::View;
+
+    fn cube(at: u8, side: u8) -> QuantizedMesh {
+        let (a, b) = (at, at + side);
+        let v = vec![
+            [a, a, a],
+            [b, a, a],
+            [b, b, a],
+            [a, b, a],
+            [a, a, b],
+            [b, a, b],
+            [b, b, b],
+            [a, b, b],
+        ];
+        let f = vec![
+            [0, 2, 1],
+            [0, 3, 2],
+            [4, 5, 6],
+            [4, 6, 7],
+            [0, 1, 5],
+            [0, 5, 4],
+            [2, 3, 7],
+            [2, 7, 6],
+            [1, 2, 6],
+            [1, 6, 5],
+            [0, 4, 7],
+            [0, 7, 3],
+        ];
+        QuantizedMesh::from_grid(v, f).unwrap()
+    }
+
+    fn slab() -> QuantizedMesh {
+        let v = vec![[10, 60, 10], [110, 60, 10], [110, 60, 110], [10, 60, 110]];
+        QuantizedMesh::from_grid(v, vec![[0, 1, 2], [0, 2, 3]]).unwrap()
+    }
+
+    #[test]
+    fn pooling_counts_stroke_share_per_cell() {
+        let mut b = Bitmap::new(4, 4);
+        b.set(0, 0, true);
+        b.set(3, 3, true);
+        b.set(2, 3, true);
+        assert_eq!(pooled(&b, 2), vec![0.25, 0.0, 0.0, 0.5]);
+    }
+
+    #[test]
+    fn a_shape_is_its_own_nearest_and_the_file_round_trips() {
+        let shapes = vec![cube(10, 100), slab(), cube(40, 30), QuantizedMesh::empty()];
+        let dir = tempfile::tempdir().unwrap();
+        ShapePrior::save(&shapes, &dir.path().join(PRIOR_FILE)).unwrap();
+        let prior = ShapePrior::load(dir.path()).unwrap();
+        assert_eq!(prior.len(), 3, "the empty shape is dropped");
+        assert_eq!(prior.shapes(), &shapes[..3]);
+        let cam = Camera::view(View::TopFrontLeft);
+        let sketch = grid_edge_sketch(&shapes[1], &cam, 64).unwrap();
+        let near = prior.nearest(&sketch, &cam, 2).unwrap();
+        assert_eq!(near.len(), 2);
+        assert_eq!((near[0].index, near[0].sketch_cd_1e3), (1, 0.0));
+        assert!(near[0].sketch_cd_1e3 <= near[1].sketch_cd_1e3);
+        // The same view again is served from the cache, with the same answer.
+        assert_eq!(prior.nearest(&sketch, &cam, 2).unwrap(), near);
+        assert_eq!(prior.neighbours(&sketch, &cam).unwrap().len(), 3);
+    }
+
+    #[test]
+    fn a_sketch_unlike_every_shape_gets_no_neighbours() {
+        let prior = ShapePrior::new(vec![cube(10, 100)]);
+        let cam = Camera::view(View::TopFrontLeft);
+        let mut far = Bitmap::new(64, 64);
+        for i in 0..8 {
+            far.set(i, 0, true);
+        }
+        let near = prior.nearest(&far, &cam, 1).unwrap();
+        assert!(near[0].sketch_cd_1e3 > PRIOR_MAX_SKETCH_CD, "{near:?}");
+        assert!(prior.neighbours(&far, &cam).unwrap().is_empty());
+        assert!(ShapePrior::new(Vec::new())
+            .neighbours(&far, &cam)
+            .unwrap()
+            .is_empty());
+    }
+
+    #[test]
+    fn the_candidate_nearest_the_neighbours_scores_lowest() {
+        let near = [cube(10, 100)];
+        let same = neighbour_cd_1e3(&cube(10, 100), &near).unwrap();
+        let flat = neighbour_cd_1e3(&slab(), &near).unwrap();
+        assert!(same < 1e-9, "{same}");
+        assert!(flat > 10.0, "{flat}");
+        assert_eq!(neighbour_cd_1e3(&slab(), &[]), None);
+    }
+
+    #[test]
+    fn a_broken_file_is_a_prior_error() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join(PRIOR_FILE), b"not safetensors").unwrap();
+        let err = ShapePrior::load(dir.path()).unwrap_err();
+        assert!(matches!(err, PipelineError::Prior { .. }), "{err}");
+        let missing = ShapePrior::load(&dir.path().join("none")).unwrap_err();
+        assert!(
+            missing.to_string().contains("shapes.safetensors"),
+            "{missing}"
+        );
+    }
+}
