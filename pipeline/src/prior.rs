@@ -10,13 +10,15 @@
 //! strokes ([`PRIOR_MAX_SKETCH_CD`]), the prior says nothing and the stroke Chamfer decides.
 //!
 //! Matching is two stage: a 16x16 pooled L2 prefilter keeps the [`PREFILTER`] closest, then
-//! the exact symmetric 2D Chamfer (the sketch alignment metric) orders them. The renders of one
-//! view are kept for the next request in the same view (an edit loop keeps its view), up to
-//! [`CACHED_VIEWS`] views.
+//! the exact symmetric 2D Chamfer (the sketch alignment metric) orders them, each rendered for
+//! the query. The prefilter needs every shape's sketch in the query's view: for the five named
+//! views ([`View::ALL`]) at [`SHIPPED_SIZE`] they ship with the shapes; another view renders
+//! them all once (about a second on two cores) and keeps them for the next request in that
+//! view (an edit loop keeps its view), up to [`CACHED_VIEWS`] views.
 //!
 //! The shapes ship in `models/prior/shapes.safetensors` (`meshpad prior` writes it from the
 //! training corpus): the grid vertices and faces of every shape, exactly as the training
-//! samples build them.
+//! samples build them, and their pooled sketches in the named views.
 
 use std::collections::VecDeque;
 use std::path::Path;
@@ -25,7 +27,7 @@ use std::sync::{Arc, Mutex};
 use meshpad_mesh::metrics::chamfer_1e3;
 use meshpad_mesh::QuantizedMesh;
 use meshpad_sketch::distance::SketchDistance;
-use meshpad_sketch::{Bitmap, Camera};
+use meshpad_sketch::{Bitmap, Camera, View};
 use rayon::prelude::*;
 use safetensors::tensor::TensorView;
 use safetensors::{Dtype, SafeTensors};
@@ -37,8 +39,11 @@ use crate::render::grid_edge_sketch;
 pub const POOL_CELLS: usize = 16;
 /// Shapes of the prefilter compared exactly.
 pub const PREFILTER: usize = 64;
-/// Views whose renders are kept.
+/// Views rendered at request time whose pooled sketches are kept.
 pub const CACHED_VIEWS: usize = 8;
+/// The sketch size whose named views' pooled sketches ship with the shapes (the shipped
+/// models').
+pub const SHIPPED_SIZE: u32 = 128;
 /// Nearest shapes a candidate is compared with.
 pub const PRIOR_NEIGHBOURS: usize = 4;
 /// The stroke Chamfer x1e-3 between a request's strokes and its nearest shape's sketch beyond
@@ -64,20 +69,30 @@ pub struct Neighbour {
     pub sketch_cd_1e3: f64,
 }
 
-#[derive(Debug)]
-struct Entry {
-    pooled: Vec<f32>,
-    strokes: SketchDistance,
-}
+/// Every shape's pooled sketch in one view, `POOL_CELLS^2` counts of stroke pixels per shape.
+/// A cell of a `size`-pixel sketch holds at most `(size / POOL_CELLS)^2` pixels, 64 at
+/// [`SHIPPED_SIZE`], so the counts are exact in bytes there.
+type Pooled = Vec<u16>;
 
 /// A view's azimuth and elevation bits and the sketch size.
 type ViewKey = (u32, u32, u32);
+
+fn key(camera: &Camera, size: u32) -> ViewKey {
+    (
+        camera.azimuth_deg().to_bits(),
+        camera.elevation_deg().to_bits(),
+        size,
+    )
+}
 
 /// Complete training shapes, for the nearest to a sketch.
 #[derive(Debug)]
 pub struct ShapePrior {
     shapes: Vec<QuantizedMesh>,
-    views: Mutex<VecDeque<(ViewKey, Arc<Vec<Entry>>)>>,
+    /// The named views' pooled sketches, as shipped.
+    shipped: Vec<(ViewKey, Arc<Pooled>)>,
+    /// Views rendered at request time, oldest first.
+    views: Mutex<VecDeque<(ViewKey, Arc<Pooled>)>>,
 }
 
 impl ShapePrior {
@@ -85,6 +100,7 @@ impl ShapePrior {
     pub fn new(shapes: Vec<QuantizedMesh>) -> ShapePrior {
         ShapePrior {
             shapes: shapes.into_iter().filter(|s| !s.is_empty()).collect(),
+            shipped: Vec::new(),
             views: Mutex::new(VecDeque::new()),
         }
     }
@@ -142,15 +158,49 @@ impl ShapePrior {
                 QuantizedMesh::from_grid(v, f).map_err(|e| bad(format!("shape {i}: {e}")))?;
             shapes.push(mesh);
         }
-        Ok(ShapePrior::new(shapes))
+        let mut prior = ShapePrior::new(shapes);
+        if prior.len() != v_off.len() - 1 {
+            return Err(bad("the file holds an empty shape".into()));
+        }
+        let cells = POOL_CELLS * POOL_CELLS;
+        let pooled = column("pooled_named_views", Dtype::U8)?;
+        if pooled.len() != View::ALL.len() * prior.len() * cells {
+            return Err(bad(format!(
+                "pooled_named_views holds {} bytes, expected {} views x {} shapes x {cells}",
+                pooled.len(),
+                View::ALL.len(),
+                prior.len()
+            )));
+        }
+        let per_view = prior.len() * cells;
+        prior.shipped = View::ALL
+            .iter()
+            .zip(pooled.chunks_exact(per_view))
+            .map(|(v, p)| {
+                (
+                    key(&Camera::view(*v), SHIPPED_SIZE),
+                    Arc::new(p.iter().map(|&c| u16::from(c)).collect()),
+                )
+            })
+            .collect();
+        Ok(prior)
     }
 
-    /// Writes `shapes` as a prior file at `path`.
+    /// Writes `shapes` (none empty) as a prior file at `path`, with their pooled sketches in
+    /// the named views at [`SHIPPED_SIZE`].
     pub fn save(shapes: &[QuantizedMesh], path: &Path) -> Result<(), PipelineError> {
         let bad = |reason: String| PipelineError::Prior {
             path: path.to_path_buf(),
             reason,
         };
+        if shapes.iter().any(QuantizedMesh::is_empty) {
+            return Err(bad("an empty shape cannot be saved".into()));
+        }
+        let mut pooled_views = Vec::new();
+        for v in View::ALL {
+            let p = render_pooled(shapes, &Camera::view(v), SHIPPED_SIZE)?;
+            pooled_views.extend(p.iter().map(|&c| c as u8));
+        }
         let (mut vertices, mut faces) = (Vec::new(), Vec::new());
         let (mut v_off, mut f_off) = (vec![0u64], vec![0u64]);
         for s in shapes {
@@ -164,7 +214,14 @@ impl ShapePrior {
         let n = shapes.len();
         let nv = vertices.len() / 3;
         let nf = faces.len() / 12;
+        let cells = POOL_CELLS * POOL_CELLS;
         let views = [
+            (
+                "pooled_named_views",
+                Dtype::U8,
+                vec![View::ALL.len(), n, cells],
+                &pooled_views[..],
+            ),
             ("vertices", Dtype::U8, vec![nv, 3], &vertices[..]),
             ("faces", Dtype::U32, vec![nf, 3], &faces[..]),
             ("vertex_offsets", Dtype::U64, vec![n + 1], &v_off[..]),
@@ -195,41 +252,30 @@ impl ShapePrior {
         &self.shapes
     }
 
-    fn entries(&self, camera: &Camera, size: u32) -> Result<Arc<Vec<Entry>>, PipelineError> {
-        let key = (
-            camera.azimuth_deg().to_bits(),
-            camera.elevation_deg().to_bits(),
-            size,
-        );
-        let cached = self.views.lock().ok().and_then(|v| {
-            v.iter()
-                .find(|(k, _)| *k == key)
-                .map(|(_, e)| Arc::clone(e))
-        });
-        if let Some(e) = cached {
-            return Ok(e);
+    /// Every shape's pooled sketch in `camera`'s view at `size`: shipped, kept, or rendered.
+    fn pooled_view(&self, camera: &Camera, size: u32) -> Result<Arc<Pooled>, PipelineError> {
+        let k = key(camera, size);
+        if let Some((_, p)) = self.shipped.iter().find(|(s, _)| *s == k) {
+            return Ok(Arc::clone(p));
         }
-        let entries = Arc::new(
-            self.shapes
-                .par_iter()
-                .map(|m| {
-                    let edges = grid_edge_sketch(m, camera, size)?;
-                    Ok(Entry {
-                        pooled: pooled(&edges, POOL_CELLS),
-                        strokes: SketchDistance::pixels_only(&edges),
-                    })
-                })
-                .collect::<Result<Vec<_>, PipelineError>>()?,
-        );
+        let cached = self
+            .views
+            .lock()
+            .ok()
+            .and_then(|v| v.iter().find(|(s, _)| *s == k).map(|(_, p)| Arc::clone(p)));
+        if let Some(p) = cached {
+            return Ok(p);
+        }
+        let pooled = Arc::new(render_pooled(&self.shapes, camera, size)?);
         if let Ok(mut views) = self.views.lock() {
-            if !views.iter().any(|(k, _)| *k == key) {
+            if !views.iter().any(|(s, _)| *s == k) {
                 if views.len() >= CACHED_VIEWS {
                     views.pop_front();
                 }
-                views.push_back((key, Arc::clone(&entries)));
+                views.push_back((k, Arc::clone(&pooled)));
             }
         }
-        Ok(entries)
+        Ok(pooled)
     }
 
     /// The `k` shapes whose sketches from `camera`, at `sketch`'s size, are closest to
@@ -243,20 +289,26 @@ impl ShapePrior {
         if k == 0 || self.shapes.is_empty() {
             return Ok(Vec::new());
         }
-        let q_pooled = pooled(sketch, POOL_CELLS);
+        let size = sketch.width();
+        let cells = POOL_CELLS * POOL_CELLS;
+        let per_cell = pixels_per_cell(size);
+        let q_pooled = pooled_counts(sketch, POOL_CELLS);
         let query = SketchDistance::new(sketch);
-        let entries = self.entries(camera, sketch.width())?;
-        let mut order: Vec<(f32, usize)> = entries
-            .iter()
+        let view = self.pooled_view(camera, size)?;
+        let mut order: Vec<(f32, usize)> = view
+            .chunks_exact(cells)
             .enumerate()
-            .map(|(i, e)| (l2(&q_pooled, &e.pooled), i))
+            .map(|(i, p)| (l2(&q_pooled, p, per_cell), i))
             .collect();
         let keep = PREFILTER.min(order.len());
         order.select_nth_unstable_by(keep - 1, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         let mut exact: Vec<(f64, usize)> = order[..keep]
             .par_iter()
-            .map(|&(_, i)| (query.chamfer_1e3(&entries[i].strokes), i))
-            .collect();
+            .map(|&(_, i)| {
+                let edges = grid_edge_sketch(&self.shapes[i], camera, size)?;
+                Ok((query.chamfer_1e3(&SketchDistance::pixels_only(&edges)), i))
+            })
+            .collect::<Result<_, PipelineError>>()?;
         exact.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         Ok(exact
             .into_iter()
@@ -302,25 +354,54 @@ pub fn neighbour_cd_1e3(mesh: &QuantizedMesh, neighbours: &[QuantizedMesh]) -> O
     (d.len() == neighbours.len()).then(|| d.iter().sum::<f64>() / d.len() as f64)
 }
 
-/// The share of stroke pixels in each of `cells x cells` blocks, row-major.
-pub fn pooled(bitmap: &Bitmap, cells: usize) -> Vec<f32> {
+/// The pooled sketches of `shapes` in `camera`'s view at `size`, shape after shape.
+fn render_pooled(
+    shapes: &[QuantizedMesh],
+    camera: &Camera,
+    size: u32,
+) -> Result<Pooled, PipelineError> {
+    let per_shape = shapes
+        .par_iter()
+        .map(|m| {
+            Ok(pooled_counts(
+                &grid_edge_sketch(m, camera, size)?,
+                POOL_CELLS,
+            ))
+        })
+        .collect::<Result<Vec<_>, PipelineError>>()?;
+    Ok(per_shape.into_iter().flatten().collect())
+}
+
+/// Stroke pixels in each of `cells x cells` blocks, row-major.
+pub fn pooled_counts(bitmap: &Bitmap, cells: usize) -> Vec<u16> {
     let (w, h) = (bitmap.width() as usize, bitmap.height() as usize);
     let cells = cells.max(1);
-    let mut out = vec![0.0f32; cells * cells];
+    let mut out = vec![0u16; cells * cells];
     if w == 0 || h == 0 {
         return out;
     }
     for (i, _) in bitmap.pixels().iter().enumerate().filter(|(_, &p)| p) {
         let (x, y) = (i % w, i / w);
-        out[(y * cells / h) * cells + x * cells / w] += 1.0;
+        let c = &mut out[(y * cells / h) * cells + x * cells / w];
+        *c = c.saturating_add(1);
     }
-    let per_cell = (w * h) as f32 / (cells * cells) as f32;
-    out.iter_mut().for_each(|v| *v /= per_cell);
     out
 }
 
-fn l2(a: &[f32], b: &[f32]) -> f32 {
-    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
+/// The pixels of a `size`-pixel sketch per pooled cell, which turns counts into shares.
+fn pixels_per_cell(size: u32) -> f32 {
+    (size as f32 * size as f32) / (POOL_CELLS * POOL_CELLS) as f32
+}
+
+/// Squared L2 distance between two pooled sketches as shares of their cells.
+fn l2(a: &[u16], b: &[u16], per_cell: f32) -> f32 {
+    a.iter()
+        .zip(b)
+        .map(|(&x, &y)| {
+            let d = (f32::from(x) - f32::from(y)) / per_cell;
+            d * d
+        })
+        .sum()
 }
 
 #[cfg(test)]
@@ -363,31 +444,40 @@ mod tests {
     }
 
     #[test]
-    fn pooling_counts_stroke_share_per_cell() {
+    fn pooling_counts_stroke_pixels_per_cell() {
         let mut b = Bitmap::new(4, 4);
         b.set(0, 0, true);
         b.set(3, 3, true);
         b.set(2, 3, true);
-        assert_eq!(pooled(&b, 2), vec![0.25, 0.0, 0.0, 0.5]);
+        assert_eq!(pooled_counts(&b, 2), vec![1, 0, 0, 2]);
+        assert_eq!(pixels_per_cell(128), 64.0);
     }
 
     #[test]
     fn a_shape_is_its_own_nearest_and_the_file_round_trips() {
-        let shapes = vec![cube(10, 100), slab(), cube(40, 30), QuantizedMesh::empty()];
+        let shapes = vec![cube(10, 100), slab(), cube(40, 30)];
         let dir = tempfile::tempdir().unwrap();
-        ShapePrior::save(&shapes, &dir.path().join(PRIOR_FILE)).unwrap();
+        let path = dir.path().join(PRIOR_FILE);
+        assert!(ShapePrior::save(&[slab(), QuantizedMesh::empty()], &path).is_err());
+        ShapePrior::save(&shapes, &path).unwrap();
         let prior = ShapePrior::load(dir.path()).unwrap();
-        assert_eq!(prior.len(), 3, "the empty shape is dropped");
-        assert_eq!(prior.shapes(), &shapes[..3]);
-        let cam = Camera::view(View::TopFrontLeft);
-        let sketch = grid_edge_sketch(&shapes[1], &cam, 64).unwrap();
-        let near = prior.nearest(&sketch, &cam, 2).unwrap();
-        assert_eq!(near.len(), 2);
-        assert_eq!((near[0].index, near[0].sketch_cd_1e3), (1, 0.0));
-        assert!(near[0].sketch_cd_1e3 <= near[1].sketch_cd_1e3);
-        // The same view again is served from the cache, with the same answer.
-        assert_eq!(prior.nearest(&sketch, &cam, 2).unwrap(), near);
-        assert_eq!(prior.neighbours(&sketch, &cam).unwrap().len(), 3);
+        assert_eq!(prior.shapes(), &shapes[..]);
+        let fresh = ShapePrior::new(shapes.clone());
+        for (view, size) in [(View::TopFrontLeft, SHIPPED_SIZE), (View::TopLeft, 64)] {
+            let cam = Camera::view(view);
+            let sketch = grid_edge_sketch(&shapes[1], &cam, size).unwrap();
+            let near = prior.nearest(&sketch, &cam, 2).unwrap();
+            assert_eq!(near.len(), 2);
+            assert_eq!((near[0].index, near[0].sketch_cd_1e3), (1, 0.0));
+            assert!(near[0].sketch_cd_1e3 <= near[1].sketch_cd_1e3);
+            // Shipped, rendered now or kept from before, the pooled sketches are the same.
+            assert_eq!(fresh.nearest(&sketch, &cam, 2).unwrap(), near);
+            assert_eq!(fresh.nearest(&sketch, &cam, 2).unwrap(), near);
+            assert_eq!(prior.neighbours(&sketch, &cam).unwrap().len(), 3);
+        }
+        let shipped = &prior.shipped[1].1;
+        let rendered = render_pooled(&shapes, &Camera::view(View::ALL[1]), SHIPPED_SIZE).unwrap();
+        assert_eq!(**shipped, rendered);
     }
 
     #[test]
