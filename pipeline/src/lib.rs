@@ -8,7 +8,8 @@
 //! how each candidate's render matches the sketch, [`rerank`]; decoding held to the region the
 //! sketch encloses, [`constraint`]); the two frames of a request ([`frame`]: the models see a normalised,
 //! quantized copy, results come back in the client's frame with every kept face bit for bit,
-//! [`assemble`]); the sketch regenerated from every result ([`render`]); and validation of
+//! [`assemble`]); the preview of a generation while it runs ([`preview`]: the leading
+//! candidate's faces in the result's frame); the sketch regenerated from every result ([`render`]); and validation of
 //! raw request parts ([`input`]).
 //!
 //! It is written once against two seams ([`Deleter`], [`Adder`]); [`local`] implements them
@@ -49,6 +50,7 @@ pub mod local;
 pub mod manifest;
 pub mod models;
 pub mod ops;
+pub mod preview;
 pub mod recipe;
 pub mod render;
 pub mod rerank;
@@ -64,6 +66,7 @@ pub use ops::{
     Change, EditOutcome, Imported, Options, OutputFrame, Pipeline, SequenceState, SequenceStep,
     Stage, Stats, Step, Timings,
 };
+pub use preview::{Preview, PreviewFace, PreviewUpdate};
 pub use recipe::{generate_jobs, Candidate, Job, Outcome};
 pub use rerank::{Rerank, SketchMatch};
 pub use settings::{GenerationSettings, SHIPPED_PART_RULE};

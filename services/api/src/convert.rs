@@ -9,7 +9,7 @@ use meshpad_mesh::{io, Mesh, QuantizedMesh};
 use meshpad_pipeline::input::{self, SketchKind};
 use meshpad_pipeline::{
     AddRequest, Added, CandidateTokens, Deletion, EditOutcome, Options, OutputFrame, PipelineError,
-    SketchHold, Stage, Stats, Timings,
+    PreviewUpdate, SketchHold, Stage, Stats, Timings,
 };
 use meshpad_sketch::{Bitmap, Camera, StrokeSet};
 
@@ -256,6 +256,32 @@ pub fn edit_result(out: &EditOutcome, glb: bool) -> Result<pb::EditResult, Pipel
             })
             .collect(),
     })
+}
+
+/// The wire form of a preview update: its faces, then the progress it carries.
+pub fn preview_pb(u: &PreviewUpdate) -> [pb::EditEvent; 2] {
+    use pb::edit_event::Event;
+    [
+        pb::EditEvent {
+            event: Some(Event::Faces(pb::PartialFaces {
+                candidate: saturate(u.candidate),
+                reset: u.reset,
+                positions: u
+                    .faces
+                    .iter()
+                    .flatten()
+                    .flat_map(|v| [v.x, v.y, v.z])
+                    .collect(),
+                candidate_faces: saturate(u.candidate_faces),
+            })),
+        },
+        pb::EditEvent {
+            event: Some(Event::Progress(pb::GenerationProgress {
+                faces: saturate(u.generated),
+                candidates: saturate(u.candidates),
+            })),
+        },
+    ]
 }
 
 /// An operation's outcome from the wire: what a client of the orchestrator gets back, in the

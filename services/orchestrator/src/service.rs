@@ -10,9 +10,11 @@ use std::time::Instant;
 use meshpad_api::{convert, pb, status};
 use meshpad_engine::CancelToken;
 use meshpad_mesh::io::Format;
+use meshpad_mesh::Mesh;
 use meshpad_pipeline::input::{self, SketchKind};
 use meshpad_pipeline::{
-    EditOutcome, Options, OutputFrame, Pipeline, PipelineError, SequenceState, SequenceStep, Step,
+    EditOutcome, Options, OutputFrame, Pipeline, PipelineError, Preview, PreviewUpdate,
+    SequenceState, SequenceStep, Step,
 };
 use meshpad_server::auth::caller_of;
 use meshpad_server::metrics::{observe_for, record_request_for};
@@ -67,6 +69,8 @@ impl Drop for CancelOnDrop {
 fn invalid(e: PipelineError) -> Status {
     status::from_pipeline(&e)
 }
+
+type EventStream = Pin<Box<dyn Stream<Item = Result<pb::EditEvent, Status>> + Send>>;
 
 type ResultStream = Pin<Box<dyn Stream<Item = Result<pb::SequenceResult, Status>> + Send>>;
 
@@ -245,12 +249,14 @@ trait Operation: Send + 'static {
     fn deletion_rule(&self) -> Option<&str> {
         None
     }
-    /// Reads the request's parts (on the worker thread: PNG decoding is work) and runs it.
+    /// Reads the request's parts (on the worker thread: PNG decoding is work) and runs it;
+    /// `on_update` sees the leading candidate's faces as they are generated.
     fn apply(
         self,
         p: &Pipeline,
         options: &Options,
         cancel: &CancelToken,
+        on_update: &mut (dyn FnMut(PreviewUpdate) + Send),
     ) -> Result<EditOutcome, PipelineError>;
 }
 
@@ -267,9 +273,13 @@ impl Operation for pb::GenerateRequest {
         p: &Pipeline,
         o: &Options,
         cancel: &CancelToken,
+        on_update: &mut (dyn FnMut(PreviewUpdate) + Send),
     ) -> Result<EditOutcome, PipelineError> {
         let (strokes, camera) = sketch(self.sketch.as_ref(), p.image_size(), true)?;
-        p.generate(&strokes, camera, o, cancel, &mut |_| {})
+        let mut preview = Preview::new(&Mesh::default(), o.frame);
+        p.generate(&strokes, camera, o, cancel, &mut |e| {
+            preview.push(&e).map(&mut *on_update);
+        })
     }
 }
 
@@ -289,6 +299,7 @@ impl Operation for pb::EditRequest {
         p: &Pipeline,
         o: &Options,
         cancel: &CancelToken,
+        on_update: &mut (dyn FnMut(PreviewUpdate) + Send),
     ) -> Result<EditOutcome, PipelineError> {
         let size = p.image_size();
         let mesh = convert::mesh(self.mesh.as_ref(), "mesh")?;
@@ -299,7 +310,10 @@ impl Operation for pb::EditRequest {
         } else {
             drawing(&self.old_sketch, size, "old_sketch")?
         };
-        p.edit(&mesh, camera, &old, &new, o, cancel, &mut |_| {})
+        let mut preview = Preview::new(&mesh, o.frame);
+        p.edit(&mesh, camera, &old, &new, o, cancel, &mut |e| {
+            preview.push(&e).map(&mut *on_update);
+        })
     }
 }
 
@@ -316,10 +330,14 @@ impl Operation for pb::AddRequest {
         p: &Pipeline,
         o: &Options,
         cancel: &CancelToken,
+        on_update: &mut (dyn FnMut(PreviewUpdate) + Send),
     ) -> Result<EditOutcome, PipelineError> {
         let mesh = convert::mesh(self.mesh.as_ref(), "mesh")?;
         let (strokes, camera) = sketch(self.sketch.as_ref(), p.image_size(), true)?;
-        p.add(&mesh, camera, &strokes, o, cancel, &mut |_| {})
+        let mut preview = Preview::new(&mesh, o.frame);
+        p.add(&mesh, camera, &strokes, o, cancel, &mut |e| {
+            preview.push(&e).map(&mut *on_update);
+        })
     }
 }
 
@@ -339,7 +357,9 @@ impl Operation for pb::DeleteRequest {
         p: &Pipeline,
         o: &Options,
         cancel: &CancelToken,
+        on_update: &mut (dyn FnMut(PreviewUpdate) + Send),
     ) -> Result<EditOutcome, PipelineError> {
+        let _ = on_update;
         let mesh = convert::mesh(self.mesh.as_ref(), "mesh")?;
         let (strokes, camera) = sketch(self.sketch.as_ref(), p.image_size(), true)?;
         p.delete(&mesh, camera, &strokes, o, cancel)
@@ -363,7 +383,9 @@ impl OrchestratorService {
             let p = call.pipeline;
             let admit = self.admission.admit(&call.caller);
             self.run(admit, call.deadline, move |cancel| {
-                let out = r.apply(&p, &options, cancel).map_err(invalid)?;
+                let out = r
+                    .apply(&p, &options, cancel, &mut |_| {})
+                    .map_err(invalid)?;
                 outcome(&out, glb)
             })
             .await
@@ -371,10 +393,113 @@ impl OrchestratorService {
         })
         .await
     }
+
+    /// GenerateStream and EditStream: `R` admitted and run as [`Self::operation`] runs it,
+    /// its preview updates streamed as they come (those that pile up while the client reads
+    /// merged into one) and its result last. The stream's end (the client cancelling, the
+    /// call's deadline) drops the work's future, which cancels the pipeline.
+    async fn operation_stream<R: Operation>(
+        &self,
+        req: Request<R>,
+        method: &'static str,
+    ) -> Result<Response<EventStream>, Status> {
+        let started = Instant::now();
+        let caller = caller_of(&req);
+        let refuse = |s: Status| {
+            record_request_for(method, &caller, s.code(), started.elapsed());
+            s
+        };
+        let call = self.call(&req).map_err(refuse)?;
+        let r = req.into_inner();
+        let glb = wants_glb(r.output());
+        let mut options = convert::options(r.sampling(), r.output());
+        options.deletion_rule = convert::deletion_rule(r.deletion_rule(), "deletion_rule")
+            .map_err(|e| refuse(invalid(e)))?;
+        let (tx, rx) = mpsc::channel::<Result<pb::EditEvent, Status>>(8);
+        let this = self.clone();
+        let span = tracing::Span::current();
+        tokio::spawn(async move {
+            let (updates, mut pending) = mpsc::unbounded_channel::<PreviewUpdate>();
+            let p = call.pipeline;
+            let admit = this.admission.admit(&call.caller);
+            let work = this.run(admit, call.deadline, move |cancel| {
+                let out = r
+                    .apply(&p, &options, cancel, &mut |u| {
+                        // The receiver is gone only once the call is over.
+                        let _ = updates.send(u);
+                    })
+                    .map_err(invalid)?;
+                outcome(&out, glb)
+            });
+            tokio::pin!(work);
+            let code = loop {
+                tokio::select! {
+                    // Updates first: the result must come after every face it follows.
+                    biased;
+                    Some(mut u) = pending.recv() => {
+                        while let Ok(next) = pending.try_recv() {
+                            u.merge(next);
+                        }
+                        let mut gone = false;
+                        for ev in convert::preview_pb(&u) {
+                            gone |= tx.send(Ok(ev)).await.is_err();
+                        }
+                        if gone {
+                            break tonic::Code::Cancelled;
+                        }
+                    }
+                    r = &mut work => {
+                        // The worker has ended (or the deadline passed): what it sent is
+                        // queued already.
+                        let mut last: Option<PreviewUpdate> = None;
+                        while let Ok(next) = pending.try_recv() {
+                            match &mut last {
+                                Some(u) => u.merge(next),
+                                None => last = Some(next),
+                            }
+                        }
+                        for ev in last.iter().flat_map(convert::preview_pb) {
+                            let _ = tx.send(Ok(ev)).await;
+                        }
+                        let code = r.as_ref().map_or_else(|s| s.code(), |_| tonic::Code::Ok);
+                        let ev = r.map(|result| pb::EditEvent {
+                            event: Some(pb::edit_event::Event::Result(result)),
+                        });
+                        let _ = tx.send(ev).await;
+                        break code;
+                    }
+                    () = tx.closed() => break tonic::Code::Cancelled,
+                }
+            };
+            span.in_scope(|| record_request_for(method, &call.caller, code, started.elapsed()));
+        });
+        Ok(Response::new(Box::pin(
+            tokio_stream::wrappers::ReceiverStream::new(rx),
+        )))
+    }
 }
 
 #[tonic::async_trait]
 impl pb::orchestrator_server::Orchestrator for OrchestratorService {
+    type GenerateStreamStream = EventStream;
+
+    async fn generate_stream(
+        &self,
+        req: Request<pb::GenerateRequest>,
+    ) -> Result<Response<EventStream>, Status> {
+        self.operation_stream(req, "Orchestrator/GenerateStream")
+            .await
+    }
+
+    type EditStreamStream = EventStream;
+
+    async fn edit_stream(
+        &self,
+        req: Request<pb::EditRequest>,
+    ) -> Result<Response<EventStream>, Status> {
+        self.operation_stream(req, "Orchestrator/EditStream").await
+    }
+
     async fn generate(
         &self,
         req: Request<pb::GenerateRequest>,
