@@ -164,6 +164,67 @@ async def overload(args: argparse.Namespace, sketch: bytes) -> dict[str, Any]:
     }
 
 
+def check_partial(p: Any, what: str) -> None:
+    """A partial mesh: float32 faces (K, 3, 3), finite, and its soup a valid mesh."""
+    import numpy as np
+
+    check(p.faces.dtype == np.float32, f"{what}: faces are {p.faces.dtype}")
+    check(p.faces.ndim == 3 and p.faces.shape[1:] == (3, 3), f"{what}: {p.faces.shape}")
+    check(0 < p.new <= p.num_faces, f"{what}: {p.new} new of {p.num_faces}")
+    check(p.generated >= p.num_faces, f"{what}: {p.generated} generated, {p.num_faces} shown")
+    check_mesh(p.mesh, what)
+
+
+def stream_check(client: Any, sketch: bytes, first: Any) -> dict[str, Any]:
+    """generate_stream: partial meshes before the result, the result generate's."""
+    from meshpad_client import Partial, Result
+
+    start = time.monotonic()
+    first_partial_ms = None
+    partials = 0
+    last = None
+    for ev in client.generate_stream(
+        sketch, VIEW, seed=SEED, candidates=CANDIDATES, max_faces=MAX_FACES
+    ):
+        check(not isinstance(last, Result), "an event after the result")
+        if isinstance(ev, Partial):
+            if first_partial_ms is None:
+                first_partial_ms = round((time.monotonic() - start) * 1000, 1)
+            check_partial(ev, "generate_stream partial")
+            partials += 1
+        last = ev
+    check(partials > 0, "no partial mesh before the result")
+    check(isinstance(last, Result), f"the stream ended with {type(last).__name__}")
+    check(last.mesh == first.mesh, "the streamed result is not generate's")
+    return {"stream_partials": partials, "stream_first_partial_ms": first_partial_ms}
+
+
+async def stream_async(args: argparse.Namespace, sketch: bytes, first: Any) -> dict[str, Any]:
+    """AsyncMeshPad.generate_stream to the end, then one left after its first partial (which
+    cancels it: the next call is served)."""
+    from meshpad_client import AsyncMeshPad, Partial, Result
+
+    async with AsyncMeshPad(args.target, timeout=args.timeout) as client:
+        events = [
+            ev
+            async for ev in client.generate_stream(
+                sketch, VIEW, seed=SEED, candidates=CANDIDATES, max_faces=MAX_FACES
+            )
+        ]
+        check(isinstance(events[-1], Result), "the async stream did not end with the result")
+        check(events[-1].mesh == first.mesh, "the async streamed result is not generate's")
+        check(
+            all(isinstance(e, Partial) for e in events[:-1]) and len(events) > 1,
+            "no partial mesh before the async result",
+        )
+        async for ev in client.generate_stream(sketch, VIEW, seed=SEED + 1, candidates=1):
+            check(isinstance(ev, Partial), f"{type(ev).__name__} before any partial")
+            break
+        after = await client.generate(sketch, VIEW, seed=SEED, candidates=1, max_faces=20)
+        check_mesh(after.mesh, "generate after a cancelled stream")
+    return {"async_stream_events": len(events)}
+
+
 def run(args: argparse.Namespace, summary: dict[str, Any]) -> None:
     """The checks in order; ``summary`` collects the results and names the current step."""
     import grpc
@@ -219,6 +280,13 @@ def run(args: argparse.Namespace, summary: dict[str, Any]) -> None:
             again.mesh == first.mesh,
             f"same seed gave another mesh ({again.mesh.num_faces} faces, "
             f"{first.mesh.num_faces} before)",
+        )
+
+        # Streamed: partial meshes of the leading candidate, then the same result.
+        streamed = step("generate_stream", lambda: stream_check(client, sketch, first))
+        summary.update(streamed)
+        summary.update(
+            step("generate_stream_async", lambda: asyncio.run(stream_async(args, sketch, first)))
         )
 
         # The regenerated sketch sent back unchanged is an edit that erases and adds

@@ -5,8 +5,10 @@ use std::path::PathBuf;
 
 use meshpad_engine::CancelToken;
 use meshpad_pipeline::input::SketchKind;
+use meshpad_pipeline::Preview;
 
 use super::common::{self, RunArgs};
+use super::stream::{self, Printer};
 
 /// Arguments of `meshpad edit`.
 #[derive(Debug, clap::Args)]
@@ -20,6 +22,11 @@ pub struct Args {
     /// The edited sketch: strokes erased from the old one and strokes drawn on it.
     #[arg(long)]
     pub new: PathBuf,
+    /// Print the leading candidate's face count on stderr as the faces are generated
+    /// (GenerateStream / EditStream with --server), then how long the first faces and the
+    /// result took.
+    #[arg(long)]
+    pub stream: bool,
     #[command(flatten)]
     pub run: RunArgs,
 }
@@ -32,21 +39,43 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             super::remote::read(&args.old)?,
             super::remote::read(&args.new)?,
         );
-        let out = remote.edit(&mesh, &camera, old, new, &args.run.gen.options())?;
+        let mut printer = args.stream.then(Printer::start);
+        let out = remote.edit(
+            &mesh,
+            &camera,
+            old,
+            new,
+            &args.run.gen.options(),
+            printer.as_mut(),
+        )?;
+        if let Some(p) = &printer {
+            p.done(out.mesh.faces().len());
+        }
         return args.run.finish(&out);
     }
     let (camera, pipeline) = args.run.prepare()?;
     let size = pipeline.image_size();
     let old = common::read_sketch(&args.old, SketchKind::Drawing, size)?.all();
     let new = common::read_sketch(&args.new, SketchKind::Drawing, size)?.all();
-    let out = pipeline.edit(
-        &mesh,
-        camera,
-        &old,
-        &new,
-        &args.run.gen.options(),
-        &CancelToken::new(),
-        &mut |_| {},
-    )?;
+    let options = args.run.gen.options();
+    let out = if args.stream {
+        let preview = Preview::new(&mesh, options.frame);
+        let (out, printer) = stream::in_process(preview, |cancel, on_face| {
+            pipeline.edit(&mesh, camera, &old, &new, &options, cancel, on_face)
+        });
+        let out = out?;
+        printer.done(out.mesh.faces().len());
+        out
+    } else {
+        pipeline.edit(
+            &mesh,
+            camera,
+            &old,
+            &new,
+            &options,
+            &CancelToken::new(),
+            &mut |_| {},
+        )?
+    };
     args.run.finish(&out)
 }

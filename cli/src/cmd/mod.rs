@@ -20,4 +20,5 @@ pub mod serve;
 pub mod sketch;
 pub mod split;
 pub mod stats;
+pub mod stream;
 pub mod tokenize;

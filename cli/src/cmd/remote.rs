@@ -12,6 +12,8 @@ use meshpad_pipeline::{EditOutcome, Options};
 use meshpad_server::client::{AuthChannel, ClientAuthArgs};
 use meshpad_server::Priority;
 use meshpad_sketch::Camera;
+
+use super::stream::Printer;
 use tonic_health::pb::health_check_response::ServingStatus;
 use tonic_health::pb::health_client::HealthClient;
 use tonic_health::pb::HealthCheckRequest;
@@ -75,13 +77,14 @@ impl Remote {
         Ok(convert::edit_outcome(r.into_inner())?)
     }
 
-    /// `Generate`.
+    /// `Generate`, or with `stream` `GenerateStream`, its faces shown on `stream`.
     pub fn generate(
         &self,
         png: Vec<u8>,
         image: bool,
         camera: &Camera,
         o: &Options,
+        stream: Option<&mut Printer>,
     ) -> anyhow::Result<EditOutcome> {
         let (sampling, output) = convert::options_pb(o, false);
         let kind = if image {
@@ -98,10 +101,13 @@ impl Remote {
             sampling: Some(sampling),
             output: Some(output),
         };
-        self.outcome(self.client().generate(req))
+        match stream {
+            Some(p) => self.streamed(self.client().generate_stream(req), p),
+            None => self.outcome(self.client().generate(req)),
+        }
     }
 
-    /// `Edit`.
+    /// `Edit`, or with `stream` `EditStream`, its faces shown on `stream`.
     pub fn edit(
         &self,
         mesh: &meshpad_mesh::Mesh,
@@ -109,6 +115,7 @@ impl Remote {
         old: Vec<u8>,
         new: Vec<u8>,
         o: &Options,
+        stream: Option<&mut Printer>,
     ) -> anyhow::Result<EditOutcome> {
         let (sampling, output) = convert::options_pb(o, false);
         let req = pb::EditRequest {
@@ -120,7 +127,39 @@ impl Remote {
             output: Some(output),
             deletion_rule: o.deletion_rule.map(|r| r.name().to_owned()),
         };
-        self.outcome(self.client().edit(req))
+        match stream {
+            Some(p) => self.streamed(self.client().edit_stream(req), p),
+            None => self.outcome(self.client().edit(req)),
+        }
+    }
+
+    /// The events of a GenerateStream or EditStream call, shown on `printer`, to its result.
+    fn streamed(
+        &self,
+        call: impl std::future::Future<
+            Output = Result<tonic::Response<tonic::Streaming<pb::EditEvent>>, tonic::Status>,
+        >,
+        printer: &mut Printer,
+    ) -> anyhow::Result<EditOutcome> {
+        use pb::edit_event::Event;
+        self.runtime.block_on(async {
+            let mut events = call.await.map_err(server_error)?.into_inner();
+            let mut generated = 0;
+            while let Some(ev) = events.message().await.map_err(server_error)? {
+                match ev.event {
+                    Some(Event::Progress(p)) => generated = p.faces as usize,
+                    Some(Event::Faces(f)) => printer.faces(
+                        f.candidate as usize,
+                        f.reset,
+                        f.positions.len() / 9,
+                        generated,
+                    ),
+                    Some(Event::Result(r)) => return Ok(convert::edit_outcome(r)?),
+                    None => {}
+                }
+            }
+            anyhow::bail!("the server's stream ended without a result")
+        })
     }
 
     /// `Add` (`add`) or `Delete`.

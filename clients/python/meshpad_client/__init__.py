@@ -6,7 +6,9 @@ numpy arrays (``Mesh.vertices`` float32 ``(N, 3)``, ``Mesh.faces`` int64 ``(M, 3
 sketches are PNG bytes, paths or uint8 image arrays.
 
 :class:`MeshPad` blocks, :class:`AsyncMeshPad` (in ``meshpad_client.aio``) awaits;
-:class:`Retry` retries what the server asks to retry. The protobuf and gRPC modules are
+:class:`Retry` retries what the server asks to retry. ``generate_stream`` and ``edit_stream``
+yield :class:`Partial` meshes of the leading candidate as faces are generated, then the
+:class:`Result`. The protobuf and gRPC modules are
 ``pb``, ``pb_grpc`` and ``types_pb2`` (generated, committed under ``_gen``).
 """
 
@@ -19,6 +21,7 @@ from .errors import MeshPadError
 from .images import PNG_SIGNATURE, SketchLike, decode_png, encode_png
 from .mesh import ImportResult, Mesh, Result
 from .retry import Retry
+from .stream import Partial
 from .views import DEFAULT_VIEW, NAMED_VIEWS, ViewLike
 
 __version__ = "0.1.0"
@@ -32,6 +35,7 @@ __all__ = [
     "Mesh",
     "MeshPad",
     "MeshPadError",
+    "Partial",
     "Result",
     "Retry",
     "SketchLike",

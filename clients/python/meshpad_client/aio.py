@@ -6,9 +6,10 @@ feeds an orchestrator that runs several at once.
 
 from __future__ import annotations
 
+import asyncio
 import os
 
-from typing import Any, Callable, Optional
+from typing import Any, AsyncIterator, Callable, Optional
 
 import grpc
 from grpc_health.v1 import health_pb2, health_pb2_grpc
@@ -19,6 +20,7 @@ from .errors import MeshPadError
 from .images import SketchLike
 from .mesh import ImportResult, Mesh, Result
 from .retry import Retry
+from .stream import Event, Folder
 from .views import DEFAULT_VIEW, ViewLike
 
 
@@ -79,6 +81,31 @@ class AsyncMeshPad:
 
         return await (once() if self.retry is None else self.retry.call_async(once))
 
+    async def _stream(self, method: Callable[..., Any], request: Any) -> AsyncIterator[Event]:
+        # Retried only before the first message, as MeshPad's streams are.
+        attempt = 0
+        while True:
+            call = method(request, timeout=self.timeout, metadata=self._metadata)
+            folder, started = Folder(), False
+            try:
+                async for ev in call:
+                    started = True
+                    out = folder.fold(ev)
+                    if out is not None:
+                        yield out
+                return
+            except grpc.aio.AioRpcError as e:
+                err = MeshPadError.from_rpc_error(e)
+                wait = None if started or self.retry is None else self.retry.delay(err, attempt)
+                if wait is None:
+                    raise err from None
+                if self.retry is not None and self.retry.on_retry is not None:
+                    self.retry.on_retry(err, wait)
+                await asyncio.sleep(wait)
+                attempt += 1
+            finally:
+                call.cancel()
+
     async def health(self, timeout: float = 5.0) -> bool:
         """Whether ``grpc.health.v1`` reports the server SERVING (False while unreachable)."""
         try:
@@ -105,6 +132,20 @@ class AsyncMeshPad:
         request = requests.generate(sketch, view, seed, candidates, max_faces, kind)
         return Result.from_proto(await self._call(self._stub.Generate, request))
 
+    def generate_stream(
+        self,
+        sketch: SketchLike,
+        view: ViewLike = DEFAULT_VIEW,
+        *,
+        seed: int = 0,
+        candidates: Optional[int] = None,
+        max_faces: Optional[int] = None,
+        kind: str = "drawing",
+    ) -> AsyncIterator[Event]:
+        """See :meth:`MeshPad.generate_stream`; iterate with ``async for``."""
+        request = requests.generate(sketch, view, seed, candidates, max_faces, kind)
+        return self._stream(self._stub.GenerateStream, request)
+
     async def edit(
         self,
         mesh: Mesh,
@@ -119,6 +160,21 @@ class AsyncMeshPad:
         """See :meth:`MeshPad.edit`."""
         request = requests.edit(mesh, view, new, old, seed, candidates, max_faces)
         return Result.from_proto(await self._call(self._stub.Edit, request))
+
+    def edit_stream(
+        self,
+        mesh: Mesh,
+        new: SketchLike,
+        old: Optional[SketchLike] = None,
+        view: ViewLike = DEFAULT_VIEW,
+        *,
+        seed: int = 0,
+        candidates: Optional[int] = None,
+        max_faces: Optional[int] = None,
+    ) -> AsyncIterator[Event]:
+        """See :meth:`MeshPad.edit_stream`; iterate with ``async for``."""
+        request = requests.edit(mesh, view, new, old, seed, candidates, max_faces)
+        return self._stream(self._stub.EditStream, request)
 
     async def import_file(
         self, data: bytes, fmt: str, view: ViewLike = DEFAULT_VIEW

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import os
+import time
 
-from typing import Any, Callable, Optional
+from typing import Any, Callable, Iterator, Optional
 
 import grpc
 from grpc_health.v1 import health_pb2, health_pb2_grpc
@@ -15,6 +16,7 @@ from .errors import MeshPadError
 from .images import SketchLike
 from .mesh import ImportResult, Mesh, Result
 from .retry import Retry
+from .stream import Event, Folder
 from .views import DEFAULT_VIEW, ViewLike
 
 
@@ -86,6 +88,34 @@ class MeshPad:
 
         return once() if self.retry is None else self.retry.call(once)
 
+    def _stream(self, method: Callable[..., Any], request: Any) -> Iterator[Event]:
+        # A stream is retried only before its first message: after it, the caller has
+        # already been given part of the answer.
+        attempt = 0
+        while True:
+            call = method(request, timeout=self.timeout, metadata=self._metadata)
+            folder, started = Folder(), False
+            try:
+                for ev in call:
+                    started = True
+                    out = folder.fold(ev)
+                    if out is not None:
+                        yield out
+                return
+            except grpc.RpcError as e:
+                err = MeshPadError.from_rpc_error(e)
+                wait = None if started or self.retry is None else self.retry.delay(err, attempt)
+                if wait is None:
+                    raise err from None
+                if self.retry is not None and self.retry.on_retry is not None:
+                    self.retry.on_retry(err, wait)
+                time.sleep(wait)
+                attempt += 1
+            finally:
+                # Leaving the loop early (break, an exception) cancels the call, and the
+                # server stops the work.
+                call.cancel()
+
     def health(self, timeout: float = 5.0) -> bool:
         """Whether ``grpc.health.v1`` reports the server (service "") SERVING.
 
@@ -116,6 +146,23 @@ class MeshPad:
         request = requests.generate(sketch, view, seed, candidates, max_faces, kind)
         return Result.from_proto(self._call(self._stub.Generate, request))
 
+    def generate_stream(
+        self,
+        sketch: SketchLike,
+        view: ViewLike = DEFAULT_VIEW,
+        *,
+        seed: int = 0,
+        candidates: Optional[int] = None,
+        max_faces: Optional[int] = None,
+        kind: str = "drawing",
+    ) -> Iterator[Event]:
+        """:meth:`generate`, streamed: yields a :class:`Partial` (the leading candidate's
+        faces so far, numpy) as faces are generated, then the :class:`Result`, the one
+        :meth:`generate` returns for the same arguments. Errors raise :class:`MeshPadError`
+        while iterating; stopping early (``break``) cancels the work on the server."""
+        request = requests.generate(sketch, view, seed, candidates, max_faces, kind)
+        return self._stream(self._stub.GenerateStream, request)
+
     def edit(
         self,
         mesh: Mesh,
@@ -135,6 +182,22 @@ class MeshPad:
         """
         request = requests.edit(mesh, view, new, old, seed, candidates, max_faces)
         return Result.from_proto(self._call(self._stub.Edit, request))
+
+    def edit_stream(
+        self,
+        mesh: Mesh,
+        new: SketchLike,
+        old: Optional[SketchLike] = None,
+        view: ViewLike = DEFAULT_VIEW,
+        *,
+        seed: int = 0,
+        candidates: Optional[int] = None,
+        max_faces: Optional[int] = None,
+    ) -> Iterator[Event]:
+        """:meth:`edit`, streamed as :meth:`generate_stream` is; the partial faces are the
+        new ones, in ``mesh``'s frame (which faces the edit removes comes with the result)."""
+        request = requests.edit(mesh, view, new, old, seed, candidates, max_faces)
+        return self._stream(self._stub.EditStream, request)
 
     def import_file(self, data: bytes, fmt: str, view: ViewLike = DEFAULT_VIEW) -> ImportResult:
         """A mesh file's bytes read into a mesh and its sketch in the given view.

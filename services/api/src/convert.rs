@@ -258,10 +258,16 @@ pub fn edit_result(out: &EditOutcome, glb: bool) -> Result<pb::EditResult, Pipel
     })
 }
 
-/// The wire form of a preview update: its faces, then the progress it carries.
+/// The wire form of a preview update: the progress it carries, then its faces.
 pub fn preview_pb(u: &PreviewUpdate) -> [pb::EditEvent; 2] {
     use pb::edit_event::Event;
     [
+        pb::EditEvent {
+            event: Some(Event::Progress(pb::GenerationProgress {
+                faces: saturate(u.generated),
+                candidates: saturate(u.candidates),
+            })),
+        },
         pb::EditEvent {
             event: Some(Event::Faces(pb::PartialFaces {
                 candidate: saturate(u.candidate),
@@ -273,12 +279,6 @@ pub fn preview_pb(u: &PreviewUpdate) -> [pb::EditEvent; 2] {
                     .flat_map(|v| [v.x, v.y, v.z])
                     .collect(),
                 candidate_faces: saturate(u.candidate_faces),
-            })),
-        },
-        pb::EditEvent {
-            event: Some(Event::Progress(pb::GenerationProgress {
-                faces: saturate(u.generated),
-                candidates: saturate(u.candidates),
             })),
         },
     ]

@@ -1,7 +1,8 @@
 from . import types_pb2 as _types_pb2
+from google.protobuf.internal import containers as _containers
 from google.protobuf import descriptor as _descriptor
 from google.protobuf import message as _message
-from collections.abc import Mapping as _Mapping
+from collections.abc import Iterable as _Iterable, Mapping as _Mapping
 from typing import ClassVar as _ClassVar, Optional as _Optional, Union as _Union
 
 DESCRIPTOR: _descriptor.FileDescriptor
@@ -125,3 +126,33 @@ class SequenceResult(_message.Message):
     index: int
     result: _types_pb2.EditResult
     def __init__(self, index: _Optional[int] = ..., result: _Optional[_Union[_types_pb2.EditResult, _Mapping]] = ...) -> None: ...
+
+class EditEvent(_message.Message):
+    __slots__ = ("faces", "progress", "result")
+    FACES_FIELD_NUMBER: _ClassVar[int]
+    PROGRESS_FIELD_NUMBER: _ClassVar[int]
+    RESULT_FIELD_NUMBER: _ClassVar[int]
+    faces: PartialFaces
+    progress: GenerationProgress
+    result: _types_pb2.EditResult
+    def __init__(self, faces: _Optional[_Union[PartialFaces, _Mapping]] = ..., progress: _Optional[_Union[GenerationProgress, _Mapping]] = ..., result: _Optional[_Union[_types_pb2.EditResult, _Mapping]] = ...) -> None: ...
+
+class PartialFaces(_message.Message):
+    __slots__ = ("candidate", "reset", "positions", "candidate_faces")
+    CANDIDATE_FIELD_NUMBER: _ClassVar[int]
+    RESET_FIELD_NUMBER: _ClassVar[int]
+    POSITIONS_FIELD_NUMBER: _ClassVar[int]
+    CANDIDATE_FACES_FIELD_NUMBER: _ClassVar[int]
+    candidate: int
+    reset: bool
+    positions: _containers.RepeatedScalarFieldContainer[float]
+    candidate_faces: int
+    def __init__(self, candidate: _Optional[int] = ..., reset: _Optional[bool] = ..., positions: _Optional[_Iterable[float]] = ..., candidate_faces: _Optional[int] = ...) -> None: ...
+
+class GenerationProgress(_message.Message):
+    __slots__ = ("faces", "candidates")
+    FACES_FIELD_NUMBER: _ClassVar[int]
+    CANDIDATES_FIELD_NUMBER: _ClassVar[int]
+    faces: int
+    candidates: int
+    def __init__(self, faces: _Optional[int] = ..., candidates: _Optional[int] = ...) -> None: ...

@@ -45,6 +45,16 @@ class OrchestratorStub:
                 request_serializer=meshpad_dot_v1_dot_orchestrator__pb2.EditRequest.SerializeToString,
                 response_deserializer=meshpad_dot_v1_dot_types__pb2.EditResult.FromString,
                 _registered_method=True)
+        self.GenerateStream = channel.unary_stream(
+                '/meshpad.v1.Orchestrator/GenerateStream',
+                request_serializer=meshpad_dot_v1_dot_orchestrator__pb2.GenerateRequest.SerializeToString,
+                response_deserializer=meshpad_dot_v1_dot_orchestrator__pb2.EditEvent.FromString,
+                _registered_method=True)
+        self.EditStream = channel.unary_stream(
+                '/meshpad.v1.Orchestrator/EditStream',
+                request_serializer=meshpad_dot_v1_dot_orchestrator__pb2.EditRequest.SerializeToString,
+                response_deserializer=meshpad_dot_v1_dot_orchestrator__pb2.EditEvent.FromString,
+                _registered_method=True)
         self.Add = channel.unary_unary(
                 '/meshpad.v1.Orchestrator/Add',
                 request_serializer=meshpad_dot_v1_dot_orchestrator__pb2.AddRequest.SerializeToString,
@@ -119,6 +129,60 @@ class Orchestrator:
             '/meshpad.v1.Orchestrator/Edit',
             meshpad_dot_v1_dot_orchestrator__pb2.EditRequest.SerializeToString,
             meshpad_dot_v1_dot_types__pb2.EditResult.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def GenerateStream(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_stream(
+            request,
+            target,
+            '/meshpad.v1.Orchestrator/GenerateStream',
+            meshpad_dot_v1_dot_orchestrator__pb2.GenerateRequest.SerializeToString,
+            meshpad_dot_v1_dot_orchestrator__pb2.EditEvent.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def EditStream(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_stream(
+            request,
+            target,
+            '/meshpad.v1.Orchestrator/EditStream',
+            meshpad_dot_v1_dot_orchestrator__pb2.EditRequest.SerializeToString,
+            meshpad_dot_v1_dot_orchestrator__pb2.EditEvent.FromString,
             options,
             channel_credentials,
             insecure,
