@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import importlib
 import json
 import sys
@@ -201,10 +202,12 @@ def stream_check(client: Any, sketch: bytes, first: Any) -> dict[str, Any]:
 
 async def stream_async(args: argparse.Namespace, sketch: bytes, first: Any) -> dict[str, Any]:
     """AsyncMeshPad.generate_stream to the end, then one left after its first partial (which
-    cancels it: the next call is served)."""
-    from meshpad_client import AsyncMeshPad, Partial, Result
+    cancels it: the next call is served; with --overload it waits, through Retry, for the
+    cancelled stream's place)."""
+    from meshpad_client import AsyncMeshPad, Partial, Result, Retry
 
-    async with AsyncMeshPad(args.target, timeout=args.timeout) as client:
+    retry = Retry(attempts=100, max_delay=1.0)
+    async with AsyncMeshPad(args.target, timeout=args.timeout, retry=retry) as client:
         events = [
             ev
             async for ev in client.generate_stream(
@@ -217,9 +220,11 @@ async def stream_async(args: argparse.Namespace, sketch: bytes, first: Any) -> d
             all(isinstance(e, Partial) for e in events[:-1]) and len(events) > 1,
             "no partial mesh before the async result",
         )
-        async for ev in client.generate_stream(sketch, VIEW, seed=SEED + 1, candidates=1):
-            check(isinstance(ev, Partial), f"{type(ev).__name__} before any partial")
-            break
+        stream = client.generate_stream(sketch, VIEW, seed=SEED + 1, candidates=1)
+        async with contextlib.aclosing(stream):
+            async for ev in stream:
+                check(isinstance(ev, Partial), f"{type(ev).__name__} before any partial")
+                break
         after = await client.generate(sketch, VIEW, seed=SEED, candidates=1, max_faces=20)
         check_mesh(after.mesh, "generate after a cancelled stream")
     return {"async_stream_events": len(events)}

@@ -203,6 +203,35 @@ fn the_cli_as_a_client_writes_what_it_writes_in_process() {
     }
     assert_eq!(read(&le), read(&re), "the edits differ");
 
+    // --stream, through GenerateStream / EditStream and in process: the same files, the
+    // faces counted on stderr as they came.
+    let (sg, lsg, se) = (p("stream.glb"), p("local-stream.glb"), p("stream-edit.glb"));
+    let runs: [(Vec<&str>, &str, &str); 3] = [
+        (
+            vec!["generate", "examples/sketches/chair.png", "--server", &url],
+            &sg,
+            &lg,
+        ),
+        (vec!["generate", "examples/sketches/chair.png"], &lsg, &lg),
+        (
+            vec!["edit", &lg, "--old", &ls, "--new", &chair, "--server", &url],
+            &se,
+            &re,
+        ),
+    ];
+    for (mut a, out, want) in runs {
+        a.extend(["--stream", "-o", out]);
+        a.extend(common);
+        let o = meshpad(&a);
+        ok(&o);
+        assert_eq!(read(out), read(want), "{a:?} wrote another mesh");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            err.contains(" faces  (") && err.contains("streamed: first faces after"),
+            "{a:?} printed no faces as they came:\n{err}"
+        );
+    }
+
     ok(&meshpad(&["health", "--server", &url]));
 
     // Exit codes: 2 for what the server calls INVALID_ARGUMENT, 3 when it cannot be reached.

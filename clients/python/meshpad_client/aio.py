@@ -9,7 +9,7 @@ from __future__ import annotations
 import asyncio
 import os
 
-from typing import Any, AsyncIterator, Callable, Optional
+from typing import Any, AsyncGenerator, Callable, Optional
 
 import grpc
 from grpc_health.v1 import health_pb2, health_pb2_grpc
@@ -81,7 +81,9 @@ class AsyncMeshPad:
 
         return await (once() if self.retry is None else self.retry.call_async(once))
 
-    async def _stream(self, method: Callable[..., Any], request: Any) -> AsyncIterator[Event]:
+    async def _stream(
+        self, method: Callable[..., Any], request: Any
+    ) -> AsyncGenerator[Event, None]:
         # Retried only before the first message, as MeshPad's streams are.
         attempt = 0
         while True:
@@ -141,7 +143,7 @@ class AsyncMeshPad:
         candidates: Optional[int] = None,
         max_faces: Optional[int] = None,
         kind: str = "drawing",
-    ) -> AsyncIterator[Event]:
+    ) -> AsyncGenerator[Event, None]:
         """See :meth:`MeshPad.generate_stream`; iterate with ``async for``."""
         request = requests.generate(sketch, view, seed, candidates, max_faces, kind)
         return self._stream(self._stub.GenerateStream, request)
@@ -171,7 +173,7 @@ class AsyncMeshPad:
         seed: int = 0,
         candidates: Optional[int] = None,
         max_faces: Optional[int] = None,
-    ) -> AsyncIterator[Event]:
+    ) -> AsyncGenerator[Event, None]:
         """See :meth:`MeshPad.edit_stream`; iterate with ``async for``."""
         request = requests.edit(mesh, view, new, old, seed, candidates, max_faces)
         return self._stream(self._stub.EditStream, request)
