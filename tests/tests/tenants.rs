@@ -157,28 +157,33 @@ async fn served(cluster: &Cluster) -> f64 {
     metric_sum(&m, "meshpad_request_count")
 }
 
-#[test]
-fn tokens_missing_wrong_or_revoked_are_refused_and_nothing_is_served() {
-    let d = dir("tokens");
-    let tenants = d.join("tenants");
-    let (a, b) = ("artist-token-3f9a", "farm-token-77c1");
-    std::fs::write(
-        &tenants,
-        format!(
-            "artists {}\nfarm {} batch-only\n",
-            token_hash(a),
-            token_hash(b)
-        ),
-    )
-    .unwrap();
+/// The three services, the orchestrator reading the tenants file `lines` (written in the
+/// test's own folder `name`, whose path is returned so a test can rewrite it).
+fn with_tenants(name: &str, lines: &str) -> (PathBuf, Cluster) {
+    let tenants = dir(name).join("tenants");
+    std::fs::write(&tenants, lines).unwrap();
     let cluster = Cluster::start(
-        "tokens",
+        name,
         Flags {
             orchestrator: vec!["--tenants".into(), tenants.display().to_string()],
             ..Flags::default()
         },
     )
     .unwrap();
+    (tenants, cluster)
+}
+
+#[test]
+fn tokens_missing_wrong_or_revoked_are_refused_and_nothing_is_served() {
+    let (a, b) = ("artist-token-3f9a", "farm-token-77c1");
+    let (tenants, cluster) = with_tenants(
+        "tokens",
+        &format!(
+            "artists {}\nfarm {} batch-only\n",
+            token_hash(a),
+            token_hash(b)
+        ),
+    );
     let url = cluster.orchestrator.url.clone();
     let rt = runtime();
     rt.block_on(async {
@@ -454,26 +459,15 @@ fn a_batch_storm_leaves_every_interactive_edit_served() {
 
 #[test]
 fn a_tenant_at_its_limit_does_not_stop_another() {
-    let d = dir("limits");
-    let tenants = d.join("tenants");
     let (ci, artists) = ("ci-token-0d2e", "artists-token-9b44");
-    std::fs::write(
-        &tenants,
-        format!(
+    let (_, cluster) = with_tenants(
+        "limits",
+        &format!(
             "ci {} max-concurrent=1\nartists {}\n",
             token_hash(ci),
             token_hash(artists)
         ),
-    )
-    .unwrap();
-    let cluster = Cluster::start(
-        "limits",
-        Flags {
-            orchestrator: vec!["--tenants".into(), tenants.display().to_string()],
-            ..Flags::default()
-        },
-    )
-    .unwrap();
+    );
     let url = cluster.orchestrator.url.clone();
     let rt = runtime();
     rt.block_on(async {
