@@ -73,13 +73,18 @@ fn grpcio_reflection_lists_every_service_and_the_orchestrators_methods() {
         ("RenderSketch", "RenderSketchRequest", "Sketch"),
         ("Import", "ImportRequest", "ImportResponse"),
         ("ApplySequence", "SequenceStep", "SequenceResult"),
+        ("GenerateStream", "GenerateRequest", "EditEvent"),
+        ("EditStream", "EditRequest", "EditEvent"),
     ] {
         let m = method(name);
         assert_eq!(m["input"], format!("meshpad.v1.{input}"), "{m}");
         assert_eq!(m["output"], format!("meshpad.v1.{output}"), "{m}");
-        let streams = name == "ApplySequence";
-        assert_eq!(m["client_streaming"], streams, "{m}");
-        assert_eq!(m["server_streaming"], streams, "{m}");
+        assert_eq!(m["client_streaming"], name == "ApplySequence", "{m}");
+        assert_eq!(
+            m["server_streaming"],
+            ["ApplySequence", "GenerateStream", "EditStream"].contains(&name),
+            "{m}"
+        );
     }
-    assert_eq!(methods.len(), 7, "{methods:?}");
+    assert_eq!(methods.len(), 9, "{methods:?}");
 }
