@@ -21,4 +21,5 @@ pub mod serve;
 pub mod sketch;
 pub mod split;
 pub mod stats;
+pub mod stream;
 pub mod tokenize;
