@@ -5,7 +5,8 @@
 //! was drawn, both in one call), add and delete with an explicit stroke split, import, and
 //! sequences of edits; image input through edge detection ([`input::SketchKind::Image`]);
 //! the shipped recipe ([`GenerationSettings`], [`recipe`]: candidates, sampling, reranking by
-//! how each candidate's render matches the sketch, [`rerank`]; decoding held to the region the
+//! how each candidate's render matches the sketch and how near it lies to the training shapes
+//! whose sketches match it, [`rerank`], [`prior`]; decoding held to the region the
 //! sketch encloses, [`constraint`]); the two frames of a request ([`frame`]: the models see a normalised,
 //! quantized copy, results come back in the client's frame with every kept face bit for bit,
 //! [`assemble`]); the preview of a generation while it runs ([`preview`]: the leading

@@ -1,8 +1,9 @@
 //! The shipped generation recipe (MeshPad's inference as the pilot measured it): for every
 //! job, `candidates` sequences are sampled with distinct seeds, each valid candidate is merged
 //! with the kept mesh, rendered in the job's view and compared with the input strokes
-//! ([`SketchMatch`]: stroke Chamfer, stroke precision and recall, silhouette overlap), and the
-//! best under the settings' [`Rerank`] rule is chosen. Every operation that adds geometry, and
+//! ([`SketchMatch`]: stroke Chamfer, stroke precision and recall, silhouette overlap) and, in
+//! 3D, with the job's neighbours from the shape prior ([`crate::prior`]), and the best under
+//! the settings' [`Rerank`] rule is chosen. Every operation that adds geometry, and
 //! the evaluation, goes through [`generate_jobs`].
 
 use meshpad_engine::{CancelToken, DecodeStats, FinishReason};

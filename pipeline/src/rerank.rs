@@ -1,12 +1,13 @@
 //! Reranking: how a candidate's render matches the input sketch, with the candidate's own
-//! edge counts ([`SketchMatch`]), and the rules that choose one candidate by it ([`Rerank`]),
-//! among them a linear score fitted on candidate pools ([`learned_score`]).
+//! edge counts and its 3D distance to the shape prior's neighbours ([`SketchMatch`]), and the
+//! rules that choose one candidate by it ([`Rerank`]), among them a linear score fitted on
+//! candidate pools ([`learned_score`]).
 //!
-//! The shipped rule is the stroke Chamfer: among a request's candidates it orders them by 3D
-//! quality better than the silhouette (the region the strokes enclose, against the render's
-//! coverage), stroke precision and recall, or a blend, on the validation split
-//! (docs/performance.md). The other rules stay so that every evaluation compares them on its
-//! own candidates (`meshpad eval`'s `rerank` section).
+//! The shipped rule is the neighbours' ([`Rerank::Neighbours`]): on the validation split it
+//! keeps a candidate within 1 of the oracle of the same candidates, where the stroke Chamfer,
+//! the best of the render-only rules and its fallback, is 20 farther (docs/performance.md). The
+//! other rules stay so that every evaluation compares them on its own candidates
+//! (`meshpad eval`'s `rerank` section).
 
 use meshpad_mesh::metrics::edge_stats;
 use meshpad_mesh::QuantizedMesh;
