@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 use meshpad_api::{convert, pb};
 use meshpad_e2e::{orchestrator, repo, runtime, Cluster, Flags};
 use meshpad_engine::{CancelToken, CpuBackend};
-use meshpad_pipeline::local::{default_models_dir, load_addition, load_deletion};
+use meshpad_pipeline::local::{default_models_dir, load_addition, load_deletion, load_prior};
 use meshpad_pipeline::{LocalAdder, LocalDeleter, Options, Pipeline};
 use meshpad_sketch::{edge_map, shapes, Bitmap, Camera, CpuRenderer, Renderer, StrokeSet, View};
 
@@ -159,7 +159,8 @@ fn main() -> anyhow::Result<()> {
     let pipeline = Pipeline::new(
         Arc::new(LocalDeleter::new(load_deletion(&models, be.clone())?)),
         Arc::new(LocalAdder::new(load_addition(&models, be)?, 32)),
-    )?;
+    )?
+    .with_prior(load_prior(&models)?);
     for &c in &levels {
         let (ms, wall) = run_parallel(n, c, |i| {
             let o = Options {
