@@ -12,7 +12,7 @@ use meshpad_api::{convert, pb, status};
 use meshpad_e2e::{health, metrics, orchestrator, repo, runtime, Cluster, Flags};
 use meshpad_engine::{CancelToken, CpuBackend, SamplingParams};
 use meshpad_mesh::QuantizedMesh;
-use meshpad_pipeline::local::{default_models_dir, load_addition, load_deletion};
+use meshpad_pipeline::local::{default_models_dir, load_addition, load_deletion, load_prior};
 use meshpad_pipeline::{input, LocalAdder, LocalDeleter, Options, Pipeline};
 use meshpad_sketch::{edge_map, shapes, Bitmap, Camera, CpuRenderer, Renderer, StrokeSet, View};
 use tonic::Code;
@@ -115,6 +115,7 @@ fn local_pipeline() -> Pipeline {
         Arc::new(LocalAdder::new(load_addition(&models, be).unwrap(), 32)),
     )
     .unwrap()
+    .with_prior(load_prior(&models).unwrap())
 }
 
 #[test]
