@@ -27,7 +27,7 @@ use meshpad_engine::{
 };
 use meshpad_mesh::Mesh;
 use meshpad_pipeline::input::{parse_view, SketchKind};
-use meshpad_pipeline::local::DEFAULT_MAX_BATCH;
+use meshpad_pipeline::local::{load_prior, DEFAULT_MAX_BATCH};
 use meshpad_pipeline::models::FaceEvent;
 use meshpad_pipeline::{
     AddRequest, Added, Adder, EditOutcome, LocalAdder, LocalDeleter, ModelError, Options, Pipeline,
@@ -205,6 +205,8 @@ pub fn measure<B: Backend + Send + Sync>(
 where
     AdditionModel<B>: Send + Sync,
 {
+    // The shape prior shipped beside the models, which the shipped reranking reads.
+    let prior = load_prior(deletion_dir.parent().unwrap_or(Path::new(".")))?;
     let pipeline = |share: bool| -> anyhow::Result<(Pipeline, Arc<Recording<B>>)> {
         let adder = Arc::new(Recording {
             inner: LocalAdder::new(Arc::clone(model), DEFAULT_MAX_BATCH).with_prefix_sharing(share),
@@ -213,7 +215,8 @@ where
         let deletion = DeletionModel::load(deletion_dir, Arc::clone(backend))
             .with_context(|| format!("loading {}", deletion_dir.display()))?;
         let deleter = LocalDeleter::new(deletion);
-        let p = Pipeline::new(Arc::new(deleter), Arc::clone(&adder) as Arc<dyn Adder>)?;
+        let p = Pipeline::new(Arc::new(deleter), Arc::clone(&adder) as Arc<dyn Adder>)?
+            .with_prior(prior.clone());
         Ok((p, adder))
     };
     let shared = pipeline(true)?;
