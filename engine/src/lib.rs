@@ -61,7 +61,7 @@ pub use decode::constraint::{Constraint, CoordinateConstraint, CoordinateMask};
 pub use decode::generate::{generate, CancelToken, Generation};
 pub use decode::grammar::{Face, FinishReason};
 pub use decode::queue::{
-    decode_all, BatchOptions, DecodeStats, Decoded, Occupancy, OCCUPANCY_BINS,
+    decode_all, decode_groups, BatchOptions, DecodeStats, Decoded, Group, Occupancy, OCCUPANCY_BINS,
 };
 pub use decode::sampling::SamplingParams;
 pub use error::{DecodeError, LoadError};

@@ -9,8 +9,9 @@ use meshpad_engine::config::{Config, RawConfig};
 use meshpad_engine::random::write_random_model;
 use meshpad_engine::weights::WeightDtype;
 use meshpad_engine::{
-    generate, AdditionModel, AdditionRequest, CancelToken, CpuBackend, DecodeBatch, DecodeError,
-    DeletionModel, FinishReason, LoadError, ModelType, SamplingParams, VertexCounts, ViewAngles,
+    decode_groups, generate, AdditionModel, AdditionRequest, CancelToken, CpuBackend, DecodeBatch,
+    DecodeError, Decoded, DeletionModel, FinishReason, Group, LoadError, ModelType, SamplingParams,
+    VertexCounts, ViewAngles,
 };
 use meshpad_mesh::tokenizer::{detokenize, SPLIT};
 use safetensors::SafeTensors;
@@ -492,4 +493,77 @@ fn deletion_beyond_the_context_runs_in_windows() {
     let cap = (max - 2) / 3;
     assert_eq!(p[..cap], predict(&long[..3 * cap])[..]);
     assert_eq!(p[cap..], predict(&long[3 * (cap - 2)..])[2..]);
+}
+
+#[test]
+fn a_group_ends_once_enough_members_finished_and_the_rest_are_dropped() {
+    let dir = model_dir(ModelType::Addition, WeightDtype::F32);
+    let model = addition(dir.path());
+    // Group 0: six seeds of which three must finish; group 1: two that must both finish.
+    let groups = [
+        Group {
+            members: 6,
+            enough: 3,
+        },
+        Group::every(2),
+    ];
+    let seeds: Vec<u64> = (20..28).collect();
+    let alone: Vec<Vec<u16>> = seeds
+        .iter()
+        .map(|&s| {
+            generate(&model, &request(s, true), &CancelToken::new(), |_| {})
+                .unwrap()
+                .tokens
+        })
+        .collect();
+    let (out, stats) = decode_groups(
+        &model,
+        &groups,
+        |i| request(seeds[i], true),
+        8,
+        &CancelToken::new(),
+        |_, _| {},
+    );
+    // A member's tokens do not depend on its group: the finished ones decoded what they
+    // decode alone, the dropped ones a beginning of it.
+    for (i, d) in out.iter().enumerate() {
+        assert!(d.error.is_none());
+        assert_eq!(d.finish.is_some(), !d.dropped, "member {i}");
+        if d.dropped {
+            assert!(alone[i].starts_with(&d.tokens), "member {i}");
+        } else {
+            assert_eq!(d.tokens, alone[i], "member {i}");
+        }
+    }
+    let first = &out[..6];
+    let finished: Vec<&Decoded> = first.iter().filter(|d| !d.dropped).collect();
+    assert!(finished.len() >= 3, "{} finished", finished.len());
+    assert!(out[6..].iter().all(|d| !d.dropped));
+    // Never more than `enough` of group 0 live in one step.
+    for step in 0..stats.steps {
+        let live = first.iter().filter(|d| d.steps.contains(&step)).count();
+        assert!(live <= 3, "{live} live at step {step}");
+    }
+    // The group ended at the step its third member finished: the started members it dropped
+    // were live until then, and no member finished later.
+    let end = finished.iter().map(|d| d.steps.end).max().unwrap();
+    let mut ends: Vec<usize> = finished.iter().map(|d| d.steps.end).collect();
+    ends.sort_unstable();
+    assert_eq!(ends[2], end);
+    for d in first.iter().filter(|d| d.dropped && !d.steps.is_empty()) {
+        assert_eq!(d.steps.end, end);
+    }
+    // With every member needed, groups change nothing.
+    let (all, _) = decode_groups(
+        &model,
+        &[Group::every(8)],
+        |i| request(seeds[i], true),
+        8,
+        &CancelToken::new(),
+        |_, _| {},
+    );
+    for (d, a) in all.iter().zip(&alone) {
+        assert!(!d.dropped);
+        assert_eq!(&d.tokens, a);
+    }
 }

@@ -98,6 +98,11 @@ pub struct SampleRecord {
     pub valid_candidates: usize,
     /// Index of the chosen candidate.
     pub chosen: Option<usize>,
+    /// Decode steps from the sample's first candidate joining the batch to its end (what its
+    /// decoding would take alone, in steps; [`meshpad_pipeline::Outcome::steps`]).
+    pub decode_steps: usize,
+    /// Tokens its candidates decoded, dropped ones included.
+    pub decode_tokens: usize,
     /// CD of the chosen output.
     pub cd_1e3: Option<f64>,
     /// CD of candidate 0.

@@ -37,6 +37,12 @@ pub struct CandidateRecord {
     /// Mean 3D Chamfer x1e-3 to the shape prior's neighbours of the sample (`None` without
     /// them), what [`Rerank::Neighbours`] reads.
     pub neighbour_cd_1e3: Option<f64>,
+    /// Tokens decoded (of a dropped candidate, until it was dropped).
+    pub tokens: usize,
+    /// Dropped unfinished: the request had enough finished candidates first (spare seeds).
+    pub dropped: bool,
+    /// Decode steps it took part in.
+    pub steps: usize,
 }
 
 impl CandidateRecord {
@@ -54,6 +60,20 @@ impl CandidateRecord {
             boundary_edge_ratio: sketch.map(|s| s.boundary_edge_ratio),
             non_manifold_edges: sketch.map(|s| s.non_manifold_edges),
             neighbour_cd_1e3: sketch.and_then(|s| s.neighbour_cd_1e3),
+            tokens: 0,
+            dropped: false,
+            steps: 0,
+        }
+    }
+
+    /// The same record with what decoding it took: `tokens` in `steps`, and whether it was
+    /// dropped.
+    pub fn decoded(self, tokens: usize, steps: usize, dropped: bool) -> Self {
+        CandidateRecord {
+            tokens,
+            steps,
+            dropped,
+            ..self
         }
     }
 

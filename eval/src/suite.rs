@@ -500,7 +500,7 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
     timings.generation_s = t.elapsed().as_secs_f64();
     progress(&format!(
         "generation: {} sequences, {:.0} tokens/s ({:.1} s)",
-        jobs.len() * cfg.settings.candidates,
+        jobs.len() * cfg.settings.seeds(),
         gen_stats.tokens_per_s(),
         timings.generation_s
     ));
@@ -509,6 +509,7 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
         let none = Outcome {
             candidates: Vec::new(),
             chosen: None,
+            steps: 0,
         };
         (vec![none; jobs.len()], DecodeStats::default())
     } else {
@@ -560,19 +561,21 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
 
     // Metrics.
     let t = Instant::now();
-    let candidate_records: Vec<Vec<CandidateRecord>> = items
-        .par_iter()
-        .zip(&gen)
-        .map(|(it, o)| {
-            o.candidates
-                .iter()
-                .map(|c| {
-                    let faces = c.added.as_ref().map_or(0, |m| m.faces().len());
-                    CandidateRecord::new(cd(c.added.as_ref(), &it.target), faces, c.sketch)
-                })
-                .collect()
-        })
-        .collect();
+    let candidate_records: Vec<Vec<CandidateRecord>> =
+        items
+            .par_iter()
+            .zip(&gen)
+            .map(|(it, o)| {
+                o.candidates
+                    .iter()
+                    .map(|c| {
+                        let faces = c.added.as_ref().map_or(0, |m| m.faces().len());
+                        CandidateRecord::new(cd(c.added.as_ref(), &it.target), faces, c.sketch)
+                            .decoded(c.tokens.len(), c.steps, c.dropped)
+                    })
+                    .collect()
+            })
+            .collect();
     let rerank = study(&candidate_records, cfg.settings.rerank);
     let per_item: Vec<[Option<f64>; 4]> = items
         .par_iter()
@@ -649,6 +652,8 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
             faces: best_added(&gen[i]).map_or(0, |m| m.faces().len()),
             valid_candidates: gen[i].candidates.iter().filter(|c| c.is_valid()).count(),
             chosen: gen[i].chosen,
+            decode_steps: gen[i].steps,
+            decode_tokens: gen[i].candidates.iter().map(|c| c.tokens.len()).sum(),
             cd_1e3: c,
             cd_1e3_single: c1,
             cd_1e3_no_spec: cn,

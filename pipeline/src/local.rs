@@ -5,8 +5,8 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, PoisonError};
 
 use meshpad_engine::{
-    decode_all, AdditionModel, AdditionRequest, Backend, BatchOptions, CancelToken, DeletionModel,
-    DeletionRule, PartRule, RuleKind, ViewAngles,
+    decode_groups, AdditionModel, AdditionRequest, Backend, BatchOptions, CancelToken,
+    DeletionModel, DeletionRule, Group, PartRule, RuleKind, ViewAngles,
 };
 use meshpad_mesh::tokenizer;
 use meshpad_sketch::{mesh_vertex_features, Camera};
@@ -239,9 +239,17 @@ where
                 )
             })
             .collect();
-        let (decoded, stats) = decode_all(
+        // A request's candidates are one group: it is done when `enough` of them are.
+        let groups: Vec<Group> = requests
+            .iter()
+            .map(|r| Group {
+                members: r.candidates.len(),
+                enough: r.enough,
+            })
+            .collect();
+        let (decoded, stats) = decode_groups(
             &self.model,
-            index.len(),
+            &groups,
             |i| {
                 let (r, c) = index[i];
                 let req = &requests[r];
@@ -281,9 +289,20 @@ where
             .iter()
             .map(|r| Added {
                 candidates: Vec::with_capacity(r.candidates.len()),
+                steps: 0,
                 stats,
             })
             .collect();
+        let mut spans: Vec<Option<std::ops::Range<usize>>> = vec![None; requests.len()];
+        for (d, &(r, _)) in decoded.iter().zip(&index) {
+            if !d.steps.is_empty() {
+                let s = spans[r].get_or_insert(d.steps.clone());
+                *s = s.start.min(d.steps.start)..s.end.max(d.steps.end);
+            }
+        }
+        for (a, s) in out.iter_mut().zip(spans) {
+            a.steps = s.map_or(0, |s| s.len());
+        }
         for (d, &(r, _)) in decoded.into_iter().zip(&index) {
             // A request the engine refuses for every candidate is a malformed request; a
             // single refused candidate among valid ones cannot happen (they share inputs).
@@ -293,6 +312,8 @@ where
             out[r].candidates.push(CandidateTokens {
                 tokens: d.tokens,
                 finish: d.finish,
+                dropped: d.dropped,
+                steps: d.steps.len(),
             });
         }
         Ok(out)

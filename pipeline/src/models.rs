@@ -59,6 +59,11 @@ pub struct AddRequest {
     pub camera: Camera,
     /// One entry per candidate to sample.
     pub candidates: Vec<SamplingParams>,
+    /// Candidates that must finish: at most this many decode at once, the others start in
+    /// order as those finish, and once this many have finished the request is done (the
+    /// others are [`CandidateTokens::dropped`]). `candidates.len()` (or more): every candidate
+    /// runs to its end.
+    pub enough: usize,
     /// Decode one vertex per step with the speculator (else one token per step).
     pub use_speculator: bool,
     /// The face budget of each candidate.
@@ -75,8 +80,13 @@ pub struct AddRequest {
 pub struct CandidateTokens {
     /// The generated body `S_r` (coordinates and `&`).
     pub tokens: Vec<u16>,
-    /// Why decoding stopped; `None` when the model refused this candidate.
+    /// Why decoding stopped; `None` when the model refused this candidate or it was dropped.
     pub finish: Option<FinishReason>,
+    /// Not run to its end: the request had [`AddRequest::enough`] finished candidates first.
+    /// Its tokens are what it decoded until then (nothing when it never started).
+    pub dropped: bool,
+    /// Decode steps it took part in.
+    pub steps: usize,
 }
 
 /// The candidates of one [`AddRequest`], in request order, with decoding totals.
@@ -84,6 +94,9 @@ pub struct CandidateTokens {
 pub struct Added {
     /// One per requested candidate.
     pub candidates: Vec<CandidateTokens>,
+    /// Decode steps from the first of the request's candidates joining the batch to the
+    /// request's end: its own decoding time in steps, whatever else shared the batch.
+    pub steps: usize,
     /// Tokens, steps and time of decoding: the totals of the whole batch the request was
     /// decoded in (every request of one [`Adder::add_batch`] call carries the same).
     pub stats: DecodeStats,

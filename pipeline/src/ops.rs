@@ -110,7 +110,8 @@ pub struct Stats {
     pub added_px: usize,
     /// Tokens generated over all candidates.
     pub tokens: usize,
-    /// Candidates sampled (0 when nothing was added).
+    /// Candidates run to their ends and scored (0 when nothing was added); with spare seeds,
+    /// those dropped unfinished are not counted.
     pub candidates: usize,
     /// Candidates that decoded to a mesh.
     pub valid_candidates: usize,
@@ -655,7 +656,7 @@ impl Pipeline {
                 candidates: settings.candidates,
             })?;
             stats.tokens = decode.tokens;
-            stats.candidates = outcome.candidates.len();
+            stats.candidates = outcome.candidates.iter().filter(|c| !c.dropped).count();
             stats.valid_candidates = outcome.candidates.iter().filter(|c| c.is_valid()).count();
             stats.chosen = outcome.chosen;
             stats.first_face_ms =

@@ -75,10 +75,14 @@ impl Job {
 pub struct Candidate {
     /// Generated tokens.
     pub tokens: Vec<u16>,
-    /// Why decoding stopped (`None`: the model refused the request).
+    /// Why decoding stopped (`None`: the model refused the request, or it was dropped).
     pub finish: Option<FinishReason>,
+    /// Not run to its end ([`CandidateTokens::dropped`]): never scored nor chosen.
+    pub dropped: bool,
+    /// Decode steps it took part in.
+    pub steps: usize,
     /// The generated part `M_r`, `None` when the tokens do not decode to a non-empty mesh
-    /// (an invalid output).
+    /// (an invalid output) or the candidate was dropped.
     pub added: Option<QuantizedMesh>,
     /// `merge(M_k, added)`, `None` when invalid.
     pub merged: Option<QuantizedMesh>,
@@ -103,10 +107,14 @@ impl Candidate {
 /// The candidates of one job and the one chosen.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Outcome {
-    /// In seed order: candidate 0 is what a one-candidate request gives.
+    /// In seed order: candidate 0 is what a one-candidate request gives. With spare seeds
+    /// ([`GenerationSettings::spare_candidates`]) the dropped ones are here too.
     pub candidates: Vec<Candidate>,
     /// Index of the valid candidate closest to the sketch; `None` when none is valid.
     pub chosen: Option<usize>,
+    /// Decode steps the job's candidates took from the first joining to the job's end
+    /// ([`crate::models::Added::steps`]).
+    pub steps: usize,
 }
 
 impl Outcome {
@@ -127,9 +135,10 @@ pub fn add_request(job: &Job, settings: &GenerationSettings) -> AddRequest {
         kept: job.kept.clone(),
         strokes: job.strokes.clone(),
         camera: job.camera,
-        candidates: (0..settings.candidates)
+        candidates: (0..settings.seeds())
             .map(|c| settings.sampling(job.seed, c))
             .collect(),
+        enough: settings.candidates,
         use_speculator: settings.use_speculator,
         max_faces: settings.max_faces,
         // An addition is only asked for with non-empty new strokes (paper Sec. 3.1), so an
@@ -169,7 +178,12 @@ pub fn generate_jobs(
     let outcomes = jobs
         .par_iter()
         .zip(added.into_par_iter())
-        .map(|(job, a)| rerank(job, a.candidates, size, settings.rerank))
+        .map(|(job, a)| {
+            rerank(job, a.candidates, size, settings.rerank).map(|o| Outcome {
+                steps: a.steps,
+                ..o
+            })
+        })
         .collect::<Result<Vec<_>, _>>()?;
     Ok((outcomes, stats))
 }
@@ -185,9 +199,10 @@ pub fn rerank(
     let candidates = candidates
         .into_iter()
         .map(|d| {
+            // A dropped candidate's tokens end mid-mesh: it is no candidate.
             let added = tokenizer::detokenize(&d.tokens)
                 .ok()
-                .filter(|m| !m.is_empty());
+                .filter(|m| !m.is_empty() && !d.dropped);
             let merged = added.as_ref().map(|a| ops::merge(&job.kept, a));
             let sketch = merged
                 .as_ref()
@@ -196,6 +211,8 @@ pub fn rerank(
             Ok(Candidate {
                 tokens: d.tokens,
                 finish: d.finish,
+                dropped: d.dropped,
+                steps: d.steps,
                 added,
                 merged,
                 sketch,
@@ -204,5 +221,9 @@ pub fn rerank(
         .collect::<Result<Vec<_>, PipelineError>>()?;
     let scores: Vec<Option<SketchMatch>> = candidates.iter().map(|c| c.sketch).collect();
     let chosen = rule.choose(&scores);
-    Ok(Outcome { candidates, chosen })
+    Ok(Outcome {
+        candidates,
+        chosen,
+        steps: 0,
+    })
 }

@@ -19,6 +19,11 @@ pub struct GenerationSettings {
     /// (2D Chamfer of edge maps, see [`meshpad_sketch::distance::SketchDistance`]) is returned. 1
     /// disables reranking.
     pub candidates: usize,
+    /// Spare seeds sampled beyond `candidates` when there are several: at most `candidates`
+    /// decode at once, a spare starts where a candidate finishes, and the request ends once
+    /// `candidates` have finished (the rest are dropped). 0: the `candidates` seeds run to
+    /// their ends. One candidate is a single sample and takes no spares.
+    pub spare_candidates: usize,
     /// Sampling temperature (0: greedy, every candidate identical).
     pub temperature: f32,
     /// Top-k filter (0: off).
@@ -65,6 +70,11 @@ impl GenerationSettings {
     pub const fn shipped_default() -> Self {
         Self {
             candidates: 8,
+            // On the val split (100 samples, paired), 8 spares end a request in 21% fewer
+            // decode steps but give CD +2.9 (95% interval -0.0..+5.7): the short candidates
+            // finish first and the long ones sometimes win. On a CPU, whose decode step costs
+            // about its rows, the request also takes 1.2x the wall time (29% more rows).
+            spare_candidates: 0,
             temperature: 0.8,
             top_k: 8,
             top_p: 1.0,
@@ -109,6 +119,23 @@ impl GenerationSettings {
         Self { rerank, ..self }
     }
 
+    /// The same settings with `spare` spare seeds ([`Self::spare_candidates`]).
+    pub fn with_spare_candidates(self, spare_candidates: usize) -> Self {
+        Self {
+            spare_candidates,
+            ..self
+        }
+    }
+
+    /// Seeds a request samples: `candidates`, and the spares when there are several.
+    pub fn seeds(&self) -> usize {
+        if self.candidates > 1 {
+            self.candidates + self.spare_candidates
+        } else {
+            self.candidates
+        }
+    }
+
     /// The same settings with a face budget of `max_faces`.
     pub fn with_max_faces(self, max_faces: usize) -> Self {
         Self { max_faces, ..self }
@@ -137,6 +164,9 @@ impl GenerationSettings {
         let bad = |name, reason: &str| PipelineError::invalid(name, reason);
         if self.candidates == 0 || self.candidates > 256 {
             return Err(bad("candidates", "must lie in 1..=256"));
+        }
+        if self.spare_candidates > 256 {
+            return Err(bad("spare_candidates", "must lie in 0..=256"));
         }
         if !(self.temperature.is_finite() && self.temperature >= 0.0) {
             return Err(bad("temperature", "must be a finite number >= 0"));

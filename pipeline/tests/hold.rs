@@ -27,6 +27,7 @@ fn request(strokes: StrokeSet, camera: Camera, hold: SketchHold, speculator: boo
         max_faces: 120,
         min_new_tokens: 9,
         hold,
+        enough: 3,
     }
 }
 

@@ -3,11 +3,15 @@
 //! ```sh
 //! cargo build --release --workspace --bins --examples
 //! target/release/examples/edit_latency --requests 16 --concurrency 1,8
+//! target/release/examples/edit_latency --edit sphere-draw --requests 5 --concurrency 1
 //! ```
 //!
-//! Each request is one Edit of the generated chair (erase the backrest, draw an armrest),
-//! request i with seed i, the same list both ways; prints p50/p99/max and throughput per
-//! concurrency level as a table and one JSON line per level.
+//! Each request is one Edit, request i with seed i, the same list both ways: of the generated
+//! chair (erase the backrest, draw an armrest; `--edit chair`, the default), or of Debian
+//! assimp-testmodels' `STL/sphereWithHole.stl` (`--edit sphere-draw`: 285 kept faces, a
+//! rectangle's outline drawn on the pipeline's render in view top-front, as `meshpad bench
+//! --requests` and `docs/measure/real-file-edits.sh` draw it). Prints p50/p99/max and
+//! throughput per concurrency level as a table and one JSON line per level.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
@@ -75,6 +79,20 @@ fn main() -> anyhow::Result<()> {
         .split(',')
         .map(str::parse)
         .collect::<Result<_, _>>()?;
+    let which = arg("--edit", "chair");
+    if which != "chair" && which != "sphere-draw" {
+        anyhow::bail!("--edit is chair or sphere-draw, not {which:?}");
+    }
+    let models = default_models_dir();
+    let be = Arc::new(CpuBackend::new(0));
+    let pipeline = Pipeline::new(
+        Arc::new(LocalDeleter::new(load_deletion(&models, be.clone())?)),
+        Arc::new(LocalAdder::new(load_addition(&models, be)?, 32)),
+    )?
+    .with_prior(load_prior(&models)?);
+    if which == "sphere-draw" {
+        return sphere_draw(&pipeline, n, &levels);
+    }
     let camera = Camera::view(View::TopFrontLeft);
     let view = Some(convert::view(&camera));
     let chair = std::fs::read(repo().join("examples/sketches/chair.png"))?;
@@ -154,13 +172,6 @@ fn main() -> anyhow::Result<()> {
     }
     drop(cluster);
 
-    let models = default_models_dir();
-    let be = Arc::new(CpuBackend::new(0));
-    let pipeline = Pipeline::new(
-        Arc::new(LocalDeleter::new(load_deletion(&models, be.clone())?)),
-        Arc::new(LocalAdder::new(load_addition(&models, be)?, 32)),
-    )?
-    .with_prior(load_prior(&models)?);
     for &c in &levels {
         let (ms, wall) = run_parallel(n, c, |i| {
             let o = Options {
@@ -178,6 +189,99 @@ fn main() -> anyhow::Result<()> {
                     &mut |_| {},
                 )
                 .expect("edit in process");
+        });
+        report("in-process", c, ms, wall);
+    }
+    Ok(())
+}
+
+/// The draw on `STL/sphereWithHole.stl`: through the services, then in process.
+fn sphere_draw(pipeline: &Pipeline, n: usize, levels: &[usize]) -> anyhow::Result<()> {
+    let dir = std::env::var_os("MESHPAD_ASSIMP_MODELS")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| "/usr/share/assimp/models".into());
+    let file = dir.join("STL/sphereWithHole.stl");
+    let bytes = std::fs::read(&file).map_err(|e| {
+        anyhow::anyhow!(
+            "{}: {e} (apt-get install assimp-testmodels)",
+            file.display()
+        )
+    })?;
+    let mesh =
+        meshpad_pipeline::input::mesh_from_file(&bytes, meshpad_mesh::io::Format::Stl, "mesh")?;
+    let camera = Camera::view(View::TopFront);
+    let size = pipeline.image_size();
+    let old = pipeline.render_sketch(&mesh, camera)?;
+    let s = f64::from(size);
+    let (x0, x1) = ((s * 0.70) as i64, (s * 0.92) as i64);
+    let (y0, y1) = ((s * 0.15) as i64, (s * 0.55) as i64);
+    let mut rect = Bitmap::new(size, size);
+    for x in x0..=x1 {
+        rect.set(x, y0, true);
+        rect.set(x, y1, true);
+    }
+    for y in y0..=y1 {
+        rect.set(x0, y, true);
+        rect.set(x1, y, true);
+    }
+    let new = old.or(&rect)?;
+    let png = |b: &Bitmap| StrokeSet::keep_only(b.clone()).to_png();
+    let view = Some(convert::view(&camera));
+    let request = |seed: u64| pb::EditRequest {
+        mesh: Some(convert::mesh_pb(&mesh)),
+        view,
+        old_sketch: png(&old),
+        new_sketch: png(&new),
+        sampling: Some(pb::Sampling {
+            seed,
+            candidates: None,
+            max_faces: None,
+        }),
+        output: None,
+        deletion_rule: None,
+    };
+    let cluster = Cluster::start(
+        "edit-latency-sphere",
+        Flags {
+            threads: Some(0),
+            ..Flags::default()
+        },
+    )?;
+    let rt = runtime();
+    let url = cluster.orchestrator.url.clone();
+    for &c in levels {
+        let client = rt.block_on(orchestrator(&url))?;
+        // One call first so the services' first-touch costs are not in the figures.
+        rt.block_on(client.clone().edit(request(0)))?;
+        let (ms, wall) = run_parallel(n, c, |i| {
+            let mut client = client.clone();
+            rt.block_on(client.edit(request(i as u64)))
+                .expect("edit over gRPC");
+        });
+        report("services", c, ms, wall);
+    }
+    drop(cluster);
+    for &c in levels {
+        let edit = |seed: u64| {
+            let o = Options {
+                seed,
+                ..Options::default()
+            };
+            pipeline
+                .edit(
+                    &mesh,
+                    camera,
+                    &old,
+                    &new,
+                    &o,
+                    &CancelToken::new(),
+                    &mut |_| {},
+                )
+                .expect("edit in process")
+        };
+        edit(0);
+        let (ms, wall) = run_parallel(n, c, |i| {
+            edit(i as u64);
         });
         report("in-process", c, ms, wall);
     }

@@ -384,6 +384,7 @@ fn every_operation_over_grpc() {
             min_new_tokens: 9,
             silhouette_margin_px: None,
             silhouette_faces: false,
+            enough: None,
         };
         let mut events = addition.add_stream(req.clone()).await.unwrap().into_inner();
         let (mut face_events, mut progress, mut done) = (0, 0, None);
@@ -407,11 +408,40 @@ fn every_operation_over_grpc() {
             face_events <= 80,
             "{face_events} faces for a budget of 2 x 40"
         );
-        let unary = addition.add(req).await.unwrap().into_inner();
+        let unary = addition.add(req.clone()).await.unwrap().into_inner();
         assert_eq!(
             unary.candidates, done.candidates,
             "streamed and unary differ"
         );
+        // Spare seeds: four sampled, two needed. The request ends once two have finished;
+        // whichever finished decoded what its seed decodes without spares.
+        let mut spares = req;
+        for seed in [7, 8] {
+            spares
+                .candidates
+                .push(convert::sampling_pb(&SamplingParams {
+                    temperature: 0.8,
+                    top_k: 8,
+                    top_p: 1.0,
+                    seed,
+                }));
+        }
+        spares.enough = Some(2);
+        let sp = addition.add(spares).await.unwrap().into_inner();
+        assert_eq!(sp.candidates.len(), 4);
+        let finished: Vec<usize> = (0..4).filter(|&i| !sp.candidates[i].dropped).collect();
+        assert!(finished.len() >= 2, "{finished:?} finished");
+        for &i in &finished {
+            let c = &sp.candidates[i];
+            assert_ne!(c.finish, pb::FinishReason::Unspecified as i32);
+            assert!(c.steps > 0);
+            if let Some(u) = unary.candidates.get(i) {
+                assert_eq!(c.tokens, u.tokens, "candidate {i}");
+            }
+        }
+        for c in sp.candidates.iter().filter(|c| c.dropped) {
+            assert_eq!(c.finish, pb::FinishReason::Unspecified as i32);
+        }
 
         // Metrics in TGI's and vLLM's style; the orchestrator's carry the caller's tenant
         // (anonymous: this cluster authenticates no one) and priority.
@@ -638,6 +668,7 @@ fn bad_inputs_get_precise_statuses_and_the_servers_stay_up() {
             min_new_tokens: 0,
             silhouette_margin_px: None,
             silhouette_faces: false,
+            enough: None,
         };
         let s = addition.add(areq.clone()).await.unwrap_err();
         assert_eq!(

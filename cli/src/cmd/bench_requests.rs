@@ -12,7 +12,9 @@
 //! Each round decodes the batch-8 measure of `meshpad bench` once, then runs every request
 //! through two in-process pipelines over the same models: one whose candidates prefill their
 //! shared prefix once (the shipped adder) and one where each candidate prefills its own
-//! copy (the order alternates between rounds). An adder wrapper keeps the engine's totals of
+//! copy, and through a third that shares prefixes but toggles spare seeds (none where the
+//! shipped settings have some, as many as the candidates where they have none; the order
+//! rotates between rounds). An adder wrapper keeps the engine's totals of
 //! each call: prefill, decode steps by the number of sequences live in them, tokens; on the
 //! CPU backend, the thread time spent in attention. Figures are medians over rounds, ratios
 //! the medians of each round's own ratio.
@@ -30,7 +32,8 @@ use meshpad_pipeline::input::{parse_view, SketchKind};
 use meshpad_pipeline::local::{load_prior, DEFAULT_MAX_BATCH};
 use meshpad_pipeline::models::FaceEvent;
 use meshpad_pipeline::{
-    AddRequest, Added, Adder, EditOutcome, LocalAdder, LocalDeleter, ModelError, Options, Pipeline,
+    AddRequest, Added, Adder, EditOutcome, GenerationSettings, LocalAdder, LocalDeleter,
+    ModelError, Options, Pipeline,
 };
 use meshpad_sketch::{Bitmap, Camera, StrokeSet};
 use serde_json::{json, Value};
@@ -221,6 +224,19 @@ where
     };
     let shared = pipeline(true)?;
     let own = pipeline(false)?;
+    let shipped = GenerationSettings::shipped_default();
+    let toggled_spares = if shipped.spare_candidates > 0 {
+        0
+    } else {
+        shipped.candidates
+    };
+    let toggled = {
+        let (p, rec) = pipeline(true)?;
+        (
+            p.with_settings(shipped.with_spare_candidates(toggled_spares)),
+            rec,
+        )
+    };
     let reqs = requests(&shared.0, Path::new("."))?;
     let sample =
         |(p, rec): &(Pipeline, Arc<Recording<B>>), r: &Request| -> anyhow::Result<Sample> {
@@ -251,17 +267,14 @@ where
         sample(&shared, r)?;
     }
     let mut b8 = Vec::with_capacity(rounds);
-    let mut runs: Vec<(Vec<Sample>, Vec<Sample>)> =
-        reqs.iter().map(|_| Default::default()).collect();
+    let mut runs: Vec<[Vec<Sample>; 3]> = reqs.iter().map(|_| Default::default()).collect();
+    let variants = [&shared, &own, &toggled];
     for round in 0..rounds {
         b8.push(decode_rate(batch8, 8, true, tokens)?);
-        for (r, (s, o)) in reqs.iter().zip(&mut runs) {
-            if round % 2 == 0 {
-                s.push(sample(&shared, r)?);
-                o.push(sample(&own, r)?);
-            } else {
-                o.push(sample(&own, r)?);
-                s.push(sample(&shared, r)?);
+        for (r, samples) in reqs.iter().zip(&mut runs) {
+            for k in 0..3 {
+                let v = (round + k) % 3;
+                samples[v].push(sample(variants[v], r)?);
             }
         }
     }
@@ -271,8 +284,10 @@ where
         "request_batch8_tokens_per_s".into(),
         json!(round2(median(b8.clone()))),
     );
-    for (r, (s, o)) in reqs.iter().zip(&runs) {
-        out.insert(r.name.into(), report(r, s, o, &b8, threads));
+    for (r, [s, o, t]) in reqs.iter().zip(&runs) {
+        let mut v = report(r, s, o, &b8, threads);
+        v["toggled_spares"] = toggled_report(toggled_spares, s, t, &b8);
+        out.insert(r.name.into(), v);
     }
     Ok(Value::Object(out))
 }
@@ -354,6 +369,30 @@ fn report(r: &Request, s: &[Sample], o: &[Sample], b8: &[f64], threads: usize) -
         })));
     }
     v
+}
+
+/// The requests through the pipeline with spare seeds toggled (`t`) beside the shipped one
+/// (`s`), from the same rounds.
+fn toggled_report(spares: usize, s: &[Sample], t: &[Sample], b8: &[f64]) -> Value {
+    let med = |xs: &[Sample], f: &dyn Fn(&Sample) -> f64| median(xs.iter().map(f).collect());
+    let first = &t[0];
+    let tokens = first.stats.tokens as f64;
+    json!({
+        "spare_candidates": spares,
+        "candidates_scored": first.result.stats.candidates,
+        "faces_added": first.result.stats.faces_added,
+        "tokens": first.stats.tokens,
+        "decode_steps": first.stats.steps,
+        "same_result_every_round": t.iter().all(|x| x.result.mesh == first.result.mesh),
+        "wall_ms": round2(med(t, &|x| x.wall_s) * 1e3),
+        "decode_ms": round2(med(t, &|x| x.decode_s()) * 1e3),
+        "decode_vs_batch8": round2(median(
+            t.iter().zip(b8).map(|(x, &b)| tokens / x.decode_s() / b).collect()
+        )),
+        "wall_over_shipped": round2(median(
+            t.iter().zip(s).map(|(a, b)| a.wall_s / b.wall_s).collect()
+        )),
+    })
 }
 
 fn round2(x: f64) -> f64 {

@@ -61,6 +61,10 @@ pub struct Args {
     /// Nucleus filter, 1 for none (default: the shipped settings').
     #[arg(long)]
     pub top_p: Option<f32>,
+    /// Spare seeds beyond the candidates: a request ends once `--candidates` of them have
+    /// finished (default: the shipped settings').
+    #[arg(long, value_name = "N")]
+    pub spare_candidates: Option<usize>,
     /// Reranking rule: stroke-chamfer, silhouette, f-score, chamfer-silhouette or learned
     /// (default: the shipped settings'). The report compares every rule on the run's
     /// candidates anyway.
@@ -141,6 +145,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     if let Some(p) = args.top_p {
         settings.top_p = p;
+    }
+    if let Some(n) = args.spare_candidates {
+        settings = settings.with_spare_candidates(n);
     }
     if let Some(r) = args.rerank {
         settings = settings.with_rerank(r);

@@ -28,6 +28,12 @@ pub struct Decoded {
     pub finish: Option<FinishReason>,
     /// The engine's refusal, or [`DecodeError::Cancelled`].
     pub error: Option<DecodeError>,
+    /// Ended unfinished (or never started) because its [`Group`] had enough finished members;
+    /// `tokens` then hold what it decoded before it left.
+    pub dropped: bool,
+    /// The decode steps of the call it was live in: `steps.start` the first it took part in,
+    /// `steps.end` one past its last (an empty range when it never stepped).
+    pub steps: std::ops::Range<usize>,
 }
 
 /// How [`decode_all`] batches: at most `max_batch` sequences at once, and whether requests
@@ -136,6 +142,66 @@ impl DecodeStats {
 pub fn decode_all<B: Backend>(
     model: &Arc<AdditionModel<B>>,
     count: usize,
+    request: impl FnMut(usize) -> AdditionRequest,
+    options: impl Into<BatchOptions>,
+    cancel: &CancelToken,
+    on_event: impl FnMut(usize, &SeqEvent),
+) -> (Vec<Decoded>, DecodeStats) {
+    decode_groups(
+        model,
+        &[Group::every(count)],
+        request,
+        options,
+        cancel,
+        on_event,
+    )
+}
+
+/// Requests decoded as one unit by [`decode_groups`]: `members` requests, of which the group
+/// needs `enough` to finish. At most `enough` of them decode at once; the others join as
+/// those finish, in order, and once `enough` have finished the group is done: members still
+/// decoding leave the batch and members not started never start, both [`Decoded::dropped`].
+/// A request's candidates are such a group: sampling more seeds than are reranked keeps the
+/// batch full while the slowest candidates would otherwise decode alone, and ends the request
+/// when enough candidates are ready instead of when the longest one is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Group {
+    /// Requests in the group (contiguous in request order).
+    pub members: usize,
+    /// Finished requests that complete the group, at most `members` (a larger number is read
+    /// as `members`).
+    pub enough: usize,
+}
+
+impl Group {
+    /// A group whose every member runs to its end.
+    pub fn every(members: usize) -> Group {
+        Group {
+            members,
+            enough: members,
+        }
+    }
+
+    // At least one, so that a group always has a member decoding until it is done.
+    fn needed(&self) -> usize {
+        self.enough.clamp(1, self.members.max(1))
+    }
+}
+
+#[derive(Debug, Default, Clone, Copy)]
+struct GroupState {
+    live: usize,
+    finished: usize,
+    done: bool,
+}
+
+/// [`decode_all`] over groups of requests (see [`Group`]): request `i` of the flattened order
+/// belongs to the group whose range holds it. Groups that need every member behave exactly as
+/// [`decode_all`]; a member's tokens never depend on its group (only whether it runs to its
+/// end does).
+pub fn decode_groups<B: Backend>(
+    model: &Arc<AdditionModel<B>>,
+    groups: &[Group],
     mut request: impl FnMut(usize) -> AdditionRequest,
     options: impl Into<BatchOptions>,
     cancel: &CancelToken,
@@ -144,6 +210,13 @@ pub fn decode_all<B: Backend>(
     let start = Instant::now();
     let options = options.into();
     let max_batch = options.max_batch.max(1);
+    let group_of: Vec<usize> = groups
+        .iter()
+        .enumerate()
+        .flat_map(|(g, gr)| std::iter::repeat_n(g, gr.members))
+        .collect();
+    let count = group_of.len();
+    let mut state = vec![GroupState::default(); groups.len()];
     let mut out: Vec<Decoded> = vec![Decoded::default(); count];
     let mut stats = DecodeStats::default();
     let mut batch = match DecodeBatch::new(Arc::clone(model), max_batch.min(count).max(1)) {
@@ -158,28 +231,51 @@ pub fn decode_all<B: Backend>(
     };
     batch.set_prefix_sharing(options.share_prefixes);
     let mut live: HashMap<SeqId, usize> = HashMap::new();
-    let mut next = 0;
+    // Requests not started yet, in order; a request waits while its group has `enough` live.
+    let mut pending: std::collections::VecDeque<usize> = (0..count).collect();
     loop {
         if cancel.is_cancelled() {
             for (_, i) in live.drain() {
                 out[i].error = Some(DecodeError::Cancelled);
             }
-            for o in &mut out[next..] {
-                o.error = Some(DecodeError::Cancelled);
+            for i in pending.drain(..) {
+                out[i].error = Some(DecodeError::Cancelled);
             }
             break;
         }
         let joining = Instant::now();
-        while live.len() < max_batch && next < count {
-            match batch.add(&request(next)) {
-                Ok(id) => {
-                    live.insert(id, next);
-                }
-                Err(e) => out[next].error = Some(e),
+        let mut waiting = std::collections::VecDeque::new();
+        while live.len() < max_batch {
+            let Some(i) = pending.pop_front() else { break };
+            let g = group_of[i];
+            let st = &mut state[g];
+            if st.done {
+                out[i].dropped = true;
+                continue;
             }
-            next += 1;
+            if st.live >= groups[g].needed() {
+                waiting.push_back(i);
+                continue;
+            }
+            match batch.add(&request(i)) {
+                Ok(id) => {
+                    live.insert(id, i);
+                    st.live += 1;
+                    out[i].steps = stats.steps..stats.steps;
+                }
+                // A refused request counts as ended, so its group does not wait for it.
+                Err(e) => {
+                    out[i].error = Some(e);
+                    st.finished += 1;
+                }
+            }
+        }
+        while let Some(i) = waiting.pop_back() {
+            pending.push_front(i);
         }
         stats.prefill_seconds += joining.elapsed().as_secs_f64();
+        // Nothing live means nothing waits either: a member waits only while its group has
+        // live members.
         if live.is_empty() {
             break;
         }
@@ -191,6 +287,9 @@ pub fn decode_all<B: Backend>(
             Err(e) => {
                 for (_, i) in live.drain() {
                     out[i].error = Some(e.clone());
+                    let st = &mut state[group_of[i]];
+                    st.live -= 1;
+                    st.finished += 1;
                 }
                 continue;
             }
@@ -204,9 +303,11 @@ pub fn decode_all<B: Backend>(
             // Cannot happen with live sequences; stop rather than spin.
             break;
         }
+        let mut completed = Vec::new();
         for ev in events {
             let Some(&i) = live.get(&ev.id) else { continue };
             let o = &mut out[i];
+            o.steps.end = stats.steps;
             o.tokens.extend_from_slice(ev.tokens());
             stats.tokens += ev.tokens().len();
             if ev.face.is_some() {
@@ -219,6 +320,30 @@ pub fn decode_all<B: Backend>(
             if let Some(f) = ev.finished {
                 o.finish = Some(f);
                 live.remove(&ev.id);
+                let g = group_of[i];
+                let st = &mut state[g];
+                st.live -= 1;
+                st.finished += 1;
+                if !st.done && st.finished >= groups[g].needed() {
+                    st.done = true;
+                    completed.push(g);
+                }
+            }
+        }
+        // Every member that finished in this step counts (a group may end with more than
+        // `enough`); the ones still decoding leave now.
+        for g in completed {
+            let leaving: Vec<(SeqId, usize)> = live
+                .iter()
+                .filter(|(_, &i)| group_of[i] == g)
+                .map(|(&id, &i)| (id, i))
+                .collect();
+            for (id, i) in leaving {
+                live.remove(&id);
+                // The sequence is known to the batch: it was live until now.
+                let _ = batch.remove(id);
+                out[i].dropped = true;
+                state[g].live -= 1;
             }
         }
     }

@@ -280,6 +280,7 @@ async fn warm_up(loaded: &Loaded) -> anyhow::Result<()> {
             max_faces: 1,
             min_new_tokens: 0,
             hold: SketchHold::Off,
+            enough: 1,
         },
         events: tx,
         span: tracing::Span::current(),

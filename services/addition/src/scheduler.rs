@@ -267,10 +267,20 @@ impl<B: Backend> Loop<B> {
     }
 
     /// The place in the queue of the candidate that joins next, if any may: see the module.
+    /// A job with `enough` candidates decoding holds its others back until one finishes.
     fn next(&self) -> Option<usize> {
         let live = self.live.values().map(|&(id, _, _)| id);
+        let eligible: Vec<usize> = (0..self.queue.len())
+            .filter(|&i| {
+                let id = self.queue[i].0;
+                self.jobs
+                    .get(&id)
+                    .is_none_or(|a| a.live.len() < a.job.request.enough.max(1))
+            })
+            .collect();
         pick_next(
-            self.queue.iter().map(|&(id, _)| {
+            eligible.iter().map(|&i| {
+                let id = self.queue[i].0;
                 let a = self.jobs.get(&id);
                 (
                     id,
@@ -286,6 +296,7 @@ impl<B: Backend> Loop<B> {
             }),
             self.batch_max,
         )
+        .map(|k| eligible[k])
     }
 
     fn admit(&mut self) {
@@ -385,8 +396,11 @@ impl<B: Backend> Loop<B> {
             let tokens = &mut r.get_or_insert_with(|| CandidateTokens {
                 tokens: Vec::new(),
                 finish: None,
+                dropped: false,
+                steps: 0,
             });
             tokens.tokens.extend_from_slice(ev.tokens());
+            tokens.steps += 1;
             if let Some(f) = ev.finished {
                 tokens.finish = Some(f);
                 let t = tokens.tokens.len().max(1) as f64;
@@ -409,7 +423,9 @@ impl<B: Backend> Loop<B> {
                 faces: a.faces,
                 finished: a.results.len() - a.unfinished,
             });
-            if a.unfinished == 0 {
+            let finished = a.results.len() - a.unfinished;
+            // Done when every candidate is, or `enough` are: the others are dropped.
+            if a.unfinished == 0 || finished >= a.job.request.enough.max(1) {
                 let stats = DecodeStats {
                     tokens: a.tokens,
                     steps: a.steps,
@@ -422,10 +438,14 @@ impl<B: Backend> Loop<B> {
                     .results
                     .iter_mut()
                     .map(|r| {
-                        r.take().unwrap_or(CandidateTokens {
+                        let mut c = r.take().unwrap_or(CandidateTokens {
                             tokens: Vec::new(),
                             finish: None,
-                        })
+                            dropped: false,
+                            steps: 0,
+                        });
+                        c.dropped = c.finish.is_none();
+                        c
                     })
                     .collect();
                 a.job.span.in_scope(|| {
@@ -436,7 +456,14 @@ impl<B: Backend> Loop<B> {
                         "decoded"
                     )
                 });
-                self.finish_job(id, Some(Ok(Added { candidates, stats })));
+                self.finish_job(
+                    id,
+                    Some(Ok(Added {
+                        candidates,
+                        steps: stats.steps,
+                        stats,
+                    })),
+                );
             }
         }
     }

@@ -424,6 +424,7 @@ pub fn addition_request_pb(r: &AddRequest) -> pb::AdditionRequest {
         min_new_tokens: saturate(r.min_new_tokens),
         silhouette_margin_px: r.hold.margin_px(),
         silhouette_faces: matches!(r.hold, SketchHold::Faces { .. }),
+        enough: (r.enough < r.candidates.len()).then(|| saturate(r.enough)),
     }
 }
 
@@ -454,6 +455,9 @@ pub fn addition_request(r: &pb::AdditionRequest, size: u32) -> Result<AddRequest
             ),
         ));
     }
+    if r.enough == Some(0) {
+        return Err(PipelineError::invalid("enough", "must be at least 1"));
+    }
     let hold = match (r.silhouette_margin_px, r.silhouette_faces) {
         (None, _) => SketchHold::Off,
         (Some(margin_px), false) => SketchHold::Silhouette { margin_px },
@@ -478,6 +482,9 @@ pub fn addition_request(r: &pb::AdditionRequest, size: u32) -> Result<AddRequest
         max_faces: r.max_faces as usize,
         min_new_tokens: r.min_new_tokens as usize,
         hold,
+        enough: r
+            .enough
+            .map_or(r.candidates.len(), |e| (e as usize).min(r.candidates.len())),
     })
 }
 
@@ -490,6 +497,8 @@ pub fn addition_response_pb(a: &Added) -> pb::AdditionResponse {
             .map(|c| pb::Candidate {
                 tokens: c.tokens.iter().map(|&t| u32::from(t)).collect(),
                 finish: finish_pb(c.finish) as i32,
+                dropped: c.dropped,
+                steps: saturate(c.steps),
             })
             .collect(),
         stats: Some(decode_stats_pb(&a.stats)),
@@ -514,12 +523,17 @@ pub fn addition_response(r: &pb::AdditionResponse) -> Result<Added, PipelineErro
             Ok(CandidateTokens {
                 tokens,
                 finish: finish(c.finish),
+                dropped: c.dropped,
+                steps: c.steps as usize,
             })
         })
         .collect::<Result<Vec<_>, PipelineError>>()?;
+    let stats = decode_stats(r.stats.as_ref());
     Ok(Added {
         candidates,
-        stats: decode_stats(r.stats.as_ref()),
+        // The service's totals are the request's own.
+        steps: stats.steps,
+        stats,
     })
 }
 
@@ -676,16 +690,20 @@ mod tests {
             kept: QuantizedMesh::from_mesh(&tetra()),
             strokes: StrokeSet { keep, edit },
             camera: Camera::new(30.0, 20.0).unwrap(),
-            candidates: vec![SamplingParams {
-                temperature: 0.8,
-                top_k: 8,
-                top_p: 1.0,
-                seed: 7,
-            }],
+            candidates: vec![
+                SamplingParams {
+                    temperature: 0.8,
+                    top_k: 8,
+                    top_p: 1.0,
+                    seed: 7,
+                };
+                3
+            ],
             use_speculator: true,
             max_faces: 100,
             min_new_tokens: 9,
             hold: SketchHold::Faces { margin_px: 3 },
+            enough: 2,
         };
         let back = addition_request(&addition_request_pb(&req), 8).unwrap();
         assert_eq!(back.hold, req.hold);
@@ -694,6 +712,27 @@ mod tests {
         assert_eq!(back.camera, req.camera);
         assert_eq!(back.candidates, req.candidates);
         assert_eq!((back.max_faces, back.min_new_tokens), (100, 9));
+        assert_eq!(back.enough, 2);
+        let every = AddRequest {
+            enough: 3,
+            ..req.clone()
+        };
+        assert_eq!(addition_request_pb(&every).enough, None);
+        assert_eq!(
+            addition_request(&addition_request_pb(&every), 8)
+                .unwrap()
+                .enough,
+            3
+        );
+        let mut nothing = addition_request_pb(&req);
+        nothing.enough = Some(0);
+        assert!(matches!(
+            addition_request(&nothing, 8),
+            Err(PipelineError::InvalidArgument {
+                field: "enough",
+                ..
+            })
+        ));
         assert!(addition_request(&addition_request_pb(&req), 16).is_err());
         let mut none = addition_request_pb(&req);
         none.candidates.clear();
