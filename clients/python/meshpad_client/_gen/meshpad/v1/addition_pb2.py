@@ -25,31 +25,31 @@ _sym_db = _symbol_database.Default()
 from . import types_pb2 as meshpad_dot_v1_dot_types__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x19meshpad/v1/addition.proto\x12\nmeshpad.v1\x1a\x16meshpad/v1/types.proto\"T\n\x11\x43\x61ndidateSampling\x12\x0c\n\x04seed\x18\x01 \x01(\x04\x12\x13\n\x0btemperature\x18\x02 \x01(\x02\x12\r\n\x05top_k\x18\x03 \x01(\r\x12\r\n\x05top_p\x18\x04 \x01(\x02\"\xcc\x02\n\x0f\x41\x64\x64itionRequest\x12\"\n\x04kept\x18\x01 \x01(\x0b\x32\x14.meshpad.v1.GridMesh\x12)\n\x07strokes\x18\x02 \x01(\x0b\x32\x18.meshpad.v1.StrokePlanes\x12\x1e\n\x04view\x18\x03 \x01(\x0b\x32\x10.meshpad.v1.View\x12\x31\n\ncandidates\x18\x04 \x03(\x0b\x32\x1d.meshpad.v1.CandidateSampling\x12\x16\n\x0euse_speculator\x18\x05 \x01(\x08\x12\x11\n\tmax_faces\x18\x06 \x01(\r\x12\x16\n\x0emin_new_tokens\x18\x07 \x01(\r\x12!\n\x14silhouette_margin_px\x18\x08 \x01(\rH\x00\x88\x01\x01\x12\x18\n\x10silhouette_faces\x18\t \x01(\x08\x42\x17\n\x15_silhouette_margin_px\"E\n\tCandidate\x12\x0e\n\x06tokens\x18\x01 \x03(\r\x12(\n\x06\x66inish\x18\x02 \x01(\x0e\x32\x18.meshpad.v1.FinishReason\"r\n\x0b\x44\x65\x63odeStats\x12\x0e\n\x06tokens\x18\x01 \x01(\r\x12\r\n\x05steps\x18\x02 \x01(\r\x12\x0f\n\x07seconds\x18\x03 \x01(\x01\x12\x17\n\x0fprefill_seconds\x18\x04 \x01(\x01\x12\x1a\n\x12\x66irst_face_seconds\x18\x05 \x01(\x01\"e\n\x10\x41\x64\x64itionResponse\x12)\n\ncandidates\x18\x01 \x03(\x0b\x32\x15.meshpad.v1.Candidate\x12&\n\x05stats\x18\x02 \x01(\x0b\x32\x17.meshpad.v1.DecodeStats\"4\n\rFaceGenerated\x12\x11\n\tcandidate\x18\x01 \x01(\r\x12\x10\n\x08vertices\x18\x02 \x01(\x0c\";\n\x08Progress\x12\x0e\n\x06tokens\x18\x01 \x01(\r\x12\r\n\x05\x66\x61\x63\x65s\x18\x02 \x01(\r\x12\x10\n\x08\x66inished\x18\x03 \x01(\r\"\x9b\x01\n\rAdditionEvent\x12)\n\x04\x66\x61\x63\x65\x18\x01 \x01(\x0b\x32\x19.meshpad.v1.FaceGeneratedH\x00\x12(\n\x08progress\x18\x02 \x01(\x0b\x32\x14.meshpad.v1.ProgressH\x00\x12,\n\x04\x64one\x18\x03 \x01(\x0b\x32\x1c.meshpad.v1.AdditionResponseH\x00\x42\x07\n\x05\x65vent*\x9e\x01\n\x0c\x46inishReason\x12\x1d\n\x19\x46INISH_REASON_UNSPECIFIED\x10\x00\x12\x15\n\x11\x46INISH_REASON_EOS\x10\x01\x12\x1c\n\x18\x46INISH_REASON_FACE_LIMIT\x10\x02\x12\x1c\n\x18\x46INISH_REASON_MAX_LENGTH\x10\x03\x12\x1c\n\x18\x46INISH_REASON_NON_FINITE\x10\x04\x32\xd0\x01\n\x08\x41\x64\x64ition\x12;\n\x04Info\x12\x1c.meshpad.v1.ModelInfoRequest\x1a\x15.meshpad.v1.ModelInfo\x12@\n\x03\x41\x64\x64\x12\x1b.meshpad.v1.AdditionRequest\x1a\x1c.meshpad.v1.AdditionResponse\x12\x45\n\tAddStream\x12\x1b.meshpad.v1.AdditionRequest\x1a\x19.meshpad.v1.AdditionEvent0\x01\x62\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x19meshpad/v1/addition.proto\x12\nmeshpad.v1\x1a\x16meshpad/v1/types.proto\"T\n\x11\x43\x61ndidateSampling\x12\x0c\n\x04seed\x18\x01 \x01(\x04\x12\x13\n\x0btemperature\x18\x02 \x01(\x02\x12\r\n\x05top_k\x18\x03 \x01(\r\x12\r\n\x05top_p\x18\x04 \x01(\x02\"\xec\x02\n\x0f\x41\x64\x64itionRequest\x12\"\n\x04kept\x18\x01 \x01(\x0b\x32\x14.meshpad.v1.GridMesh\x12)\n\x07strokes\x18\x02 \x01(\x0b\x32\x18.meshpad.v1.StrokePlanes\x12\x1e\n\x04view\x18\x03 \x01(\x0b\x32\x10.meshpad.v1.View\x12\x31\n\ncandidates\x18\x04 \x03(\x0b\x32\x1d.meshpad.v1.CandidateSampling\x12\x16\n\x0euse_speculator\x18\x05 \x01(\x08\x12\x11\n\tmax_faces\x18\x06 \x01(\r\x12\x16\n\x0emin_new_tokens\x18\x07 \x01(\r\x12!\n\x14silhouette_margin_px\x18\x08 \x01(\rH\x00\x88\x01\x01\x12\x18\n\x10silhouette_faces\x18\t \x01(\x08\x12\x13\n\x06\x65nough\x18\n \x01(\rH\x01\x88\x01\x01\x42\x17\n\x15_silhouette_margin_pxB\t\n\x07_enough\"e\n\tCandidate\x12\x0e\n\x06tokens\x18\x01 \x03(\r\x12(\n\x06\x66inish\x18\x02 \x01(\x0e\x32\x18.meshpad.v1.FinishReason\x12\x0f\n\x07\x64ropped\x18\x03 \x01(\x08\x12\r\n\x05steps\x18\x04 \x01(\r\"r\n\x0b\x44\x65\x63odeStats\x12\x0e\n\x06tokens\x18\x01 \x01(\r\x12\r\n\x05steps\x18\x02 \x01(\r\x12\x0f\n\x07seconds\x18\x03 \x01(\x01\x12\x17\n\x0fprefill_seconds\x18\x04 \x01(\x01\x12\x1a\n\x12\x66irst_face_seconds\x18\x05 \x01(\x01\"e\n\x10\x41\x64\x64itionResponse\x12)\n\ncandidates\x18\x01 \x03(\x0b\x32\x15.meshpad.v1.Candidate\x12&\n\x05stats\x18\x02 \x01(\x0b\x32\x17.meshpad.v1.DecodeStats\"4\n\rFaceGenerated\x12\x11\n\tcandidate\x18\x01 \x01(\r\x12\x10\n\x08vertices\x18\x02 \x01(\x0c\";\n\x08Progress\x12\x0e\n\x06tokens\x18\x01 \x01(\r\x12\r\n\x05\x66\x61\x63\x65s\x18\x02 \x01(\r\x12\x10\n\x08\x66inished\x18\x03 \x01(\r\"\x9b\x01\n\rAdditionEvent\x12)\n\x04\x66\x61\x63\x65\x18\x01 \x01(\x0b\x32\x19.meshpad.v1.FaceGeneratedH\x00\x12(\n\x08progress\x18\x02 \x01(\x0b\x32\x14.meshpad.v1.ProgressH\x00\x12,\n\x04\x64one\x18\x03 \x01(\x0b\x32\x1c.meshpad.v1.AdditionResponseH\x00\x42\x07\n\x05\x65vent*\x9e\x01\n\x0c\x46inishReason\x12\x1d\n\x19\x46INISH_REASON_UNSPECIFIED\x10\x00\x12\x15\n\x11\x46INISH_REASON_EOS\x10\x01\x12\x1c\n\x18\x46INISH_REASON_FACE_LIMIT\x10\x02\x12\x1c\n\x18\x46INISH_REASON_MAX_LENGTH\x10\x03\x12\x1c\n\x18\x46INISH_REASON_NON_FINITE\x10\x04\x32\xd0\x01\n\x08\x41\x64\x64ition\x12;\n\x04Info\x12\x1c.meshpad.v1.ModelInfoRequest\x1a\x15.meshpad.v1.ModelInfo\x12@\n\x03\x41\x64\x64\x12\x1b.meshpad.v1.AdditionRequest\x1a\x1c.meshpad.v1.AdditionResponse\x12\x45\n\tAddStream\x12\x1b.meshpad.v1.AdditionRequest\x1a\x19.meshpad.v1.AdditionEvent0\x01\x62\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
 _builder.BuildTopDescriptorsAndMessages(DESCRIPTOR, 'meshpad.v1.addition_pb2', _globals)
 if not _descriptor._USE_C_DESCRIPTORS:
   DESCRIPTOR._loaded_options = None
-  _globals['_FINISHREASON']._serialized_start=1050
-  _globals['_FINISHREASON']._serialized_end=1208
+  _globals['_FINISHREASON']._serialized_start=1114
+  _globals['_FINISHREASON']._serialized_end=1272
   _globals['_CANDIDATESAMPLING']._serialized_start=65
   _globals['_CANDIDATESAMPLING']._serialized_end=149
   _globals['_ADDITIONREQUEST']._serialized_start=152
-  _globals['_ADDITIONREQUEST']._serialized_end=484
-  _globals['_CANDIDATE']._serialized_start=486
-  _globals['_CANDIDATE']._serialized_end=555
-  _globals['_DECODESTATS']._serialized_start=557
-  _globals['_DECODESTATS']._serialized_end=671
-  _globals['_ADDITIONRESPONSE']._serialized_start=673
-  _globals['_ADDITIONRESPONSE']._serialized_end=774
-  _globals['_FACEGENERATED']._serialized_start=776
-  _globals['_FACEGENERATED']._serialized_end=828
-  _globals['_PROGRESS']._serialized_start=830
-  _globals['_PROGRESS']._serialized_end=889
-  _globals['_ADDITIONEVENT']._serialized_start=892
-  _globals['_ADDITIONEVENT']._serialized_end=1047
-  _globals['_ADDITION']._serialized_start=1211
-  _globals['_ADDITION']._serialized_end=1419
+  _globals['_ADDITIONREQUEST']._serialized_end=516
+  _globals['_CANDIDATE']._serialized_start=518
+  _globals['_CANDIDATE']._serialized_end=619
+  _globals['_DECODESTATS']._serialized_start=621
+  _globals['_DECODESTATS']._serialized_end=735
+  _globals['_ADDITIONRESPONSE']._serialized_start=737
+  _globals['_ADDITIONRESPONSE']._serialized_end=838
+  _globals['_FACEGENERATED']._serialized_start=840
+  _globals['_FACEGENERATED']._serialized_end=892
+  _globals['_PROGRESS']._serialized_start=894
+  _globals['_PROGRESS']._serialized_end=953
+  _globals['_ADDITIONEVENT']._serialized_start=956
+  _globals['_ADDITIONEVENT']._serialized_end=1111
+  _globals['_ADDITION']._serialized_start=1275
+  _globals['_ADDITION']._serialized_end=1483
 # @@protoc_insertion_point(module_scope)

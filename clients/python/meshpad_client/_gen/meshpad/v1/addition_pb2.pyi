@@ -34,7 +34,7 @@ class CandidateSampling(_message.Message):
     def __init__(self, seed: _Optional[int] = ..., temperature: _Optional[float] = ..., top_k: _Optional[int] = ..., top_p: _Optional[float] = ...) -> None: ...
 
 class AdditionRequest(_message.Message):
-    __slots__ = ("kept", "strokes", "view", "candidates", "use_speculator", "max_faces", "min_new_tokens", "silhouette_margin_px", "silhouette_faces")
+    __slots__ = ("kept", "strokes", "view", "candidates", "use_speculator", "max_faces", "min_new_tokens", "silhouette_margin_px", "silhouette_faces", "enough")
     KEPT_FIELD_NUMBER: _ClassVar[int]
     STROKES_FIELD_NUMBER: _ClassVar[int]
     VIEW_FIELD_NUMBER: _ClassVar[int]
@@ -44,6 +44,7 @@ class AdditionRequest(_message.Message):
     MIN_NEW_TOKENS_FIELD_NUMBER: _ClassVar[int]
     SILHOUETTE_MARGIN_PX_FIELD_NUMBER: _ClassVar[int]
     SILHOUETTE_FACES_FIELD_NUMBER: _ClassVar[int]
+    ENOUGH_FIELD_NUMBER: _ClassVar[int]
     kept: _types_pb2.GridMesh
     strokes: _types_pb2.StrokePlanes
     view: _types_pb2.View
@@ -53,15 +54,20 @@ class AdditionRequest(_message.Message):
     min_new_tokens: int
     silhouette_margin_px: int
     silhouette_faces: bool
-    def __init__(self, kept: _Optional[_Union[_types_pb2.GridMesh, _Mapping]] = ..., strokes: _Optional[_Union[_types_pb2.StrokePlanes, _Mapping]] = ..., view: _Optional[_Union[_types_pb2.View, _Mapping]] = ..., candidates: _Optional[_Iterable[_Union[CandidateSampling, _Mapping]]] = ..., use_speculator: _Optional[bool] = ..., max_faces: _Optional[int] = ..., min_new_tokens: _Optional[int] = ..., silhouette_margin_px: _Optional[int] = ..., silhouette_faces: _Optional[bool] = ...) -> None: ...
+    enough: int
+    def __init__(self, kept: _Optional[_Union[_types_pb2.GridMesh, _Mapping]] = ..., strokes: _Optional[_Union[_types_pb2.StrokePlanes, _Mapping]] = ..., view: _Optional[_Union[_types_pb2.View, _Mapping]] = ..., candidates: _Optional[_Iterable[_Union[CandidateSampling, _Mapping]]] = ..., use_speculator: _Optional[bool] = ..., max_faces: _Optional[int] = ..., min_new_tokens: _Optional[int] = ..., silhouette_margin_px: _Optional[int] = ..., silhouette_faces: _Optional[bool] = ..., enough: _Optional[int] = ...) -> None: ...
 
 class Candidate(_message.Message):
-    __slots__ = ("tokens", "finish")
+    __slots__ = ("tokens", "finish", "dropped", "steps")
     TOKENS_FIELD_NUMBER: _ClassVar[int]
     FINISH_FIELD_NUMBER: _ClassVar[int]
+    DROPPED_FIELD_NUMBER: _ClassVar[int]
+    STEPS_FIELD_NUMBER: _ClassVar[int]
     tokens: _containers.RepeatedScalarFieldContainer[int]
     finish: FinishReason
-    def __init__(self, tokens: _Optional[_Iterable[int]] = ..., finish: _Optional[_Union[FinishReason, str]] = ...) -> None: ...
+    dropped: bool
+    steps: int
+    def __init__(self, tokens: _Optional[_Iterable[int]] = ..., finish: _Optional[_Union[FinishReason, str]] = ..., dropped: _Optional[bool] = ..., steps: _Optional[int] = ...) -> None: ...
 
 class DecodeStats(_message.Message):
     __slots__ = ("tokens", "steps", "seconds", "prefill_seconds", "first_face_seconds")
