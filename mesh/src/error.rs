@@ -188,4 +188,7 @@ pub enum MetricError {
     /// Zero samples were requested.
     #[error("the number of samples must be positive")]
     NoSamples,
+    /// Two prepared meshes of a Chamfer distance were sampled with different samples or seeds.
+    #[error("the two meshes were sampled with different samples or seeds")]
+    SamplingMismatch,
 }

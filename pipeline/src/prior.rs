@@ -24,7 +24,7 @@ use std::collections::VecDeque;
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 
-use meshpad_mesh::metrics::chamfer_1e3;
+use meshpad_mesh::metrics::{ChamferSampling, ChamferSecond};
 use meshpad_mesh::QuantizedMesh;
 use meshpad_sketch::distance::SketchDistance;
 use meshpad_sketch::{Bitmap, Camera, View};
@@ -340,18 +340,42 @@ impl ShapePrior {
     }
 }
 
-/// Mean 3D Chamfer x1e-3 ([`chamfer_1e3`], both meshes normalised) between `mesh` and each of
+const NEIGHBOUR_CD: ChamferSampling = ChamferSampling {
+    samples: NEIGHBOUR_CD_SAMPLES,
+    seed: NEIGHBOUR_CD_SEED,
+};
+
+/// A job's neighbours sampled once for [`neighbour_cd_1e3`], which compares every candidate
+/// with them: the same numbers as sampling them again for each candidate.
+#[derive(Debug)]
+pub struct Neighbours(Vec<ChamferSecond>);
+
+impl Neighbours {
+    /// Samples `neighbours`; none where there are none, or where one has no surface to
+    /// sample (no distance to it could be measured).
+    pub fn new(neighbours: &[QuantizedMesh]) -> Neighbours {
+        let sides: Option<Vec<ChamferSecond>> = neighbours
+            .par_iter()
+            .map(|n| NEIGHBOUR_CD.second(&n.to_mesh()).ok())
+            .collect();
+        Neighbours(sides.unwrap_or_default())
+    }
+}
+
+/// Mean 3D Chamfer x1e-3 ([`meshpad_mesh::metrics::chamfer_1e3`], both meshes normalised) between `mesh` and each of
 /// `neighbours`; `None` without neighbours or where no distance can be measured.
-pub fn neighbour_cd_1e3(mesh: &QuantizedMesh, neighbours: &[QuantizedMesh]) -> Option<f64> {
-    if neighbours.is_empty() {
+pub fn neighbour_cd_1e3(mesh: &QuantizedMesh, neighbours: &Neighbours) -> Option<f64> {
+    if neighbours.0.is_empty() {
         return None;
     }
-    let m = mesh.to_mesh();
+    let m = NEIGHBOUR_CD.first(&mesh.to_mesh()).ok()?;
     let d: Vec<f64> = neighbours
+        .0
         .iter()
-        .filter_map(|n| chamfer_1e3(&m, &n.to_mesh(), NEIGHBOUR_CD_SAMPLES, NEIGHBOUR_CD_SEED).ok())
-        .collect();
-    (d.len() == neighbours.len()).then(|| d.iter().sum::<f64>() / d.len() as f64)
+        .map(|n| m.chamfer_1e3(n))
+        .collect::<Result<_, _>>()
+        .ok()?;
+    Some(d.iter().sum::<f64>() / d.len() as f64)
 }
 
 /// The pooled sketches of `shapes` in `camera`'s view at `size`, shape after shape.
@@ -499,12 +523,28 @@ mod tests {
 
     #[test]
     fn the_candidate_nearest_the_neighbours_scores_lowest() {
-        let near = [cube(10, 100)];
+        let meshes = [cube(10, 100), slab()];
+        let near = Neighbours::new(&meshes[..1]);
         let same = neighbour_cd_1e3(&cube(10, 100), &near).unwrap();
         let flat = neighbour_cd_1e3(&slab(), &near).unwrap();
         assert!(same < 1e-9, "{same}");
         assert!(flat > 10.0, "{flat}");
-        assert_eq!(neighbour_cd_1e3(&slab(), &[]), None);
+        assert_eq!(neighbour_cd_1e3(&slab(), &Neighbours::new(&[])), None);
+        // Sampled once, the neighbours give what sampling them for each candidate gives.
+        let both = Neighbours::new(&meshes);
+        let cd = |a: &QuantizedMesh, b: &QuantizedMesh| {
+            meshpad_mesh::metrics::chamfer_1e3(
+                &a.to_mesh(),
+                &b.to_mesh(),
+                NEIGHBOUR_CD_SAMPLES,
+                NEIGHBOUR_CD_SEED,
+            )
+            .unwrap()
+        };
+        for m in &meshes {
+            let each = (cd(m, &meshes[0]) + cd(m, &meshes[1])) / 2.0;
+            assert_eq!(neighbour_cd_1e3(m, &both), Some(each));
+        }
     }
 
     #[test]

@@ -13,7 +13,7 @@ use rayon::prelude::*;
 
 use crate::error::PipelineError;
 use crate::models::{AddRequest, Adder, CandidateTokens, FaceEvent};
-use crate::prior::ShapePrior;
+use crate::prior::{Neighbours, ShapePrior};
 use crate::rerank::{Rerank, SketchMatch, SketchTarget};
 use crate::settings::GenerationSettings;
 
@@ -196,8 +196,11 @@ pub fn rerank(
     rule: Rerank,
 ) -> Result<Outcome, PipelineError> {
     let target = SketchTarget::new(job.strokes.all());
+    // Sampled once for every candidate.
+    let neighbours = Neighbours::new(&job.neighbours);
+    // Each candidate renders and measures on its own: a request alone uses every core.
     let candidates = candidates
-        .into_iter()
+        .into_par_iter()
         .map(|d| {
             // A dropped candidate's tokens end mid-mesh: it is no candidate.
             let added = tokenizer::detokenize(&d.tokens)
@@ -206,7 +209,7 @@ pub fn rerank(
             let merged = added.as_ref().map(|a| ops::merge(&job.kept, a));
             let sketch = merged
                 .as_ref()
-                .map(|m| target.score(m, &job.camera, size, &job.neighbours))
+                .map(|m| target.score(m, &job.camera, size, &neighbours))
                 .transpose()?;
             Ok(Candidate {
                 tokens: d.tokens,

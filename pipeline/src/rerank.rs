@@ -17,7 +17,7 @@ use meshpad_sketch::{Bitmap, Camera};
 use serde::Serialize;
 
 use crate::error::PipelineError;
-use crate::prior::neighbour_cd_1e3;
+use crate::prior::{neighbour_cd_1e3, Neighbours};
 use crate::render::grid_render;
 
 /// How far (Chebyshev pixels at the model's image size) a stroke pixel may lie from an edge
@@ -89,7 +89,7 @@ impl SketchTarget {
         mesh: &QuantizedMesh,
         camera: &Camera,
         size: u32,
-        neighbours: &[QuantizedMesh],
+        neighbours: &Neighbours,
     ) -> Result<SketchMatch, PipelineError> {
         let render = grid_render(mesh, camera, size)?;
         let chamfer_1e3 = self

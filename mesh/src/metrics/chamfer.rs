@@ -27,12 +27,92 @@ use crate::{Mesh, MetricError};
 ///
 /// Fails when a mesh has no face of positive area or `samples` is zero.
 pub fn chamfer_1e3(a: &Mesh, b: &Mesh, samples: usize, seed: u64) -> Result<f64, MetricError> {
-    let (a, b) = (a.normalized(), b.normalized());
-    let mut rng = Pcg64Mcg::seed_from_u64(seed);
-    let (pa, pb) = draw(&a, &b, samples, &mut rng)?;
-    let (ta, tb) = (Surface::new(&a), Surface::new(&b));
-    Ok(1000.0 * 0.5 * (tb.mean_distance(&pa) + ta.mean_distance(&pb)))
+    let sampling = ChamferSampling { samples, seed };
+    sampling.first(a)?.chamfer_1e3(&sampling.second(b)?)
 }
+
+/// The samples and seed of a [`chamfer_1e3`], for comparing one mesh with many: each side is
+/// normalised, sampled and indexed once ([`ChamferFirst`], [`ChamferSecond`]), and
+/// `sampling.first(a)?.chamfer_1e3(&sampling.second(b)?)` is `chamfer_1e3(a, b, samples, seed)`
+/// to the bit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ChamferSampling {
+    /// Points drawn on each surface.
+    pub samples: usize,
+    /// Seed of the PCG stream both sides draw from.
+    pub seed: u64,
+}
+
+impl ChamferSampling {
+    /// Mesh `a` of `chamfer_1e3(a, b, ..)`: its points are the stream's first draws.
+    pub fn first(&self, a: &Mesh) -> Result<ChamferFirst, MetricError> {
+        self.side(a, 0, "a").map(ChamferFirst)
+    }
+
+    /// Mesh `b` of `chamfer_1e3(a, b, ..)`: its points are the draws after `a`'s. Sampling
+    /// takes exactly three draws per point whatever the mesh, so they do not depend on `a`.
+    pub fn second(&self, b: &Mesh) -> Result<ChamferSecond, MetricError> {
+        self.side(b, DRAWS_PER_POINT * self.samples, "b")
+            .map(ChamferSecond)
+    }
+
+    fn side(
+        &self,
+        mesh: &Mesh,
+        skip: usize,
+        which: &'static str,
+    ) -> Result<Side, MetricError> {
+        if self.samples == 0 {
+            return Err(MetricError::NoSamples);
+        }
+        let mesh = mesh.normalized();
+        let mut rng = Pcg64Mcg::seed_from_u64(self.seed);
+        for _ in 0..skip {
+            rng.next_u64();
+        }
+        let points = sample_surface(&mesh, self.samples, &mut rng)
+            .ok_or(MetricError::NoSurface { which })?;
+        Ok(Side {
+            sampling: *self,
+            points,
+            surface: Surface::new(&mesh),
+        })
+    }
+}
+
+#[derive(Debug)]
+struct Side {
+    sampling: ChamferSampling,
+    points: Samples,
+    surface: Surface,
+}
+
+/// Mesh `a` of a [`chamfer_1e3`], normalised, sampled and indexed ([`ChamferSampling::first`]).
+#[derive(Debug)]
+pub struct ChamferFirst(Side);
+
+/// Mesh `b` of a [`chamfer_1e3`], normalised, sampled and indexed ([`ChamferSampling::second`]).
+#[derive(Debug)]
+pub struct ChamferSecond(Side);
+
+impl ChamferFirst {
+    /// `chamfer_1e3(a, b, ..)` with `self` as `a` and `b` as `b`; fails when the two were
+    /// sampled differently (their numbers would be another distance's).
+    pub fn chamfer_1e3(&self, b: &ChamferSecond) -> Result<f64, MetricError> {
+        let (a, b) = (&self.0, &b.0);
+        if a.sampling != b.sampling {
+            return Err(MetricError::SamplingMismatch);
+        }
+        Ok(
+            1000.0
+                * 0.5
+                * (b.surface.mean_distance(&a.points) + a.surface.mean_distance(&b.points)),
+        )
+    }
+}
+
+/// Uniform draws [`sample_surface`] takes per point: one for the face, two barycentric.
+const DRAWS_PER_POINT: usize = 3;
 
 /// The sample-to-sample Chamfer distance (point clouds of `samples` points per mesh, nearest
 /// sample by a k-d tree), otherwise as [`chamfer_1e3`]; it has the sampling floor described
@@ -71,6 +151,7 @@ fn draw(
 }
 
 /// A mesh's triangles with a BVH, for point-to-surface distances.
+#[derive(Debug)]
 struct Surface {
     tris: Vec<[DVec3; 3]>,
     bvh: Bvh,
@@ -161,6 +242,63 @@ mod tests {
         assert!((3.0..15.0).contains(&p), "{p}");
         assert_eq!(d, chamfer_1e3(&a, &b, 4000, 7).unwrap());
         assert_ne!(p, chamfer_points_1e3(&a, &b, 4000, 8).unwrap());
+    }
+
+    #[test]
+    fn prepared_sides_give_the_same_distance_to_the_bit() {
+        let shapes = [
+            square(0.0, 1.0),
+            Mesh::new(
+                vec![
+                    Vec3::new(0.0, 0.0, 0.0),
+                    Vec3::new(1.0, 0.0, 0.0),
+                    Vec3::new(0.0, 1.0, 0.0),
+                    Vec3::new(0.0, 0.0, 1.0),
+                ],
+                vec![[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]],
+            )
+            .unwrap(),
+            square(2.0, 0.5),
+        ];
+        let sampling = ChamferSampling {
+            samples: 500,
+            seed: 3,
+        };
+        let seconds: Vec<ChamferSecond> =
+            shapes.iter().map(|b| sampling.second(b).unwrap()).collect();
+        for a in &shapes {
+            let first = sampling.first(a).unwrap();
+            for (b, second) in shapes.iter().zip(&seconds) {
+                let d = first.chamfer_1e3(second).unwrap();
+                assert_eq!(d.to_bits(), chamfer_1e3(a, b, 500, 3).unwrap().to_bits());
+            }
+        }
+        let other = ChamferSampling {
+            seed: 4,
+            ..sampling
+        };
+        assert!(matches!(
+            other.first(&shapes[0]).unwrap().chamfer_1e3(&seconds[0]),
+            Err(MetricError::SamplingMismatch)
+        ));
+        let flat = Mesh::new(
+            vec![Vec3::ZERO, Vec3::X, Vec3::new(2.0, 0.0, 0.0)],
+            vec![[0, 1, 2]],
+        );
+        if let Ok(flat) = flat {
+            assert!(matches!(
+                sampling.second(&flat),
+                Err(MetricError::NoSurface { which: "b" })
+            ));
+        }
+        assert!(matches!(
+            ChamferSampling {
+                samples: 0,
+                seed: 0
+            }
+            .first(&shapes[0]),
+            Err(MetricError::NoSamples)
+        ));
     }
 
     #[test]

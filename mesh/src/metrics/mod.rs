@@ -8,5 +8,5 @@ mod intersect;
 mod kdtree;
 mod topology;
 
-pub use chamfer::{chamfer_1e3, chamfer_points_1e3};
+pub use chamfer::{chamfer_1e3, chamfer_points_1e3, ChamferFirst, ChamferSampling, ChamferSecond};
 pub use topology::{edge_stats, topology, EdgeStats, TopologyStats};
