@@ -69,6 +69,21 @@ impl Bitmap {
         }
     }
 
+    /// Sets the outline of the rectangle from `(x0, y0)` to `(x1, y1)`, corners included; the
+    /// parts outside the image are left out.
+    pub fn outline_rect(&mut self, x0: i64, y0: i64, x1: i64, y1: i64) {
+        let (x0, x1) = (x0.min(x1), x0.max(x1));
+        let (y0, y1) = (y0.min(y1), y0.max(y1));
+        for x in x0..=x1 {
+            self.set(x, y0, true);
+            self.set(x, y1, true);
+        }
+        for y in y0..=y1 {
+            self.set(x0, y, true);
+            self.set(x1, y, true);
+        }
+    }
+
     fn index(&self, x: i64, y: i64) -> Option<usize> {
         let inside = x >= 0 && y >= 0 && x < i64::from(self.width) && y < i64::from(self.height);
         // Both coordinates are non-negative and below u32 bounds here.
@@ -224,6 +239,19 @@ fn dilate_line(src: &[bool], dst: &mut [bool], r: usize) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_rectangle_outline_sets_its_border_and_clips() {
+        let mut b = Bitmap::new(6, 5);
+        b.outline_rect(4, 3, 1, 1);
+        // The border of a 4 x 3 rectangle: 2 * 4 + 2 * 1 pixels.
+        assert_eq!(b.count(), 10);
+        assert!(b.get(1, 1) && b.get(4, 3) && b.get(1, 3) && b.get(4, 1));
+        assert!(!b.get(2, 2) && !b.get(0, 0));
+        let mut c = Bitmap::new(4, 4);
+        c.outline_rect(-2, 1, 10, 2);
+        assert_eq!(c.count(), 8);
+    }
 
     #[test]
     fn pack_round_trip_msb_first() {

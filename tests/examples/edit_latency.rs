@@ -10,8 +10,9 @@
 //! chair (erase the backrest, draw an armrest; `--edit chair`, the default), or of Debian
 //! assimp-testmodels' `STL/sphereWithHole.stl` (`--edit sphere-draw`: 285 kept faces, a
 //! rectangle's outline drawn on the pipeline's render in view top-front, as `meshpad bench
-//! --requests` and `docs/measure/real-file-edits.sh` draw it). Prints p50/p99/max and
-//! throughput per concurrency level as a table and one JSON line per level.
+//! --requests` and `docs/measure/real-file-edits.sh` draw it). One untimed edit each way comes
+//! first; with `--rounds R` the two ways take turns R times. Prints p50/p99/max and throughput
+//! per concurrency level as a table and one JSON line per level and way.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
@@ -20,6 +21,7 @@ use std::time::{Duration, Instant};
 use meshpad_api::{convert, pb};
 use meshpad_e2e::{orchestrator, repo, runtime, Cluster, Flags};
 use meshpad_engine::{CancelToken, CpuBackend};
+use meshpad_mesh::Mesh;
 use meshpad_pipeline::local::{default_models_dir, load_addition, load_deletion, load_prior};
 use meshpad_pipeline::{LocalAdder, LocalDeleter, Options, Pipeline};
 use meshpad_sketch::{edge_map, shapes, Bitmap, Camera, CpuRenderer, Renderer, StrokeSet, View};
@@ -73,12 +75,58 @@ fn run_parallel(n: usize, concurrency: usize, job: impl Fn(usize) + Sync) -> (Ve
     (out.into_inner().unwrap(), start.elapsed())
 }
 
+/// One edit, made the same way through the services and in process: request i with seed i.
+struct Edit {
+    mesh: Mesh,
+    camera: Camera,
+    old: Bitmap,
+    new: Bitmap,
+}
+
+impl Edit {
+    fn request(&self, seed: u64) -> pb::EditRequest {
+        let png = |b: &Bitmap| StrokeSet::keep_only(b.clone()).to_png();
+        pb::EditRequest {
+            mesh: Some(convert::mesh_pb(&self.mesh)),
+            view: Some(convert::view(&self.camera)),
+            old_sketch: png(&self.old),
+            new_sketch: png(&self.new),
+            sampling: Some(pb::Sampling {
+                seed,
+                candidates: None,
+                max_faces: None,
+            }),
+            output: None,
+            deletion_rule: None,
+        }
+    }
+
+    fn in_process(&self, pipeline: &Pipeline, seed: u64) {
+        let o = Options {
+            seed,
+            ..Options::default()
+        };
+        pipeline
+            .edit(
+                &self.mesh,
+                self.camera,
+                &self.old,
+                &self.new,
+                &o,
+                &CancelToken::new(),
+                &mut |_| {},
+            )
+            .expect("edit in process");
+    }
+}
+
 fn main() -> anyhow::Result<()> {
     let n: usize = arg("--requests", "16").parse()?;
     let levels: Vec<usize> = arg("--concurrency", "1,8")
         .split(',')
         .map(str::parse)
         .collect::<Result<_, _>>()?;
+    let rounds: usize = arg("--rounds", "1").parse()?;
     let which = arg("--edit", "chair");
     if which != "chair" && which != "sphere-draw" {
         anyhow::bail!("--edit is chair or sphere-draw, not {which:?}");
@@ -90,14 +138,7 @@ fn main() -> anyhow::Result<()> {
         Arc::new(LocalAdder::new(load_addition(&models, be)?, 32)),
     )?
     .with_prior(load_prior(&models)?);
-    if which == "sphere-draw" {
-        return sphere_draw(&pipeline, n, &levels);
-    }
-    let camera = Camera::view(View::TopFrontLeft);
-    let view = Some(convert::view(&camera));
-    let chair = std::fs::read(repo().join("examples/sketches/chair.png"))?;
-
-    // The model services use every core, as the in-process pipeline below does.
+    // The model services use every core, as the in-process pipeline does.
     let cluster = Cluster::start(
         "edit-latency",
         Flags {
@@ -107,14 +148,51 @@ fn main() -> anyhow::Result<()> {
     )?;
     let rt = runtime();
     let url = cluster.orchestrator.url.clone();
+    let edit = if which == "chair" {
+        chair_edit(&rt, &url)?
+    } else {
+        sphere_draw(&pipeline)?
+    };
+
+    let client = rt.block_on(orchestrator(&url))?;
+    // So that neither way's first-touch costs are in the figures.
+    rt.block_on(client.clone().edit(edit.request(0)))?;
+    edit.in_process(&pipeline, 0);
+    for &c in &levels {
+        // The two ways take turns, `rounds` times, so that a drift of the machine falls on both.
+        let (mut services, mut local) =
+            ((Vec::new(), Duration::ZERO), (Vec::new(), Duration::ZERO));
+        for _ in 0..rounds.max(1) {
+            let (ms, wall) = run_parallel(n, c, |i| {
+                let mut client = client.clone();
+                rt.block_on(client.edit(edit.request(i as u64)))
+                    .expect("edit over gRPC");
+            });
+            services.0.extend(ms);
+            services.1 += wall;
+            let (ms, wall) = run_parallel(n, c, |i| edit.in_process(&pipeline, i as u64));
+            local.0.extend(ms);
+            local.1 += wall;
+        }
+        report("services", c, services.0, services.1);
+        report("in-process", c, local.0, local.1);
+    }
+    drop(cluster);
+    Ok(())
+}
+
+/// The generated chair (seed 0, through the services): the backrest erased, an armrest drawn.
+fn chair_edit(rt: &tokio::runtime::Runtime, url: &str) -> anyhow::Result<Edit> {
+    let camera = Camera::view(View::TopFrontLeft);
+    let chair = std::fs::read(repo().join("examples/sketches/chair.png"))?;
     let g = rt
         .block_on(async {
-            orchestrator(&url)
+            orchestrator(url)
                 .await?
                 .generate(pb::GenerateRequest {
                     sketch: Some(pb::Sketch {
                         png: chair,
-                        view,
+                        view: Some(convert::view(&camera)),
                         kind: 0,
                     }),
                     sampling: Some(pb::Sampling {
@@ -128,7 +206,7 @@ fn main() -> anyhow::Result<()> {
                 .map_err(anyhow::Error::from)
         })?
         .into_inner();
-    let start = convert::edit_outcome(g.clone())?;
+    let start = convert::edit_outcome(g)?;
     let old = start.sketch.clone();
     let size = old.width();
     let mut new = old.clone();
@@ -143,60 +221,19 @@ fn main() -> anyhow::Result<()> {
         meshpad_mesh::Vec3::new(0.25, 0.05, -0.3),
         meshpad_mesh::Vec3::new(0.3, 0.25, 0.3),
     );
-    let new: Bitmap = new.or(&edge_map(
+    let new = new.or(&edge_map(
         &CpuRenderer.render(&arm.0, &arm.1, &camera, size)?,
     ))?;
-    let png = |b: &Bitmap| StrokeSet::keep_only(b.clone()).to_png();
-    let request = |seed: u64| pb::EditRequest {
-        mesh: g.mesh.clone(),
-        view,
-        old_sketch: png(&old),
-        new_sketch: png(&new),
-        sampling: Some(pb::Sampling {
-            seed,
-            candidates: None,
-            max_faces: None,
-        }),
-        output: None,
-        deletion_rule: None,
-    };
-
-    for &c in &levels {
-        let client = rt.block_on(orchestrator(&url))?;
-        let (ms, wall) = run_parallel(n, c, |i| {
-            let mut client = client.clone();
-            rt.block_on(client.edit(request(i as u64)))
-                .expect("edit over gRPC");
-        });
-        report("services", c, ms, wall);
-    }
-    drop(cluster);
-
-    for &c in &levels {
-        let (ms, wall) = run_parallel(n, c, |i| {
-            let o = Options {
-                seed: i as u64,
-                ..Options::default()
-            };
-            pipeline
-                .edit(
-                    &start.mesh,
-                    camera,
-                    &old,
-                    &new,
-                    &o,
-                    &CancelToken::new(),
-                    &mut |_| {},
-                )
-                .expect("edit in process");
-        });
-        report("in-process", c, ms, wall);
-    }
-    Ok(())
+    Ok(Edit {
+        mesh: start.mesh,
+        camera,
+        old,
+        new,
+    })
 }
 
-/// The draw on `STL/sphereWithHole.stl`: through the services, then in process.
-fn sphere_draw(pipeline: &Pipeline, n: usize, levels: &[usize]) -> anyhow::Result<()> {
+/// `STL/sphereWithHole.stl` in view top-front: a rectangle's outline drawn on its render.
+fn sphere_draw(pipeline: &Pipeline) -> anyhow::Result<Edit> {
     let dir = std::env::var_os("MESHPAD_ASSIMP_MODELS")
         .map(std::path::PathBuf::from)
         .unwrap_or_else(|| "/usr/share/assimp/models".into());
@@ -213,77 +250,18 @@ fn sphere_draw(pipeline: &Pipeline, n: usize, levels: &[usize]) -> anyhow::Resul
     let size = pipeline.image_size();
     let old = pipeline.render_sketch(&mesh, camera)?;
     let s = f64::from(size);
-    let (x0, x1) = ((s * 0.70) as i64, (s * 0.92) as i64);
-    let (y0, y1) = ((s * 0.15) as i64, (s * 0.55) as i64);
     let mut rect = Bitmap::new(size, size);
-    for x in x0..=x1 {
-        rect.set(x, y0, true);
-        rect.set(x, y1, true);
-    }
-    for y in y0..=y1 {
-        rect.set(x0, y, true);
-        rect.set(x1, y, true);
-    }
+    rect.outline_rect(
+        (s * 0.70) as i64,
+        (s * 0.15) as i64,
+        (s * 0.92) as i64,
+        (s * 0.55) as i64,
+    );
     let new = old.or(&rect)?;
-    let png = |b: &Bitmap| StrokeSet::keep_only(b.clone()).to_png();
-    let view = Some(convert::view(&camera));
-    let request = |seed: u64| pb::EditRequest {
-        mesh: Some(convert::mesh_pb(&mesh)),
-        view,
-        old_sketch: png(&old),
-        new_sketch: png(&new),
-        sampling: Some(pb::Sampling {
-            seed,
-            candidates: None,
-            max_faces: None,
-        }),
-        output: None,
-        deletion_rule: None,
-    };
-    let cluster = Cluster::start(
-        "edit-latency-sphere",
-        Flags {
-            threads: Some(0),
-            ..Flags::default()
-        },
-    )?;
-    let rt = runtime();
-    let url = cluster.orchestrator.url.clone();
-    for &c in levels {
-        let client = rt.block_on(orchestrator(&url))?;
-        // One call first so the services' first-touch costs are not in the figures.
-        rt.block_on(client.clone().edit(request(0)))?;
-        let (ms, wall) = run_parallel(n, c, |i| {
-            let mut client = client.clone();
-            rt.block_on(client.edit(request(i as u64)))
-                .expect("edit over gRPC");
-        });
-        report("services", c, ms, wall);
-    }
-    drop(cluster);
-    for &c in levels {
-        let edit = |seed: u64| {
-            let o = Options {
-                seed,
-                ..Options::default()
-            };
-            pipeline
-                .edit(
-                    &mesh,
-                    camera,
-                    &old,
-                    &new,
-                    &o,
-                    &CancelToken::new(),
-                    &mut |_| {},
-                )
-                .expect("edit in process")
-        };
-        edit(0);
-        let (ms, wall) = run_parallel(n, c, |i| {
-            edit(i as u64);
-        });
-        report("in-process", c, ms, wall);
-    }
-    Ok(())
+    Ok(Edit {
+        mesh,
+        camera,
+        old,
+        new,
+    })
 }

@@ -111,17 +111,13 @@ impl Request {
 /// The outline of the rectangle the real-file edits draw, at `size`.
 fn rectangle(size: u32) -> Bitmap {
     let s = f64::from(size);
-    let (x0, x1) = ((s * 0.70) as i64, (s * 0.92) as i64);
-    let (y0, y1) = ((s * 0.15) as i64, (s * 0.55) as i64);
     let mut b = Bitmap::new(size, size);
-    for x in x0..=x1 {
-        b.set(x, y0, true);
-        b.set(x, y1, true);
-    }
-    for y in y0..=y1 {
-        b.set(x0, y, true);
-        b.set(x1, y, true);
-    }
+    b.outline_rect(
+        (s * 0.70) as i64,
+        (s * 0.15) as i64,
+        (s * 0.92) as i64,
+        (s * 0.55) as i64,
+    );
     b
 }
 

@@ -56,12 +56,7 @@ impl ChamferSampling {
             .map(ChamferSecond)
     }
 
-    fn side(
-        &self,
-        mesh: &Mesh,
-        skip: usize,
-        which: &'static str,
-    ) -> Result<Side, MetricError> {
+    fn side(&self, mesh: &Mesh, skip: usize, which: &'static str) -> Result<Side, MetricError> {
         if self.samples == 0 {
             return Err(MetricError::NoSamples);
         }
