@@ -567,3 +567,48 @@ fn a_group_ends_once_enough_members_finished_and_the_rest_are_dropped() {
         assert_eq!(&d.tokens, a);
     }
 }
+
+#[test]
+fn sequences_moved_between_parts_decode_the_same_tokens() {
+    let dir = model_dir(ModelType::Addition, WeightDtype::F32);
+    // Two threads: two parts, joined in turn.
+    let model = addition(dir.path());
+    for spec in [true, false] {
+        // The sequences of part 1 (odd) end after one face, those of part 0 run on: the
+        // batch evens the parts out by moving part 0's sequences over.
+        let reqs: Vec<AdditionRequest> = (0..6u64)
+            .map(|i| {
+                let mut r = request(40 + i, spec);
+                if i % 2 == 1 {
+                    r.max_faces = 1;
+                } else {
+                    r.min_new_tokens = 90;
+                }
+                r
+            })
+            .collect();
+        let alone: Vec<Vec<u16>> = reqs
+            .iter()
+            .map(|r| {
+                generate(&model, r, &CancelToken::new(), |_| {})
+                    .unwrap()
+                    .tokens
+            })
+            .collect();
+        let mut batch = DecodeBatch::new(Arc::clone(&model), 6).unwrap();
+        let ids: Vec<u64> = reqs.iter().map(|r| batch.add(r).unwrap()).collect();
+        let mut tokens: HashMap<u64, Vec<u16>> = HashMap::new();
+        while !batch.is_empty() {
+            for ev in batch.step().unwrap() {
+                tokens
+                    .entry(ev.id)
+                    .or_default()
+                    .extend_from_slice(ev.tokens());
+            }
+        }
+        assert!(batch.moves() > 0, "speculator {spec}: nothing moved");
+        for (i, id) in ids.iter().enumerate() {
+            assert_eq!(tokens[id], alone[i], "speculator {spec}, sequence {i}");
+        }
+    }
+}

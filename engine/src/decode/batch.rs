@@ -6,7 +6,9 @@
 //!
 //! The batch is split into parts, as many as the backend runs at once
 //! ([`Backend::parallel_parts`]: the CPU backend's threads); a sequence joins the part with
-//! the fewest sequences and stays there (its cache slot lives in that part's cache). A step
+//! the fewest sequences, its cache slot in that part's cache, and moves to another part (its
+//! keys and values copied over) when the parts have come to differ by two or more sequences
+//! ([`DecodeBatch::step`]). A step
 //! runs every part's whole step (decoder pass, head, sampling, speculator) as one
 //! [`Backend::run_parts`] job, each part on one thread, so a batch step synchronises the
 //! threads once instead of once per kernel; with a single non-empty part the step runs on
@@ -149,6 +151,7 @@ pub struct DecodeBatch<B: Backend> {
     events: Vec<SeqEvent>,
     share_prefixes: bool,
     prefills: usize,
+    moves: usize,
 }
 
 /// One part of a batch: its sequences, their cache and the scratch of their steps.
@@ -217,6 +220,7 @@ impl<B: Backend> DecodeBatch<B> {
             events: Vec::with_capacity(nb),
             share_prefixes: true,
             prefills: 0,
+            moves: 0,
             model,
         })
     }
@@ -230,6 +234,11 @@ impl<B: Backend> DecodeBatch<B> {
     /// Prefills run so far: sequences that joined without a shared prefix.
     pub fn prefills(&self) -> usize {
         self.prefills
+    }
+
+    /// Sequences moved between parts so far to even them out (see [`Self::step`]).
+    pub fn moves(&self) -> usize {
+        self.moves
     }
 
     /// Live sequences.
@@ -377,7 +386,16 @@ impl<B: Backend> DecodeBatch<B> {
 
     /// Advances every live sequence by one step; returns one event per sequence. On a
     /// backend error every live sequence is dropped (see the module docs).
+    ///
+    /// First the parts are evened out: a step takes as long as its busiest part, and as
+    /// sequences finish (a request's candidates end at different lengths) the parts they
+    /// joined grow unequal, one thread decoding three sequences while the other waits with
+    /// one. While two parts differ by two or more sequences, the shortest sequence of the
+    /// fuller one moves to the emptier one: its keys and values are copied into a slot of
+    /// that part's cache, and its sampler, grammar and pending tokens go with it. A row's
+    /// numbers do not depend on its part, so its tokens are the same.
     pub fn step(&mut self) -> Result<&[SeqEvent], DecodeError> {
+        self.rebalance();
         self.events.clear();
         let model = &*self.model;
         let be = &**model.backend();
@@ -411,6 +429,65 @@ impl<B: Backend> DecodeBatch<B> {
             self.events.extend_from_slice(&lock(p).events);
         }
         Ok(&self.events)
+    }
+}
+
+impl<B: Backend> DecodeBatch<B> {
+    fn rebalance(&mut self) {
+        while self.parts.len() > 1 {
+            let counts: Vec<usize> = self.parts.iter().map(|p| lock(p).seqs.len()).collect();
+            let (Some(full), Some(empty)) = (
+                (0..counts.len()).max_by_key(|&k| (counts[k], std::cmp::Reverse(k))),
+                (0..counts.len()).min_by_key(|&k| counts[k]),
+            ) else {
+                return;
+            };
+            if counts[full] < counts[empty] + 2 {
+                return;
+            }
+            // A failed copy leaves both parts as they were: the batch stays correct, only
+            // unbalanced, so the step goes on without the move.
+            if self.move_one(full, empty).is_err() {
+                return;
+            }
+            self.moves += 1;
+        }
+    }
+
+    /// Moves the sequence with the fewest positions (the cheapest copy) from part `from` to
+    /// part `to`.
+    fn move_one(&mut self, from: usize, to: usize) -> BackendResult<()> {
+        let prefix_len = self.model.config().prefix_len();
+        let be = &**self.model.backend();
+        let (mut a, mut b) = (lock(&self.parts[from]), lock(&self.parts[to]));
+        let Some(i) = (0..a.seqs.len()).min_by_key(|&i| a.seqs[i].len) else {
+            return Ok(());
+        };
+        let slot = match b.free_slots.pop() {
+            Some(s) => s,
+            None => {
+                let n = b.slots + 1;
+                be.kv_ensure_slots(&mut b.cache, n)?;
+                b.slots = n;
+                b.slot_prefix.push(None);
+                n - 1
+            }
+        };
+        // Unknown until filled.
+        b.slot_prefix[slot] = None;
+        let src = a.seqs[i].slot;
+        let positions = prefix_len + a.seqs[i].len;
+        if let Err(e) = be.kv_copy_prefix(Some(&a.cache), src, &mut b.cache, slot, positions) {
+            b.free_slots.push(slot);
+            return Err(e);
+        }
+        b.slot_prefix[slot] = a.slot_prefix[src].clone();
+        let mut seq = a.seqs.swap_remove(i);
+        // The old slot still holds the prefix: a sequence joining with it may reuse it.
+        a.free_slots.push(src);
+        seq.slot = slot;
+        b.seqs.push(seq);
+        Ok(())
     }
 }
 
