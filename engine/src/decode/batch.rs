@@ -285,19 +285,8 @@ impl<B: Backend> DecodeBatch<B> {
                 part.free_slots.retain(|&s| s != slot);
                 slot
             }
-            _ => match part.free_slots.pop() {
-                Some(s) => s,
-                None => {
-                    let n = part.slots + 1;
-                    be.kv_ensure_slots(&mut part.cache, n)?;
-                    part.slots = n;
-                    part.slot_prefix.push(None);
-                    n - 1
-                }
-            },
+            _ => part.take_slot(be)?,
         };
-        // Unknown until filled.
-        part.slot_prefix[slot] = None;
         let filled = match fill {
             Fill::Reuse(_) => Ok(()),
             Fill::Copy(j, src) if j == k => {
@@ -463,18 +452,7 @@ impl<B: Backend> DecodeBatch<B> {
         let Some(i) = (0..a.seqs.len()).min_by_key(|&i| a.seqs[i].len) else {
             return Ok(());
         };
-        let slot = match b.free_slots.pop() {
-            Some(s) => s,
-            None => {
-                let n = b.slots + 1;
-                be.kv_ensure_slots(&mut b.cache, n)?;
-                b.slots = n;
-                b.slot_prefix.push(None);
-                n - 1
-            }
-        };
-        // Unknown until filled.
-        b.slot_prefix[slot] = None;
+        let slot = b.take_slot(be)?;
         let src = a.seqs[i].slot;
         let positions = prefix_len + a.seqs[i].len;
         if let Err(e) = be.kv_copy_prefix(Some(&a.cache), src, &mut b.cache, slot, positions) {
@@ -529,6 +507,23 @@ impl<B: Backend> Part<B> {
             spec_tokens: Vec::with_capacity(nb),
             events: Vec::with_capacity(nb),
         })
+    }
+
+    /// A slot for a sequence about to fill it: a free one, else a new one. Its prefix is
+    /// unknown until filled.
+    fn take_slot(&mut self, be: &B) -> BackendResult<usize> {
+        let slot = match self.free_slots.pop() {
+            Some(s) => s,
+            None => {
+                let n = self.slots + 1;
+                be.kv_ensure_slots(&mut self.cache, n)?;
+                self.slots = n;
+                self.slot_prefix.push(None);
+                n - 1
+            }
+        };
+        self.slot_prefix[slot] = None;
+        Ok(slot)
     }
 
     /// Ends every sequence without an event (after a failed step) and frees their slots,
