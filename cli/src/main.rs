@@ -46,8 +46,8 @@ enum Command {
     Pool(cmd::pool::Args),
     /// Turn candidate pools into training shards whose targets are the best candidates.
     PoolDataset(cmd::pool_dataset::Args),
-    /// Write the shape prior (models/prior) from the training corpus.
-    Prior(cmd::prior::Args),
+    /// Build a library of meshes (from a folder, or the shipped one from the training corpus) or list one.
+    Library(cmd::library::Args),
     /// Generate a mesh from a sketch PNG (or a photo) with the shipped models.
     Generate(cmd::generate::Args),
     /// Edit a mesh: erased strokes delete, drawn strokes add; the rest is kept exactly.
@@ -83,7 +83,7 @@ fn main() -> ExitCode {
         Command::Eval(a) => cmd::eval::run(a),
         Command::Pool(a) => cmd::pool::run(a),
         Command::PoolDataset(a) => cmd::pool_dataset::run(a),
-        Command::Prior(a) => cmd::prior::run(a),
+        Command::Library(a) => cmd::library::run(a),
         Command::Generate(a) => cmd::generate::run(a),
         Command::Edit(a) => cmd::edit::run(a),
         Command::Add(a) => cmd::split::run(a, cmd::split::Kind::Add),

@@ -4,8 +4,9 @@
     python3 clients/blender/build_zip.py [-o dist/meshpad_blender.zip]
         [--python 3.10 --python 3.11 ...] [--platform manylinux_2_17_x86_64]
 
-Blender's Python has numpy but no grpcio, so the zip carries ``meshpad_client`` (from
-clients/python) and the wheels of its gRPC dependencies, unpacked into
+Blender's Python has no grpcio, so the zip carries ``meshpad_client`` (from clients/python)
+and the wheels of its gRPC dependencies (not numpy: the add-on uses the client's numpy-free
+wire layer, since some Blenders, Debian's, have no numpy), unpacked into
 ``meshpad_blender/_vendor``: pure-Python packages once, grpcio's compiled module once per
 Python version (their file names carry the version, so they sit side by side). Wheels come
 from pip (``pip download``, PyPI or pip's cache) at the versions pinned in
@@ -28,8 +29,8 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 CLIENT = HERE.parent / "python"
-# Of the client's pins, what Blender lacks: numpy it has; Pillow and grpcio-tools the add-on
-# does not use.
+# Of the client's pins, what the add-on does not use: numpy (a Blender may lack it, and the
+# add-on does without), Pillow and grpcio-tools.
 NOT_VENDORED = {"grpcio-tools", "numpy", "pillow"}
 # grpcio's own dependency.
 EXTRA = ["typing-extensions>=4.12"]

@@ -72,11 +72,12 @@ CMD ["--listen", "0.0.0.0:50052", "--metrics-listen", "0.0.0.0:9090", "--models"
 
 FROM runtime-${VARIANT} AS orchestrator
 COPY --from=builder /out/meshpad-orchestrator /usr/local/bin/meshpad-orchestrator
-# The shape prior the reranking reads (6 MB); the orchestrator holds no model weights.
-COPY models/prior /models/prior
+# The library (the training corpus's shapes: generation candidates and the reranking's prior);
+# the orchestrator holds no model weights.
+COPY models/library /models/library
 EXPOSE 50050 9090
 ENTRYPOINT ["/usr/local/bin/meshpad-orchestrator"]
-CMD ["--listen", "0.0.0.0:50050", "--metrics-listen", "0.0.0.0:9090", "--prior", "/models/prior"]
+CMD ["--listen", "0.0.0.0:50050", "--metrics-listen", "0.0.0.0:9090", "--library", "/models/library/library.safetensors"]
 
 # The meshpad command: a client of the services (the batch Job), or in process on the baked-in
 # models.
@@ -84,7 +85,7 @@ FROM runtime-${VARIANT} AS cli
 COPY --from=builder /out/meshpad /usr/local/bin/meshpad
 COPY models/addition /models/addition
 COPY models/deletion /models/deletion
-COPY models/prior /models/prior
+COPY models/library /models/library
 ENV MESHPAD_MODELS=/models
 ENTRYPOINT ["/usr/local/bin/meshpad"]
 CMD ["--help"]

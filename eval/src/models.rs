@@ -8,8 +8,8 @@ use meshpad_engine::random::write_random_model;
 use meshpad_engine::weights::WeightDtype;
 use meshpad_engine::ModelType;
 pub use meshpad_pipeline::local::{
-    default_models_dir, load_addition, load_deletion, load_prior, models_present, ADDITION_DIR,
-    DELETION_DIR, PRIOR_DIR,
+    default_library_path, default_models_dir, load_addition, load_deletion, load_library,
+    models_present, ADDITION_DIR, DELETION_DIR, LIBRARY_DIR,
 };
 use meshpad_pipeline::PipelineError;
 

@@ -111,6 +111,20 @@ pub struct SampleRecord {
     pub cd_1e3_no_spec: Option<f64>,
     /// CD of the retrieved training shape.
     pub retrieval_cd_1e3: Option<f64>,
+    /// CD of what the product returns: the model's choice or the library's fitted item,
+    /// whichever [`meshpad_pipeline::source::library_wins`] picks.
+    pub product_cd_1e3: Option<f64>,
+    /// CD of the library's best fitted item alone.
+    pub library_cd_1e3: Option<f64>,
+    /// Which source the product took: `model` or `library`.
+    pub source: String,
+    /// The library item fitted (its path), when there was one.
+    pub library_item: Option<String>,
+    /// Where the fit put it.
+    pub library_fit: Option<meshpad_pipeline::library::Placement>,
+    /// How the fitted item's render matches the strokes (what the product compares with the
+    /// model's choice).
+    pub library_sketch: Option<meshpad_pipeline::rerank::SketchMatch>,
     /// Shapes of the prior the sample's candidates were compared with (0: the prior was not
     /// used, or no shape's sketch came near enough).
     pub neighbours: usize,
@@ -220,6 +234,19 @@ pub struct RunInfo {
 pub struct Report {
     /// Generation-from-scratch samples evaluated.
     pub samples: usize,
+    /// CD x1e-3 of the product: per sample the model's choice or the library's fitted item,
+    /// as the shipped recipe picks (valid outputs).
+    pub product_cd_1e3: Option<f64>,
+    /// CD x1e-3 of the model alone (the same as `cd_1e3`).
+    pub model_cd_1e3: Option<f64>,
+    /// CD x1e-3 of the library's best fitted item alone.
+    pub library_cd_1e3: Option<f64>,
+    /// Share of samples where the product returned the library's item.
+    pub library_won_fraction: f64,
+    /// `1 - product_cd_1e3 / retrieval_cd_1e3`.
+    pub product_cd_reduction_vs_retrieval: Option<f64>,
+    /// Seconds the library's fits took over all samples.
+    pub library_s: f64,
     /// CD x1e-3 of the shipped settings (valid outputs; see `valid_fraction`).
     pub cd_1e3: Option<f64>,
     /// CD x1e-3 of one sample, no reranking (candidate 0 of the same run).
@@ -446,7 +473,20 @@ pub fn markdown(r: &Report) -> String {
     let _ = writeln!(s, "| --- | ---: | ---: | ---: | ---: |");
     let _ = writeln!(
         s,
-        "| MeshPad, shipped settings | {} | {:.1}% | {} | {:.0} |",
+        "| MeshPad product: the model's and the library's candidates ({:.0}% library) | {} | {:.1}% | | |",
+        100.0 * r.library_won_fraction,
+        opt(r.product_cd_1e3, 2),
+        100.0 * r.valid_fraction,
+    );
+    let _ = writeln!(
+        s,
+        "| library items fitted to the sketch, alone | {} | | | {:.1} s in all |",
+        opt(r.library_cd_1e3, 2),
+        r.library_s,
+    );
+    let _ = writeln!(
+        s,
+        "| MeshPad model alone, shipped settings | {} | {:.1}% | {} | {:.0} |",
         opt(r.cd_1e3, 2),
         100.0 * r.valid_fraction,
         opt(r.sketch_cd_1e3, 2),

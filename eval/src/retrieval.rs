@@ -56,7 +56,7 @@ impl RetrievalIndex {
 
 /// The complete meshes `M_c` of training samples `0..count` of the dataset seeded
 /// `train_seed`, exactly as training builds them: the retrieval index's shapes and the shape
-/// prior's (`meshpad prior`).
+/// prior's and the shipped library's (`meshpad library corpus`).
 pub fn training_shapes(
     count: usize,
     train_seed: u64,

@@ -13,9 +13,12 @@ use meshpad_data::shapes::{novel, Category, Split};
 use meshpad_engine::{CancelToken, CpuBackend, DecodeStats, DeletionRule, RuleKind};
 use meshpad_mesh::metrics::{chamfer_1e3, topology, TopologyStats};
 use meshpad_mesh::{io, QuantizedMesh};
+use meshpad_pipeline::library::LibraryCandidate;
 use meshpad_pipeline::local::DEFAULT_MAX_BATCH;
+use meshpad_pipeline::rerank::SketchMatch;
+use meshpad_pipeline::source::library_wins;
 use meshpad_pipeline::{
-    generate_jobs, GenerationSettings, Job, LocalAdder, LocalDeleter, Outcome, ShapePrior,
+    generate_jobs, GenerationSettings, Job, Library, LocalAdder, LocalDeleter, Outcome, ShapePrior,
 };
 use meshpad_sketch::Camera;
 use rayon::prelude::*;
@@ -27,7 +30,7 @@ use crate::metrics::{
     chamfer_in_frame_1e3, coverage_outside_silhouette, kept_faces_preserved, Confusion, Mean,
     CD_SAMPLES, CD_SEED,
 };
-use crate::models::{load_addition, load_deletion, load_prior};
+use crate::models::{load_addition, load_deletion, load_library};
 use crate::render::shaded;
 use crate::report::{
     gallery, write_report, EditRecord, GalleryRow, ImportFailure, Report, RunInfo, SampleRecord,
@@ -96,6 +99,9 @@ pub struct EvalConfig {
     /// Editing samples erase whole parts of the shape (`SampleConfig::part_fraction` 1)
     /// instead of the corpus's volume crops: the edit an artist makes.
     pub part_edits: bool,
+    /// The library file (`None`: the models directory's, when there is one): its items are
+    /// the product's library candidates and its shapes the reranking's prior.
+    pub library: Option<PathBuf>,
 }
 
 impl EvalConfig {
@@ -137,6 +143,7 @@ impl EvalConfig {
             generation_only: false,
             deletion_sweep: false,
             part_edits: false,
+            library: None,
         }
     }
 }
@@ -462,7 +469,8 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
     let deleter = LocalDeleter::new(deletion);
     let cancel = CancelToken::new();
     let size = acfg.image_size as u32;
-    let prior = load_prior(&cfg.models)?;
+    let library = load_library(&cfg.models, cfg.library.as_deref())?;
+    let prior = library.as_deref().map(Library::prior);
 
     // Test set.
     let t = Instant::now();
@@ -491,7 +499,7 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
         .iter()
         .map(|it| {
             Job::scratch(&it.strokes, Camera::view(it.view), it.index)
-                .with_prior(prior.as_deref(), cfg.settings.rerank)
+                .with_prior(prior, cfg.settings.rerank)
         })
         .collect::<Result<_, _>>()?;
     timings.prior_s = t.elapsed().as_secs_f64();
@@ -543,6 +551,39 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
         timings.retrieval_s
     ));
 
+    // The library's candidates and the product's choice between them and the model's.
+    let t = Instant::now();
+    let library_best: Vec<Option<(SketchMatch, LibraryCandidate)>> = match library.as_deref() {
+        Some(l) if cfg.settings.sources.library() => jobs
+            .par_iter()
+            .map(|j| l.candidate_for(j, size, &cfg.settings))
+            .collect::<Result<_, _>>()?,
+        _ => vec![None; jobs.len()],
+    };
+    let library_s = t.elapsed().as_secs_f64();
+    progress(&format!("library: {} fits ({library_s:.1} s)", jobs.len()));
+    let library_won: Vec<bool> = gen
+        .iter()
+        .zip(&library_best)
+        .map(|(o, l)| {
+            cfg.settings.sources.library()
+                && (!cfg.settings.sources.model()
+                    || library_wins(
+                        o.best().and_then(|c| c.sketch.as_ref()),
+                        l.as_ref().map(|(m, _)| m),
+                    ))
+                && l.is_some()
+        })
+        .collect();
+    let library_cd: Vec<Option<f64>> = items
+        .par_iter()
+        .zip(&library_best)
+        .map(|(it, l)| {
+            let (_, lc) = l.as_ref()?;
+            chamfer_1e3(&lc.mesh, &it.target.to_mesh(), CD_SAMPLES, CD_SEED).ok()
+        })
+        .collect();
+
     // Editing: addition and deletion (test splits only).
     let ed = if editing_evaluated {
         editing(
@@ -551,7 +592,7 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
             &deleter,
             edits,
             del_edits,
-            prior.as_deref(),
+            prior,
             &mut timings,
             progress,
         )?
@@ -626,8 +667,13 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
     }
     let mut meshes = Vec::new();
     let mut per_sample = Vec::with_capacity(items.len());
+    let (mut m_product, mut m_library, mut won) = (Mean::default(), Mean::default(), 0usize);
     for (i, it) in items.iter().enumerate() {
         let [c, c1, cn, cr] = per_item[i];
+        let product = if library_won[i] { library_cd[i] } else { c };
+        m_product.push(product);
+        m_library.push(library_cd[i]);
+        won += usize::from(library_won[i]);
         m_cd.push(c);
         m_single.push(c1);
         m_nospec.push(cn);
@@ -658,6 +704,17 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
             cd_1e3_single: c1,
             cd_1e3_no_spec: cn,
             retrieval_cd_1e3: cr,
+            product_cd_1e3: if library_won[i] { library_cd[i] } else { c },
+            library_cd_1e3: library_cd[i],
+            source: if library_won[i] { "library" } else { "model" }.to_owned(),
+            library_item: library_best[i].as_ref().and_then(|(_, lc)| {
+                library
+                    .as_deref()
+                    .and_then(|l| l.items().get(lc.index))
+                    .map(|it| it.provenance.path.clone())
+            }),
+            library_fit: library_best[i].as_ref().map(|(_, lc)| lc.fitted.placement),
+            library_sketch: library_best[i].as_ref().map(|(m, _)| *m),
             neighbours: jobs[i].neighbours.len(),
             sketch_cd_1e3: best.and_then(|b| b.sketch_cd_1e3()),
             outside_silhouette: outside[i][0],
@@ -758,8 +815,18 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
     let queries = items.len().max(1) as f64;
     // Measured only where editing was: a confusion with nothing in it would read as perfect.
     let measured = |v: f64| editing_evaluated.then_some(v);
+    let product_cd_1e3 = m_product.mean();
     let report = Report {
         samples: items.len(),
+        product_cd_1e3,
+        model_cd_1e3: cd_1e3,
+        library_cd_1e3: m_library.mean(),
+        library_won_fraction: won as f64 / items.len().max(1) as f64,
+        product_cd_reduction_vs_retrieval: product_cd_1e3
+            .zip(retrieval_cd_1e3)
+            .filter(|(_, r)| *r > 0.0)
+            .map(|(c, r)| 1.0 - c / r),
+        library_s,
         cd_1e3,
         cd_1e3_single: m_single.mean(),
         retrieval_cd_1e3,

@@ -114,6 +114,7 @@ fn sampling(seed: u64, args: &Args) -> Option<pb::Sampling> {
         seed,
         candidates: args.candidates,
         max_faces: Some(args.max_faces),
+        ..Default::default()
     })
 }
 

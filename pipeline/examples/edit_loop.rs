@@ -13,7 +13,7 @@ use std::sync::Arc;
 use image::{Rgb, RgbImage};
 use meshpad_engine::{CancelToken, CpuBackend};
 use meshpad_mesh::{Mesh, Vec3};
-use meshpad_pipeline::local::{default_models_dir, load_addition, load_deletion, load_prior};
+use meshpad_pipeline::local::{default_models_dir, load_addition, load_deletion, load_library};
 use meshpad_pipeline::render::mesh_sketch;
 use meshpad_pipeline::{EditOutcome, LocalAdder, LocalDeleter, Options, Pipeline};
 use meshpad_sketch::{edge_map, shapes, Bitmap, Camera, CpuRenderer, Renderer, StrokeSet, View};
@@ -49,7 +49,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         Arc::new(LocalDeleter::new(load_deletion(&models, be.clone())?)),
         Arc::new(LocalAdder::new(load_addition(&models, be)?, 32)),
     )?
-    .with_prior(load_prior(&models)?);
+    .with_library(load_library(&models, None)?);
     let (v, f) = shapes::chair();
     let mesh = Mesh::new(v, f)?;
     let cam = Camera::view(View::TopFrontLeft);

@@ -92,9 +92,9 @@ pub enum PipelineError {
     /// Encoding a mesh failed.
     #[error("encoding the mesh failed")]
     Export(#[from] meshpad_mesh::ExportError),
-    /// The shape prior's file cannot be read or written.
-    #[error("shape prior {path}: {reason}")]
-    Prior {
+    /// A library (its file, or the folder it is built from) cannot be read or written.
+    #[error("library {path}: {reason}")]
+    Library {
         /// The file.
         path: std::path::PathBuf,
         /// What is wrong.

@@ -39,15 +39,21 @@ pub fn camera(azimuth_deg: f32, elevation_deg: f32) -> Result<Camera, PipelineEr
 }
 
 /// Parses a view: a name (top-left, top-front-left, top-front, top-front-right, top-right)
-/// or `AZIMUTH,ELEVATION` in degrees.
+/// or `AZIMUTH,ELEVATION` in degrees. Anything else is refused with the names and the
+/// angles' ranges.
 pub fn parse_view(text: &str) -> Result<Camera, PipelineError> {
     if let Ok(v) = View::from_str(text) {
         return Ok(Camera::view(v));
     }
     let bad = || {
+        let ((az_lo, az_hi), (el_lo, el_hi)) = (AZIMUTH_RANGE, ELEVATION_RANGE);
         PipelineError::invalid(
             "view",
-            format!("{text:?} is neither a view name nor AZIMUTH,ELEVATION"),
+            format!(
+                "{text:?} is neither a view name ({}) nor AZIMUTH,ELEVATION in degrees \
+                 (azimuth in [{az_lo}, {az_hi}], elevation in [{el_lo}, {el_hi}], e.g. -45,30)",
+                View::names()
+            ),
         )
     };
     let (az, el) = text.split_once(',').ok_or_else(bad)?;
@@ -217,4 +223,59 @@ pub fn error_chain(e: &dyn std::error::Error) -> String {
         cur = c.source();
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn views_are_names_or_angles() {
+        for v in View::ALL {
+            assert_eq!(parse_view(v.name()).unwrap(), Camera::view(v));
+        }
+        assert_eq!(
+            parse_view(" -45 , 30 ").unwrap(),
+            Camera::view(View::TopFrontLeft)
+        );
+        let e = parse_view("120,30").unwrap_err().to_string();
+        assert!(
+            e.contains("view.azimuth_deg") || e.contains("[-90, 90]"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_mistyped_view_is_told_the_names_and_the_angle_form() {
+        for text in ["top-frnt", "front", "-45;30", "a,b", ""] {
+            let e = parse_view(text).unwrap_err().to_string();
+            for v in View::ALL {
+                assert!(e.contains(v.name()), "{text:?}: {e}");
+            }
+            assert!(e.contains("AZIMUTH,ELEVATION in degrees"), "{e}");
+            assert!(e.contains("[-90, 90]") && e.contains("[0, 60]"), "{e}");
+        }
+        assert_eq!(
+            parse_view("top-frnt").unwrap_err().to_string(),
+            "invalid view: \"top-frnt\" is neither a view name (top-left, top-front-left, \
+             top-front, top-front-right, top-right) nor AZIMUTH,ELEVATION in degrees (azimuth \
+             in [-90, 90], elevation in [0, 60], e.g. -45,30)"
+        );
+    }
+
+    #[test]
+    fn an_empty_sketch_says_it_is_empty() {
+        for kind in [SketchKind::Drawing, SketchKind::Image] {
+            let e = read_sketch(&[], kind, 128, "sketch.png").unwrap_err();
+            assert!(e.is_invalid_argument(), "{e:?}");
+            assert_eq!(
+                e.to_string(),
+                "invalid sketch.png: the image is empty (0 bytes)",
+                "{kind:?}"
+            );
+        }
+        // Bytes that are not a PNG are still told so.
+        let e = read_sketch(b"GIF89a", SketchKind::Drawing, 128, "sketch.png").unwrap_err();
+        assert_eq!(e.to_string(), "invalid sketch.png: not a PNG image");
+    }
 }

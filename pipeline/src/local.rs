@@ -22,8 +22,8 @@ use crate::settings::SHIPPED_PART_RULE;
 pub const ADDITION_DIR: &str = "addition";
 /// Sub-directory of the deletion model.
 pub const DELETION_DIR: &str = "deletion";
-/// Sub-directory of the shape prior ([`crate::prior`]).
-pub const PRIOR_DIR: &str = "prior";
+/// Sub-directory of the shipped library ([`crate::library`]).
+pub const LIBRARY_DIR: &str = "library";
 
 /// Sequences decoded together by default: enough rows per step to amortise the weight reads
 /// on a CPU, few enough that the KV caches stay small.
@@ -70,14 +70,29 @@ pub fn load_addition<B: Backend>(
         .map_err(|source| PipelineError::Load { dir, source })
 }
 
-/// Loads `models/prior`; `None` when the directory has no prior file (the neighbours rule
-/// then falls back to the stroke Chamfer), an error when the file is there but broken.
-pub fn load_prior(models: &Path) -> Result<Option<Arc<crate::prior::ShapePrior>>, PipelineError> {
-    let dir = models.join(PRIOR_DIR);
-    if !dir.join(crate::prior::PRIOR_FILE).is_file() {
+/// The shipped library's file under a models directory (`models/library/library.safetensors`).
+pub fn default_library_path(models: &Path) -> std::path::PathBuf {
+    models
+        .join(LIBRARY_DIR)
+        .join(crate::library::file::LIBRARY_FILE)
+}
+
+/// Loads the library at `path`, or the models directory's ([`default_library_path`]) when
+/// `path` is `None`. Without a library file there (and none asked for) there is `None`: no
+/// library candidates, and the neighbours rule falls back to the stroke Chamfer. A file asked
+/// for that is missing, or any that is broken, is an error.
+pub fn load_library(
+    models: &Path,
+    path: Option<&Path>,
+) -> Result<Option<Arc<crate::Library>>, PipelineError> {
+    let (path, explicit) = match path {
+        Some(p) => (p.to_path_buf(), true),
+        None => (default_library_path(models), false),
+    };
+    if !explicit && !path.is_file() {
         return Ok(None);
     }
-    crate::prior::ShapePrior::load(&dir).map(|p| Some(Arc::new(p)))
+    crate::Library::load(&path).map(|l| Some(Arc::new(l)))
 }
 
 /// Loads `models/deletion`.

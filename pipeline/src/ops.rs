@@ -15,11 +15,13 @@ use crate::assemble::{assemble, Assembled};
 use crate::error::PipelineError;
 use crate::frame::{Frame, ModelCopy};
 use crate::input::{check_grid, check_mesh, check_mesh_size};
+use crate::library::{Library, LibraryCandidate};
 use crate::models::{Adder, DeleteRequest, Deleter, FaceEvent};
 use crate::prior::ShapePrior;
 use crate::recipe::{generate_jobs, Job};
 use crate::render::mesh_sketch;
 use crate::settings::GenerationSettings;
+use crate::source::{library_wins, LibraryPick, Source, Sources};
 
 /// Which frame result meshes are returned in.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
@@ -46,6 +48,8 @@ pub struct Options {
     pub frame: OutputFrame,
     /// How the deletion's probabilities become deleted faces.
     pub deletion_rule: Option<RuleKind>,
+    /// Where a generation's candidates may come from.
+    pub sources: Option<Sources>,
 }
 
 /// The time one stage of a request took.
@@ -146,6 +150,10 @@ pub struct EditOutcome {
     pub stats: Stats,
     /// Stage timings.
     pub timings: Timings,
+    /// Where the new geometry came from (`None`: nothing was added).
+    pub source: Option<Source>,
+    /// The library item the result was made from, when it was.
+    pub library_item: Option<LibraryPick>,
 }
 
 impl EditOutcome {
@@ -241,7 +249,7 @@ impl SequenceState {
 pub struct Pipeline {
     deleter: Arc<dyn Deleter>,
     adder: Arc<dyn Adder>,
-    prior: Option<Arc<ShapePrior>>,
+    library: Option<Arc<Library>>,
     settings: GenerationSettings,
     diff: DiffOptions,
 }
@@ -251,7 +259,7 @@ impl std::fmt::Debug for Pipeline {
         f.debug_struct("Pipeline")
             .field("settings", &self.settings)
             .field("image_size", &self.image_size())
-            .field("prior_shapes", &self.prior.as_ref().map(|p| p.len()))
+            .field("library_items", &self.library.as_ref().map(|l| l.len()))
             .finish_non_exhaustive()
     }
 }
@@ -275,22 +283,29 @@ impl Pipeline {
         Ok(Pipeline {
             deleter,
             adder,
-            prior: None,
+            library: None,
             settings: GenerationSettings::shipped_default(),
             diff: DiffOptions::default(),
         })
     }
 
-    /// The same pipeline with a shape prior, which [`crate::Rerank::Neighbours`] (the shipped
-    /// rule) reads; without one that rule falls back to the stroke Chamfer.
-    pub fn with_prior(mut self, prior: Option<Arc<ShapePrior>>) -> Pipeline {
-        self.prior = prior;
+    /// The same pipeline with a library: its fitted items are candidates of every
+    /// generation, and its shape prior is what [`crate::Rerank::Neighbours`] (the shipped
+    /// rule) reads; without one there are only the model's candidates and that rule falls back
+    /// to the stroke Chamfer.
+    pub fn with_library(mut self, library: Option<Arc<Library>>) -> Pipeline {
+        self.library = library;
         self
     }
 
-    /// The shape prior, if the pipeline has one.
-    pub fn prior(&self) -> Option<&Arc<ShapePrior>> {
-        self.prior.as_ref()
+    /// The library, if the pipeline has one.
+    pub fn library(&self) -> Option<&Arc<Library>> {
+        self.library.as_ref()
+    }
+
+    /// The library's shape prior, if the pipeline has a library.
+    pub fn prior(&self) -> Option<&ShapePrior> {
+        self.library.as_deref().map(Library::prior)
     }
 
     /// The same pipeline with other default settings.
@@ -319,6 +334,9 @@ impl Pipeline {
         }
         if let Some(r) = o.deletion_rule {
             s = s.with_deletion_rule(r);
+        }
+        if let Some(src) = o.sources {
+            s = s.with_sources(src);
         }
         s.validate()?;
         Ok(s)
@@ -621,6 +639,7 @@ impl Pipeline {
         stats.faces_removed = removed_faces.len();
 
         let mut added = None;
+        let mut picked: Option<(LibraryCandidate, LibraryPick)> = None;
         if let Some(strokes) = &change.add {
             self.check_strokes(strokes, "sketch")?;
             let job = Job {
@@ -631,51 +650,122 @@ impl Pipeline {
                 seed: options.seed,
                 neighbours: Vec::new(),
             };
-            let job = timings.time("prior", || {
-                job.with_prior(self.prior.as_deref(), settings.rerank)
-            })?;
-            let t = Instant::now();
-            let (mut outcomes, decode) = generate_jobs(
-                &*self.adder,
-                std::slice::from_ref(&job),
-                &settings,
-                cancel,
-                on_face,
-            )?;
-            let ms = t.elapsed().as_secs_f64() * 1000.0;
-            let decode_ms = decode.seconds * 1000.0;
-            timings.stages.push(Stage {
-                name: "addition".to_owned(),
-                ms: decode_ms.min(ms),
-            });
-            timings.stages.push(Stage {
-                name: "rerank".to_owned(),
-                ms: (ms - decode_ms).max(0.0),
-            });
-            let mut outcome = outcomes.pop().ok_or(PipelineError::NoValidCandidate {
-                candidates: settings.candidates,
-            })?;
-            stats.tokens = decode.tokens;
-            stats.candidates = outcome.candidates.iter().filter(|c| !c.dropped).count();
-            stats.valid_candidates = outcome.candidates.iter().filter(|c| c.is_valid()).count();
-            stats.chosen = outcome.chosen;
-            stats.first_face_ms =
-                (decode.first_face_seconds > 0.0).then_some(decode.first_face_seconds * 1000.0);
-            let chosen = outcome.chosen.ok_or(PipelineError::NoValidCandidate {
-                candidates: settings.candidates,
-            })?;
-            stats.sketch_cd_1e3 = outcome.candidates[chosen].sketch_cd_1e3();
-            added = outcome.candidates.swap_remove(chosen).added;
+            let job = timings.time("prior", || job.with_prior(self.prior(), settings.rerank))?;
+            // Library items are whole shapes: they are candidates of a generation from
+            // nothing.
+            let library = match (settings.sources, self.library.as_deref(), mesh.is_empty()) {
+                (Sources::Model, ..) => None,
+                (_, Some(l), true) => Some(l),
+                (Sources::Library, None, _) => {
+                    return Err(PipelineError::invalid(
+                        "sampling.sources",
+                        "library candidates were asked for, but no library is loaded",
+                    ))
+                }
+                (Sources::Library, Some(_), false) => {
+                    return Err(PipelineError::invalid(
+                        "sampling.sources",
+                        "library candidates are offered when generating from nothing, not when editing a mesh",
+                    ))
+                }
+                (Sources::Both, ..) => None,
+            };
+            let library_best = match library {
+                Some(l) => timings.time("library", || {
+                    l.candidate_for(&job, self.image_size(), &settings)
+                })?,
+                None => None,
+            };
+            let mut model_best = None;
+            if settings.sources.model() {
+                let t = Instant::now();
+                let (mut outcomes, decode) = generate_jobs(
+                    &*self.adder,
+                    std::slice::from_ref(&job),
+                    &settings,
+                    cancel,
+                    on_face,
+                )?;
+                let ms = t.elapsed().as_secs_f64() * 1000.0;
+                let decode_ms = decode.seconds * 1000.0;
+                timings.stages.push(Stage {
+                    name: "addition".to_owned(),
+                    ms: decode_ms.min(ms),
+                });
+                timings.stages.push(Stage {
+                    name: "rerank".to_owned(),
+                    ms: (ms - decode_ms).max(0.0),
+                });
+                let mut outcome = outcomes.pop().ok_or(PipelineError::NoValidCandidate {
+                    candidates: settings.candidates,
+                })?;
+                stats.tokens = decode.tokens;
+                stats.candidates = outcome.candidates.iter().filter(|c| !c.dropped).count();
+                stats.valid_candidates = outcome.candidates.iter().filter(|c| c.is_valid()).count();
+                stats.first_face_ms =
+                    (decode.first_face_seconds > 0.0).then_some(decode.first_face_seconds * 1000.0);
+                if let Some(chosen) = outcome.chosen {
+                    stats.chosen = Some(chosen);
+                    let c = outcome.candidates.swap_remove(chosen);
+                    model_best = c.sketch.zip(c.added);
+                }
+            }
+            if library_wins(
+                model_best.as_ref().map(|(m, _)| m),
+                library_best.as_ref().map(|(l, _)| l),
+            ) {
+                if let Some((score, lc)) = library_best {
+                    stats.sketch_cd_1e3 = Some(score.chamfer_1e3);
+                    stats.chosen = None;
+                    let item = &library.map(Library::items).unwrap_or_default()[lc.index];
+                    let pick = LibraryPick {
+                        index: lc.index,
+                        provenance: item.provenance.clone(),
+                        placement: lc.fitted.placement,
+                        fit: lc.fitted.score,
+                        match_cd_1e3: lc.match_cd_1e3,
+                    };
+                    picked = Some((lc, pick));
+                }
+            } else if let Some((score, a)) = model_best {
+                stats.sketch_cd_1e3 = Some(score.chamfer_1e3);
+                added = Some(a);
+            }
+            if added.is_none() && picked.is_none() {
+                return Err(PipelineError::NoValidCandidate {
+                    candidates: settings.candidates,
+                });
+            }
         }
 
+        let source = match (&added, &picked) {
+            (Some(_), _) => Some(Source::Model),
+            (None, Some(_)) => Some(Source::Library),
+            (None, None) => None,
+        };
         let Assembled {
             mesh: result,
             kept_faces,
             added_faces,
             vertex_map,
-        } = timings.time("assemble", || {
-            assemble(mesh, &removed, added.as_ref(), frame)
-        });
+        } = match &picked {
+            // A generation from nothing: the placed item at full precision is the result.
+            Some((lc, _)) => timings.time("assemble", || {
+                let (v, f) = lc.mesh.clone().into_parts();
+                let faces = f.len();
+                Mesh::new(v.into_iter().map(|p| frame.to_client(p)).collect(), f)
+                    .map(|mesh| Assembled {
+                        mesh,
+                        kept_faces: 0,
+                        added_faces: faces,
+                        vertex_map: Vec::new(),
+                    })
+                    .map_err(|e| PipelineError::invalid("library item", e.to_string()))
+            })?,
+            None => timings.time("assemble", || {
+                assemble(mesh, &removed, added.as_ref(), frame)
+            }),
+        };
         stats.faces_added = added_faces;
         stats.faces = result.faces().len();
         stats.vertices = result.vertices().len();
@@ -700,6 +790,8 @@ impl Pipeline {
             camera,
             stats,
             timings,
+            source,
+            library_item: picked.map(|(_, p)| p),
         })
     }
 }

@@ -16,12 +16,11 @@
 //! them all once (about a second on two cores) and keeps them for the next request in that
 //! view (an edit loop keeps its view), up to [`CACHED_VIEWS`] views.
 //!
-//! The shapes ship in `models/prior/shapes.safetensors` (`meshpad prior` writes it from the
-//! training corpus): the grid vertices and faces of every shape, exactly as the training
-//! samples build them, and their pooled sketches in the named views.
+//! The shapes are a library's grid copies ([`crate::library`]): the shipped library holds the
+//! training corpus's shapes exactly as the training samples build them, and the library file
+//! keeps their pooled sketches in the named views.
 
 use std::collections::VecDeque;
-use std::path::Path;
 use std::sync::{Arc, Mutex};
 
 use meshpad_mesh::metrics::{ChamferSampling, ChamferSecond};
@@ -29,8 +28,6 @@ use meshpad_mesh::QuantizedMesh;
 use meshpad_sketch::distance::SketchDistance;
 use meshpad_sketch::{Bitmap, Camera, View};
 use rayon::prelude::*;
-use safetensors::tensor::TensorView;
-use safetensors::{Dtype, SafeTensors};
 
 use crate::error::PipelineError;
 use crate::render::grid_edge_sketch;
@@ -54,9 +51,6 @@ pub const PRIOR_MAX_SKETCH_CD: f64 = 30.0;
 /// Surface samples per mesh of the 3D Chamfer between a candidate and a neighbour, and its seed.
 pub const NEIGHBOUR_CD_SAMPLES: usize = 2048;
 const NEIGHBOUR_CD_SEED: u64 = 0;
-
-/// The prior's file name in its directory.
-pub const PRIOR_FILE: &str = "shapes.safetensors";
 
 /// A shape of the prior near a sketch.
 #[derive(Debug, Clone, PartialEq)]
@@ -105,77 +99,31 @@ impl ShapePrior {
         }
     }
 
-    /// Reads the prior in `dir` ([`PRIOR_FILE`]).
-    pub fn load(dir: &Path) -> Result<ShapePrior, PipelineError> {
-        let path = dir.join(PRIOR_FILE);
-        let bad = |reason: String| PipelineError::Prior {
-            path: path.clone(),
-            reason,
-        };
-        let bytes = std::fs::read(&path).map_err(|e| bad(e.to_string()))?;
-        let st = SafeTensors::deserialize(&bytes).map_err(|e| bad(e.to_string()))?;
-        let column = |name: &str, dtype: Dtype| -> Result<Vec<u8>, PipelineError> {
-            let t = st.tensor(name).map_err(|e| bad(format!("{name}: {e}")))?;
-            if t.dtype() != dtype {
-                return Err(bad(format!(
-                    "{name} is {:?}, expected {dtype:?}",
-                    t.dtype()
-                )));
-            }
-            Ok(t.data().to_vec())
-        };
-        let u64s = |b: Vec<u8>| -> Vec<u64> {
-            b.chunks_exact(8)
-                .map(|c| u64::from_le_bytes(c.try_into().unwrap_or_default()))
-                .collect()
-        };
-        let vertices = column("vertices", Dtype::U8)?;
-        let faces: Vec<u32> = column("faces", Dtype::U32)?
-            .chunks_exact(4)
-            .map(|c| u32::from_le_bytes(c.try_into().unwrap_or_default()))
-            .collect();
-        let v_off = u64s(column("vertex_offsets", Dtype::U64)?);
-        let f_off = u64s(column("face_offsets", Dtype::U64)?);
-        if v_off.len() != f_off.len() || v_off.is_empty() {
-            return Err(bad("vertex and face offsets disagree".into()));
-        }
-        let mut shapes = Vec::with_capacity(v_off.len() - 1);
-        for i in 0..v_off.len() - 1 {
-            let (v0, v1) = (v_off[i] as usize, v_off[i + 1] as usize);
-            let (f0, f1) = (f_off[i] as usize, f_off[i + 1] as usize);
-            if v0 > v1 || f0 > f1 || v1 * 3 > vertices.len() || f1 * 3 > faces.len() {
-                return Err(bad(format!("shape {i}'s offsets are out of range")));
-            }
-            let v = vertices[v0 * 3..v1 * 3]
-                .chunks_exact(3)
-                .map(|c| [c[0], c[1], c[2]])
-                .collect();
-            let f = faces[f0 * 3..f1 * 3]
-                .chunks_exact(3)
-                .map(|c| [c[0], c[1], c[2]])
-                .collect();
-            let mesh =
-                QuantizedMesh::from_grid(v, f).map_err(|e| bad(format!("shape {i}: {e}")))?;
-            shapes.push(mesh);
-        }
+    /// A prior over `shapes` (none empty) with their pooled sketches in the named views at
+    /// [`SHIPPED_SIZE`] as [`Self::named_pooled`] gives them (a library file keeps them).
+    pub(crate) fn with_named_pooled(
+        shapes: Vec<QuantizedMesh>,
+        pooled: &[u8],
+    ) -> Result<ShapePrior, String> {
+        let n = shapes.len();
         let mut prior = ShapePrior::new(shapes);
-        if prior.len() != v_off.len() - 1 {
-            return Err(bad("the file holds an empty shape".into()));
+        if prior.len() != n {
+            return Err("an item's grid copy is empty".into());
         }
         let cells = POOL_CELLS * POOL_CELLS;
-        let pooled = column("pooled_named_views", Dtype::U8)?;
-        if pooled.len() != View::ALL.len() * prior.len() * cells {
-            return Err(bad(format!(
-                "pooled_named_views holds {} bytes, expected {} views x {} shapes x {cells}",
+        if pooled.len() != View::ALL.len() * n * cells {
+            return Err(format!(
+                "pooled_named_views holds {} bytes, expected {} views x {n} shapes x {cells}",
                 pooled.len(),
                 View::ALL.len(),
-                prior.len()
-            )));
+            ));
         }
-        let per_view = prior.len() * cells;
+        if n == 0 {
+            return Ok(prior);
+        }
         prior.shipped = View::ALL
             .iter()
-            .zip(pooled.chunks_exact(per_view))
+            .zip(pooled.chunks_exact(n * cells))
             .map(|(v, p)| {
                 (
                     key(&Camera::view(*v), SHIPPED_SIZE),
@@ -186,55 +134,15 @@ impl ShapePrior {
         Ok(prior)
     }
 
-    /// Writes `shapes` (none empty) as a prior file at `path`, with their pooled sketches in
-    /// the named views at [`SHIPPED_SIZE`].
-    pub fn save(shapes: &[QuantizedMesh], path: &Path) -> Result<(), PipelineError> {
-        let bad = |reason: String| PipelineError::Prior {
-            path: path.to_path_buf(),
-            reason,
-        };
-        if shapes.iter().any(QuantizedMesh::is_empty) {
-            return Err(bad("an empty shape cannot be saved".into()));
-        }
-        let mut pooled_views = Vec::new();
+    /// Every shape's pooled sketch in each named view at [`SHIPPED_SIZE`], view after view
+    /// (one byte a cell: a cell holds at most 64 pixels there).
+    pub(crate) fn named_pooled(&self) -> Result<Vec<u8>, PipelineError> {
+        let mut out = Vec::new();
         for v in View::ALL {
-            let p = render_pooled(shapes, &Camera::view(v), SHIPPED_SIZE)?;
-            pooled_views.extend(p.iter().map(|&c| c as u8));
+            let p = self.pooled_view(&Camera::view(v), SHIPPED_SIZE)?;
+            out.extend(p.iter().map(|&c| c.min(255) as u8));
         }
-        let (mut vertices, mut faces) = (Vec::new(), Vec::new());
-        let (mut v_off, mut f_off) = (vec![0u64], vec![0u64]);
-        for s in shapes {
-            vertices.extend(s.vertices().iter().flatten());
-            faces.extend(s.faces().iter().flatten().flat_map(|i| i.to_le_bytes()));
-            v_off.push(v_off[v_off.len() - 1] + s.vertices().len() as u64);
-            f_off.push(f_off[f_off.len() - 1] + s.faces().len() as u64);
-        }
-        let le = |v: &[u64]| -> Vec<u8> { v.iter().flat_map(|x| x.to_le_bytes()).collect() };
-        let (v_off, f_off) = (le(&v_off), le(&f_off));
-        let n = shapes.len();
-        let nv = vertices.len() / 3;
-        let nf = faces.len() / 12;
-        let cells = POOL_CELLS * POOL_CELLS;
-        let views = [
-            (
-                "pooled_named_views",
-                Dtype::U8,
-                vec![View::ALL.len(), n, cells],
-                &pooled_views[..],
-            ),
-            ("vertices", Dtype::U8, vec![nv, 3], &vertices[..]),
-            ("faces", Dtype::U32, vec![nf, 3], &faces[..]),
-            ("vertex_offsets", Dtype::U64, vec![n + 1], &v_off[..]),
-            ("face_offsets", Dtype::U64, vec![n + 1], &f_off[..]),
-        ]
-        .into_iter()
-        .map(|(name, dtype, shape, data)| {
-            TensorView::new(dtype, shape, data)
-                .map(|t| (name, t))
-                .map_err(|e| bad(e.to_string()))
-        })
-        .collect::<Result<Vec<_>, _>>()?;
-        safetensors::serialize_to_file(views, None, path).map_err(|e| bad(e.to_string()))
+        Ok(out)
     }
 
     /// Shapes in the prior.
@@ -478,15 +386,14 @@ mod tests {
     }
 
     #[test]
-    fn a_shape_is_its_own_nearest_and_the_file_round_trips() {
+    fn a_shape_is_its_own_nearest_and_kept_pooled_sketches_match_rendered_ones() {
         let shapes = vec![cube(10, 100), slab(), cube(40, 30)];
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join(PRIOR_FILE);
-        assert!(ShapePrior::save(&[slab(), QuantizedMesh::empty()], &path).is_err());
-        ShapePrior::save(&shapes, &path).unwrap();
-        let prior = ShapePrior::load(dir.path()).unwrap();
-        assert_eq!(prior.shapes(), &shapes[..]);
         let fresh = ShapePrior::new(shapes.clone());
+        let pooled = fresh.named_pooled().unwrap();
+        let prior = ShapePrior::with_named_pooled(shapes.clone(), &pooled).unwrap();
+        assert!(ShapePrior::with_named_pooled(shapes.clone(), &pooled[1..]).is_err());
+        assert!(ShapePrior::with_named_pooled(vec![QuantizedMesh::empty()], &[]).is_err());
+        assert_eq!(prior.shapes(), &shapes[..]);
         for (view, size) in [(View::TopFrontLeft, SHIPPED_SIZE), (View::TopLeft, 64)] {
             let cam = Camera::view(view);
             let sketch = grid_edge_sketch(&shapes[1], &cam, size).unwrap();
@@ -494,14 +401,14 @@ mod tests {
             assert_eq!(near.len(), 2);
             assert_eq!((near[0].index, near[0].sketch_cd_1e3), (1, 0.0));
             assert!(near[0].sketch_cd_1e3 <= near[1].sketch_cd_1e3);
-            // Shipped, rendered now or kept from before, the pooled sketches are the same.
+            // Kept, rendered now or kept from before, the pooled sketches are the same.
             assert_eq!(fresh.nearest(&sketch, &cam, 2).unwrap(), near);
             assert_eq!(fresh.nearest(&sketch, &cam, 2).unwrap(), near);
             assert_eq!(prior.neighbours(&sketch, &cam).unwrap().len(), 3);
         }
-        let shipped = &prior.shipped[1].1;
+        let kept = &prior.shipped[1].1;
         let rendered = render_pooled(&shapes, &Camera::view(View::ALL[1]), SHIPPED_SIZE).unwrap();
-        assert_eq!(**shipped, rendered);
+        assert_eq!(**kept, rendered);
     }
 
     #[test]
@@ -545,18 +452,5 @@ mod tests {
             let each = (cd(m, &meshes[0]) + cd(m, &meshes[1])) / 2.0;
             assert_eq!(neighbour_cd_1e3(m, &both), Some(each));
         }
-    }
-
-    #[test]
-    fn a_broken_file_is_a_prior_error() {
-        let dir = tempfile::tempdir().unwrap();
-        std::fs::write(dir.path().join(PRIOR_FILE), b"not safetensors").unwrap();
-        let err = ShapePrior::load(dir.path()).unwrap_err();
-        assert!(matches!(err, PipelineError::Prior { .. }), "{err}");
-        let missing = ShapePrior::load(&dir.path().join("none")).unwrap_err();
-        assert!(
-            missing.to_string().contains("shapes.safetensors"),
-            "{missing}"
-        );
     }
 }

@@ -8,6 +8,7 @@ use serde::Serialize;
 use crate::constraint::SketchHold;
 use crate::error::PipelineError;
 use crate::rerank::Rerank;
+use crate::source::Sources;
 
 /// The largest face budget a request may ask for (far above what fits the models' sequence).
 pub const MAX_FACE_BUDGET: usize = 4096;
@@ -43,6 +44,12 @@ pub struct GenerationSettings {
     /// in face F1 by +0.101 (paired, 95% interval +0.083..+0.118) and halved the edges a
     /// deletion wrongly opens, at a vertex F1 as good or better (+0.014, +0.000..+0.028).
     pub deletion_rule: RuleKind,
+    /// Where a generation's candidates come from: the model, the library, or both reranked
+    /// together.
+    pub sources: Sources,
+    /// Library items fitted to the sketch per generation (the nearest by the library's
+    /// matching), the library's candidates.
+    pub library_candidates: usize,
 }
 
 /// The part rule's parameters shipped with the deletion model, chosen on the val split (300
@@ -93,7 +100,14 @@ impl GenerationSettings {
                 margin_px: crate::constraint::DEFAULT_MARGIN_PX,
             },
             deletion_rule: RuleKind::Part,
+            sources: Sources::Both,
+            library_candidates: crate::library::LIBRARY_CANDIDATES,
         }
+    }
+
+    /// The same settings drawing candidates from `sources`.
+    pub fn with_sources(self, sources: Sources) -> Self {
+        Self { sources, ..self }
     }
 
     /// The same settings holding decoding to the sketch by `hold`.

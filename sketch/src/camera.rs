@@ -67,6 +67,12 @@ impl View {
         View::TopRight,
     ];
 
+    /// The names of [`View::ALL`], comma-separated: what an unknown name is told to pick
+    /// from.
+    pub fn names() -> String {
+        View::ALL.map(View::name).join(", ")
+    }
+
     /// The kebab-case name used on the command line and in files.
     pub fn name(self) -> &'static str {
         match self {
@@ -226,6 +232,21 @@ mod tests {
             "top-back".parse::<View>(),
             Err(SketchError::UnknownView { .. })
         ));
+        // Case and surrounding blanks do not matter.
+        assert_eq!(" Top-Left ".parse::<View>().ok(), Some(View::TopLeft));
+    }
+
+    #[test]
+    fn an_unknown_view_lists_the_valid_names() {
+        let e = "top-frnt".parse::<View>().unwrap_err().to_string();
+        assert_eq!(
+            e,
+            "unknown view \"top-frnt\": the views are top-left, top-front-left, top-front, \
+             top-front-right, top-right"
+        );
+        for v in View::ALL {
+            assert!(e.contains(v.name()), "{e}");
+        }
     }
 
     #[test]

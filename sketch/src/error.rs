@@ -19,7 +19,7 @@ pub enum SketchError {
         max: f32,
     },
     /// A view name that is not one of the five evaluation views.
-    #[error("unknown view {name:?} (expected one of top-left, top-front-left, top-front, top-front-right, top-right)")]
+    #[error("unknown view {name:?}: the views are {}", crate::View::names())]
     UnknownView {
         /// The name as given.
         name: String,
@@ -75,6 +75,9 @@ pub enum SketchError {
         /// Position of the vertex's first token in the body.
         index: usize,
     },
+    /// No bytes at all were given as an image (an empty file, or nothing sent).
+    #[error("the image is empty (0 bytes)")]
+    EmptyData,
     /// The bytes given as a sketch are not a PNG file.
     #[error("not a PNG image")]
     NotPng,

@@ -52,6 +52,9 @@ impl Default for ImageLimits {
 /// Reads the width and height from a PNG's IHDR chunk and checks them against `limits`,
 /// without decoding anything else.
 pub fn png_dimensions(bytes: &[u8], limits: &ImageLimits) -> Result<(u32, u32), SketchError> {
+    if bytes.is_empty() {
+        return Err(SketchError::EmptyData);
+    }
     if bytes.len() < 24 || bytes[..8] != PNG_SIGNATURE || &bytes[12..16] != b"IHDR" {
         return Err(SketchError::NotPng);
     }
@@ -98,6 +101,9 @@ fn decode_limited(
     format: Option<image::ImageFormat>,
     limits: &ImageLimits,
 ) -> Result<DynamicImage, SketchError> {
+    if bytes.is_empty() {
+        return Err(SketchError::EmptyData);
+    }
     let reader = |bytes| -> Result<ImageReader<Cursor<&[u8]>>, SketchError> {
         match format {
             Some(f) => Ok(ImageReader::with_format(Cursor::new(bytes), f)),
@@ -385,8 +391,17 @@ mod tests {
             StrokeSet::from_png(b"GIF89a....", 128, &l),
             Err(SketchError::NotPng)
         ));
+        // An empty file says so, rather than "not a PNG image", as a drawing and a photo.
+        let empty = StrokeSet::from_png(&[], 128, &l).unwrap_err();
+        assert!(matches!(empty, SketchError::EmptyData), "{empty:?}");
+        assert_eq!(empty.to_string(), "the image is empty (0 bytes)");
+        assert!(matches!(decode_image(&[], &l), Err(SketchError::EmptyData)));
         assert!(matches!(
-            StrokeSet::from_png(&[], 128, &l),
+            png_dimensions(&[], &l),
+            Err(SketchError::EmptyData)
+        ));
+        assert!(matches!(
+            StrokeSet::from_png(&PNG_SIGNATURE, 128, &l),
             Err(SketchError::NotPng)
         ));
         let jpeg = {

@@ -22,7 +22,7 @@ use meshpad_api::{convert, pb};
 use meshpad_e2e::{orchestrator, repo, runtime, Cluster, Flags};
 use meshpad_engine::{CancelToken, CpuBackend};
 use meshpad_mesh::Mesh;
-use meshpad_pipeline::local::{default_models_dir, load_addition, load_deletion, load_prior};
+use meshpad_pipeline::local::{default_models_dir, load_addition, load_deletion, load_library};
 use meshpad_pipeline::{LocalAdder, LocalDeleter, Options, Pipeline};
 use meshpad_sketch::{edge_map, shapes, Bitmap, Camera, CpuRenderer, Renderer, StrokeSet, View};
 
@@ -95,6 +95,7 @@ impl Edit {
                 seed,
                 candidates: None,
                 max_faces: None,
+                ..Default::default()
             }),
             output: None,
             deletion_rule: None,
@@ -137,7 +138,7 @@ fn main() -> anyhow::Result<()> {
         Arc::new(LocalDeleter::new(load_deletion(&models, be.clone())?)),
         Arc::new(LocalAdder::new(load_addition(&models, be)?, 32)),
     )?
-    .with_prior(load_prior(&models)?);
+    .with_library(load_library(&models, None)?);
     // The model services use every core, as the in-process pipeline does.
     let cluster = Cluster::start(
         "edit-latency",
@@ -199,6 +200,7 @@ fn chair_edit(rt: &tokio::runtime::Runtime, url: &str) -> anyhow::Result<Edit> {
                         seed: 0,
                         candidates: None,
                         max_faces: None,
+                        ..Default::default()
                     }),
                     output: None,
                 })

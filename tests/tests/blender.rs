@@ -9,7 +9,8 @@
 //! oldest the add-on supports) is checked too where it is installed, and with `xvfb-run`
 //! also the operators' UI path (`check_modal.py`: a worker thread and a modal operator).
 //! Without them the tests say why and pass, unless `MESHPAD_REQUIRE_BLENDER=1` (as in CI,
-//! where `.ci/run` installs all three).
+//! where `.ci/run` installs all three). `check_no_numpy.py` runs the add-on in both with numpy
+//! made unimportable (Debian's Blender has none), against a stand-in orchestrator.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -141,6 +142,71 @@ fn the_addon_generates_and_edits_in_bpy() {
     let mut cmd = Command::new(&python);
     cmd.arg(script());
     check_addon(cmd, &dir, &zip, &serve);
+}
+
+/// Runs check_no_numpy.py (through `cmd`, which ends where the script's arguments go):
+/// the add-on with numpy unimportable, against a stand-in orchestrator in the same process.
+fn check_no_numpy(mut cmd: Command, dir: &Path, zip: &Path) {
+    let o = cmd
+        .arg("--zip")
+        .arg(zip)
+        .arg("--out")
+        .arg(dir.join("out-no-numpy"))
+        .env("BLENDER_USER_SCRIPTS", dir.join("scripts-no-numpy"))
+        .env("BLENDER_USER_CONFIG", dir.join("config-no-numpy"))
+        .env_remove("MESHPAD_SERVER")
+        .current_dir(dir)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        o.status.success() && stdout.contains("{\"ok\": true"),
+        "exit {:?}\nstdout: {stdout}\nstderr: {stderr}",
+        o.status.code()
+    );
+    eprintln!("{}", stdout.lines().last().unwrap_or(""));
+}
+
+fn no_numpy_script() -> PathBuf {
+    repo().join("clients/blender/tests/check_no_numpy.py")
+}
+
+#[test]
+fn the_addon_works_without_numpy_in_bpy() {
+    // Debian's Blender has no numpy: the add-on must enable and work without it.
+    let Some(python) = bpy_python() else {
+        return;
+    };
+    let dir = scratch("blender-bpy-no-numpy");
+    let version = python_version(
+        Command::new(&python).args(["-c", "import sys; print('PY %d.%d' % sys.version_info[:2])"]),
+    );
+    let zip = build_zip(&dir, &version);
+    let mut cmd = Command::new(&python);
+    cmd.arg(no_numpy_script());
+    check_no_numpy(cmd, &dir, &zip);
+}
+
+#[test]
+fn the_addon_works_without_numpy_in_debians_blender() {
+    if !found("blender", "--version") {
+        return;
+    }
+    let blender = || {
+        let mut c = Command::new("blender");
+        c.args(["-b", "--factory-startup", "--python-exit-code", "1"]);
+        c
+    };
+    let dir = scratch("blender-debian-no-numpy");
+    let version = python_version(blender().args([
+        "--python-expr",
+        "import sys; print('PY %d.%d' % sys.version_info[:2])",
+    ]));
+    let zip = build_zip(&dir, &version);
+    let mut cmd = blender();
+    cmd.arg("-P").arg(no_numpy_script()).arg("--");
+    check_no_numpy(cmd, &dir, &zip);
 }
 
 #[test]

@@ -79,6 +79,18 @@ fn pip_installs_the_python_client_into_a_fresh_venv_and_it_drives_serve() {
 }
 
 #[test]
+fn the_python_clients_unit_tests_pass() {
+    // No server: the requests the calls build, the results they read, the blocking and
+    // asyncio clients' agreement and the wire layer without numpy (clients/python/tests).
+    ok(&Command::new("python3")
+        .args(["-m", "unittest", "discover", "-s"])
+        .arg(repo().join("clients/python/tests"))
+        .current_dir(repo())
+        .output()
+        .unwrap());
+}
+
+#[test]
 fn the_committed_python_modules_are_what_the_protos_generate() {
     let out = repo().join("target/tmp/e2e/python-gen");
     let _ = std::fs::remove_dir_all(&out);

@@ -200,6 +200,7 @@ fn the_orchestrators_glb_passes_the_khronos_validator() {
             seed: 2,
             candidates: Some(1),
             max_faces: Some(200),
+            ..Default::default()
         });
         let g = c
             .generate(pb::GenerateRequest {

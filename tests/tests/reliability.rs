@@ -34,6 +34,7 @@ fn generate(png: Vec<u8>, seed: u64, max_faces: u32) -> pb::GenerateRequest {
             seed,
             candidates: Some(1),
             max_faces: Some(max_faces),
+            ..Default::default()
         }),
         output: None,
     }
@@ -321,6 +322,7 @@ fn a_slow_deletion_service_meets_deadlines_and_recovers() {
                 seed: 0,
                 candidates: Some(1),
                 max_faces: Some(40),
+                ..Default::default()
             }),
             output: None,
             deletion_rule: None,
@@ -724,6 +726,8 @@ fn fuzzed_request_fields_get_precise_statuses_and_no_process_dies() {
             seed: rng.random(),
             candidates: [Some(0), Some(1), Some(65), Some(u32::MAX)][rng.random_range(0..4)],
             max_faces: [Some(0), Some(30), Some(5000), Some(u32::MAX)][rng.random_range(0..4)],
+            // Unknown enum values (4, 99) read as unspecified.
+            sources: [0, 1, 2, 3, 4, 99][rng.random_range(0..6)],
         });
         let kind = [0, 1, 7][rng.random_range(0..3)];
         let s = pb::Sketch {

@@ -12,7 +12,7 @@ use meshpad_api::{convert, pb, status};
 use meshpad_e2e::{health, metrics, orchestrator, repo, runtime, Cluster, Flags};
 use meshpad_engine::{CancelToken, CpuBackend, SamplingParams};
 use meshpad_mesh::QuantizedMesh;
-use meshpad_pipeline::local::{default_models_dir, load_addition, load_deletion, load_prior};
+use meshpad_pipeline::local::{default_models_dir, load_addition, load_deletion, load_library};
 use meshpad_pipeline::{input, LocalAdder, LocalDeleter, Options, Pipeline};
 use meshpad_sketch::{edge_map, shapes, Bitmap, Camera, CpuRenderer, Renderer, StrokeSet, View};
 use tonic::Code;
@@ -37,6 +37,7 @@ fn sampling(seed: u64, candidates: u32) -> Option<pb::Sampling> {
         seed,
         candidates: Some(candidates),
         max_faces: Some(FACE_BUDGET),
+        ..Default::default()
     })
 }
 
@@ -115,7 +116,7 @@ fn local_pipeline() -> Pipeline {
         Arc::new(LocalAdder::new(load_addition(&models, be).unwrap(), 32)),
     )
     .unwrap()
-    .with_prior(load_prior(&models).unwrap())
+    .with_library(load_library(&models, None).unwrap())
 }
 
 #[test]
@@ -589,6 +590,7 @@ fn bad_inputs_get_precise_statuses_and_the_servers_stay_up() {
             seed: 0,
             candidates: Some(100_000),
             max_faces: None,
+            ..Default::default()
         });
         assert_eq!(
             c.generate(many).await.unwrap_err().code(),
@@ -599,6 +601,7 @@ fn bad_inputs_get_precise_statuses_and_the_servers_stay_up() {
             seed: 0,
             candidates: None,
             max_faces: Some(1 << 30),
+            ..Default::default()
         });
         assert_eq!(
             c.generate(budget).await.unwrap_err().code(),

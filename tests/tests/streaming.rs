@@ -29,6 +29,7 @@ fn sampling(seed: u64, candidates: u32) -> Option<pb::Sampling> {
         seed,
         candidates: Some(candidates),
         max_faces: Some(200),
+        ..Default::default()
     })
 }
 

@@ -127,6 +127,7 @@ fn generate(seed: u64, max_faces: u32) -> pb::GenerateRequest {
             seed,
             candidates: Some(1),
             max_faces: Some(max_faces),
+            ..Default::default()
         }),
         output: None,
     }
@@ -362,6 +363,7 @@ async fn edit_fixture(c: &mut OrchestratorClient<AuthChannel>) -> pb::EditReques
             seed: 3,
             candidates: Some(1),
             max_faces: Some(20),
+            ..Default::default()
         }),
         output: None,
         deletion_rule: None,

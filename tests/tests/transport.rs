@@ -133,6 +133,7 @@ fn every_hop_can_run_over_tls() {
                     seed: 0,
                     candidates: Some(1),
                     max_faces: Some(20),
+                    ..Default::default()
                 }),
                 output: None,
             })

@@ -57,6 +57,7 @@ fn the_model_services_run_on_vulkan() {
                 candidates: Some(1),
                 // lavapipe runs the kernels on the CPU, far slower than the CPU backend.
                 max_faces: Some(12),
+                ..Default::default()
             }),
             output: None,
         };

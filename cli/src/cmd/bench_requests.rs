@@ -29,7 +29,7 @@ use meshpad_engine::{
 };
 use meshpad_mesh::Mesh;
 use meshpad_pipeline::input::{parse_view, SketchKind};
-use meshpad_pipeline::local::{load_prior, DEFAULT_MAX_BATCH};
+use meshpad_pipeline::local::{load_library, DEFAULT_MAX_BATCH};
 use meshpad_pipeline::models::FaceEvent;
 use meshpad_pipeline::{
     AddRequest, Added, Adder, EditOutcome, GenerationSettings, LocalAdder, LocalDeleter,
@@ -204,8 +204,8 @@ pub fn measure<B: Backend + Send + Sync>(
 where
     AdditionModel<B>: Send + Sync,
 {
-    // The shape prior shipped beside the models, which the shipped reranking reads.
-    let prior = load_prior(deletion_dir.parent().unwrap_or(Path::new(".")))?;
+    // The library shipped beside the models, which the shipped recipe reads.
+    let library = load_library(deletion_dir.parent().unwrap_or(Path::new(".")), None)?;
     let pipeline = |share: bool| -> anyhow::Result<(Pipeline, Arc<Recording<B>>)> {
         let adder = Arc::new(Recording {
             inner: LocalAdder::new(Arc::clone(model), DEFAULT_MAX_BATCH).with_prefix_sharing(share),
@@ -215,7 +215,7 @@ where
             .with_context(|| format!("loading {}", deletion_dir.display()))?;
         let deleter = LocalDeleter::new(deletion);
         let p = Pipeline::new(Arc::new(deleter), Arc::clone(&adder) as Arc<dyn Adder>)?
-            .with_prior(prior.clone());
+            .with_library(library.clone());
         Ok((p, adder))
     };
     let shared = pipeline(true)?;

@@ -11,10 +11,10 @@ use meshpad_mesh::io::{self, ExportOptions, Format};
 use meshpad_mesh::Mesh;
 use meshpad_pipeline::input::{self, SketchKind};
 use meshpad_pipeline::local::{
-    default_models_dir, load_addition, load_deletion, load_prior, DEFAULT_MAX_BATCH,
+    default_models_dir, load_addition, load_deletion, load_library, DEFAULT_MAX_BATCH,
 };
 use meshpad_pipeline::{
-    EditOutcome, LocalAdder, LocalDeleter, Options, OutputFrame, Pipeline, RuleKind,
+    EditOutcome, LocalAdder, LocalDeleter, Options, OutputFrame, Pipeline, RuleKind, Sources,
 };
 use meshpad_sketch::{Camera, StrokeSet};
 
@@ -31,6 +31,11 @@ pub struct ModelArgs {
     /// else the CPU). MESHPAD_VULKAN_DEVICE picks the device by index or name.
     #[arg(long, env = "MESHPAD_BACKEND", default_value_t = BackendKind::Auto)]
     pub backend: BackendKind,
+    /// Library file (`meshpad library build`) whose items, fitted to the sketch, are
+    /// candidates of every generation (default: the models directory's
+    /// library/library.safetensors, when there is one).
+    #[arg(long, env = "MESHPAD_LIBRARY")]
+    pub library: Option<PathBuf>,
 }
 
 impl ModelArgs {
@@ -38,8 +43,8 @@ impl ModelArgs {
     pub fn pipeline(&self) -> anyhow::Result<Pipeline> {
         let models = self.models.clone().unwrap_or_else(default_models_dir);
         match open_backend(self.backend, || CpuBackend::new(self.threads))? {
-            Selected::Cpu(b) => local_pipeline(&models, b),
-            Selected::Vulkan(b) => local_pipeline(&models, b),
+            Selected::Cpu(b) => local_pipeline(&models, self.library.as_deref(), b),
+            Selected::Vulkan(b) => local_pipeline(&models, self.library.as_deref(), b),
         }
     }
 }
@@ -55,13 +60,18 @@ pub fn open_backend(
     Ok(chosen.backend)
 }
 
-fn local_pipeline<B: Backend>(models: &Path, backend: Arc<B>) -> anyhow::Result<Pipeline> {
+fn local_pipeline<B: Backend>(
+    models: &Path,
+    library: Option<&Path>,
+    backend: Arc<B>,
+) -> anyhow::Result<Pipeline> {
     let adder = LocalAdder::new(
         load_addition(models, Arc::clone(&backend))?,
         DEFAULT_MAX_BATCH,
     );
     let deleter = LocalDeleter::new(load_deletion(models, backend)?);
-    Ok(Pipeline::new(Arc::new(deleter), Arc::new(adder))?.with_prior(load_prior(models)?))
+    Ok(Pipeline::new(Arc::new(deleter), Arc::new(adder))?
+        .with_library(load_library(models, library)?))
 }
 
 /// Sampling and output options of the generating subcommands.
@@ -84,6 +94,10 @@ pub struct GenArgs {
     /// splits; a kept part keeps every face). Default: the shipped settings'.
     #[arg(long, value_name = "RULE")]
     pub deletion_rule: Option<RuleKind>,
+    /// Where a generation's candidates come from: both (the model's and the library's fitted
+    /// items, reranked together), model or library. Default: the shipped settings' (both).
+    #[arg(long, value_name = "SOURCES")]
+    pub sources: Option<Sources>,
 }
 
 impl GenArgs {
@@ -99,6 +113,7 @@ impl GenArgs {
                 OutputFrame::Client
             },
             deletion_rule: self.deletion_rule,
+            sources: self.sources,
         }
     }
 }
@@ -270,12 +285,14 @@ pub fn finish(
             "kept_faces": out.kept_faces,
             "stats": out.stats,
             "timings_ms": out.timings.stages,
+            "source": out.source,
+            "library_item": out.library_item,
         });
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         let s = &out.stats;
         println!(
-            "{}: {} faces, {} vertices ({} in, {} removed, {} added); {} tokens; {}",
+            "{}: {} faces, {} vertices ({} in, {} removed, {} added); {} tokens; {}{}",
             output.display(),
             s.faces,
             s.vertices,
@@ -283,7 +300,20 @@ pub fn finish(
             s.faces_removed,
             s.faces_added,
             s.tokens,
-            out.timings.summary()
+            out.timings.summary(),
+            match &out.library_item {
+                Some(item) => format!(
+                    "; from the library: {} (sha256 {}{})",
+                    item.provenance.path,
+                    &item.provenance.sha256[..item.provenance.sha256.len().min(12)],
+                    item.provenance
+                        .licence
+                        .as_deref()
+                        .map(|l| format!(", licence: {}", l.lines().next().unwrap_or("")))
+                        .unwrap_or_default()
+                ),
+                None => String::new(),
+            }
         );
     }
     Ok(())

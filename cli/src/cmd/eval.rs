@@ -95,6 +95,13 @@ pub struct Args {
     /// Directory holding addition/ and deletion/ (default: ./models, else the repository's).
     #[arg(long, env = "MESHPAD_MODELS")]
     pub models: Option<PathBuf>,
+    /// Library file of the product's library candidates and the reranking's shapes (default:
+    /// the models directory's library/library.safetensors).
+    #[arg(long, env = "MESHPAD_LIBRARY")]
+    pub library: Option<PathBuf>,
+    /// Library items fitted per sample (default: the shipped settings').
+    #[arg(long)]
+    pub library_candidates: Option<usize>,
     /// Report directory.
     #[arg(long, default_value = "eval-report")]
     pub out: PathBuf,
@@ -173,6 +180,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     cfg.generation_only = args.generation_only;
     cfg.deletion_sweep = args.deletion_sweep;
     cfg.part_edits = args.part_edits;
+    cfg.library = args.library;
+    if let Some(k) = args.library_candidates {
+        cfg.settings.library_candidates = k;
+    }
     let quiet = args.quiet;
     if args.deletion_only {
         let study = evaluate_deletion(&cfg, &mut |line| {

@@ -10,8 +10,7 @@ use anyhow::Context as _;
 use clap::Parser as _;
 use meshpad_api::pb::orchestrator_client::OrchestratorClient;
 use meshpad_api::{convert, pb};
-use meshpad_pipeline::local::{default_models_dir, PRIOR_DIR};
-use meshpad_pipeline::prior::PRIOR_FILE;
+use meshpad_pipeline::local::{default_library_path, default_models_dir};
 use meshpad_pipeline::render::shaded;
 use meshpad_server::{telemetry, Drain, LogFormat};
 use meshpad_sketch::{edge_map, shapes, Camera, CpuRenderer, Renderer, StrokeSet, View};
@@ -110,14 +109,13 @@ async fn start(listen: SocketAddr, model: &common::ModelArgs) -> anyhow::Result<
         "--log-format".into(),
         "text".into(),
     ];
-    // The models' shape prior, where they ship one (random test models do not).
-    let prior = model
-        .models
-        .clone()
-        .unwrap_or_else(default_models_dir)
-        .join(PRIOR_DIR);
-    if prior.join(PRIOR_FILE).is_file() {
-        orchestrator_flags.extend(["--prior".to_owned(), prior.display().to_string()]);
+    // The library asked for, else the models' own, where they ship one (random test models
+    // do not).
+    let library = model.library.clone().unwrap_or_else(|| {
+        default_library_path(&model.models.clone().unwrap_or_else(default_models_dir))
+    });
+    if model.library.is_some() || library.is_file() {
+        orchestrator_flags.extend(["--library".to_owned(), library.display().to_string()]);
     }
     let o = meshpad_orchestrator::Args::try_parse_from(args(
         "meshpad-orchestrator",
@@ -259,6 +257,7 @@ async fn script(url: &str, out: &std::path::Path) -> anyhow::Result<()> {
             seed,
             candidates: None,
             max_faces: None,
+            ..Default::default()
         })
     };
     let chair = include_bytes!("../../../examples/sketches/chair.png").to_vec();

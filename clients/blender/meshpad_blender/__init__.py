@@ -3,7 +3,8 @@ and edit the object in place by erasing and drawing on that sketch.
 
 The add-on talks to a MeshPad orchestrator over gRPC through the ``meshpad_client`` package,
 which the add-on's zip carries with its dependencies (grpcio, protobuf) in ``_vendor``
-(Blender's Python has numpy but no grpcio). Operators: ``meshpad.generate``,
+(Blender's Python has no grpcio). It needs no numpy, which some Blenders lack (Debian's):
+meshes go through flat ``array`` buffers and the client's numpy-free wire layer. Operators: ``meshpad.generate``,
 ``meshpad.render_sketch`` and ``meshpad.edit``; a panel in the 3D view's sidebar (N) tab
 "MeshPad" drives them.
 """

@@ -16,7 +16,10 @@ class MissingDependency(Exception):
 
 
 def client() -> Any:
-    """The ``meshpad_client`` module, with ``_vendor`` on ``sys.path``."""
+    """The ``meshpad_client`` module, with ``_vendor`` on ``sys.path``.
+
+    Without numpy it imports too, as its wire layer (protos, errors, views, ``wire``), which
+    is all the add-on uses (see ``remote``)."""
     if os.path.isdir(VENDOR) and VENDOR not in sys.path:
         # First, so the versions the generated code was made for win over any other copy.
         sys.path.insert(0, VENDOR)

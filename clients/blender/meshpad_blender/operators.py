@@ -8,6 +8,11 @@ progress in the status bar and keeps Blender responsive, and Esc stops waiting (
 is closed, which cancels the call). A failure is reported with the server's message (a
 script gets it as the RuntimeError bpy.ops raises), never as a traceback.
 
+``generate`` and ``edit`` take ``sources`` (both, model or library: where the new geometry
+may come from); the result's source and library item (path, SHA-256, licence, index) are
+kept on the object as ``meshpad_source`` and ``meshpad_library_*``, which the panel shows.
+The calls go through ``remote`` (no numpy needed).
+
 No ``from __future__ import annotations`` here: Blender reads the property annotations as
 objects.
 """
@@ -19,7 +24,7 @@ from typing import Any, Callable, Optional
 
 import bpy
 
-from . import deps, mesh_io, preferences, sketches
+from . import deps, mesh_io, preferences, remote, sketches
 
 VIEWS = [
     ("top-left", "Top left", "Azimuth -90, elevation 30"),
@@ -32,6 +37,20 @@ DEFAULT_VIEW = "top-front-left"
 # The deletion model refuses meshes longer than its sequence, which the server's shipped
 # face budget allows; a generated mesh is edited next, so the add-on asks for fewer.
 DEFAULT_MAX_FACES = 200
+# Where a generation's candidates may come from (meshpad_client's ``sources``).
+SOURCES = [
+    ("both", "Model and library", "The model's candidates and the library's items, reranked together"),
+    ("model", "Model", "The addition model's candidates only"),
+    ("library", "Library", "The library's items fitted to the sketch only (no decoding)"),
+]
+DEFAULT_SOURCES = "both"
+# How the panel names a result's source ("": nothing generated, or the server does not say).
+SOURCE_LABELS = {
+    "model": "the model",
+    "library": "a library item",
+    "library-edit": "a library item, edited by the model",
+    "": "nothing generated",
+}
 
 
 def image_name(obj_name: str) -> str:
@@ -58,7 +77,37 @@ def _sampling(op: Any) -> dict[str, Any]:
         "seed": op.seed,
         "candidates": op.candidates or None,
         "max_faces": op.max_faces or None,
+        "sources": op.sources,
     }
+
+
+def _sources_prop() -> Any:
+    return bpy.props.EnumProperty(
+        name="Sources",
+        items=SOURCES,
+        default=DEFAULT_SOURCES,
+        description="Where the new geometry may come from",
+    )
+
+
+def _record_source(obj: Any, result: Any) -> str:
+    """Keeps the result's source and library item on the object (the panel shows them) and
+    returns the report's words for them ("" when nothing was generated)."""
+    obj["meshpad_source"] = result.source or ""
+    item = result.library_item
+    for key in ("path", "sha256", "licence", "index"):
+        name = f"meshpad_library_{key}"
+        if item is not None:
+            obj[name] = getattr(item, key)
+        elif name in obj:
+            del obj[name]
+    if not result.source:
+        return ""
+    words = f"; from {SOURCE_LABELS.get(result.source, result.source)}"
+    if item is not None:
+        licence = f"licence {item.licence}" if item.licence else "no licence given"
+        words += f": {item.path} ({licence})"
+    return words
 
 
 class _Call:
@@ -96,9 +145,7 @@ class _MeshPadOperator:
     doing = "working"
 
     def _client(self, context: bpy.types.Context) -> Any:
-        return deps.client().MeshPad(
-            preferences.server(context), timeout=preferences.timeout(context)
-        )
+        return remote.Client(preferences.server(context), preferences.timeout(context))
 
     def _fail(self, e: BaseException) -> set[str]:
         self.report({"ERROR"}, _message(e))
@@ -182,10 +229,10 @@ def _active_mesh(context: bpy.types.Context) -> Any:
 
 def _mesh_of(obj: Any) -> Any:
     """The MeshPad mesh of a Blender object's mesh data."""
-    vertices, faces = mesh_io.read(obj.data)
-    if len(faces) == 0:
+    positions, indices = mesh_io.read(obj.data)
+    if len(indices) == 0:
         raise _Failure(f"MeshPad: {obj.name} has no faces")
-    return deps.client().Mesh(vertices, faces)
+    return remote.Mesh(positions, indices)
 
 
 def _show_sketch(op: Any, obj_name: str, png: bytes) -> str:
@@ -224,6 +271,7 @@ class MESHPAD_OT_generate(_MeshPadOperator, bpy.types.Operator):
         name="Max faces", default=DEFAULT_MAX_FACES, min=0, max=4096,
         description="Most faces to add (0: the server's recipe, which may be too many to edit)",
     )
+    sources: _sources_prop()  # type: ignore[valid-type]
     object_name: bpy.props.StringProperty(  # type: ignore[valid-type]
         name="Name", default="MeshPad", description="Name of the new object"
     )
@@ -239,7 +287,7 @@ class MESHPAD_OT_generate(_MeshPadOperator, bpy.types.Operator):
 
     def apply(self, context: bpy.types.Context, result: Any) -> str:
         mesh = bpy.data.meshes.new(self.object_name)
-        mesh_io.write(mesh, result.mesh.vertices, result.mesh.faces)
+        mesh_io.write(mesh, result.mesh.positions, result.mesh.indices)
         obj = bpy.data.objects.new(self.object_name, mesh)
         context.collection.objects.link(obj)
         obj.location = context.scene.cursor.location
@@ -248,8 +296,12 @@ class MESHPAD_OT_generate(_MeshPadOperator, bpy.types.Operator):
         obj.select_set(True)
         context.view_layer.objects.active = obj
         obj["meshpad_view"] = self.view
+        source = _record_source(obj, result)
         out = _show_sketch(self, obj.name, result.sketch)
-        return f"MeshPad: {obj.name} with {result.mesh.num_faces} faces; its sketch is {out}"
+        return (
+            f"MeshPad: {obj.name} with {result.mesh.num_faces} faces{source}; "
+            f"its sketch is {out}"
+        )
 
 
 class MESHPAD_OT_render_sketch(_MeshPadOperator, bpy.types.Operator):
@@ -299,6 +351,7 @@ class MESHPAD_OT_edit(_MeshPadOperator, bpy.types.Operator):
     max_faces: bpy.props.IntProperty(  # type: ignore[valid-type]
         name="Max faces", default=DEFAULT_MAX_FACES, min=0, max=4096
     )
+    sources: _sources_prop()  # type: ignore[valid-type]
     sketch_out: bpy.props.StringProperty(  # type: ignore[valid-type]
         name="Sketch out", subtype="FILE_PATH",
         description="Where the regenerated sketch goes (empty: Blender's temp folder)",
@@ -318,13 +371,15 @@ class MESHPAD_OT_edit(_MeshPadOperator, bpy.types.Operator):
             raise _Failure(f"MeshPad: {self._obj} is gone")
         # The same mesh datablock, refilled: the object's transform, name and materials (and
         # any other object sharing the data) stay.
-        mesh_io.write(obj.data, result.mesh.vertices, result.mesh.faces)
+        mesh_io.write(obj.data, result.mesh.positions, result.mesh.indices)
         obj["meshpad_view"] = self.view
         obj["meshpad_kept_faces"] = int(result.kept_faces)
+        source = _record_source(obj, result)
         out = _show_sketch(self, obj.name, result.sketch)
         return (
             f"MeshPad: {obj.name} kept {result.kept_faces} faces, removed "
-            f"{len(result.removed_faces)}, now {result.mesh.num_faces}; its sketch is {out}"
+            f"{len(result.removed_faces)}, now {result.mesh.num_faces}{source}; "
+            f"its sketch is {out}"
         )
 
 

@@ -14,15 +14,18 @@ def path(p: str) -> str:
 
 
 def read(p: str, what: str) -> bytes:
-    """The bytes of a sketch file; a missing one is a clear error, not a traceback."""
+    """The bytes of a sketch file; a missing or empty one is a clear error, not a traceback."""
     full = path(p)
     if not full:
         raise ValueError(f"no {what} file given")
     try:
         with open(full, "rb") as f:
-            return f.read()
+            data = f.read()
     except OSError as e:
         raise ValueError(f"cannot read the {what} {full}: {e.strerror}") from None
+    if not data:
+        raise ValueError(f"the {what} {full} is empty (0 bytes): save the image first")
+    return data
 
 
 def out_path(p: str, obj_name: str) -> str:

@@ -2,7 +2,9 @@
 
 The panel's loop: Generate from a sketch; Render sketch writes the active object's sketch
 (the old one) and a copy to paint on (the new one), shown as Blender images; erase or draw
-on the new one in the Image Editor and save it (Image > Save); Edit sends both.
+on the new one in the Image Editor and save it (Image > Save); Edit sends both. "Sources"
+picks where new geometry may come from (the model, the server's library, or both); after a
+Generate or Edit the panel says which it came from, with the library item's path and licence.
 
 No ``from __future__ import annotations`` here: Blender reads the property annotations as
 objects.
@@ -26,6 +28,12 @@ class MeshPadSettings(bpy.types.PropertyGroup):
     seed: bpy.props.IntProperty(name="Seed", default=0, min=0)  # type: ignore[valid-type]
     max_faces: bpy.props.IntProperty(  # type: ignore[valid-type]
         name="Max faces", default=operators.DEFAULT_MAX_FACES, min=0, max=4096
+    )
+    sources: bpy.props.EnumProperty(  # type: ignore[valid-type]
+        name="Sources",
+        items=operators.SOURCES,
+        default=operators.DEFAULT_SOURCES,
+        description="Where the new geometry may come from: the model, the library, or both",
     )
     old: bpy.props.StringProperty(name="Old", subtype="FILE_PATH")  # type: ignore[valid-type]
     new: bpy.props.StringProperty(name="New", subtype="FILE_PATH")  # type: ignore[valid-type]
@@ -74,12 +82,14 @@ class MESHPAD_PT_panel(bpy.types.Panel):
         col = layout.column(align=True)
         col.prop(s, "seed")
         col.prop(s, "max_faces")
+        layout.prop(s, "sources", text="From")
 
         box = layout.box()
         box.label(text="Generate", icon="MESH_MONKEY")
         box.prop(s, "sketch", text="")
         op = box.operator(operators.MESHPAD_OT_generate.bl_idname, text="Generate")
         op.filepath, op.view, op.seed, op.max_faces = s.sketch, s.view, s.seed, s.max_faces
+        op.sources = s.sources
 
         box = layout.box()
         obj = context.active_object
@@ -89,9 +99,23 @@ class MESHPAD_PT_panel(bpy.types.Panel):
         box.prop(s, "new")
         op = box.operator(operators.MESHPAD_OT_edit.bl_idname, text="Edit")
         op.old, op.new, op.view = s.old, s.new, s.view
-        op.seed, op.max_faces = s.seed, s.max_faces
+        op.seed, op.max_faces, op.sources = s.seed, s.max_faces, s.sources
         if obj is not None and "meshpad_kept_faces" in obj:
             box.label(text=f"Last edit kept {obj['meshpad_kept_faces']} faces")
+        if obj is not None and "meshpad_source" in obj:
+            draw_source(layout.box(), obj)
+
+
+def draw_source(box: "bpy.types.UILayout", obj: "bpy.types.Object") -> None:
+    """What the object's last Generate or Edit made its new geometry from."""
+    source = str(obj.get("meshpad_source", ""))
+    box.label(
+        text=f"Source: {operators.SOURCE_LABELS.get(source, source)}", icon="INFO"
+    )
+    if "meshpad_library_path" in obj:
+        box.label(text=f"Item: {obj['meshpad_library_path']}")
+        licence = str(obj.get("meshpad_library_licence", ""))
+        box.label(text=f"Licence: {licence}" if licence else "Licence: none given")
 
 
 CLASSES = (MeshPadSettings, MESHPAD_OT_prepare_edit, MESHPAD_PT_panel)

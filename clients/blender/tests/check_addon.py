@@ -47,6 +47,34 @@ def co(obj: Any) -> np.ndarray:
     return v.reshape(-1, 3)
 
 
+def as_mesh(client: Any, obj: Any) -> Any:
+    """The object's mesh as the client's ``Mesh`` (mesh_io reads flat buffers)."""
+    positions, indices = mesh_io().read(obj.data)
+    return client.Mesh(np.reshape(positions, (-1, 3)), np.reshape(indices, (-1, 3)))
+
+
+def mesh_io() -> Any:
+    from meshpad_blender import mesh_io
+
+    return mesh_io
+
+
+def blender_co(vertices: np.ndarray) -> Any:
+    """MeshPad positions (N, 3) in Blender's frame, as the add-on maps them."""
+    return mesh_io().to_blender(np.asarray(vertices).ravel().tolist())
+
+
+def check_source(obj: Any, result: Any) -> None:
+    """The object records the result's source and library item, as the panel shows them."""
+    check(obj["meshpad_source"] == (result.source or ""), f"source {obj['meshpad_source']!r}")
+    item = result.library_item
+    if item is None:
+        check("meshpad_library_path" not in obj, "a library item recorded for none")
+    else:
+        check(obj["meshpad_library_path"] == item.path, "library path")
+        check(obj["meshpad_library_licence"] == item.licence, "library licence")
+
+
 def same_bits(a: np.ndarray, b: np.ndarray) -> bool:
     a, b = np.ascontiguousarray(a, np.float32), np.ascontiguousarray(b, np.float32)
     return a.shape == b.shape and bool((a.view(np.uint32) == b.view(np.uint32)).all())
@@ -71,7 +99,7 @@ def run(args: argparse.Namespace, summary: dict[str, Any]) -> None:
     bpy.ops.preferences.addon_install(filepath=str(Path(args.zip).resolve()), overwrite=True)
     bpy.ops.preferences.addon_enable(module="meshpad_blender")
     import meshpad_blender
-    from meshpad_blender import deps, mesh_io, preferences
+    from meshpad_blender import deps, preferences
 
     installed = Path(meshpad_blender.__file__).resolve().parent
     scripts = Path(os.environ["BLENDER_USER_SCRIPTS"]).resolve()
@@ -112,9 +140,10 @@ def run(args: argparse.Namespace, summary: dict[str, Any]) -> None:
         len(obj.data.polygons) == want.mesh.num_faces,
         f"{len(obj.data.polygons)} polygons, the server made {want.mesh.num_faces}",
     )
-    check(same_bits(co(obj), mesh_io.to_blender(want.mesh.vertices)), "generated positions")
+    check(same_bits(co(obj), blender_co(want.mesh.vertices)), "generated positions")
     check(obj.select_get(), "the new object is not selected")
-    summary.update(generated_polygons=len(obj.data.polygons))
+    check_source(obj, want)
+    summary.update(generated_polygons=len(obj.data.polygons), generated_source=want.source)
 
     # The artist's changes that an edit must keep.
     obj.name = "Chair"
@@ -129,8 +158,7 @@ def run(args: argparse.Namespace, summary: dict[str, Any]) -> None:
     old_png = out / "old.png"
     r = bpy.ops.meshpad.render_sketch(filepath=str(old_png), view=VIEW)
     check(r == {"FINISHED"}, f"render_sketch: {r}")
-    before_v, before_f = mesh_io.read(obj.data)
-    before = client.Mesh(before_v, before_f)
+    before = as_mesh(client, obj)
     check(before == want.mesh, "the object does not read back as the generated mesh")
     check(old_png.read_bytes() == mp.render_sketch(before, VIEW), "the sketch differs")
     check("MeshPad Chair" in bpy.data.images, "no image of the sketch")
@@ -169,11 +197,11 @@ def run(args: argparse.Namespace, summary: dict[str, Any]) -> None:
         f"{len(obj.data.polygons)} polygons after the edit, the server made {e.mesh.num_faces}",
     )
     new_co = co(obj)
-    check(same_bits(new_co, mesh_io.to_blender(e.mesh.vertices)), "edited positions")
+    check(same_bits(new_co, blender_co(e.mesh.vertices)), "edited positions")
     kept = np.nonzero(e.vertex_map >= 0)[0]
     check(same_bits(new_co[e.vertex_map[kept]], old_co[kept]), "a kept vertex moved")
-    after_v, after_f = mesh_io.read(obj.data)
-    check(client.Mesh(after_v, after_f) == e.mesh, "the object is not the edited mesh")
+    check(as_mesh(client, obj) == e.mesh, "the object is not the edited mesh")
+    check_source(obj, e)
     check(obj.name == "Chair", f"renamed to {obj.name}")
     check([list(row) for row in obj.matrix_basis] == matrix, "the transform changed")
     check(list(obj.data.materials) == [material], f"materials {list(obj.data.materials)}")

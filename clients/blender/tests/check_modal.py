@@ -70,8 +70,11 @@ def wait():
             want = mp.generate(
                 open(args.sketch, "rb").read(), seed=SEED, max_faces=MAX_FACES
             ).mesh
+        import numpy as np
+
         v, f = mesh_io.read(obj.data)
-        assert client.Mesh(v, f) == want, "the object is not the server's mesh"
+        got = client.Mesh(np.reshape(v, (-1, 3)), np.reshape(f, (-1, 3)))
+        assert got == want, "the object is not the server's mesh"
         assert bpy.context.view_layer.objects.active == obj, "the object is not active"
         print(json.dumps({
             "ok": True,

@@ -14,7 +14,7 @@ from typing import Any, AsyncGenerator, Callable, Optional
 import grpc
 from grpc_health.v1 import health_pb2, health_pb2_grpc
 
-from . import requests
+from . import requests, wire
 from ._proto import pb_grpc
 from .errors import MeshPadError
 from .images import SketchLike
@@ -46,15 +46,15 @@ class AsyncMeshPad:
         self.timeout = timeout
         self.retry = retry
         # Kept out of repr and logs: only the metadata holds the token.
-        self._metadata = requests.call_metadata(token, priority)
-        address, creds = requests.channel_credentials(
+        self._metadata = wire.call_metadata(token, priority)
+        address, creds = wire.channel_credentials(
             target, credentials, root_certificates, client_cert, client_key
         )
         if creds is None:
-            self._channel = grpc.aio.insecure_channel(address, options=requests.CHANNEL_OPTIONS)
+            self._channel = grpc.aio.insecure_channel(address, options=wire.CHANNEL_OPTIONS)
         else:
             self._channel = grpc.aio.secure_channel(
-                address, creds, options=requests.CHANNEL_OPTIONS
+                address, creds, options=wire.CHANNEL_OPTIONS
             )
         # The generated gRPC module has no annotations (protoc writes none for it).
         self._stub = pb_grpc.OrchestratorStub(self._channel)  # type: ignore[no-untyped-call]
@@ -129,9 +129,10 @@ class AsyncMeshPad:
         candidates: Optional[int] = None,
         max_faces: Optional[int] = None,
         kind: str = "drawing",
+        sources: str = "both",
     ) -> Result:
         """See :meth:`MeshPad.generate`."""
-        request = requests.generate(sketch, view, seed, candidates, max_faces, kind)
+        request = requests.generate(sketch, view, seed, candidates, max_faces, kind, sources)
         return Result.from_proto(await self._call(self._stub.Generate, request))
 
     def generate_stream(
@@ -143,9 +144,10 @@ class AsyncMeshPad:
         candidates: Optional[int] = None,
         max_faces: Optional[int] = None,
         kind: str = "drawing",
+        sources: str = "both",
     ) -> AsyncGenerator[Event, None]:
         """See :meth:`MeshPad.generate_stream`; iterate with ``async for``."""
-        request = requests.generate(sketch, view, seed, candidates, max_faces, kind)
+        request = requests.generate(sketch, view, seed, candidates, max_faces, kind, sources)
         return self._stream(self._stub.GenerateStream, request)
 
     async def edit(
@@ -158,9 +160,10 @@ class AsyncMeshPad:
         seed: int = 0,
         candidates: Optional[int] = None,
         max_faces: Optional[int] = None,
+        sources: str = "both",
     ) -> Result:
         """See :meth:`MeshPad.edit`."""
-        request = requests.edit(mesh, view, new, old, seed, candidates, max_faces)
+        request = requests.edit(mesh, view, new, old, seed, candidates, max_faces, sources)
         return Result.from_proto(await self._call(self._stub.Edit, request))
 
     def edit_stream(
@@ -173,9 +176,10 @@ class AsyncMeshPad:
         seed: int = 0,
         candidates: Optional[int] = None,
         max_faces: Optional[int] = None,
+        sources: str = "both",
     ) -> AsyncGenerator[Event, None]:
         """See :meth:`MeshPad.edit_stream`; iterate with ``async for``."""
-        request = requests.edit(mesh, view, new, old, seed, candidates, max_faces)
+        request = requests.edit(mesh, view, new, old, seed, candidates, max_faces, sources)
         return self._stream(self._stub.EditStream, request)
 
     async def import_file(

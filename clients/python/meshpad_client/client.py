@@ -10,7 +10,7 @@ from typing import Any, Callable, Iterator, Optional
 import grpc
 from grpc_health.v1 import health_pb2, health_pb2_grpc
 
-from . import requests
+from . import requests, wire
 from ._proto import pb_grpc
 from .errors import MeshPadError
 from .images import SketchLike
@@ -52,15 +52,15 @@ class MeshPad:
         self.timeout = timeout
         self.retry = retry
         # Kept out of repr and logs: only the metadata holds the token.
-        self._metadata = requests.call_metadata(token, priority)
-        address, creds = requests.channel_credentials(
+        self._metadata = wire.call_metadata(token, priority)
+        address, creds = wire.channel_credentials(
             target, credentials, root_certificates, client_cert, client_key
         )
         if creds is None:
-            self._channel = grpc.insecure_channel(address, options=requests.CHANNEL_OPTIONS)
+            self._channel = grpc.insecure_channel(address, options=wire.CHANNEL_OPTIONS)
         else:
             self._channel = grpc.secure_channel(
-                address, creds, options=requests.CHANNEL_OPTIONS
+                address, creds, options=wire.CHANNEL_OPTIONS
             )
         # The generated gRPC module has no annotations (protoc writes none for it).
         self._stub = pb_grpc.OrchestratorStub(self._channel)  # type: ignore[no-untyped-call]
@@ -139,11 +139,17 @@ class MeshPad:
         candidates: Optional[int] = None,
         max_faces: Optional[int] = None,
         kind: str = "drawing",
+        sources: str = "both",
     ) -> Result:
         """A mesh from a line drawing (``kind="drawing"``) or a photo or render
         (``kind="image"``) seen from ``view``. The same seed, sketch and models give the
-        same mesh."""
-        request = requests.generate(sketch, view, seed, candidates, max_faces, kind)
+        same mesh.
+
+        ``sources`` is where the candidates may come from: ``"both"`` (the addition model's
+        and the server's library items fitted to the sketch, reranked together),
+        ``"model"`` or ``"library"``; the result's ``source`` and ``library_item`` say which
+        one it was made from."""
+        request = requests.generate(sketch, view, seed, candidates, max_faces, kind, sources)
         return Result.from_proto(self._call(self._stub.Generate, request))
 
     def generate_stream(
@@ -155,12 +161,13 @@ class MeshPad:
         candidates: Optional[int] = None,
         max_faces: Optional[int] = None,
         kind: str = "drawing",
+        sources: str = "both",
     ) -> Iterator[Event]:
         """:meth:`generate`, streamed: yields a :class:`Partial` (the leading candidate's
         faces so far, numpy) as faces are generated, then the :class:`Result`, the one
         :meth:`generate` returns for the same arguments. Errors raise :class:`MeshPadError`
         while iterating; stopping early (``break``) cancels the work on the server."""
-        request = requests.generate(sketch, view, seed, candidates, max_faces, kind)
+        request = requests.generate(sketch, view, seed, candidates, max_faces, kind, sources)
         return self._stream(self._stub.GenerateStream, request)
 
     def edit(
@@ -173,14 +180,16 @@ class MeshPad:
         seed: int = 0,
         candidates: Optional[int] = None,
         max_faces: Optional[int] = None,
+        sources: str = "both",
     ) -> Result:
         """``mesh`` edited by the difference between sketch ``old`` and ``new``.
 
         Erased strokes delete faces, new strokes add them, the rest is kept bit for bit.
         No ``old`` means the mesh's own sketch in the view; passing the previous result's
-        ``sketch`` saves rendering it again.
+        ``sketch`` saves rendering it again. ``sources`` is :meth:`generate`'s, for the faces
+        the drawn strokes add.
         """
-        request = requests.edit(mesh, view, new, old, seed, candidates, max_faces)
+        request = requests.edit(mesh, view, new, old, seed, candidates, max_faces, sources)
         return Result.from_proto(self._call(self._stub.Edit, request))
 
     def edit_stream(
@@ -193,10 +202,11 @@ class MeshPad:
         seed: int = 0,
         candidates: Optional[int] = None,
         max_faces: Optional[int] = None,
+        sources: str = "both",
     ) -> Iterator[Event]:
         """:meth:`edit`, streamed as :meth:`generate_stream` is; the partial faces are the
         new ones, in ``mesh``'s frame (which faces the edit removes comes with the result)."""
-        request = requests.edit(mesh, view, new, old, seed, candidates, max_faces)
+        request = requests.edit(mesh, view, new, old, seed, candidates, max_faces, sources)
         return self._stream(self._stub.EditStream, request)
 
     def import_file(self, data: bytes, fmt: str, view: ViewLike = DEFAULT_VIEW) -> ImportResult:

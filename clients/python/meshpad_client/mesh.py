@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Optional
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ._proto import types_pb2
 from .images import decode_png
+from .wire import LibraryItem, source_name
 
 _MAX_INDEX = 2**32 - 1
 
@@ -97,6 +98,12 @@ class Result:
     # For each vertex of the request's mesh, its index in ``mesh``, or -1 where removed.
     vertex_map: NDArray[np.int64] = field(repr=False)
     raw: types_pb2.EditResult = field(repr=False)
+    # Where the new geometry came from: "model" (the addition model), "library" (a library
+    # item fitted to the sketch), "library-edit" (such an item, edited by the models), or
+    # None when nothing was generated (or the server does not say).
+    source: Optional[str] = None
+    # The library item the result was made from (source "library" or "library-edit").
+    library_item: Optional[LibraryItem] = None
 
     def sketch_image(self) -> NDArray[np.uint8]:
         """The regenerated sketch as an RGB uint8 array ``(H, W, 3)`` (needs Pillow)."""
@@ -112,6 +119,8 @@ class Result:
             removed_faces=np.array(r.removed_faces, dtype=np.int64),
             vertex_map=np.array(r.vertex_map, dtype=np.int64),
             raw=r,
+            source=source_name(r.source),
+            library_item=LibraryItem.from_result(r),
         )
 
 

@@ -2,102 +2,18 @@
 
 from __future__ import annotations
 
-import os
-
 from typing import Optional
-
-import grpc
 
 from . import views
 from ._proto import pb, types_pb2
 from .images import SketchLike, sketch_bytes
 from .mesh import Mesh
-
-# Results carry a mesh, a sketch and optionally a GLB; gRPC's default 4 MiB is too tight for
-# large imports.
-MAX_MESSAGE_BYTES = 64 * 1024 * 1024
-CHANNEL_OPTIONS = [
-    ("grpc.max_receive_message_length", MAX_MESSAGE_BYTES),
-    ("grpc.max_send_message_length", MAX_MESSAGE_BYTES),
-]
+from .wire import sampling
 
 _KINDS = {
     "drawing": types_pb2.SKETCH_KIND_DRAWING,
     "image": types_pb2.SKETCH_KIND_IMAGE,
 }
-
-
-def parse_target(target: str) -> tuple[str, bool]:
-    """``(host:port, tls)`` of ``host:port``, ``http://host:port`` or ``https://host:port``
-    (the URL form is what ``meshpad --server`` and ``MESHPAD_SERVER`` take)."""
-    t = target.strip()
-    if t.startswith("https://"):
-        return t[len("https://") :].rstrip("/"), True
-    if t.startswith("http://"):
-        return t[len("http://") :].rstrip("/"), False
-    return t, False
-
-
-PRIORITIES = ("interactive", "batch")
-
-
-def _read(pem: "Optional[str | bytes | os.PathLike[str]]") -> Optional[bytes]:
-    """PEM given as bytes, or the path of a file holding it."""
-    if pem is None or isinstance(pem, bytes):
-        return pem
-    with open(pem, "rb") as f:
-        return f.read()
-
-
-def channel_credentials(
-    target: str,
-    credentials: Optional[grpc.ChannelCredentials],
-    root_certificates: "Optional[str | bytes | os.PathLike[str]]" = None,
-    client_cert: "Optional[str | bytes | os.PathLike[str]]" = None,
-    client_key: "Optional[str | bytes | os.PathLike[str]]" = None,
-) -> tuple[str, Optional[grpc.ChannelCredentials]]:
-    """The address to dial and the credentials for it (None: plaintext).
-
-    For an https target: ``credentials`` as given, else TLS verified against
-    ``root_certificates`` (PEM bytes or a path; default the system's roots), presenting
-    ``client_cert`` and ``client_key`` for mutual TLS when both are given.
-    """
-    if (client_cert is None) != (client_key is None):
-        raise ValueError("client_cert and client_key go together")
-    address, tls = parse_target(target)
-    if credentials is None and tls:
-        credentials = grpc.ssl_channel_credentials(
-            root_certificates=_read(root_certificates),
-            private_key=_read(client_key),
-            certificate_chain=_read(client_cert),
-        )
-    elif not tls and client_cert is not None:
-        raise ValueError("a client certificate needs an https:// target")
-    return address, credentials
-
-
-def call_metadata(token: Optional[str], priority: str) -> tuple[tuple[str, str], ...]:
-    """The metadata of every call: the bearer token (``token``, else ``$MESHPAD_TOKEN``)
-    and the priority (``interactive`` or ``batch``)."""
-    if priority not in PRIORITIES:
-        raise ValueError(f"priority is 'interactive' or 'batch', not {priority!r}")
-    token = token if token is not None else os.environ.get("MESHPAD_TOKEN")
-    md: list[tuple[str, str]] = [("x-meshpad-priority", priority)]
-    if token:
-        md.append(("authorization", f"Bearer {token.strip()}"))
-    return tuple(md)
-
-
-def sampling(
-    seed: int, candidates: Optional[int], max_faces: Optional[int]
-) -> types_pb2.Sampling:
-    """Sampling controls; unset optionals mean the server's shipped recipe."""
-    s = types_pb2.Sampling(seed=seed)
-    if candidates is not None:
-        s.candidates = candidates
-    if max_faces is not None:
-        s.max_faces = max_faces
-    return s
 
 
 def generate(
@@ -107,6 +23,7 @@ def generate(
     candidates: Optional[int],
     max_faces: Optional[int],
     kind: str,
+    sources: str = "both",
 ) -> pb.GenerateRequest:
     """A GenerateRequest."""
     if kind not in _KINDS:
@@ -115,7 +32,7 @@ def generate(
         sketch=types_pb2.Sketch(
             png=sketch_bytes(sketch), view=views.to_proto(view), kind=_KINDS[kind]
         ),
-        sampling=sampling(seed, candidates, max_faces),
+        sampling=sampling(seed, candidates, max_faces, sources),
     )
 
 
@@ -127,6 +44,7 @@ def edit(
     seed: int,
     candidates: Optional[int],
     max_faces: Optional[int],
+    sources: str = "both",
 ) -> pb.EditRequest:
     """An EditRequest; no ``old`` means the mesh's own sketch in ``view``."""
     return pb.EditRequest(
@@ -134,7 +52,7 @@ def edit(
         view=views.to_proto(view),
         old_sketch=b"" if old is None else sketch_bytes(old),
         new_sketch=sketch_bytes(new),
-        sampling=sampling(seed, candidates, max_faces),
+        sampling=sampling(seed, candidates, max_faces, sources),
     )
 
 

@@ -55,8 +55,10 @@ spec:
             # Headless Services: every ready pod's address is used.
             - --addition=https://meshpad-addition:50051
             - --deletion=https://meshpad-deletion:50052
-            # The shape prior baked into the image: the shipped reranking reads it.
-            - --prior=/models/prior
+            # The library baked into the image: its items are generation candidates and the
+            # shipped reranking reads its shapes. A studio's own library: mount it and point
+            # --library at its file (deploy/README.md).
+            - --library=/models/library/library.safetensors
             # To the model services: verify them against the internal CA and present the
             # orchestrator's certificate (mutual TLS).
             - --tls-ca=/etc/meshpad/tls/ca.crt

@@ -7,9 +7,10 @@
 use meshpad_engine::{DecodeStats, FinishReason, RuleKind, SamplingParams};
 use meshpad_mesh::{io, Mesh, QuantizedMesh};
 use meshpad_pipeline::input::{self, SketchKind};
+use meshpad_pipeline::library::{FitScore, Placement, Provenance};
 use meshpad_pipeline::{
-    AddRequest, Added, CandidateTokens, Deletion, EditOutcome, Options, OutputFrame, PipelineError,
-    PreviewUpdate, SketchHold, Stage, Stats, Timings,
+    AddRequest, Added, CandidateTokens, Deletion, EditOutcome, LibraryPick, Options, OutputFrame,
+    PipelineError, PreviewUpdate, SketchHold, Source, Sources, Stage, Stats, Timings,
 };
 use meshpad_sketch::{Bitmap, Camera, StrokeSet};
 
@@ -162,6 +163,92 @@ pub fn options(sampling: Option<&pb::Sampling>, output: Option<&pb::OutputOption
         max_faces: sampling.and_then(|s| s.max_faces).map(|m| m as usize),
         frame,
         deletion_rule: None,
+        sources: sampling.and_then(|s| sources(s.sources())),
+    }
+}
+
+/// The pipeline's sources for the wire's (`None`: unspecified, the shipped default).
+pub fn sources(s: pb::CandidateSources) -> Option<Sources> {
+    match s {
+        pb::CandidateSources::Unspecified => None,
+        pb::CandidateSources::Both => Some(Sources::Both),
+        pb::CandidateSources::Model => Some(Sources::Model),
+        pb::CandidateSources::Library => Some(Sources::Library),
+    }
+}
+
+/// The wire's sources for the pipeline's.
+pub fn sources_pb(s: Option<Sources>) -> pb::CandidateSources {
+    match s {
+        None => pb::CandidateSources::Unspecified,
+        Some(Sources::Both) => pb::CandidateSources::Both,
+        Some(Sources::Model) => pb::CandidateSources::Model,
+        Some(Sources::Library) => pb::CandidateSources::Library,
+    }
+}
+
+/// The wire form of a result's source.
+pub fn source_pb(s: Option<Source>) -> pb::Source {
+    match s {
+        None => pb::Source::Unspecified,
+        Some(Source::Model) => pb::Source::Model,
+        Some(Source::Library) => pb::Source::Library,
+        Some(Source::LibraryEdit) => pb::Source::LibraryEdit,
+    }
+}
+
+/// The wire form of the library item a result was made from.
+pub fn library_item_pb(p: &LibraryPick) -> pb::LibraryItem {
+    pb::LibraryItem {
+        path: p.provenance.path.clone(),
+        sha256: p.provenance.sha256.clone(),
+        licence: p.provenance.licence.clone().unwrap_or_default(),
+        index: saturate(p.index),
+        scale: p.placement.scale.to_array().to_vec(),
+        offset: p.placement.offset.to_array().to_vec(),
+        yaw_deg: p.placement.yaw_deg,
+        fit_chamfer_1e3: p.fit.chamfer_1e3,
+        fit_silhouette_iou: p.fit.silhouette_iou,
+        fit_score: p.fit.total,
+        match_cd_1e3: p.match_cd_1e3,
+    }
+}
+
+/// The pipeline's form of a wire library item; `None` when its placement is malformed.
+pub fn library_pick(i: &pb::LibraryItem) -> Option<LibraryPick> {
+    let v3 = |v: &[f32]| -> Option<meshpad_mesh::Vec3> {
+        <[f32; 3]>::try_from(v)
+            .ok()
+            .map(meshpad_mesh::Vec3::from_array)
+    };
+    Some(LibraryPick {
+        index: i.index as usize,
+        provenance: Provenance {
+            path: i.path.clone(),
+            sha256: i.sha256.clone(),
+            licence: (!i.licence.is_empty()).then(|| i.licence.clone()),
+        },
+        placement: Placement {
+            scale: v3(&i.scale)?,
+            offset: v3(&i.offset)?,
+            yaw_deg: i.yaw_deg,
+        },
+        fit: FitScore {
+            chamfer_1e3: i.fit_chamfer_1e3,
+            silhouette_iou: i.fit_silhouette_iou,
+            total: i.fit_score,
+        },
+        match_cd_1e3: i.match_cd_1e3,
+    })
+}
+
+/// The pipeline's form of a wire source.
+pub fn source(s: pb::Source) -> Option<Source> {
+    match s {
+        pb::Source::Unspecified => None,
+        pb::Source::Model => Some(Source::Model),
+        pb::Source::Library => Some(Source::Library),
+        pb::Source::LibraryEdit => Some(Source::LibraryEdit),
     }
 }
 
@@ -190,6 +277,7 @@ pub fn options_pb(o: &Options, glb: bool) -> (pb::Sampling, pb::OutputOptions) {
             seed: o.seed,
             candidates: o.candidates.map(saturate),
             max_faces: o.max_faces.map(saturate),
+            sources: sources_pb(o.sources) as i32,
         },
         pb::OutputOptions {
             frame: frame as i32,
@@ -255,6 +343,8 @@ pub fn edit_result(out: &EditOutcome, glb: bool) -> Result<pb::EditResult, Pipel
                 ms: st.ms,
             })
             .collect(),
+        source: source_pb(out.source) as i32,
+        library_item: out.library_item.as_ref().map(library_item_pb),
     })
 }
 
@@ -288,6 +378,10 @@ pub fn preview_pb(u: &PreviewUpdate) -> [pb::EditEvent; 2] {
 /// pipeline's own type, so a client writes results the way the in-process pipeline does.
 pub fn edit_outcome(r: pb::EditResult) -> Result<EditOutcome, PipelineError> {
     let mesh = mesh(r.mesh.as_ref(), "mesh")?;
+    let (source, library_item) = (
+        source(r.source()),
+        r.library_item.as_ref().and_then(library_pick),
+    );
     let sk = r
         .sketch
         .ok_or_else(|| PipelineError::invalid("sketch", "is missing"))?;
@@ -336,6 +430,8 @@ pub fn edit_outcome(r: pb::EditResult) -> Result<EditOutcome, PipelineError> {
                 })
                 .collect(),
         },
+        source,
+        library_item,
     })
 }
 

@@ -19,9 +19,8 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use meshpad_api::pb;
-use meshpad_pipeline::local::{default_models_dir, PRIOR_DIR};
-use meshpad_pipeline::prior::PRIOR_FILE;
-use meshpad_pipeline::ShapePrior;
+use meshpad_pipeline::local::default_models_dir;
+use meshpad_pipeline::Library;
 use meshpad_server::auth::{Auth, Authenticate};
 use meshpad_server::{client, Admission, CommonArgs, Drain, FairAdmission, Health};
 use tonic::service::interceptor::InterceptedService;
@@ -75,29 +74,29 @@ pub struct Args {
     /// With it (or --tls-client-ca) every call but health and reflection must authenticate.
     #[arg(long, env = "MESHPAD_TENANTS")]
     pub tenants: Option<PathBuf>,
-    /// The shape prior's directory (models/prior: shapes.safetensors), which the shipped
-    /// reranking reads (default: the models directory's prior/, when there is one). Without
-    /// one, candidates are ranked by stroke Chamfer alone.
-    #[arg(long, env = "MESHPAD_PRIOR")]
-    pub prior: Option<PathBuf>,
+    /// The library file (a `meshpad library build` output): its items fitted to the sketch
+    /// are candidates of every generation, and its shapes are what the shipped reranking
+    /// reads (default: the models directory's library/library.safetensors, when there is
+    /// one). Without one, results come from the model alone, ranked by stroke Chamfer.
+    #[arg(long, env = "MESHPAD_LIBRARY")]
+    pub library: Option<PathBuf>,
 
     #[command(flatten)]
     #[allow(missing_docs)]
     pub common: CommonArgs,
 }
 
-/// The prior at `dir`, or at the default models directory's prior/ when `dir` is not given
-/// and one is there.
-fn load_prior(dir: Option<&std::path::Path>) -> anyhow::Result<Option<Arc<ShapePrior>>> {
-    let explicit = dir.is_some();
-    let dir = dir.map_or_else(|| default_models_dir().join(PRIOR_DIR), |d| d.to_owned());
-    if explicit || dir.join(PRIOR_FILE).is_file() {
-        let prior = ShapePrior::load(&dir)?;
-        tracing::info!(shapes = prior.len(), dir = %dir.display(), "shape prior loaded");
-        return Ok(Some(Arc::new(prior)));
+/// The library at `path`, or the default models directory's when `path` is not given and
+/// one is there.
+fn load_library(path: Option<&std::path::Path>) -> anyhow::Result<Option<Arc<Library>>> {
+    let library = meshpad_pipeline::local::load_library(&default_models_dir(), path)?;
+    match &library {
+        Some(l) => tracing::info!(items = l.len(), "library loaded"),
+        None => tracing::warn!(
+            "no library (--library): results come from the model alone, reranked by stroke Chamfer"
+        ),
     }
-    tracing::warn!("no shape prior (--prior): candidates are reranked by stroke Chamfer alone");
-    Ok(None)
+    Ok(library)
 }
 
 async fn model_info(channel: &Channel, name: &str) -> Result<pb::ModelInfo, tonic::Status> {
@@ -211,7 +210,7 @@ pub async fn run(
     let deletion = client::balanced(&args.deletion, tls)?;
     let backends = Arc::new(tokio::sync::OnceCell::new());
     let max = args.common.max_message_bytes();
-    let prior = load_prior(args.prior.as_deref())?;
+    let library = load_library(args.library.as_deref())?;
     let service = OrchestratorService::new(
         Arc::clone(&backends),
         FairAdmission::new(args.common.bounds()),
@@ -222,7 +221,7 @@ pub async fn run(
         ),
         max,
     )
-    .with_prior(prior);
+    .with_library(library);
     // TLS lets a client without a certificate through (a certificate presented is verified):
     // health and reflection stay open to probes and tools, a token may stand in for a
     // certificate, and the interceptor refuses API calls with neither.

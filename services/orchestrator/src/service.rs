@@ -12,7 +12,7 @@ use meshpad_engine::CancelToken;
 use meshpad_mesh::io::Format;
 use meshpad_mesh::Mesh;
 use meshpad_pipeline::input::{self, SketchKind};
-use meshpad_pipeline::ShapePrior;
+use meshpad_pipeline::Library;
 use meshpad_pipeline::{
     EditOutcome, Options, OutputFrame, Pipeline, PipelineError, Preview, PreviewUpdate,
     SequenceState, SequenceStep, Step,
@@ -50,8 +50,9 @@ pub struct OrchestratorService {
     /// generations that take seconds.
     local: Admission,
     max_message_bytes: usize,
-    /// The shape prior the shipped reranking reads; none: it falls back to the stroke Chamfer.
-    prior: Option<Arc<ShapePrior>>,
+    /// The library whose items are generation candidates and whose shapes the shipped
+    /// reranking reads; none: the model alone, ranked by stroke Chamfer.
+    library: Option<Arc<Library>>,
 }
 
 struct Call {
@@ -91,13 +92,13 @@ impl OrchestratorService {
             admission,
             local,
             max_message_bytes,
-            prior: None,
+            library: None,
         }
     }
 
-    /// The same service reranking with `prior` ([`meshpad_pipeline::prior`]).
-    pub fn with_prior(mut self, prior: Option<Arc<ShapePrior>>) -> OrchestratorService {
-        self.prior = prior;
+    /// The same service with `library` ([`meshpad_pipeline::library`]).
+    pub fn with_library(mut self, library: Option<Arc<Library>>) -> OrchestratorService {
+        self.library = library;
         self
     }
 
@@ -128,7 +129,7 @@ impl OrchestratorService {
             }),
         )
         .map_err(invalid)?
-        .with_prior(self.prior.clone());
+        .with_library(self.library.clone());
         Ok(Call {
             pipeline,
             deadline,

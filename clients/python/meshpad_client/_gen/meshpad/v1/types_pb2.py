@@ -24,39 +24,45 @@ _sym_db = _symbol_database.Default()
 
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x16meshpad/v1/types.proto\x12\nmeshpad.v1\"2\n\x04View\x12\x13\n\x0b\x61zimuth_deg\x18\x01 \x01(\x02\x12\x15\n\relevation_deg\x18\x02 \x01(\x02\"[\n\x06Sketch\x12\x0b\n\x03png\x18\x01 \x01(\x0c\x12\x1e\n\x04view\x18\x02 \x01(\x0b\x32\x10.meshpad.v1.View\x12$\n\x04kind\x18\x03 \x01(\x0e\x32\x16.meshpad.v1.SketchKind\"*\n\x04Mesh\x12\x11\n\tpositions\x18\x01 \x03(\x02\x12\x0f\n\x07indices\x18\x02 \x03(\r\"f\n\x08Sampling\x12\x0c\n\x04seed\x18\x01 \x01(\x04\x12\x17\n\ncandidates\x18\x02 \x01(\rH\x00\x88\x01\x01\x12\x16\n\tmax_faces\x18\x03 \x01(\rH\x01\x88\x01\x01\x42\r\n\x0b_candidatesB\x0c\n\n_max_faces\">\n\rOutputOptions\x12 \n\x05\x66rame\x18\x01 \x01(\x0e\x32\x11.meshpad.v1.Frame\x12\x0b\n\x03glb\x18\x02 \x01(\x08\"!\n\x05Stage\x12\x0c\n\x04name\x18\x01 \x01(\t\x12\n\n\x02ms\x18\x02 \x01(\x01\"\xc9\x02\n\tEditStats\x12\x10\n\x08\x66\x61\x63\x65s_in\x18\x01 \x01(\r\x12\x15\n\rfaces_removed\x18\x02 \x01(\r\x12\x13\n\x0b\x66\x61\x63\x65s_added\x18\x03 \x01(\r\x12\r\n\x05\x66\x61\x63\x65s\x18\x04 \x01(\r\x12\x10\n\x08vertices\x18\x05 \x01(\r\x12\x11\n\terased_px\x18\x06 \x01(\r\x12\x10\n\x08\x61\x64\x64\x65\x64_px\x18\x07 \x01(\r\x12\x0e\n\x06tokens\x18\x08 \x01(\r\x12\x12\n\ncandidates\x18\t \x01(\r\x12\x18\n\x10valid_candidates\x18\n \x01(\r\x12\x13\n\x06\x63hosen\x18\x0b \x01(\rH\x00\x88\x01\x01\x12\x1a\n\rfirst_face_ms\x18\x0c \x01(\x01H\x01\x88\x01\x01\x12\x1a\n\rsketch_cd_1e3\x18\r \x01(\x01H\x02\x88\x01\x01\x42\t\n\x07_chosenB\x10\n\x0e_first_face_msB\x10\n\x0e_sketch_cd_1e3\"\x82\x02\n\nEditResult\x12\x1e\n\x04mesh\x18\x01 \x01(\x0b\x32\x10.meshpad.v1.Mesh\x12\x0b\n\x03glb\x18\x02 \x01(\x0c\x12\x15\n\rremoved_faces\x18\x03 \x03(\r\x12\x12\n\nkept_faces\x18\x04 \x01(\r\x12\x12\n\nvertex_map\x18\x05 \x03(\x03\x12\x1a\n\x12vertex_delete_prob\x18\x06 \x03(\x02\x12\"\n\x06sketch\x18\x07 \x01(\x0b\x32\x12.meshpad.v1.Sketch\x12$\n\x05stats\x18\x08 \x01(\x0b\x32\x15.meshpad.v1.EditStats\x12\"\n\x07timings\x18\t \x03(\x0b\x32\x11.meshpad.v1.Stage\"-\n\x08GridMesh\x12\x10\n\x08vertices\x18\x01 \x01(\x0c\x12\x0f\n\x07indices\x18\x02 \x03(\r\"I\n\x0cStrokePlanes\x12\r\n\x05width\x18\x01 \x01(\r\x12\x0e\n\x06height\x18\x02 \x01(\r\x12\x0c\n\x04keep\x18\x03 \x01(\x0c\x12\x0c\n\x04\x65\x64it\x18\x04 \x01(\x0c\"\x12\n\x10ModelInfoRequest\"i\n\tModelInfo\x12\x12\n\nmodel_type\x18\x01 \x01(\t\x12\x12\n\nimage_size\x18\x02 \x01(\r\x12\x0e\n\x06layout\x18\x03 \x01(\t\x12\x13\n\x0bmax_seq_len\x18\x04 \x01(\r\x12\x0f\n\x07weights\x18\x05 \x01(\t*Y\n\nSketchKind\x12\x1b\n\x17SKETCH_KIND_UNSPECIFIED\x10\x00\x12\x17\n\x13SKETCH_KIND_DRAWING\x10\x01\x12\x15\n\x11SKETCH_KIND_IMAGE\x10\x02*/\n\x05\x46rame\x12\x10\n\x0c\x46RAME_CLIENT\x10\x00\x12\x14\n\x10\x46RAME_NORMALIZED\x10\x01\x62\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x16meshpad/v1/types.proto\x12\nmeshpad.v1\"2\n\x04View\x12\x13\n\x0b\x61zimuth_deg\x18\x01 \x01(\x02\x12\x15\n\relevation_deg\x18\x02 \x01(\x02\"[\n\x06Sketch\x12\x0b\n\x03png\x18\x01 \x01(\x0c\x12\x1e\n\x04view\x18\x02 \x01(\x0b\x32\x10.meshpad.v1.View\x12$\n\x04kind\x18\x03 \x01(\x0e\x32\x16.meshpad.v1.SketchKind\"*\n\x04Mesh\x12\x11\n\tpositions\x18\x01 \x03(\x02\x12\x0f\n\x07indices\x18\x02 \x03(\r\"\x95\x01\n\x08Sampling\x12\x0c\n\x04seed\x18\x01 \x01(\x04\x12\x17\n\ncandidates\x18\x02 \x01(\rH\x00\x88\x01\x01\x12\x16\n\tmax_faces\x18\x03 \x01(\rH\x01\x88\x01\x01\x12-\n\x07sources\x18\x04 \x01(\x0e\x32\x1c.meshpad.v1.CandidateSourcesB\r\n\x0b_candidatesB\x0c\n\n_max_faces\"\xd9\x01\n\x0bLibraryItem\x12\x0c\n\x04path\x18\x01 \x01(\t\x12\x0e\n\x06sha256\x18\x02 \x01(\t\x12\x0f\n\x07licence\x18\x03 \x01(\t\x12\r\n\x05index\x18\x04 \x01(\r\x12\r\n\x05scale\x18\x05 \x03(\x02\x12\x0e\n\x06offset\x18\x06 \x03(\x02\x12\x0f\n\x07yaw_deg\x18\x07 \x01(\x02\x12\x17\n\x0f\x66it_chamfer_1e3\x18\x08 \x01(\x01\x12\x1a\n\x12\x66it_silhouette_iou\x18\t \x01(\x01\x12\x11\n\tfit_score\x18\n \x01(\x01\x12\x14\n\x0cmatch_cd_1e3\x18\x0b \x01(\x01\">\n\rOutputOptions\x12 \n\x05\x66rame\x18\x01 \x01(\x0e\x32\x11.meshpad.v1.Frame\x12\x0b\n\x03glb\x18\x02 \x01(\x08\"!\n\x05Stage\x12\x0c\n\x04name\x18\x01 \x01(\t\x12\n\n\x02ms\x18\x02 \x01(\x01\"\xc9\x02\n\tEditStats\x12\x10\n\x08\x66\x61\x63\x65s_in\x18\x01 \x01(\r\x12\x15\n\rfaces_removed\x18\x02 \x01(\r\x12\x13\n\x0b\x66\x61\x63\x65s_added\x18\x03 \x01(\r\x12\r\n\x05\x66\x61\x63\x65s\x18\x04 \x01(\r\x12\x10\n\x08vertices\x18\x05 \x01(\r\x12\x11\n\terased_px\x18\x06 \x01(\r\x12\x10\n\x08\x61\x64\x64\x65\x64_px\x18\x07 \x01(\r\x12\x0e\n\x06tokens\x18\x08 \x01(\r\x12\x12\n\ncandidates\x18\t \x01(\r\x12\x18\n\x10valid_candidates\x18\n \x01(\r\x12\x13\n\x06\x63hosen\x18\x0b \x01(\rH\x00\x88\x01\x01\x12\x1a\n\rfirst_face_ms\x18\x0c \x01(\x01H\x01\x88\x01\x01\x12\x1a\n\rsketch_cd_1e3\x18\r \x01(\x01H\x02\x88\x01\x01\x42\t\n\x07_chosenB\x10\n\x0e_first_face_msB\x10\n\x0e_sketch_cd_1e3\"\xd5\x02\n\nEditResult\x12\x1e\n\x04mesh\x18\x01 \x01(\x0b\x32\x10.meshpad.v1.Mesh\x12\x0b\n\x03glb\x18\x02 \x01(\x0c\x12\x15\n\rremoved_faces\x18\x03 \x03(\r\x12\x12\n\nkept_faces\x18\x04 \x01(\r\x12\x12\n\nvertex_map\x18\x05 \x03(\x03\x12\x1a\n\x12vertex_delete_prob\x18\x06 \x03(\x02\x12\"\n\x06sketch\x18\x07 \x01(\x0b\x32\x12.meshpad.v1.Sketch\x12$\n\x05stats\x18\x08 \x01(\x0b\x32\x15.meshpad.v1.EditStats\x12\"\n\x07timings\x18\t \x03(\x0b\x32\x11.meshpad.v1.Stage\x12\"\n\x06source\x18\n \x01(\x0e\x32\x12.meshpad.v1.Source\x12-\n\x0clibrary_item\x18\x0b \x01(\x0b\x32\x17.meshpad.v1.LibraryItem\"-\n\x08GridMesh\x12\x10\n\x08vertices\x18\x01 \x01(\x0c\x12\x0f\n\x07indices\x18\x02 \x03(\r\"I\n\x0cStrokePlanes\x12\r\n\x05width\x18\x01 \x01(\r\x12\x0e\n\x06height\x18\x02 \x01(\r\x12\x0c\n\x04keep\x18\x03 \x01(\x0c\x12\x0c\n\x04\x65\x64it\x18\x04 \x01(\x0c\"\x12\n\x10ModelInfoRequest\"i\n\tModelInfo\x12\x12\n\nmodel_type\x18\x01 \x01(\t\x12\x12\n\nimage_size\x18\x02 \x01(\r\x12\x0e\n\x06layout\x18\x03 \x01(\t\x12\x13\n\x0bmax_seq_len\x18\x04 \x01(\r\x12\x0f\n\x07weights\x18\x05 \x01(\t*Y\n\nSketchKind\x12\x1b\n\x17SKETCH_KIND_UNSPECIFIED\x10\x00\x12\x17\n\x13SKETCH_KIND_DRAWING\x10\x01\x12\x15\n\x11SKETCH_KIND_IMAGE\x10\x02*/\n\x05\x46rame\x12\x10\n\x0c\x46RAME_CLIENT\x10\x00\x12\x14\n\x10\x46RAME_NORMALIZED\x10\x01*\x8d\x01\n\x10\x43\x61ndidateSources\x12!\n\x1d\x43\x41NDIDATE_SOURCES_UNSPECIFIED\x10\x00\x12\x1a\n\x16\x43\x41NDIDATE_SOURCES_BOTH\x10\x01\x12\x1b\n\x17\x43\x41NDIDATE_SOURCES_MODEL\x10\x02\x12\x1d\n\x19\x43\x41NDIDATE_SOURCES_LIBRARY\x10\x03*_\n\x06Source\x12\x16\n\x12SOURCE_UNSPECIFIED\x10\x00\x12\x10\n\x0cSOURCE_MODEL\x10\x01\x12\x12\n\x0eSOURCE_LIBRARY\x10\x02\x12\x17\n\x13SOURCE_LIBRARY_EDIT\x10\x03\x62\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
 _builder.BuildTopDescriptorsAndMessages(DESCRIPTOR, 'meshpad.v1.types_pb2', _globals)
 if not _descriptor._USE_C_DESCRIPTORS:
   DESCRIPTOR._loaded_options = None
-  _globals['_SKETCHKIND']._serialized_start=1272
-  _globals['_SKETCHKIND']._serialized_end=1361
-  _globals['_FRAME']._serialized_start=1363
-  _globals['_FRAME']._serialized_end=1410
+  _globals['_SKETCHKIND']._serialized_start=1623
+  _globals['_SKETCHKIND']._serialized_end=1712
+  _globals['_FRAME']._serialized_start=1714
+  _globals['_FRAME']._serialized_end=1761
+  _globals['_CANDIDATESOURCES']._serialized_start=1764
+  _globals['_CANDIDATESOURCES']._serialized_end=1905
+  _globals['_SOURCE']._serialized_start=1907
+  _globals['_SOURCE']._serialized_end=2002
   _globals['_VIEW']._serialized_start=38
   _globals['_VIEW']._serialized_end=88
   _globals['_SKETCH']._serialized_start=90
   _globals['_SKETCH']._serialized_end=181
   _globals['_MESH']._serialized_start=183
   _globals['_MESH']._serialized_end=225
-  _globals['_SAMPLING']._serialized_start=227
-  _globals['_SAMPLING']._serialized_end=329
-  _globals['_OUTPUTOPTIONS']._serialized_start=331
-  _globals['_OUTPUTOPTIONS']._serialized_end=393
-  _globals['_STAGE']._serialized_start=395
-  _globals['_STAGE']._serialized_end=428
-  _globals['_EDITSTATS']._serialized_start=431
-  _globals['_EDITSTATS']._serialized_end=760
-  _globals['_EDITRESULT']._serialized_start=763
-  _globals['_EDITRESULT']._serialized_end=1021
-  _globals['_GRIDMESH']._serialized_start=1023
-  _globals['_GRIDMESH']._serialized_end=1068
-  _globals['_STROKEPLANES']._serialized_start=1070
-  _globals['_STROKEPLANES']._serialized_end=1143
-  _globals['_MODELINFOREQUEST']._serialized_start=1145
-  _globals['_MODELINFOREQUEST']._serialized_end=1163
-  _globals['_MODELINFO']._serialized_start=1165
-  _globals['_MODELINFO']._serialized_end=1270
+  _globals['_SAMPLING']._serialized_start=228
+  _globals['_SAMPLING']._serialized_end=377
+  _globals['_LIBRARYITEM']._serialized_start=380
+  _globals['_LIBRARYITEM']._serialized_end=597
+  _globals['_OUTPUTOPTIONS']._serialized_start=599
+  _globals['_OUTPUTOPTIONS']._serialized_end=661
+  _globals['_STAGE']._serialized_start=663
+  _globals['_STAGE']._serialized_end=696
+  _globals['_EDITSTATS']._serialized_start=699
+  _globals['_EDITSTATS']._serialized_end=1028
+  _globals['_EDITRESULT']._serialized_start=1031
+  _globals['_EDITRESULT']._serialized_end=1372
+  _globals['_GRIDMESH']._serialized_start=1374
+  _globals['_GRIDMESH']._serialized_end=1419
+  _globals['_STROKEPLANES']._serialized_start=1421
+  _globals['_STROKEPLANES']._serialized_end=1494
+  _globals['_MODELINFOREQUEST']._serialized_start=1496
+  _globals['_MODELINFOREQUEST']._serialized_end=1514
+  _globals['_MODELINFO']._serialized_start=1516
+  _globals['_MODELINFO']._serialized_end=1621
 # @@protoc_insertion_point(module_scope)

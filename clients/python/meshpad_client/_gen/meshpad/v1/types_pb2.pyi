@@ -17,11 +17,33 @@ class Frame(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     __slots__ = ()
     FRAME_CLIENT: _ClassVar[Frame]
     FRAME_NORMALIZED: _ClassVar[Frame]
+
+class CandidateSources(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    CANDIDATE_SOURCES_UNSPECIFIED: _ClassVar[CandidateSources]
+    CANDIDATE_SOURCES_BOTH: _ClassVar[CandidateSources]
+    CANDIDATE_SOURCES_MODEL: _ClassVar[CandidateSources]
+    CANDIDATE_SOURCES_LIBRARY: _ClassVar[CandidateSources]
+
+class Source(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    SOURCE_UNSPECIFIED: _ClassVar[Source]
+    SOURCE_MODEL: _ClassVar[Source]
+    SOURCE_LIBRARY: _ClassVar[Source]
+    SOURCE_LIBRARY_EDIT: _ClassVar[Source]
 SKETCH_KIND_UNSPECIFIED: SketchKind
 SKETCH_KIND_DRAWING: SketchKind
 SKETCH_KIND_IMAGE: SketchKind
 FRAME_CLIENT: Frame
 FRAME_NORMALIZED: Frame
+CANDIDATE_SOURCES_UNSPECIFIED: CandidateSources
+CANDIDATE_SOURCES_BOTH: CandidateSources
+CANDIDATE_SOURCES_MODEL: CandidateSources
+CANDIDATE_SOURCES_LIBRARY: CandidateSources
+SOURCE_UNSPECIFIED: Source
+SOURCE_MODEL: Source
+SOURCE_LIBRARY: Source
+SOURCE_LIBRARY_EDIT: Source
 
 class View(_message.Message):
     __slots__ = ("azimuth_deg", "elevation_deg")
@@ -50,14 +72,42 @@ class Mesh(_message.Message):
     def __init__(self, positions: _Optional[_Iterable[float]] = ..., indices: _Optional[_Iterable[int]] = ...) -> None: ...
 
 class Sampling(_message.Message):
-    __slots__ = ("seed", "candidates", "max_faces")
+    __slots__ = ("seed", "candidates", "max_faces", "sources")
     SEED_FIELD_NUMBER: _ClassVar[int]
     CANDIDATES_FIELD_NUMBER: _ClassVar[int]
     MAX_FACES_FIELD_NUMBER: _ClassVar[int]
+    SOURCES_FIELD_NUMBER: _ClassVar[int]
     seed: int
     candidates: int
     max_faces: int
-    def __init__(self, seed: _Optional[int] = ..., candidates: _Optional[int] = ..., max_faces: _Optional[int] = ...) -> None: ...
+    sources: CandidateSources
+    def __init__(self, seed: _Optional[int] = ..., candidates: _Optional[int] = ..., max_faces: _Optional[int] = ..., sources: _Optional[_Union[CandidateSources, str]] = ...) -> None: ...
+
+class LibraryItem(_message.Message):
+    __slots__ = ("path", "sha256", "licence", "index", "scale", "offset", "yaw_deg", "fit_chamfer_1e3", "fit_silhouette_iou", "fit_score", "match_cd_1e3")
+    PATH_FIELD_NUMBER: _ClassVar[int]
+    SHA256_FIELD_NUMBER: _ClassVar[int]
+    LICENCE_FIELD_NUMBER: _ClassVar[int]
+    INDEX_FIELD_NUMBER: _ClassVar[int]
+    SCALE_FIELD_NUMBER: _ClassVar[int]
+    OFFSET_FIELD_NUMBER: _ClassVar[int]
+    YAW_DEG_FIELD_NUMBER: _ClassVar[int]
+    FIT_CHAMFER_1E3_FIELD_NUMBER: _ClassVar[int]
+    FIT_SILHOUETTE_IOU_FIELD_NUMBER: _ClassVar[int]
+    FIT_SCORE_FIELD_NUMBER: _ClassVar[int]
+    MATCH_CD_1E3_FIELD_NUMBER: _ClassVar[int]
+    path: str
+    sha256: str
+    licence: str
+    index: int
+    scale: _containers.RepeatedScalarFieldContainer[float]
+    offset: _containers.RepeatedScalarFieldContainer[float]
+    yaw_deg: float
+    fit_chamfer_1e3: float
+    fit_silhouette_iou: float
+    fit_score: float
+    match_cd_1e3: float
+    def __init__(self, path: _Optional[str] = ..., sha256: _Optional[str] = ..., licence: _Optional[str] = ..., index: _Optional[int] = ..., scale: _Optional[_Iterable[float]] = ..., offset: _Optional[_Iterable[float]] = ..., yaw_deg: _Optional[float] = ..., fit_chamfer_1e3: _Optional[float] = ..., fit_silhouette_iou: _Optional[float] = ..., fit_score: _Optional[float] = ..., match_cd_1e3: _Optional[float] = ...) -> None: ...
 
 class OutputOptions(_message.Message):
     __slots__ = ("frame", "glb")
@@ -106,7 +156,7 @@ class EditStats(_message.Message):
     def __init__(self, faces_in: _Optional[int] = ..., faces_removed: _Optional[int] = ..., faces_added: _Optional[int] = ..., faces: _Optional[int] = ..., vertices: _Optional[int] = ..., erased_px: _Optional[int] = ..., added_px: _Optional[int] = ..., tokens: _Optional[int] = ..., candidates: _Optional[int] = ..., valid_candidates: _Optional[int] = ..., chosen: _Optional[int] = ..., first_face_ms: _Optional[float] = ..., sketch_cd_1e3: _Optional[float] = ...) -> None: ...
 
 class EditResult(_message.Message):
-    __slots__ = ("mesh", "glb", "removed_faces", "kept_faces", "vertex_map", "vertex_delete_prob", "sketch", "stats", "timings")
+    __slots__ = ("mesh", "glb", "removed_faces", "kept_faces", "vertex_map", "vertex_delete_prob", "sketch", "stats", "timings", "source", "library_item")
     MESH_FIELD_NUMBER: _ClassVar[int]
     GLB_FIELD_NUMBER: _ClassVar[int]
     REMOVED_FACES_FIELD_NUMBER: _ClassVar[int]
@@ -116,6 +166,8 @@ class EditResult(_message.Message):
     SKETCH_FIELD_NUMBER: _ClassVar[int]
     STATS_FIELD_NUMBER: _ClassVar[int]
     TIMINGS_FIELD_NUMBER: _ClassVar[int]
+    SOURCE_FIELD_NUMBER: _ClassVar[int]
+    LIBRARY_ITEM_FIELD_NUMBER: _ClassVar[int]
     mesh: Mesh
     glb: bytes
     removed_faces: _containers.RepeatedScalarFieldContainer[int]
@@ -125,7 +177,9 @@ class EditResult(_message.Message):
     sketch: Sketch
     stats: EditStats
     timings: _containers.RepeatedCompositeFieldContainer[Stage]
-    def __init__(self, mesh: _Optional[_Union[Mesh, _Mapping]] = ..., glb: _Optional[bytes] = ..., removed_faces: _Optional[_Iterable[int]] = ..., kept_faces: _Optional[int] = ..., vertex_map: _Optional[_Iterable[int]] = ..., vertex_delete_prob: _Optional[_Iterable[float]] = ..., sketch: _Optional[_Union[Sketch, _Mapping]] = ..., stats: _Optional[_Union[EditStats, _Mapping]] = ..., timings: _Optional[_Iterable[_Union[Stage, _Mapping]]] = ...) -> None: ...
+    source: Source
+    library_item: LibraryItem
+    def __init__(self, mesh: _Optional[_Union[Mesh, _Mapping]] = ..., glb: _Optional[bytes] = ..., removed_faces: _Optional[_Iterable[int]] = ..., kept_faces: _Optional[int] = ..., vertex_map: _Optional[_Iterable[int]] = ..., vertex_delete_prob: _Optional[_Iterable[float]] = ..., sketch: _Optional[_Union[Sketch, _Mapping]] = ..., stats: _Optional[_Union[EditStats, _Mapping]] = ..., timings: _Optional[_Iterable[_Union[Stage, _Mapping]]] = ..., source: _Optional[_Union[Source, str]] = ..., library_item: _Optional[_Union[LibraryItem, _Mapping]] = ...) -> None: ...
 
 class GridMesh(_message.Message):
     __slots__ = ("vertices", "indices")
