@@ -670,23 +670,54 @@ impl Pipeline {
                 }
                 (Sources::Both, ..) => None,
             };
-            let library_best = match library {
-                Some(l) => timings.time("library", || {
-                    l.candidate_for(&job, self.image_size(), &settings)
-                })?,
+            // The library's fit runs beside the model's decoding: behind the services the
+            // decoding is another process's, and a request waits for the longer of the two.
+            let size = self.image_size();
+            let (library_best, decoded) = std::thread::scope(|scope| {
+                let fit = library.map(|l| {
+                    scope.spawn(|| {
+                        let t = Instant::now();
+                        (l.candidate_for(&job, size, &settings), t.elapsed())
+                    })
+                });
+                let decoded = settings.sources.model().then(|| {
+                    let t = Instant::now();
+                    generate_jobs(
+                        &*self.adder,
+                        std::slice::from_ref(&job),
+                        &settings,
+                        cancel,
+                        on_face,
+                    )
+                    .map(|r| (r, t.elapsed()))
+                });
+                let fitted = fit.map(|h| {
+                    h.join().unwrap_or_else(|_| {
+                        (
+                            Err(PipelineError::invalid(
+                                "library",
+                                "the library's fit failed",
+                            )),
+                            std::time::Duration::ZERO,
+                        )
+                    })
+                });
+                (fitted, decoded)
+            });
+            let library_best = match library_best {
+                Some((best, took)) => {
+                    timings.stages.push(Stage {
+                        name: "library".to_owned(),
+                        ms: took.as_secs_f64() * 1000.0,
+                    });
+                    best?
+                }
                 None => None,
             };
             let mut model_best = None;
-            if settings.sources.model() {
-                let t = Instant::now();
-                let (mut outcomes, decode) = generate_jobs(
-                    &*self.adder,
-                    std::slice::from_ref(&job),
-                    &settings,
-                    cancel,
-                    on_face,
-                )?;
-                let ms = t.elapsed().as_secs_f64() * 1000.0;
+            if let Some(decoded) = decoded {
+                let ((mut outcomes, decode), took) = decoded?;
+                let ms = took.as_secs_f64() * 1000.0;
                 let decode_ms = decode.seconds * 1000.0;
                 timings.stages.push(Stage {
                     name: "addition".to_owned(),

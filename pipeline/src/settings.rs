@@ -100,7 +100,13 @@ impl GenerationSettings {
                 margin_px: crate::constraint::DEFAULT_MARGIN_PX,
             },
             deletion_rule: RuleKind::Part,
-            sources: Sources::Both,
+            // On the val split (100 samples, paired) the product with the library's fitted
+            // items beside the model's candidates is 40.5 closer to the targets than the model
+            // alone (56.4 -> 15.9, 95% interval -45.1..-36.2; docs/performance.md), but the
+            // same request does not yet fit an item to the same placement in process and
+            // behind the services, so the library is asked for (`both`, `library`) rather than
+            // shipped on.
+            sources: Sources::Model,
             library_candidates: crate::library::LIBRARY_CANDIDATES,
         }
     }

@@ -15,9 +15,9 @@ use crate::rerank::SketchMatch;
 #[serde(rename_all = "kebab-case")]
 pub enum Sources {
     /// The addition model's candidates and the library's fitted items, reranked together.
-    #[default]
     Both,
-    /// The addition model's candidates only.
+    /// The addition model's candidates only (the shipped default).
+    #[default]
     Model,
     /// The library's fitted items only: nothing is decoded.
     Library,

@@ -166,7 +166,17 @@ fn every_operation_over_grpc() {
         assert!(g.glb.starts_with(b"glTF"));
         let stats = g.stats.unwrap();
         assert_eq!(stats.candidates, 2);
-        assert!(stats.chosen.is_some());
+        // The model's candidate or the library's fitted item, and the result says which.
+        match g.source() {
+            pb::Source::Model => assert!(stats.chosen.is_some() && g.library_item.is_none()),
+            pb::Source::Library => {
+                let item = g.library_item.as_ref().unwrap();
+                assert!(stats.chosen.is_none());
+                assert!(item.path.starts_with("meshpad-corpus/train/"), "{item:?}");
+                assert_eq!(item.sha256.len(), 64);
+            }
+            other => panic!("a generation's source is {other:?}"),
+        }
         assert!(g.sketch.as_ref().unwrap().png.starts_with(b"\x89PNG"));
         let again = c
             .generate(pb::GenerateRequest {

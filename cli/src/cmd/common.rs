@@ -95,7 +95,7 @@ pub struct GenArgs {
     #[arg(long, value_name = "RULE")]
     pub deletion_rule: Option<RuleKind>,
     /// Where a generation's candidates come from: both (the model's and the library's fitted
-    /// items, reranked together), model or library. Default: the shipped settings' (both).
+    /// items, reranked together), model or library. Default: the shipped settings' (model).
     #[arg(long, value_name = "SOURCES")]
     pub sources: Option<Sources>,
 }

@@ -102,6 +102,10 @@ pub struct Args {
     /// Library items fitted per sample (default: the shipped settings').
     #[arg(long)]
     pub library_candidates: Option<usize>,
+    /// Where the product's candidates come from: both, model or library (default: the
+    /// shipped settings').
+    #[arg(long, value_name = "SOURCES")]
+    pub sources: Option<meshpad_pipeline::Sources>,
     /// Report directory.
     #[arg(long, default_value = "eval-report")]
     pub out: PathBuf,
@@ -183,6 +187,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     cfg.library = args.library;
     if let Some(k) = args.library_candidates {
         cfg.settings.library_candidates = k;
+    }
+    if let Some(s) = args.sources {
+        cfg.settings.sources = s;
     }
     let quiet = args.quiet;
     if args.deletion_only {

@@ -43,7 +43,7 @@ SOURCES = [
     ("model", "Model", "The addition model's candidates only"),
     ("library", "Library", "The library's items fitted to the sketch only (no decoding)"),
 ]
-DEFAULT_SOURCES = "both"
+DEFAULT_SOURCES = "model"
 # How the panel names a result's source ("": nothing generated, or the server does not say).
 SOURCE_LABELS = {
     "model": "the model",

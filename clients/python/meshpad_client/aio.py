@@ -129,7 +129,7 @@ class AsyncMeshPad:
         candidates: Optional[int] = None,
         max_faces: Optional[int] = None,
         kind: str = "drawing",
-        sources: str = "both",
+        sources: "str | None" = None,
     ) -> Result:
         """See :meth:`MeshPad.generate`."""
         request = requests.generate(sketch, view, seed, candidates, max_faces, kind, sources)
@@ -144,7 +144,7 @@ class AsyncMeshPad:
         candidates: Optional[int] = None,
         max_faces: Optional[int] = None,
         kind: str = "drawing",
-        sources: str = "both",
+        sources: "str | None" = None,
     ) -> AsyncGenerator[Event, None]:
         """See :meth:`MeshPad.generate_stream`; iterate with ``async for``."""
         request = requests.generate(sketch, view, seed, candidates, max_faces, kind, sources)
@@ -160,7 +160,7 @@ class AsyncMeshPad:
         seed: int = 0,
         candidates: Optional[int] = None,
         max_faces: Optional[int] = None,
-        sources: str = "both",
+        sources: "str | None" = None,
     ) -> Result:
         """See :meth:`MeshPad.edit`."""
         request = requests.edit(mesh, view, new, old, seed, candidates, max_faces, sources)
@@ -176,7 +176,7 @@ class AsyncMeshPad:
         seed: int = 0,
         candidates: Optional[int] = None,
         max_faces: Optional[int] = None,
-        sources: str = "both",
+        sources: "str | None" = None,
     ) -> AsyncGenerator[Event, None]:
         """See :meth:`MeshPad.edit_stream`; iterate with ``async for``."""
         request = requests.edit(mesh, view, new, old, seed, candidates, max_faces, sources)

@@ -139,7 +139,7 @@ class MeshPad:
         candidates: Optional[int] = None,
         max_faces: Optional[int] = None,
         kind: str = "drawing",
-        sources: str = "both",
+        sources: "str | None" = None,
     ) -> Result:
         """A mesh from a line drawing (``kind="drawing"``) or a photo or render
         (``kind="image"``) seen from ``view``. The same seed, sketch and models give the
@@ -161,7 +161,7 @@ class MeshPad:
         candidates: Optional[int] = None,
         max_faces: Optional[int] = None,
         kind: str = "drawing",
-        sources: str = "both",
+        sources: "str | None" = None,
     ) -> Iterator[Event]:
         """:meth:`generate`, streamed: yields a :class:`Partial` (the leading candidate's
         faces so far, numpy) as faces are generated, then the :class:`Result`, the one
@@ -180,7 +180,7 @@ class MeshPad:
         seed: int = 0,
         candidates: Optional[int] = None,
         max_faces: Optional[int] = None,
-        sources: str = "both",
+        sources: "str | None" = None,
     ) -> Result:
         """``mesh`` edited by the difference between sketch ``old`` and ``new``.
 
@@ -202,7 +202,7 @@ class MeshPad:
         seed: int = 0,
         candidates: Optional[int] = None,
         max_faces: Optional[int] = None,
-        sources: str = "both",
+        sources: "str | None" = None,
     ) -> Iterator[Event]:
         """:meth:`edit`, streamed as :meth:`generate_stream` is; the partial faces are the
         new ones, in ``mesh``'s frame (which faces the edit removes comes with the result)."""

@@ -23,7 +23,7 @@ def generate(
     candidates: Optional[int],
     max_faces: Optional[int],
     kind: str,
-    sources: str = "both",
+    sources: "str | None" = None,
 ) -> pb.GenerateRequest:
     """A GenerateRequest."""
     if kind not in _KINDS:
@@ -44,7 +44,7 @@ def edit(
     seed: int,
     candidates: Optional[int],
     max_faces: Optional[int],
-    sources: str = "both",
+    sources: "str | None" = None,
 ) -> pb.EditRequest:
     """An EditRequest; no ``old`` means the mesh's own sketch in ``view``."""
     return pb.EditRequest(

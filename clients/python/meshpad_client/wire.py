@@ -33,9 +33,9 @@ _SOURCES = {
     "library": types_pb2.CANDIDATE_SOURCES_LIBRARY,
 }
 SOURCES = tuple(_SOURCES)
-"""The values of the ``sources`` keyword: ``"both"`` (the default: the addition model's
-candidates and the library's fitted items, reranked together), ``"model"`` or
-``"library"``."""
+"""The values of the ``sources`` keyword: ``"both"`` (the addition model's candidates and
+the library's fitted items, reranked together), ``"model"`` or ``"library"``; ``None`` (the
+default) leaves it to the server's shipped recipe (the model)."""
 
 # Where a result's new geometry came from (``EditResult.source``), as the client names it.
 _SOURCE_NAMES: dict[int, str] = {
@@ -103,8 +103,11 @@ def call_metadata(token: Optional[str], priority: str) -> tuple[tuple[str, str],
     return tuple(md)
 
 
-def candidate_sources(sources: str) -> "types_pb2.CandidateSources":
-    """The wire value of a ``sources`` keyword (one of :data:`SOURCES`)."""
+def candidate_sources(sources: "str | None") -> "types_pb2.CandidateSources":
+    """The wire value of a ``sources`` keyword (one of :data:`SOURCES`; ``None``: the
+    server's shipped default, the model)."""
+    if sources is None:
+        return types_pb2.CANDIDATE_SOURCES_UNSPECIFIED
     value = _SOURCES.get(sources) if isinstance(sources, str) else None
     if value is None:
         raise ValueError(f"sources is 'both', 'model' or 'library', not {sources!r}")
@@ -115,7 +118,7 @@ def sampling(
     seed: int,
     candidates: Optional[int],
     max_faces: Optional[int],
-    sources: str = "both",
+    sources: "str | None" = None,
 ) -> types_pb2.Sampling:
     """Sampling controls; unset optionals mean the server's shipped recipe."""
     s = types_pb2.Sampling(seed=seed, sources=candidate_sources(sources))

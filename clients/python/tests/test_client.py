@@ -72,11 +72,11 @@ class FakeStub:
 
 
 class Requests(unittest.TestCase):
-    def test_sources_default_to_both(self) -> None:
+    def test_sources_default_to_the_servers_recipe(self) -> None:
         r = requests.generate(PNG, "top-front", 3, None, None, "drawing")
-        self.assertEqual(r.sampling.sources, types_pb2.CANDIDATE_SOURCES_BOTH)
+        self.assertEqual(r.sampling.sources, types_pb2.CANDIDATE_SOURCES_UNSPECIFIED)
         e = requests.edit(TRIANGLE, "top-front", PNG, None, 3, None, None)
-        self.assertEqual(e.sampling.sources, types_pb2.CANDIDATE_SOURCES_BOTH)
+        self.assertEqual(e.sampling.sources, types_pb2.CANDIDATE_SOURCES_UNSPECIFIED)
 
     def test_each_source_has_its_wire_value(self) -> None:
         want = {
@@ -93,7 +93,7 @@ class Requests(unittest.TestCase):
             self.assertEqual(e.sampling.sources, value, name)
 
     def test_an_unknown_source_is_refused_before_any_call(self) -> None:
-        for bad in ("models", "", "BOTH", None, 1):
+        for bad in ("models", "", "BOTH", 1):
             with self.assertRaisesRegex(ValueError, "sources is 'both', 'model' or 'library'"):
                 requests.generate(PNG, "top-front", 0, None, None, "drawing", bad)  # type: ignore[arg-type]
 
@@ -164,7 +164,7 @@ class Clients(unittest.TestCase):
         self.assertIsInstance(g, pb.GenerateRequest)
         self.assertEqual(g.sampling.sources, types_pb2.CANDIDATE_SOURCES_LIBRARY)
         self.assertEqual(e.sampling.sources, types_pb2.CANDIDATE_SOURCES_MODEL)
-        self.assertEqual(g2.sampling.sources, types_pb2.CANDIDATE_SOURCES_BOTH)
+        self.assertEqual(g2.sampling.sources, types_pb2.CANDIDATE_SOURCES_UNSPECIFIED)
 
     def test_the_asyncio_client(self) -> None:
         async def run() -> tuple[FakeStub, Result]:
@@ -192,7 +192,7 @@ class Clients(unittest.TestCase):
                 name,
             )
         for name in ("generate", "generate_stream", "edit", "edit_stream"):
-            self.assertEqual(inspect.signature(getattr(MeshPad, name)).parameters["sources"].default, "both")
+            self.assertEqual(inspect.signature(getattr(MeshPad, name)).parameters["sources"].default, None)
 
 
 class WithoutNumpy(unittest.TestCase):
