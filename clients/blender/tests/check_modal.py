@@ -15,6 +15,7 @@ import argparse
 import json
 import os
 import sys
+import time
 import traceback
 
 import bpy
@@ -25,8 +26,13 @@ parser.add_argument("--zip", required=True)
 parser.add_argument("--sketch", required=True)
 args = parser.parse_args(argv)
 
-SEED, MAX_FACES = 5, 200
-state = {"ticks": 0}
+# Two candidates, as check_addon.py asks: the server's recipe of 8 takes minutes on a busy
+# 2-core machine, past the add-on's deadline, and the UI path is the same for any number.
+SEED, CANDIDATES, MAX_FACES = 5, 2, 200
+# The add-on's call deadline is 300 s (its preferences' default); past it, the call has failed
+# with a report in the UI and the object will never come.
+LIMIT_S = 330
+state = {"ticks": 0, "start": time.monotonic()}
 
 
 def fail(e):
@@ -46,7 +52,11 @@ def start():
         region = next(r for r in area.regions if r.type == "WINDOW")
         with bpy.context.temp_override(window=win, area=area, region=region):
             r = bpy.ops.meshpad.generate(
-                "INVOKE_DEFAULT", filepath=args.sketch, seed=SEED, max_faces=MAX_FACES
+                "INVOKE_DEFAULT",
+                filepath=args.sketch,
+                seed=SEED,
+                candidates=CANDIDATES,
+                max_faces=MAX_FACES,
             )
         assert r == {"RUNNING_MODAL"}, f"invoke returned {r}"
         # Returned while the call is still out: nothing is in the scene yet.
@@ -62,13 +72,21 @@ def wait():
         state["ticks"] += 1
         obj = bpy.data.objects.get("MeshPad")
         if obj is None:
+            waited = time.monotonic() - state["start"]
+            if waited > LIMIT_S:
+                raise TimeoutError(
+                    f"no object after {waited:.0f} s: the call failed (its report is in the UI)"
+                )
             return 0.1
         from meshpad_blender import deps, mesh_io
 
         client = deps.client()
         with client.MeshPad(os.environ["MESHPAD_SERVER"]) as mp:
             want = mp.generate(
-                open(args.sketch, "rb").read(), seed=SEED, max_faces=MAX_FACES
+                open(args.sketch, "rb").read(),
+                seed=SEED,
+                candidates=CANDIDATES,
+                max_faces=MAX_FACES,
             ).mesh
         import numpy as np
 

@@ -238,41 +238,76 @@ pub struct Fitted {
     pub evaluations: usize,
 }
 
+/// Halvings of the coordinate descent's steps.
+pub const LEVELS: usize = 5;
+/// Levels of a coarse fit ([`fit_coarse`]), which [`refine`] continues.
+pub const COARSE_LEVELS: usize = 2;
+
 /// Fits `mesh` (normalised to the unit cube) to `target`: the placement of lowest
 /// [`FitScore::total`] the search finds, never worse than the item as it is.
 pub fn fit(mesh: &Mesh, target: &FitTarget) -> Result<Fitted, PipelineError> {
-    let mut evaluations = 0usize;
-    let mut eval = |p: &Placement| -> Result<f64, PipelineError> {
-        evaluations += 1;
-        Ok(target.score(mesh, p)?.total)
-    };
-    let mut bounds_renders = 0usize;
-    let mut best = (eval(&Placement::IDENTITY)?, Placement::IDENTITY);
+    refine(mesh, target, &fit_coarse(mesh, target)?)
+}
+
+/// The bounding-box stage and the first [`COARSE_LEVELS`] levels of the descent: enough to
+/// rank a few items against each other before the best is refined.
+pub fn fit_coarse(mesh: &Mesh, target: &FitTarget) -> Result<Fitted, PipelineError> {
+    let mut evaluations = 1usize;
+    let mut best = (
+        target.score(mesh, &Placement::IDENTITY)?,
+        Placement::IDENTITY,
+    );
     for turn in TURNS_DEG {
         let start = Placement {
             yaw_deg: turn,
             ..Placement::IDENTITY
         };
         let p = target.match_bounds(mesh, start)?;
-        bounds_renders += 2;
-        let s = eval(&p)?;
-        if s < best.0 {
+        let s = target.score(mesh, &p)?;
+        evaluations += 3;
+        if s.total < best.0.total {
             best = (s, p);
         }
     }
-    // Coordinate descent with halving steps: log scale, offset (unit cube), degrees.
-    let mut step: [f32; 7] = [0.16, 0.16, 0.16, 0.06, 0.06, 0.06, 12.0];
-    let mut params = best.1.params();
-    let mut score = best.0;
-    for _level in 0..5 {
+    let start = Fitted {
+        placement: best.1,
+        score: best.0,
+        evaluations,
+    };
+    descend(mesh, target, &start, 0..COARSE_LEVELS)
+}
+
+/// The rest of the descent from a [`fit_coarse`] result.
+pub fn refine(mesh: &Mesh, target: &FitTarget, coarse: &Fitted) -> Result<Fitted, PipelineError> {
+    descend(mesh, target, coarse, COARSE_LEVELS..LEVELS)
+}
+
+/// Coordinate descent from `from` over the step `levels` (level `l` halves the first steps
+/// `l` times): log scale, offset (unit cube), degrees.
+fn descend(
+    mesh: &Mesh,
+    target: &FitTarget,
+    from: &Fitted,
+    levels: std::ops::Range<usize>,
+) -> Result<Fitted, PipelineError> {
+    let mut evaluations = from.evaluations;
+    let mut eval = |p: &[f32; 7]| -> Result<FitScore, PipelineError> {
+        evaluations += 1;
+        target.score(mesh, &Placement::from_params(p))
+    };
+    let first: [f32; 7] = [0.16, 0.16, 0.16, 0.06, 0.06, 0.06, 12.0];
+    let mut params = from.placement.params();
+    let mut score = from.score;
+    for level in levels {
+        let step = first.map(|s| s * 0.5f32.powi(level as i32));
         for _pass in 0..4 {
             let mut improved = false;
             for i in 0..7 {
                 for sign in [1.0f32, -1.0] {
                     let mut q = params;
                     q[i] += sign * step[i];
-                    let s = eval(&Placement::from_params(&q))?;
-                    if s < score {
+                    let s = eval(&q)?;
+                    if s.total < score.total {
                         (score, params, improved) = (s, q, true);
                         break;
                     }
@@ -287,8 +322,8 @@ pub fn fit(mesh: &Mesh, target: &FitTarget) -> Result<Fitted, PipelineError> {
                             let mut q = params;
                             q[i] += si * step[i];
                             q[j] += sj * step[j];
-                            let s = eval(&Placement::from_params(&q))?;
-                            if s < score {
+                            let s = eval(&q)?;
+                            if s.total < score.total {
                                 (score, params, improved) = (s, q, true);
                                 break 'pairs;
                             }
@@ -300,16 +335,11 @@ pub fn fit(mesh: &Mesh, target: &FitTarget) -> Result<Fitted, PipelineError> {
                 break;
             }
         }
-        for s in &mut step {
-            *s *= 0.5;
-        }
     }
-    let placement = Placement::from_params(&params);
-    let score = target.score(mesh, &placement)?;
     Ok(Fitted {
-        placement,
+        placement: Placement::from_params(&params),
         score,
-        evaluations: evaluations + bounds_renders + 1,
+        evaluations,
     })
 }
 

@@ -155,7 +155,8 @@ impl Library {
     }
 
     /// The `k` items nearest to `strokes` in `camera`'s view (the prior's matching), each
-    /// fitted to them ([`fit`]), best fit first.
+    /// fitted to them coarsely ([`fit::fit_coarse`]) and the best of those refined
+    /// ([`fit::refine`]), best fit first.
     pub fn fitted(
         &self,
         strokes: &Bitmap,
@@ -164,30 +165,41 @@ impl Library {
     ) -> Result<Vec<LibraryCandidate>, PipelineError> {
         let near = self.prior.nearest(strokes, camera, k)?;
         let target = FitTarget::new(strokes, *camera);
-        let mut out = near
+        let mut coarse = near
             .into_par_iter()
             .map(|n| {
-                let item = &self.items[n.index];
-                let fitted = fit(&item.mesh, &target)?;
-                let mesh = fitted.placement.place(&item.mesh)?;
+                Ok((
+                    n.index,
+                    n.sketch_cd_1e3,
+                    fit::fit_coarse(&self.items[n.index].mesh, &target)?,
+                ))
+            })
+            .collect::<Result<Vec<_>, PipelineError>>()?;
+        let order = |a: &(usize, f64, Fitted), b: &(usize, f64, Fitted)| {
+            a.2.score
+                .total
+                .total_cmp(&b.2.score.total)
+                .then(a.0.cmp(&b.0))
+        };
+        coarse.sort_by(order);
+        if let Some(best) = coarse.first_mut() {
+            best.2 = fit::refine(&self.items[best.0].mesh, &target, &best.2)?;
+        }
+        coarse.sort_by(order);
+        coarse
+            .into_iter()
+            .map(|(index, match_cd_1e3, fitted)| {
+                let mesh = fitted.placement.place(&self.items[index].mesh)?;
                 let grid = QuantizedMesh::from_normalized(&mesh);
                 Ok(LibraryCandidate {
-                    index: n.index,
-                    match_cd_1e3: n.sketch_cd_1e3,
+                    index,
+                    match_cd_1e3,
                     fitted,
                     mesh,
                     grid,
                 })
             })
-            .collect::<Result<Vec<_>, PipelineError>>()?;
-        out.sort_by(|a, b| {
-            a.fitted
-                .score
-                .total
-                .total_cmp(&b.fitted.score.total)
-                .then(a.index.cmp(&b.index))
-        });
-        Ok(out)
+            .collect()
     }
 
     /// The library's candidate for a generation `job`: the best fitted of its
