@@ -102,10 +102,10 @@ impl GenerationSettings {
             deletion_rule: RuleKind::Part,
             // On the val split (100 samples, paired) the product with the library's fitted
             // items beside the model's candidates is 40.5 closer to the targets than the model
-            // alone (56.4 -> 15.9, 95% interval -45.1..-36.2; docs/performance.md), but the
-            // same request does not yet fit an item to the same placement in process and
-            // behind the services, so the library is asked for (`both`, `library`) rather than
-            // shipped on.
+            // alone (56.4 -> 15.9, 95% interval -45.1..-36.2; docs/performance.md), but no
+            // closer than the unfitted nearest shape (-0.9, -2.7..+1.0) and farther on
+            // test-novel; a stream previews the model's candidate while the result may be the
+            // library's. So the library is asked for (`both`, `library`), not shipped on.
             sources: Sources::Model,
             library_candidates: crate::library::LIBRARY_CANDIDATES,
         }
