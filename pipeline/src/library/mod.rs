@@ -33,8 +33,11 @@ use crate::rerank::{SketchMatch, SketchTarget};
 use crate::settings::GenerationSettings;
 pub use fit::{fit, FitScore, FitTarget, Fitted, Placement};
 
-/// Items fitted to a sketch for a generation's library candidates.
-pub const LIBRARY_CANDIDATES: usize = 4;
+/// Items fitted to a sketch for a generation's library candidates: on the val split (100
+/// samples, paired) the best fit of the 8 nearest lies 1.8 closer to the target than the
+/// nearest one fitted (95% interval -3.3..-0.4) and 2.2 closer than the nearest unfitted
+/// (-3.7..-0.7), for about 0.7 s of fitting a request on two cores (docs/performance.md).
+pub const LIBRARY_CANDIDATES: usize = 8;
 
 /// Where an item came from.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, serde::Deserialize)]
