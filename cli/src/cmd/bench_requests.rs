@@ -14,7 +14,9 @@
 //! shared prefix once (the shipped adder) and one where each candidate prefills its own
 //! copy, and through a third that shares prefixes but toggles spare seeds (none where the
 //! shipped settings have some, as many as the candidates where they have none; the order
-//! rotates between rounds). An adder wrapper keeps the engine's totals of
+//! rotates between rounds), and through a fourth that asks for the library's candidates beside
+//! the model's (`--sources both`, `with_library` in each request's report). An adder wrapper
+//! keeps the engine's totals of
 //! each call: prefill, decode steps by the number of sequences live in them, tokens; on the
 //! CPU backend, the thread time spent in attention. Figures are medians over rounds, ratios
 //! the medians of each round's own ratio.
@@ -33,7 +35,7 @@ use meshpad_pipeline::local::{load_library, DEFAULT_MAX_BATCH};
 use meshpad_pipeline::models::FaceEvent;
 use meshpad_pipeline::{
     AddRequest, Added, Adder, EditOutcome, GenerationSettings, LocalAdder, LocalDeleter,
-    ModelError, Options, Pipeline,
+    ModelError, Options, Pipeline, Sources,
 };
 use meshpad_sketch::{Bitmap, Camera, StrokeSet};
 use serde_json::{json, Value};
@@ -174,6 +176,8 @@ struct Sample {
     wall_s: f64,
     addition_s: f64,
     rerank_s: f64,
+    /// The library stage (0 without one).
+    library_s: f64,
     stats: DecodeStats,
     attention_s: Option<f64>,
     result: EditOutcome,
@@ -233,6 +237,11 @@ where
             rec,
         )
     };
+    // The shipped adder with the library's candidates beside the model's (`--sources both`).
+    let both = {
+        let (p, rec) = pipeline(true)?;
+        (p.with_settings(shipped.with_sources(Sources::Both)), rec)
+    };
     let reqs = requests(&shared.0, Path::new("."))?;
     let sample =
         |(p, rec): &(Pipeline, Arc<Recording<B>>), r: &Request| -> anyhow::Result<Sample> {
@@ -253,6 +262,7 @@ where
                 wall_s,
                 addition_s: stage("addition"),
                 rerank_s: stage("rerank"),
+                library_s: stage("library"),
                 stats: *rec.last.lock().unwrap_or_else(PoisonError::into_inner),
                 attention_s: a0.zip(attention).map(|(a0, a)| a() - a0),
                 result,
@@ -263,13 +273,13 @@ where
         sample(&shared, r)?;
     }
     let mut b8 = Vec::with_capacity(rounds);
-    let mut runs: Vec<[Vec<Sample>; 3]> = reqs.iter().map(|_| Default::default()).collect();
-    let variants = [&shared, &own, &toggled];
+    let mut runs: Vec<[Vec<Sample>; 4]> = reqs.iter().map(|_| Default::default()).collect();
+    let variants = [&shared, &own, &toggled, &both];
     for round in 0..rounds {
         b8.push(decode_rate(batch8, 8, true, tokens)?);
         for (r, samples) in reqs.iter().zip(&mut runs) {
-            for k in 0..3 {
-                let v = (round + k) % 3;
+            for k in 0..variants.len() {
+                let v = (round + k) % variants.len();
                 samples[v].push(sample(variants[v], r)?);
             }
         }
@@ -280,12 +290,31 @@ where
         "request_batch8_tokens_per_s".into(),
         json!(round2(median(b8.clone()))),
     );
-    for (r, [s, o, t]) in reqs.iter().zip(&runs) {
+    for (r, [s, o, t, l]) in reqs.iter().zip(&runs) {
         let mut v = report(r, s, o, &b8, threads);
         v["toggled_spares"] = toggled_report(toggled_spares, s, t, &b8);
+        v["with_library"] = library_report(s, l);
         out.insert(r.name.into(), v);
     }
     Ok(Value::Object(out))
+}
+
+/// The request with `--sources both` (`l`) beside the shipped one (`s`), round by round: its
+/// wall time, the median of its per-round ratio to the shipped request's, and which source
+/// each round's result came from.
+fn library_report(s: &[Sample], l: &[Sample]) -> Value {
+    let sources: Vec<&str> = l
+        .iter()
+        .map(|x| x.result.source.map_or("none", |s| s.name()))
+        .collect();
+    json!({
+        "wall_ms": round2(median(l.iter().map(|x| x.wall_s).collect()) * 1e3),
+        "library_ms": round2(median(l.iter().map(|x| x.library_s).collect()) * 1e3),
+        "wall_ratio_to_shipped": round2(median(
+            s.iter().zip(l).map(|(a, b)| b.wall_s / a.wall_s.max(1e-9)).collect(),
+        )),
+        "sources": sources,
+    })
 }
 
 fn report(r: &Request, s: &[Sample], o: &[Sample], b8: &[f64], threads: usize) -> Value {
