@@ -9,10 +9,11 @@
 //! the directory takes that folder's name as its category (`DIR/chair/a.obj` is a chair);
 //! one directly in the directory is `user`.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-use meshpad_mesh::io::{import_path, Format, Limits};
+use meshpad_mesh::io::{import_path, Limits};
 use meshpad_mesh::QuantizedMesh;
+use meshpad_pipeline::library::build::{mesh_files, relative_path as relative};
 use meshpad_pipeline::render::grid_edge_sketch;
 use meshpad_sketch::{Bitmap, Camera, StrokeSet, View};
 use rayon::prelude::*;
@@ -47,13 +48,10 @@ pub fn load(dir: &Path, limit: usize, size: u32) -> Result<UserMeshes, EvalError
             reason: "at least one mesh is needed".to_owned(),
         });
     }
-    let mut files = Vec::new();
-    walk(dir, &mut files).map_err(|source| EvalError::MeshesDir {
+    let files = mesh_files(dir).map_err(|source| EvalError::MeshesDir {
         dir: dir.to_owned(),
         source,
     })?;
-    files.retain(|p| format_of(p).is_some());
-    files.sort();
     if files.is_empty() {
         return Err(EvalError::NoMeshes {
             dir: dir.to_owned(),
@@ -128,32 +126,6 @@ pub fn load(dir: &Path, limit: usize, size: u32) -> Result<UserMeshes, EvalError
     })
 }
 
-fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
-    for entry in std::fs::read_dir(dir)? {
-        let entry = entry?;
-        let path = entry.path();
-        // The entry's own type: a symlinked folder is not followed, so a link loop cannot
-        // recurse forever.
-        if entry.file_type()?.is_dir() {
-            walk(&path, out)?;
-        } else {
-            out.push(path);
-        }
-    }
-    Ok(())
-}
-
-fn format_of(path: &Path) -> Option<Format> {
-    Format::from_extension(path.extension()?.to_str()?)
-}
-
-fn relative(dir: &Path, path: &Path) -> String {
-    path.strip_prefix(dir)
-        .unwrap_or(path)
-        .to_string_lossy()
-        .into_owned()
-}
-
 fn category_of(dir: &Path, path: &Path) -> String {
     let rel = path.strip_prefix(dir).unwrap_or(path);
     let mut parts = rel.components();
@@ -166,6 +138,7 @@ fn category_of(dir: &Path, path: &Path) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use meshpad_pipeline::library::build::mesh_format as format_of;
 
     #[test]
     fn a_folder_under_the_directory_names_the_category() {

@@ -47,10 +47,7 @@ pub fn build_dir(dir: &Path) -> Result<Built, PipelineError> {
         path: dir.to_path_buf(),
         reason,
     };
-    let mut files = Vec::new();
-    walk(dir, &mut files).map_err(|e| bad(format!("cannot read the folder: {e}")))?;
-    files.retain(|p| format_of(p).is_some());
-    files.sort();
+    let files = mesh_files(dir).map_err(|e| bad(format!("cannot read the folder: {e}")))?;
     if files.is_empty() {
         return Err(bad("no OBJ, PLY, STL, OFF, glTF or GLB file in it".into()));
     }
@@ -100,7 +97,7 @@ pub fn from_grids(
 
 /// The item of one file, or why it is skipped.
 fn item(dir: &Path, path: &Path) -> Result<(QuantizedMesh, Mesh, Provenance), Skipped> {
-    let rel = relative(dir, path);
+    let rel = relative_path(dir, path);
     let skip = |reason: String| Skipped {
         path: rel.clone(),
         reason,
@@ -140,6 +137,16 @@ fn licence(path: &Path) -> Option<String> {
         .filter(|t| !t.is_empty())
 }
 
+/// Every file under `dir` of a format the mesh crate imports, in sorted path order (symlinked
+/// folders are not followed).
+pub fn mesh_files(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
+    let mut files = Vec::new();
+    walk(dir, &mut files)?;
+    files.retain(|p| mesh_format(p).is_some());
+    files.sort();
+    Ok(files)
+}
+
 fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
     for entry in std::fs::read_dir(dir)? {
         let entry = entry?;
@@ -155,12 +162,13 @@ fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
     Ok(())
 }
 
-fn format_of(path: &Path) -> Option<Format> {
+/// The importable format of `path` by its extension.
+pub fn mesh_format(path: &Path) -> Option<Format> {
     Format::from_extension(path.extension()?.to_str()?)
 }
 
 /// `path` relative to `dir`, `/`-separated whatever the platform.
-fn relative(dir: &Path, path: &Path) -> String {
+pub fn relative_path(dir: &Path, path: &Path) -> String {
     let rel = path.strip_prefix(dir).unwrap_or(path);
     rel.components()
         .map(|c| c.as_os_str().to_string_lossy())
