@@ -745,10 +745,12 @@ impl Pipeline {
                 model_best.as_ref().map(|(m, _)| m),
                 library_best.as_ref().map(|(l, _)| l),
             ) {
-                if let Some((score, lc)) = library_best {
+                let item = library_best
+                    .zip(library)
+                    .and_then(|(best, l)| Some((l.items().get(best.1.index)?, best)));
+                if let Some((item, (score, lc))) = item {
                     stats.sketch_cd_1e3 = Some(score.chamfer_1e3);
                     stats.chosen = None;
-                    let item = &library.map(Library::items).unwrap_or_default()[lc.index];
                     let pick = LibraryPick {
                         index: lc.index,
                         provenance: item.provenance.clone(),
