@@ -1,6 +1,6 @@
 //! Criterion benchmarks of the hot CPU kernels at the default model's sizes: GEMM/GEMV
-//! (decode rows 1, 3, 12, 24 and a 366-row prefill; bf16 weights on AMX where available, bf16
-//! on AVX-512 FMA, f32), attention over the KV
+//! (decode rows 1, 3, 12, 24 and a 366-row prefill; bf16 weights on AMX and on AVX512_BF16
+//! where available, bf16 on the FMA kernel, f32), attention over the KV
 //! cache, and LayerNorm. Throughput is reported in elements = FLOPs (GEMM, attention) or bytes
 //! (LayerNorm), so criterion prints GFLOP/s or GB/s directly ("Gelem/s" = GFLOP/s).
 //!
@@ -31,6 +31,11 @@ fn bench_gemm(c: &mut Criterion) {
         #[cfg(target_arch = "x86_64")]
         if let Some(t) = meshpad_engine::backend::cpu::kernels::Amx::detect() {
             mats.insert(0, ("bf16-amx", PackedMatrix::from_bf16_amx(t, &wb, n, k)));
+        }
+        // Where AVX512_BF16 is available: vdpbf16ps over bf16-rounded inputs.
+        #[cfg(target_arch = "x86_64")]
+        if let Some(t) = meshpad_engine::backend::cpu::kernels::Avx512Bf16::detect() {
+            mats.insert(0, ("bf16-dp", PackedMatrix::from_bf16_dp(t, &wb, n, k)));
         }
         for (dt, w) in mats {
             for &m in &[1usize, 3, 12, 24, 366] {
@@ -71,6 +76,11 @@ fn bench_gemm_stream(c: &mut Criterion) {
             if let Some(t) = meshpad_engine::backend::cpu::kernels::Amx::detect() {
                 return PackedMatrix::from_bf16_amx(t, &wb, n, k);
             }
+            // As the backend packs them for the ISA it runs (MESHPAD_CPU_ISA picks it).
+            #[cfg(target_arch = "x86_64")]
+            if let Isa::Avx512Bf16(t) = isa {
+                return PackedMatrix::from_bf16_dp(t, &wb, n, k);
+            }
             PackedMatrix::from_bf16(&wb, n, k)
         })
         .collect();
@@ -110,7 +120,7 @@ fn bench_attention(c: &mut Criterion) {
     let (layers, h, dh) = (4usize, 4usize, 64usize);
     let d = h * dh;
     let mut g = c.benchmark_group(format!("attention-{}", isa.name()));
-    for precision in [KvPrecision::F32, KvPrecision::F16] {
+    for precision in [KvPrecision::F32, KvPrecision::F16, KvPrecision::I8] {
         for &(rows, ctx) in &[(1usize, 364usize), (3, 364), (24, 364)] {
             let mut kv = KvStore::new(precision, layers, h, dh, 2112, 8);
             // Fill the caches up to ctx positions.
@@ -164,8 +174,13 @@ fn bench_attention_shared_prefix(c: &mut Criterion) {
     let fill = values(prefix * 3 * d, 3);
     let tail = values(own * 3 * d, 5);
     let qkv = values(cands * per * 3 * d, 4);
-    for shared in [true, false] {
-        let mut kv = KvStore::new(KvPrecision::F16, layers, h, dh, 2112, cands);
+    for (shared, precision) in [
+        (true, KvPrecision::F16),
+        (false, KvPrecision::F16),
+        (true, KvPrecision::I8),
+        (false, KvPrecision::I8),
+    ] {
+        let mut kv = KvStore::new(precision, layers, h, dh, 2112, cands);
         let mut o = vec![0.0; prefix * d];
         let seq = |slot, rows, pos0| AttnSeq {
             slot,
@@ -210,11 +225,11 @@ fn bench_attention_shared_prefix(c: &mut Criterion) {
         let mut out = vec![0.0; cands * per * d];
         let ctx = prefix + own;
         g.throughput(Throughput::Elements((4 * cands * per * ctx * d) as u64));
-        let name = if shared {
-            "draw-step-shared-prefix"
-        } else {
-            "draw-step-own-prefix"
-        };
+        let name = format!(
+            "draw-step-{}-prefix-kv-{}",
+            if shared { "shared" } else { "own" },
+            precision.name()
+        );
         g.bench_function(BenchmarkId::new(name, cands * per), |b| {
             b.iter(|| attention(isa, &pool, &mut kv, 0, &qkv, &seqs, &mut out))
         });

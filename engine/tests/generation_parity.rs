@@ -28,6 +28,7 @@ use safetensors::{Dtype, SafeTensors};
 mod fixture;
 use fixture::{f32s, tokens};
 
+const BOS: u16 = 0;
 const EOS: u16 = 1;
 
 /// A divergence is accepted only where the reference's two best logits are closer than this:
@@ -36,6 +37,14 @@ const EOS: u16 = 1;
 /// commit that added this test no sequence diverged at all.)
 const NEAR_TIE_F32_KV: f32 = 1e-3;
 const NEAR_TIE_F16_KV: f32 = 1e-2;
+/// With the activations of the bf16-weight GEMMs rounded to bf16 (`Isa::Avx512Bf16`, 2^-9
+/// relative per input) the logits move by up to ~0.1 (measured by the test below, 0.04-0.10
+/// per sequence), but the divergences from the reference come at the closest calls: 6e-3 and
+/// 9e-3 on this fixture. A divergence is accepted below half the largest measured move.
+const NEAR_TIE_BF16_INPUTS: f32 = 0.05;
+/// Bound on the bf16-input path's head logits against the f32-input path: twice the
+/// largest measured difference (0.0997, sample 3).
+const BF16_INPUTS_LOGIT_TOL: f32 = 0.2;
 
 fn shipped_model_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/addition")
@@ -199,9 +208,63 @@ fn greedy_generation_matches_pytorch_with_and_without_the_speculator() {
     for isa in Isa::available() {
         let be = Arc::new(CpuBackend::with_isa(isa, 2).with_kv_precision(KvPrecision::F32));
         let name = be.name();
-        let diverged = assert_parity(be, NEAR_TIE_F32_KV, &format!("{name} f32 kv"));
+        let near_tie = if isa.rounds_activations() {
+            NEAR_TIE_BF16_INPUTS
+        } else {
+            NEAR_TIE_F32_KV
+        };
+        let diverged = assert_parity(be, near_tie, &format!("{name} f32 kv"));
         eprintln!("{name} f32 kv: {diverged} near-tie divergences");
     }
+}
+
+/// The head logits of the bf16-input GEMMs (`Isa::Avx512Bf16`) against the f32-input path
+/// of the same CPU, along every reference sequence of the fixture (teacher-forced, so the
+/// comparison is position by position): within [`BF16_INPUTS_LOGIT_TOL`].
+#[test]
+fn bf16_input_logits_stay_within_their_bound_of_the_f32_path() {
+    let isas = Isa::available();
+    let Some(&rounded) = isas.iter().find(|i| i.rounds_activations()) else {
+        eprintln!("this CPU has no bf16-input path; nothing to compare");
+        return;
+    };
+    let exact = *isas
+        .iter()
+        .find(|i| !i.rounds_activations())
+        .expect("scalar is always available");
+    let load = |isa: Isa| {
+        let be = Arc::new(CpuBackend::with_isa(isa, 2).with_kv_precision(KvPrecision::F32));
+        AdditionModel::load(&shipped_model_dir(), be).expect("shipped model")
+    };
+    let (a, b) = (load(rounded), load(exact));
+    let mut worst = 0.0f32;
+    for case in cases().iter().filter(|c| c.name.ends_with("spec")) {
+        let r = &case.request;
+        // bos, then the reference's tokens before its eos.
+        let gen: Vec<u16> = std::iter::once(BOS)
+            .chain(case.want[..case.want.len() - 1].iter().copied())
+            .collect();
+        let la = a
+            .forward_full(&r.sketch, r.view, &r.kept, &gen)
+            .expect("forward");
+        let lb = b
+            .forward_full(&r.sketch, r.view, &r.kept, &gen)
+            .expect("forward");
+        let e = la
+            .logits
+            .iter()
+            .zip(&lb.logits)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max);
+        eprintln!("{}: max abs logit difference {e}", case.name);
+        worst = worst.max(e);
+    }
+    assert!(
+        worst < BF16_INPUTS_LOGIT_TOL,
+        "{} vs {}: max abs logit difference {worst}",
+        rounded.name(),
+        exact.name()
+    );
 }
 
 #[test]

@@ -2,8 +2,11 @@
 //! committed fixtures of `tests/data/parity/` (MODEL_SPEC.md section 6): head logits,
 //! speculator logits and deletion logits within 1e-4 max abs error, and the KV-cache decode
 //! path equal to the full forward pass, all with the f32 KV cache (`KvPrecision::F32`). The
-//! default f16 cache is held to a looser bound measured below (`F16_TOL`). Schema version 2:
-//! both fixtures carry the sketch's view, the deletion fixture the vertex features.
+//! default f16 cache and the i8 cache are held to looser bounds measured below (`F16_TOL`,
+//! `I8_TOL`). Schema version 2: both fixtures carry the sketch's view, the deletion fixture
+//! the vertex features. The fixture models' weights are f32, so the bf16-input GEMMs of
+//! `Isa::Avx512Bf16` (bf16 weights only) are not exercised here: `generation_parity.rs`
+//! holds them to the reference on the shipped bf16 model.
 
 use std::sync::Arc;
 
@@ -21,6 +24,10 @@ const TOL: f32 = 1e-4;
 /// about 3e-4 at most; this bound leaves a 3x margin and stays far below the 1e-2 that the
 /// view test shows any real input change to cause.
 const F16_TOL: f32 = 1e-3;
+
+/// Keys and values in 8 bits (half a step of 1/127 of each vector's largest magnitude) move
+/// the fixture's logits by about 9.6e-3 at most (deletion 2.2e-3); three times that.
+const I8_TOL: f32 = 3e-2;
 
 fn backends_with(kv: KvPrecision) -> Vec<Arc<CpuBackend>> {
     Isa::available()
@@ -153,6 +160,17 @@ fn deletion_logits_match_the_reference() {
 
 #[test]
 fn the_default_f16_kv_cache_stays_within_its_bound_of_the_reference() {
+    kv_cache_stays_within(KvPrecision::F16, F16_TOL);
+}
+
+#[test]
+fn the_i8_kv_cache_stays_within_its_bound_of_the_reference() {
+    kv_cache_stays_within(KvPrecision::I8, I8_TOL);
+}
+
+/// Head logits (full pass and decode path) and deletion logits with the cache of `kv`, on
+/// every ISA, within `tol` of the fixtures, and not all unchanged.
+fn kv_cache_stays_within(kv: KvPrecision, tol: f32) {
     let bytes = fixture("addition");
     let st = SafeTensors::deserialize(&bytes).expect("fixture is safetensors");
     let sketch = f32s(&st, "sketch");
@@ -166,7 +184,7 @@ fn the_default_f16_kv_cache_stays_within_its_bound_of_the_reference() {
     let dwant = f32s(&dst, "vertex_logits");
     let dview = Some(view(&dst));
     let dsketch = f32s(&dst, "sketch");
-    for be in backends_with(KvPrecision::F16) {
+    for be in backends_with(kv) {
         let name = meshpad_engine::Backend::name(&*be);
         let model =
             AdditionModel::load(&dir("addition"), Arc::clone(&be)).expect("fixture model loads");
@@ -183,15 +201,17 @@ fn the_default_f16_kv_cache_stays_within_its_bound_of_the_reference() {
             .predict_logits(&dsketch, dview, &dseq[1..dseq.len() - 1], Some(&dcounts))
             .expect("predict");
         let e_del = max_err(&got, &dwant);
-        eprintln!("{name}: f16 KV max abs errors: full {e_full}, decode {e_inc}, deletion {e_del}");
-        assert!(
-            e_full < F16_TOL && e_inc < F16_TOL && e_del < F16_TOL,
-            "{name}: f16 KV errors {e_full}, {e_inc}, {e_del} exceed {F16_TOL}"
+        eprintln!(
+            "{name}: {kv} KV max abs errors: full {e_full}, decode {e_inc}, deletion {e_del}"
         );
-        // f16 storage is not a no-op: some logit moves (else this test would check nothing).
+        assert!(
+            e_full < tol && e_inc < tol && e_del < tol,
+            "{name}: {kv} KV errors {e_full}, {e_inc}, {e_del} exceed {tol}"
+        );
+        // The rounding is not a no-op: some logit moves (else this test would check nothing).
         assert!(
             e_full > 0.0 || e_inc > 0.0,
-            "{name}: f16 rounding left every logit unchanged"
+            "{name}: {kv} rounding left every logit unchanged"
         );
     }
 }

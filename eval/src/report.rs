@@ -218,6 +218,8 @@ pub struct RunInfo {
     pub train_seed: u64,
     /// Kernel threads.
     pub threads: usize,
+    /// The engine backend that ran the models (ISA, threads, KV cache).
+    pub backend: String,
     /// Sequences decoded together.
     pub max_batch: usize,
     /// Sketch side in pixels.

@@ -10,6 +10,7 @@ use std::time::Instant;
 use image::RgbImage;
 use meshpad_data::sample::{EditSample, SampleConfig};
 use meshpad_data::shapes::{novel, Category, Split};
+use meshpad_engine::backend::cpu::KvPrecision;
 use meshpad_engine::{CancelToken, CpuBackend, DecodeStats, DeletionRule, RuleKind};
 use meshpad_mesh::metrics::{chamfer_1e3, topology, TopologyStats};
 use meshpad_mesh::{io, QuantizedMesh};
@@ -82,6 +83,8 @@ pub struct EvalConfig {
     pub retrieval_size: usize,
     /// Kernel and worker threads (0: one per core).
     pub threads: usize,
+    /// KV-cache storage of the CPU backend.
+    pub kv: KvPrecision,
     /// Seed of the test dataset.
     pub test_seed: u64,
     /// Seed of the training dataset the retrieval index is drawn from.
@@ -136,6 +139,7 @@ impl EvalConfig {
             settings: GenerationSettings::shipped_default(),
             retrieval_size: 3000,
             threads: 0,
+            kv: KvPrecision::default(),
             test_seed: 0,
             train_seed: 1,
             max_batch: DEFAULT_MAX_BATCH,
@@ -425,7 +429,7 @@ pub fn evaluate_deletion(
         });
     };
     thread_pool(cfg.threads)?.install(|| {
-        let backend = Arc::new(CpuBackend::new(cfg.threads));
+        let backend = Arc::new(CpuBackend::new(cfg.threads).with_kv_precision(cfg.kv));
         let deletion = load_deletion(&cfg.models, Arc::clone(&backend))?;
         let dcfg = deletion.config().clone();
         let deleter = LocalDeleter::new(deletion);
@@ -459,7 +463,7 @@ pub fn evaluate_deletion(
 fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Evaluation, EvalError> {
     let start = Instant::now();
     let mut timings = Timings::default();
-    let backend = Arc::new(CpuBackend::new(cfg.threads));
+    let backend = Arc::new(CpuBackend::new(cfg.threads).with_kv_precision(cfg.kv));
     let addition = load_addition(&cfg.models, Arc::clone(&backend))?;
     let deletion = load_deletion(&cfg.models, Arc::clone(&backend))?;
     let acfg = addition.config().clone();
@@ -914,6 +918,7 @@ fn run(cfg: &EvalConfig, progress: &mut (dyn FnMut(&str) + Send)) -> Result<Eval
             test_seed: cfg.test_seed,
             train_seed: cfg.train_seed,
             threads: backend.threads(),
+            backend: meshpad_engine::Backend::name(&*backend),
             max_batch: cfg.max_batch,
             image_size: acfg.image_size,
             cd_samples: CD_SAMPLES,

@@ -44,7 +44,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{bail, Context};
-use meshpad_engine::backend::cpu::KvPrecision;
+use meshpad_engine::backend::cpu::{Isa, KvPrecision};
 use meshpad_engine::backend::select::{BackendKind, Selected};
 use meshpad_engine::config::Config;
 use meshpad_engine::random::write_random_model;
@@ -94,8 +94,8 @@ pub struct Args {
     repeat: usize,
     /// KV-cache storage of the CPU backend: f16 (its default) or f32 (what the parity tests
     /// check). The Vulkan backend's cache is f32.
-    #[arg(long, value_enum, default_value_t = KvArg::F16)]
-    kv: KvArg,
+    #[arg(long, default_value_t = KvPrecision::F16)]
+    kv: KvPrecision,
     /// Also run the real requests of `meshpad bench --requests` (see `bench_requests.rs`:
     /// the README chair's generation and a draw and an add on assimp-testmodels'
     /// sphereWithHole, stage by stage); needs the shipped models.
@@ -107,22 +107,17 @@ pub struct Args {
     /// Backend: cpu, vulkan or auto (a Vulkan GPU if there is one, else the CPU).
     #[arg(long, env = "MESHPAD_BACKEND", default_value_t = BackendKind::Cpu)]
     backend: BackendKind,
-}
-
-/// `--kv` values.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-enum KvArg {
-    F16,
-    F32,
-}
-
-impl From<KvArg> for KvPrecision {
-    fn from(k: KvArg) -> Self {
-        match k {
-            KvArg::F16 => KvPrecision::F16,
-            KvArg::F32 => KvPrecision::F32,
-        }
-    }
+    /// Also time every round on a second CPU backend with this ISA (amx, avx512-bf16,
+    /// avx512, avx2, scalar), back to back with the first: `*_compare` figures and
+    /// `*_vs_compare` ratios (medians of each round's own ratio).
+    #[arg(long)]
+    compare_isa: Option<String>,
+    /// Batch 8 also over kept meshes, so that the timed tokens' mean cache position is each
+    /// of these: by default the README chair's generation (~700: 11,383 tokens over 8
+    /// candidates from an empty mesh) and the sphereWithHole draw (~1,350: 1,064 kept
+    /// tokens, 4,486 generated over 8). Empty (`--contexts ''`) skips them.
+    #[arg(long, value_delimiter = ',', default_values_t = [700usize, 1350])]
+    contexts: Vec<usize>,
 }
 
 /// A model directory and whether it was made up for this run.
@@ -349,7 +344,7 @@ pub(super) fn median(mut xs: Vec<f64>) -> f64 {
     }
 }
 
-/// Decode rates of one bench: per round, the three modes timed back to back.
+/// Decode rates of one bench: per round, the modes timed back to back.
 #[derive(Debug, Default)]
 struct Rounds {
     spec: Vec<f64>,
@@ -357,21 +352,47 @@ struct Rounds {
     batch8: Vec<f64>,
     /// Batch 8 on the chair sketch: unheld, vertex hold, face hold.
     hold: [Vec<f64>; 3],
+    /// Batch 8 at each of `--contexts`.
+    contexts: Vec<Vec<f64>>,
+    /// The same rounds on the `--compare-isa` backend (speculator, batch 8, contexts).
+    compare: Option<Box<Rounds>>,
 }
 
 impl Rounds {
     fn measure<B: Backend>(
         model: &Arc<AdditionModel<B>>,
+        compare: Option<&Arc<AdditionModel<B>>>,
         rounds: usize,
         tokens: usize,
         holds: &Holds,
+        contexts: &[usize],
     ) -> anyhow::Result<Self> {
-        let mut r = Rounds::default();
+        let mut r = Rounds {
+            contexts: vec![Vec::new(); contexts.len()],
+            ..Rounds::default()
+        };
         let mut one = DecodeBatch::new(Arc::clone(model), 1)?;
         let mut eight = DecodeBatch::new(Arc::clone(model), 8)?;
+        let mut other = match compare {
+            Some(m) => {
+                r.compare = Some(Box::new(Rounds {
+                    contexts: vec![Vec::new(); contexts.len()],
+                    ..Rounds::default()
+                }));
+                Some((
+                    DecodeBatch::new(Arc::clone(m), 1)?,
+                    DecodeBatch::new(Arc::clone(m), 8)?,
+                ))
+            }
+            None => None,
+        };
         // Warm-up: page in the weights and both batches' cache slots, spin up the pool.
         decode_rate(&mut one, 1, true, tokens)?;
         decode_rate(&mut eight, 8, true, tokens)?;
+        if let Some((o1, o8)) = &mut other {
+            decode_rate(o1, 1, true, tokens)?;
+            decode_rate(o8, 8, true, tokens)?;
+        }
         for _ in 0..rounds {
             r.spec.push(decode_rate(&mut one, 1, true, tokens)?);
             r.no_spec.push(decode_rate(&mut one, 1, false, tokens)?);
@@ -385,6 +406,18 @@ impl Rounds {
                     holds.requests(c, tokens),
                     tokens,
                 )?);
+            }
+            for (i, &c) in contexts.iter().enumerate() {
+                let requests = at_context(&holds.sketch, c, tokens);
+                r.contexts[i].push(decode_requests(&mut eight, requests, tokens)?);
+            }
+            if let (Some((o1, o8)), Some(cmp)) = (&mut other, &mut r.compare) {
+                cmp.spec.push(decode_rate(o1, 1, true, tokens)?);
+                cmp.batch8.push(decode_rate(o8, 8, true, tokens)?);
+                for (i, &c) in contexts.iter().enumerate() {
+                    let requests = at_context(&holds.sketch, c, tokens);
+                    cmp.contexts[i].push(decode_requests(o8, requests, tokens)?);
+                }
             }
         }
         Ok(r)
@@ -400,6 +433,42 @@ impl Rounds {
         let hi = xs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         [round(lo), round(hi)]
     }
+}
+
+/// A kept mesh of valid tokens such that `tokens` generated after it have their mean cache
+/// position at `mean_position` (empty when that is below `tokens / 2`).
+fn kept_for(mean_position: usize, tokens: usize) -> Vec<u16> {
+    strip_body(mean_position.saturating_sub(tokens / 2) / 3)
+}
+
+/// Eight candidates of one request at a context: the chair sketch, a kept mesh from
+/// [`kept_for`], the shipped sampling with seeds 0..8, as a request's candidates share
+/// their prefill.
+fn at_context(
+    sketch: &[f32],
+    mean_position: usize,
+    tokens: usize,
+) -> impl Iterator<Item = AdditionRequest> + '_ {
+    let settings = GenerationSettings::shipped_default();
+    let kept = kept_for(mean_position, tokens);
+    (0..8).map(move |i| AdditionRequest {
+        sketch: sketch.to_vec(),
+        view: Some(BENCH_VIEW),
+        kept: kept.clone(),
+        sampling: settings.sampling(0, i),
+        use_speculator: true,
+        max_faces: usize::MAX,
+        min_new_tokens: tokens,
+        constraint: None,
+    })
+}
+
+/// Multiply-adds of the decoder's GEMMs per generated token (q/k/v, output projection and
+/// both feed-forward matrices of every block, and the head), the work `gemm_gflops_batch8`
+/// counts; attention and the speculator's heads come on top.
+fn gemm_macs_per_token(cfg: &Config) -> usize {
+    let (d, f) = (cfg.d_model, cfg.d_ff);
+    cfg.layers * (4 * d * d + 2 * d * f) + d * cfg.vocab
 }
 
 /// A valid token body of `vertices` distinct vertices in one run.
@@ -458,7 +527,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.repeat == 0 || args.request_repeat == 0 {
         bail!("--repeat and --request-repeat must be positive");
     }
-    let cpu = || CpuBackend::new(args.threads.unwrap_or(0)).with_kv_precision(args.kv.into());
+    let cpu = || CpuBackend::new(args.threads.unwrap_or(0)).with_kv_precision(args.kv);
     let backend = super::common::open_backend(args.backend, cpu)?;
     // The reference gets the threads the CPU backend has (all cores where it is not used).
     let threads = match &backend {
@@ -473,9 +542,34 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Selected::Cpu(b) => {
             let counter = Arc::clone(&b);
             let clock: AttentionClock = Box::new(move || counter.attention_thread_seconds());
-            measure(&args, b, threads, &tmp, Some(&clock))
+            let compare = match &args.compare_isa {
+                Some(name) => {
+                    let isa = Isa::by_name(name)?;
+                    Some(Arc::new(
+                        CpuBackend::with_isa(isa, b.threads()).with_kv_precision(args.kv),
+                    ))
+                }
+                None => None,
+            };
+            let roof = |be: &CpuBackend| be.peak_gflops(5).map(round);
+            let roofs = (roof(&b), compare.as_deref().and_then(roof));
+            let (isa, compare_name) = (b.isa().name(), compare.as_ref().map(|c| c.isa().name()));
+            measure(&args, b, compare, threads, &tmp, Some(&clock)).map(|mut out| {
+                out["isa"] = json!(isa);
+                out["roof_gflops"] = json!(roofs.0);
+                if let Some(name) = compare_name {
+                    out["compare_isa"] = json!(name);
+                    out["compare_roof_gflops"] = json!(roofs.1);
+                }
+                out
+            })
         }
-        Selected::Vulkan(b) => measure(&args, b, threads, &tmp, None),
+        Selected::Vulkan(b) => {
+            if args.compare_isa.is_some() {
+                bail!("--compare-isa compares CPU backends; run with --backend cpu");
+            }
+            measure(&args, b, None, threads, &tmp, None)
+        }
     };
     // The temporary model is only for this run.
     let _ = std::fs::remove_dir_all(&tmp);
@@ -495,6 +589,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 fn measure<B: Backend>(
     args: &Args,
     backend: Arc<B>,
+    compare: Option<Arc<B>>,
     threads: usize,
     tmp: &Path,
     attention: Option<&AttentionClock>,
@@ -541,7 +636,31 @@ where
     prefill()?;
     let prefill_ms = median_ms(5, prefill)?;
     let holds = Holds::new(&cfg)?;
-    let rounds = Rounds::measure(&model, args.repeat, args.tokens, &holds)?;
+    let compare_model = match compare {
+        Some(be) => Some(Arc::new(
+            AdditionModel::load(&add_dir.path, be)
+                .with_context(|| format!("loading {}", add_dir.path.display()))?,
+        )),
+        None => None,
+    };
+    for &c in &args.contexts {
+        if kept_for(c, args.tokens).len() + args.tokens + 2 > cfg.max_seq_len {
+            bail!(
+                "--contexts {c}: a mean position of {c} over {} timed tokens does not fit \
+                 max_seq_len {}",
+                args.tokens,
+                cfg.max_seq_len
+            );
+        }
+    }
+    let rounds = Rounds::measure(
+        &model,
+        compare_model.as_ref(),
+        args.repeat,
+        args.tokens,
+        &holds,
+        &args.contexts,
+    )?;
     let spec = median(rounds.spec.clone());
     let no_spec = median(rounds.no_spec.clone());
     let batch8 = median(rounds.batch8.clone());
@@ -592,7 +711,36 @@ where
         "hold_faces_ratio": round(Rounds::ratio(&rounds.hold[2], &rounds.hold[0])),
         "hold_vertices_build_ms": round(holds.vertices_build_ms),
         "hold_faces_build_ms": round(holds.faces_build_ms),
+        "gemm_macs_per_token": gemm_macs_per_token(&cfg),
+        "gemm_gflops_batch8": round(batch8 * 2.0 * gemm_macs_per_token(&cfg) as f64 * 1e-9),
     });
+    let contexts: Vec<Value> = args
+        .contexts
+        .iter()
+        .enumerate()
+        .map(|(i, &c)| {
+            let mut v = json!({
+                "mean_position": c,
+                "kept_tokens": kept_for(c, args.tokens).len(),
+                "tokens_per_s_batch8": round(median(rounds.contexts[i].clone())),
+                "tokens_per_s_batch8_range": Rounds::range(&rounds.contexts[i]),
+                "vs_batch8": round(Rounds::ratio(&rounds.contexts[i], &rounds.batch8)),
+            });
+            if let Some(cmp) = &rounds.compare {
+                v["tokens_per_s_batch8_compare"] = json!(round(median(cmp.contexts[i].clone())));
+                v["vs_compare"] =
+                    json!(round(Rounds::ratio(&rounds.contexts[i], &cmp.contexts[i])));
+            }
+            v
+        })
+        .collect();
+    out["batch8_at_contexts"] = json!(contexts);
+    if let Some(cmp) = &rounds.compare {
+        out["tokens_per_s_compare"] = json!(round(median(cmp.spec.clone())));
+        out["tokens_per_s_batch8_compare"] = json!(round(median(cmp.batch8.clone())));
+        out["tokens_per_s_vs_compare"] = json!(round(Rounds::ratio(&rounds.spec, &cmp.spec)));
+        out["batch8_vs_compare"] = json!(round(Rounds::ratio(&rounds.batch8, &cmp.batch8)));
+    }
     if args.requests {
         if add_dir.random || del_dir.random {
             bail!("--requests needs the shipped models (models/addition and models/deletion)");

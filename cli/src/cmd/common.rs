@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use anyhow::{bail, Context as _};
+use meshpad_engine::backend::cpu::{Isa, KvPrecision};
 use meshpad_engine::backend::select::{self, BackendKind, Selected};
 use meshpad_engine::{Backend, CpuBackend};
 use meshpad_mesh::io::{self, ExportOptions, Format};
@@ -31,6 +32,10 @@ pub struct ModelArgs {
     /// else the CPU). MESHPAD_VULKAN_DEVICE picks the device by index or name.
     #[arg(long, env = "MESHPAD_BACKEND", default_value_t = BackendKind::Auto)]
     pub backend: BackendKind,
+    /// KV-cache storage of the CPU backend: f16, f32 (exact) or i8 (8 bits, a scale per
+    /// position and head). The Vulkan backend's cache is f32.
+    #[arg(long, env = "MESHPAD_KV", default_value_t = KvPrecision::F16)]
+    pub kv: KvPrecision,
     /// Library file (`meshpad library build`) whose items, fitted to the sketch, are
     /// candidates of every generation (default: the models directory's
     /// library/library.safetensors, when there is one).
@@ -42,7 +47,8 @@ impl ModelArgs {
     /// The pipeline over the engine in this process.
     pub fn pipeline(&self) -> anyhow::Result<Pipeline> {
         let models = self.models.clone().unwrap_or_else(default_models_dir);
-        match open_backend(self.backend, || CpuBackend::new(self.threads))? {
+        let cpu = || CpuBackend::new(self.threads).with_kv_precision(self.kv);
+        match open_backend(self.backend, cpu)? {
             Selected::Cpu(b) => local_pipeline(&models, self.library.as_deref(), b),
             Selected::Vulkan(b) => local_pipeline(&models, self.library.as_deref(), b),
         }
@@ -55,6 +61,9 @@ pub fn open_backend(
     kind: BackendKind,
     cpu: impl FnOnce() -> CpuBackend,
 ) -> anyhow::Result<Selected> {
+    // A CPU ISA asked for by MESHPAD_CPU_ISA that is wrong or missing here is refused, not
+    // silently replaced.
+    Isa::requested()?;
     let chosen =
         select::choose(kind, cpu).with_context(|| format!("opening the {kind} backend"))?;
     Ok(chosen.backend)

@@ -7,6 +7,7 @@ use std::path::PathBuf;
 
 use anyhow::Context as _;
 use meshpad_data::shapes::Split;
+use meshpad_engine::backend::cpu::KvPrecision;
 use meshpad_eval::models::default_models_dir;
 use meshpad_eval::report::rules_table;
 use meshpad_eval::{evaluate, evaluate_deletion, EvalConfig, GenerationSettings, Source};
@@ -115,6 +116,9 @@ pub struct Args {
     /// Threads (0: one per core).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
+    /// KV-cache storage of the CPU backend: f16, f32 or i8.
+    #[arg(long, default_value_t = KvPrecision::F16)]
+    pub kv: KvPrecision,
     /// Seed of the test dataset.
     #[arg(long, default_value_t = 0)]
     pub test_seed: u64,
@@ -178,6 +182,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     cfg.settings = settings;
     cfg.retrieval_size = args.retrieval_size;
     cfg.threads = args.threads;
+    cfg.kv = args.kv;
     cfg.test_seed = args.test_seed;
     cfg.train_seed = args.train_seed;
     cfg.max_batch = args.max_batch;

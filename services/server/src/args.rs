@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::Context as _;
+use meshpad_engine::backend::cpu::{Isa, KvPrecision};
 use meshpad_engine::backend::select::{self, BackendKind, Selected};
 use meshpad_engine::CpuBackend;
 
@@ -106,13 +107,20 @@ pub struct ModelArgs {
     /// else the CPU). MESHPAD_VULKAN_DEVICE picks the device by index or name.
     #[arg(long, env = "MESHPAD_BACKEND", default_value_t = BackendKind::Auto)]
     pub backend: BackendKind,
+    /// KV-cache storage of the CPU backend: f16, f32 (exact) or i8 (8 bits, a scale per
+    /// position and head). The Vulkan backend's cache is f32.
+    #[arg(long, env = "MESHPAD_KV", default_value_t = KvPrecision::F16)]
+    pub kv: KvPrecision,
 }
 
 impl ModelArgs {
     /// Opens the backend and logs what runs the model (the device, its subgroup size and
     /// workgroup memory; or why `auto` stayed on the CPU).
     pub fn open_backend(&self) -> anyhow::Result<Selected> {
-        let chosen = select::choose(self.backend, || CpuBackend::new(self.threads))
+        // A CPU ISA asked for by MESHPAD_CPU_ISA that is wrong or missing here is refused.
+        Isa::requested()?;
+        let cpu = || CpuBackend::new(self.threads).with_kv_precision(self.kv);
+        let chosen = select::choose(self.backend, cpu)
             .with_context(|| format!("opening the {} backend", self.backend))?;
         if let Some(note) = &chosen.note {
             tracing::info!("{note}");

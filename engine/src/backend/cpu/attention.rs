@@ -42,6 +42,60 @@ pub enum KvPrecision {
     /// IEEE half precision: half the bytes per step; logits move by about 1e-4 to 1e-3.
     #[default]
     F16,
+    /// 8-bit integers with one f32 scale per position, layer and head (its largest
+    /// magnitude over 127, so that value is +-127 exactly): a quarter of f32's bytes plus
+    /// 4 bytes per `dh` values; each value rounded to within half a step of 1/127 of its
+    /// vector's largest magnitude.
+    I8,
+}
+
+impl KvPrecision {
+    /// Name for reports and flags (`f32`, `f16`, `i8`).
+    pub fn name(self) -> &'static str {
+        match self {
+            KvPrecision::F32 => "f32",
+            KvPrecision::F16 => "f16",
+            KvPrecision::I8 => "i8",
+        }
+    }
+}
+
+/// A `--kv` value that is not one of the precisions.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown KV-cache precision {0:?} (one of f32, f16, i8)")]
+pub struct UnknownKvPrecision(pub String);
+
+impl std::str::FromStr for KvPrecision {
+    type Err = UnknownKvPrecision;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        [KvPrecision::F32, KvPrecision::F16, KvPrecision::I8]
+            .into_iter()
+            .find(|p| p.name() == s)
+            .ok_or_else(|| UnknownKvPrecision(s.to_owned()))
+    }
+}
+
+impl std::fmt::Display for KvPrecision {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Rounds `xs` to 8 bits with one scale: `out[j] = round(xs[j] / scale)`, `scale = max|x| /
+/// 127` (0 for an all-zero vector, whose values stay 0). Returns the scale; `out[j] * scale`
+/// is the stored value.
+pub(super) fn quantize_i8(xs: &[f32], out: &mut [i8]) -> f32 {
+    let max = xs.iter().fold(0.0f32, |m, x| m.max(x.abs()));
+    if max == 0.0 || !max.is_finite() {
+        out[..xs.len()].fill(0);
+        return if max.is_finite() { 0.0 } else { f32::NAN };
+    }
+    let inv = 127.0 / max;
+    for (o, &x) in out.iter_mut().zip(xs) {
+        *o = (x * inv).round().clamp(-127.0, 127.0) as i8;
+    }
+    max / 127.0
 }
 
 /// One buffer of a slot in its storage type.
@@ -49,6 +103,7 @@ pub enum KvPrecision {
 enum Buf {
     F32(HugeBuf<f32>),
     F16(HugeBuf<u16>),
+    I8(HugeBuf<i8>),
 }
 
 impl Buf {
@@ -56,12 +111,22 @@ impl Buf {
         match precision {
             KvPrecision::F32 => Buf::F32(HugeBuf::zeroed(len)),
             KvPrecision::F16 => Buf::F16(HugeBuf::zeroed(len)),
+            KvPrecision::I8 => Buf::I8(HugeBuf::zeroed(len)),
         }
     }
 
-    /// Stores `xs[j]` at `at + j * stride` (a key column of a transposed tile).
-    fn set_strided(&mut self, at: usize, stride: usize, xs: &[f32]) {
+    /// Stores `xs[j]` at `at + j * stride` (a key column of a transposed tile); returns the
+    /// vector's scale (1 where the storage has none).
+    fn set_strided(&mut self, at: usize, stride: usize, xs: &[f32]) -> f32 {
         match self {
+            Buf::I8(b) => {
+                let mut q = [0i8; MAX_HEAD_DIM];
+                let scale = quantize_i8(xs, &mut q);
+                for (j, &x) in q[..xs.len()].iter().enumerate() {
+                    b[at + j * stride] = x;
+                }
+                return scale;
+            }
             Buf::F32(b) => {
                 for (j, &x) in xs.iter().enumerate() {
                     b[at + j * stride] = x;
@@ -77,6 +142,7 @@ impl Buf {
                 }
             }
         }
+        1.0
     }
 
     /// Copies the first `n` values of `src` (same storage type).
@@ -84,20 +150,23 @@ impl Buf {
         match (self, src) {
             (Buf::F32(d), Buf::F32(s)) => d[..n].copy_from_slice(&s[..n]),
             (Buf::F16(d), Buf::F16(s)) => d[..n].copy_from_slice(&s[..n]),
+            (Buf::I8(d), Buf::I8(s)) => d[..n].copy_from_slice(&s[..n]),
             _ => panic!("kv copy: precision mismatch"),
         }
     }
 
-    /// Stores `xs` at `at..` (a value row).
-    fn set_row(&mut self, at: usize, xs: &[f32]) {
+    /// Stores `xs` at `at..` (a value row); returns its scale (1 where the storage has none).
+    fn set_row(&mut self, at: usize, xs: &[f32]) -> f32 {
         match self {
             Buf::F32(b) => b[at..at + xs.len()].copy_from_slice(xs),
+            Buf::I8(b) => return quantize_i8(xs, &mut b[at..at + xs.len()]),
             Buf::F16(b) => {
                 let dst = &mut b[at..at + xs.len()];
                 dst.reinterpret_cast_mut::<half::f16>()
                     .convert_from_f32_slice(xs);
             }
         }
+        1.0
     }
 }
 
@@ -106,6 +175,10 @@ impl Buf {
 struct Slot {
     k: Buf,
     v: Buf,
+    /// The i8 cache's scales of keys and values, `[cap / 32][layer][head][32]` (one per
+    /// position, tile by tile like the values); empty for the other precisions.
+    ks: HugeBuf<f32>,
+    vs: HugeBuf<f32>,
     /// What positions `0..origin.len` hold.
     origin: Origin,
 }
@@ -181,10 +254,17 @@ impl KvStore {
     /// Grows to at least `slots` slots (allocates; not for the decode loop).
     pub fn ensure_slots(&mut self, slots: usize) {
         let per = self.layers * self.heads * self.dh * self.cap;
+        let scales = if self.precision == KvPrecision::I8 {
+            self.layers * self.heads * self.cap
+        } else {
+            0
+        };
         while self.slots.len() < slots {
             self.slots.push(Slot {
                 k: Buf::zeroed(self.precision, per),
                 v: Buf::zeroed(self.precision, per),
+                ks: HugeBuf::zeroed(scales),
+                vs: HugeBuf::zeroed(scales),
                 origin: Origin::fresh(0),
             });
         }
@@ -207,6 +287,11 @@ impl KvStore {
     ) {
         assert!(positions <= self.cap, "kv copy: positions");
         let n = positions.div_ceil(LANES) * self.tile_stride();
+        let ns = if self.precision == KvPrecision::I8 {
+            positions.div_ceil(LANES) * self.scale_stride()
+        } else {
+            0
+        };
         match src {
             Some(s) => {
                 assert!(
@@ -218,6 +303,8 @@ impl KvStore {
                 let to = &mut self.slots[dst_slot];
                 to.k.copy_prefix_from(&from.k, n);
                 to.v.copy_prefix_from(&from.v, n);
+                to.ks[..ns].copy_from_slice(&from.ks[..ns]);
+                to.vs[..ns].copy_from_slice(&from.vs[..ns]);
                 to.origin = Origin {
                     id: from.origin.id,
                     len: from.origin.len.min(positions),
@@ -235,6 +322,8 @@ impl KvStore {
                 };
                 to.k.copy_prefix_from(&from.k, n);
                 to.v.copy_prefix_from(&from.v, n);
+                to.ks[..ns].copy_from_slice(&from.ks[..ns]);
+                to.vs[..ns].copy_from_slice(&from.vs[..ns]);
                 to.origin = Origin {
                     id: from.origin.id,
                     len: from.origin.len.min(positions),
@@ -267,6 +356,11 @@ impl KvStore {
     /// Values between consecutive 32-position tiles of one (layer, head).
     fn tile_stride(&self) -> usize {
         self.layers * self.heads * self.dh * LANES
+    }
+
+    /// Scales between consecutive 32-position tiles of one (layer, head) (i8 cache).
+    fn scale_stride(&self) -> usize {
+        self.layers * self.heads * LANES
     }
 }
 
@@ -303,7 +397,7 @@ pub fn attention(
             "attention: bad sequence"
         );
         assert!((s.row0 + s.rows) * 3 * d <= qkv.len() && (s.row0 + s.rows) * d <= out.len());
-        let ts = kv.tile_stride();
+        let (ts, ss) = (kv.tile_stride(), kv.scale_stride());
         let slot = &mut kv.slots[s.slot];
         for r in 0..s.rows {
             let row = &qkv[(s.row0 + r) * 3 * d..(s.row0 + r + 1) * 3 * d];
@@ -313,9 +407,14 @@ pub fn attention(
                 let k = &row[d + head * dh..d + (head + 1) * dh];
                 let v = &row[2 * d + head * dh..2 * d + (head + 1) * dh];
                 let tile = base + pos % LANES;
-                slot.k.set_strided(tile, LANES, k);
+                let k_scale = slot.k.set_strided(tile, LANES, k);
                 let vr = base + (pos % LANES) * dh;
-                slot.v.set_row(vr, v);
+                let v_scale = slot.v.set_row(vr, v);
+                let at = (layer * h + head) * LANES + (pos / LANES) * ss + pos % LANES;
+                if let (Some(a), Some(b)) = (slot.ks.get_mut(at), slot.vs.get_mut(at)) {
+                    *a = k_scale;
+                    *b = v_scale;
+                }
             }
         }
         slot.origin.written(s.pos0, s.rows);
@@ -544,16 +643,44 @@ fn attention_task_generic<S: Simd>(s: S, j: &Job<'_>) {
     match j.kv.precision {
         KvPrecision::F32 => go!(f32),
         KvPrecision::F16 => go!(u16),
+        KvPrecision::I8 => go!(i8),
     }
 }
 
-/// The keys and values of (slot, the job's layer, head): tiles [`KvStore::tile_stride`] apart.
+/// The keys and values of one (slot, layer, head): tiles `ts` apart, and for the i8 cache
+/// their scales, `ss` apart.
+#[derive(Clone, Copy)]
+struct HeadKv<'a, E> {
+    k: &'a [E],
+    v: &'a [E],
+    ks: &'a [f32],
+    vs: &'a [f32],
+    ts: usize,
+    ss: usize,
+}
+
+/// The keys and values of (slot, the job's layer, head).
 #[inline(always)]
-fn head_kv<'a, E: KvElem>(j: &Job<'a>, slot: usize, head: usize) -> (&'a [E], &'a [E]) {
+fn head_kv<'a, E: KvElem>(j: &Job<'a>, slot: usize, head: usize) -> HeadKv<'a, E> {
     let base = j.kv.head_offset(j.layer, head);
-    let end = base + (j.kv.cap / LANES - 1) * j.kv.tile_stride() + j.kv.dh * LANES;
+    let tiles = j.kv.cap / LANES;
+    let end = base + (tiles - 1) * j.kv.tile_stride() + j.kv.dh * LANES;
     let slot = &j.kv.slots[slot];
-    (&E::of(&slot.k)[base..end], &E::of(&slot.v)[base..end])
+    let (ks, vs): (&[f32], &[f32]) = if E::SCALED {
+        let sb = (j.layer * j.kv.heads + head) * LANES;
+        let se = sb + (tiles - 1) * j.kv.scale_stride() + LANES;
+        (&slot.ks[sb..se], &slot.vs[sb..se])
+    } else {
+        (&[], &[])
+    };
+    HeadKv {
+        k: &E::of(&slot.k)[base..end],
+        v: &E::of(&slot.v)[base..end],
+        ks,
+        vs,
+        ts: j.kv.tile_stride(),
+        ss: j.kv.scale_stride(),
+    }
 }
 
 /// Runs the job's tasks; `NC` 32-lane chunks cover `dh`.
@@ -564,7 +691,7 @@ fn head_kv<'a, E: KvElem>(j: &Job<'a>, slot: usize, head: usize) -> (&'a [E], &'
 /// are done.
 #[inline(always)]
 fn tasks<S: Simd, E: KvElem, const NC: usize>(s: S, j: &Job<'_>) {
-    let (dh, ts) = (j.kv.dh, j.kv.tile_stride());
+    let dh = j.kv.dh;
     let mut g = Rows {
         q: [[0.0; MAX_HEAD_DIM]; UNIT_ROWS],
         visible: [0; UNIT_ROWS],
@@ -613,8 +740,8 @@ fn tasks<S: Simd, E: KvElem, const NC: usize>(s: S, j: &Job<'_>) {
                 r0 += nr;
                 (r0 - nr..r0, seq.slot, end, usize::MAX)
             };
-            let (kt, v) = head_kv::<E>(j, slot, head);
-            passes(s, &g, rows.clone(), dh, kt, v, ts, b0, limit, &mut st);
+            let hk = head_kv::<E>(j, slot, head);
+            passes(s, &g, rows.clone(), dh, hk, b0, limit, &mut st);
             if k >= chunks {
                 for r in rows {
                     finish(s, &st[r], dh, g.out[r]);
@@ -638,9 +765,7 @@ fn passes<S: Simd, E: KvElem, const NC: usize>(
     g: &Rows,
     rows: std::ops::Range<usize>,
     dh: usize,
-    kt: &[E],
-    v: &[E],
-    ts: usize,
+    hk: HeadKv<'_, E>,
     b0: usize,
     limit: usize,
     st: &mut [RowState<S::V, NC>],
@@ -657,10 +782,10 @@ fn passes<S: Simd, E: KvElem, const NC: usize>(
             .min(limit);
         let (q, vis, st) = (&g.q[r0..], &g.visible[r0..], &mut st[r0..]);
         match n {
-            1 => attend::<S, E, NC, 1>(s, q, vis, dh, kt, v, ts, b0, b1, st),
-            2 => attend::<S, E, NC, 2>(s, q, vis, dh, kt, v, ts, b0, b1, st),
-            3 => attend::<S, E, NC, 3>(s, q, vis, dh, kt, v, ts, b0, b1, st),
-            _ => attend::<S, E, NC, 4>(s, q, vis, dh, kt, v, ts, b0, b1, st),
+            1 => attend::<S, E, NC, 1>(s, q, vis, dh, hk, b0, b1, st),
+            2 => attend::<S, E, NC, 2>(s, q, vis, dh, hk, b0, b1, st),
+            3 => attend::<S, E, NC, 3>(s, q, vis, dh, hk, b0, b1, st),
+            _ => attend::<S, E, NC, 4>(s, q, vis, dh, hk, b0, b1, st),
         }
         r0 += n;
     }
@@ -681,8 +806,11 @@ fn finish<S: Simd, const NC: usize>(s: S, st: &RowState<S::V, NC>, dh: usize, ou
     }
 }
 
-/// A cache element type: f32, or f16 bit patterns.
+/// A cache element type: f32, f16 bit patterns, or i8 with scales.
 trait KvElem: Copy {
+    /// Whether values carry a per-position scale ([`HeadKv::ks`], [`HeadKv::vs`]).
+    const SCALED: bool = false;
+
     /// The values of a buffer of this type.
     fn of(buf: &Buf) -> &[Self];
 
@@ -704,7 +832,7 @@ impl KvElem for f32 {
     fn of(buf: &Buf) -> &[Self] {
         match buf {
             Buf::F32(b) => b,
-            Buf::F16(_) => unreachable!("a store holds one precision"),
+            Buf::F16(_) | Buf::I8(_) => unreachable!("a store holds one precision"),
         }
     }
 
@@ -726,7 +854,7 @@ impl KvElem for u16 {
     fn of(buf: &Buf) -> &[Self] {
         match buf {
             Buf::F16(b) => b,
-            Buf::F32(_) => unreachable!("a store holds one precision"),
+            Buf::F32(_) | Buf::I8(_) => unreachable!("a store holds one precision"),
         }
     }
 
@@ -743,6 +871,34 @@ impl KvElem for u16 {
         unsafe {
             std::ptr::copy_nonoverlapping(p, tmp.as_mut_ptr(), n.min(LANES));
             s.load_f16(tmp.as_ptr())
+        }
+    }
+}
+
+impl KvElem for i8 {
+    const SCALED: bool = true;
+
+    #[inline(always)]
+    fn of(buf: &Buf) -> &[Self] {
+        match buf {
+            Buf::I8(b) => b,
+            Buf::F32(_) | Buf::F16(_) => unreachable!("a store holds one precision"),
+        }
+    }
+
+    #[inline(always)]
+    unsafe fn load<S: Simd>(s: S, p: *const Self) -> S::V {
+        // SAFETY: forwarded contract.
+        unsafe { s.load_i8(p) }
+    }
+
+    #[inline(always)]
+    unsafe fn load_partial<S: Simd>(s: S, p: *const Self, n: usize) -> S::V {
+        let mut tmp = [0i8; LANES];
+        // SAFETY: the caller guarantees `n` readable values; `tmp` holds 32 >= n.
+        unsafe {
+            std::ptr::copy_nonoverlapping(p, tmp.as_mut_ptr(), n.min(LANES));
+            s.load_i8(tmp.as_ptr())
         }
     }
 }
@@ -775,13 +931,19 @@ fn attend<S: Simd, E: KvElem, const NC: usize, const R: usize>(
     qs: &[[f32; MAX_HEAD_DIM]],
     visible: &[usize],
     dh: usize,
-    kt: &[E],
-    v: &[E],
-    ts: usize,
+    hk: HeadKv<'_, E>,
     b0: usize,
     b1: usize,
     st: &mut [RowState<S::V, NC>],
 ) {
+    let HeadKv {
+        k: kt,
+        v,
+        ks,
+        vs,
+        ts,
+        ss,
+    } = hk;
     debug_assert!(b0.is_multiple_of(LANES) && b1 <= (kt.len() - dh * LANES) / ts * LANES + LANES);
     let mut acc = [[s.zero(); NC]; R];
     let mut m = [f32::NEG_INFINITY; R];
@@ -826,6 +988,21 @@ fn attend<S: Simd, E: KvElem, const NC: usize, const R: usize>(
                 sc[r] = s.fma(s.splat(q[r][jq]), kv, sc[r]);
             }
         }
+        // The i8 cache's per-position scales: the keys' scale the scores (one product per
+        // key, not per value), the values' scale each weight below.
+        let sb = (b / LANES) * ss;
+        let (k_scale, v_scale) = if E::SCALED {
+            // SAFETY: b / 32 < cap / 32, so the 32 scales at (b / 32) * ss lie inside both
+            // slices ((cap / 32 - 1) * ss + 32 values, `head_kv`).
+            unsafe { (s.load(ks.as_ptr().add(sb)), s.load(vs.as_ptr().add(sb))) }
+        } else {
+            (s.zero(), s.zero())
+        };
+        if E::SCALED {
+            for r in 0..R {
+                sc[r] = s.mul(sc[r], k_scale);
+            }
+        }
         for r in 0..R {
             // Lanes past this row's visible keys (or past b1) do not count.
             let valid = visible[r].saturating_sub(b).min(LANES);
@@ -855,6 +1032,7 @@ fn attend<S: Simd, E: KvElem, const NC: usize, const R: usize>(
                 m[r] = m_new;
             }
             l[r] += s.reduce_sum(e);
+            let e = if E::SCALED { s.mul(e, v_scale) } else { e };
             // SAFETY: `p[r]` holds 32 writable values.
             unsafe { s.store(p[r].as_mut_ptr(), e) };
         }
@@ -969,19 +1147,18 @@ mod tests {
         ] {
             let d = heads * dh;
             let qkv: Vec<f32> = (0..rows * 3 * d).map(|_| rnd()).collect();
-            for (precision, isa) in [KvPrecision::F32, KvPrecision::F16]
+            for (precision, isa) in PRECISIONS
                 .into_iter()
                 .flat_map(|p| Isa::available().into_iter().map(move |i| (p, i)))
             {
-                // The f16 cache attends over keys and values rounded to f16, exactly that.
-                let stored: Vec<f32> = qkv
-                    .iter()
-                    .enumerate()
-                    .map(|(i, &x)| match precision {
-                        KvPrecision::F16 if i % (3 * d) >= d => half::f16::from_f32(x).to_f32(),
-                        _ => x,
-                    })
-                    .collect();
+                // The f16 and i8 caches attend over keys and values rounded as they store
+                // them, exactly that.
+                let mut stored = qkv.clone();
+                for row in stored.chunks_mut(3 * d) {
+                    for x in row[d..].chunks_mut(dh) {
+                        round_as_stored(precision, x);
+                    }
+                }
                 let mut want = vec![0.0; rows * d];
                 attention_reference(heads, dh, &stored, rows, prefix, &mut want);
                 // All rows at once.
@@ -1045,6 +1222,43 @@ mod tests {
         }
     }
 
+    const PRECISIONS: [KvPrecision; 3] = [KvPrecision::F32, KvPrecision::F16, KvPrecision::I8];
+
+    /// One head's key or value vector as the cache of `precision` holds it.
+    fn round_as_stored(precision: KvPrecision, x: &mut [f32]) {
+        match precision {
+            KvPrecision::F32 => {}
+            KvPrecision::F16 => x
+                .iter_mut()
+                .for_each(|v| *v = half::f16::from_f32(*v).to_f32()),
+            KvPrecision::I8 => {
+                let mut q = vec![0i8; x.len()];
+                let scale = quantize_i8(x, &mut q);
+                for (v, q) in x.iter_mut().zip(q) {
+                    *v = f32::from(q) * scale;
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn i8_quantization_keeps_the_largest_value_and_half_a_step() {
+        let xs = [0.5f32, -2.0, 1.3, 0.0, 1e-3];
+        let mut q = [0i8; 5];
+        let scale = quantize_i8(&xs, &mut q);
+        assert_eq!(scale, 2.0 / 127.0);
+        assert_eq!(q[1], -127);
+        for (&x, &qi) in xs.iter().zip(&q) {
+            assert!(
+                (f32::from(qi) * scale - x).abs() <= 0.5 * scale * 1.0001,
+                "{x}"
+            );
+        }
+        let mut z = [1i8; 3];
+        assert_eq!(quantize_i8(&[0.0; 3], &mut z), 0.0);
+        assert_eq!(z, [0; 3]);
+    }
+
     /// One row's attention over `keys` and `values` (each `[n][dh]`), in f64.
     fn reference_row(q: &[f32], keys: &[Vec<f32>], values: &[Vec<f32>]) -> Vec<f32> {
         let dh = q.len();
@@ -1093,7 +1307,7 @@ mod tests {
                         .collect()
                 })
                 .collect();
-            for (precision, isa) in [KvPrecision::F32, KvPrecision::F16]
+            for (precision, isa) in PRECISIONS
                 .into_iter()
                 .flat_map(|p| Isa::available().into_iter().map(move |i| (p, i)))
             {
@@ -1133,15 +1347,10 @@ mod tests {
                         &mut scratch,
                     );
                 }
-                let round = |x: f32| match precision {
-                    KvPrecision::F16 => half::f16::from_f32(x).to_f32(),
-                    KvPrecision::F32 => x,
-                };
                 let kv_of = |row: &[f32], head: usize, part: usize| -> Vec<f32> {
-                    row[part * d + head * dh..part * d + (head + 1) * dh]
-                        .iter()
-                        .map(|&x| round(x))
-                        .collect()
+                    let mut x = row[part * d + head * dh..part * d + (head + 1) * dh].to_vec();
+                    round_as_stored(precision, &mut x);
+                    x
                 };
                 // Each candidate's keys and values so far, per head, for the reference.
                 type Rows = Vec<Vec<f32>>;

@@ -3,9 +3,15 @@
 
 #[cfg(target_arch = "x86_64")]
 use super::amx::Amx;
+#[cfg(target_arch = "x86_64")]
+use super::dpbf16::Avx512Bf16;
 use super::simd::Scalar;
 #[cfg(target_arch = "x86_64")]
 use super::simd::{Avx2, Avx512};
+
+/// The environment variable that picks the ISA (`amx`, `avx512-bf16`, `avx512`, `avx2`,
+/// `scalar`); unset or empty: the best this CPU has.
+pub const ISA_ENV: &str = "MESHPAD_CPU_ISA";
 
 /// The instruction set the CPU kernels run with.
 #[derive(Debug, Clone, Copy)]
@@ -13,6 +19,10 @@ pub enum Isa {
     /// AVX-512 kernels, with bf16-weight GEMMs on AMX (`amx.rs`).
     #[cfg(target_arch = "x86_64")]
     Amx(Amx),
+    /// AVX-512 kernels, with bf16-weight GEMMs on `vdpbf16ps` over bf16-rounded
+    /// activations (`dpbf16.rs`).
+    #[cfg(target_arch = "x86_64")]
+    Avx512Bf16(Avx512Bf16),
     /// AVX-512 F/BW/DQ/VL + FMA.
     #[cfg(target_arch = "x86_64")]
     Avx512(Avx512),
@@ -23,22 +33,79 @@ pub enum Isa {
     Scalar,
 }
 
+/// An ISA asked for by name that is not one, or that this CPU lacks.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum IsaError {
+    /// Not one of the names.
+    #[error("unknown CPU ISA {name:?} (one of amx, avx512-bf16, avx512, avx2, scalar)")]
+    Unknown {
+        /// The name given.
+        name: String,
+    },
+    /// A real ISA this CPU does not support.
+    #[error("this CPU does not support the {name} kernels (it has: {available})")]
+    Unsupported {
+        /// The name given.
+        name: String,
+        /// The names this CPU supports, best first.
+        available: String,
+    },
+}
+
+/// Every ISA name, best first.
+pub const ISA_NAMES: [&str; 5] = ["amx", "avx512-bf16", "avx512", "avx2", "scalar"];
+
 impl Isa {
-    /// The best ISA this CPU supports.
+    /// The ISA [`ISA_ENV`] names, else the best this CPU supports. A name that is wrong or
+    /// unsupported here falls back to the best with a warning on stderr; binaries check
+    /// [`Isa::requested`] first to refuse it instead.
     pub fn detect() -> Self {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if let Some(t) = Amx::detect() {
-                return Isa::Amx(t);
-            }
-            if let Some(t) = Avx512::detect() {
-                return Isa::Avx512(t);
-            }
-            if let Some(t) = Avx2::detect() {
-                return Isa::Avx2(t);
+        match Self::requested() {
+            Ok(Some(isa)) => isa,
+            Ok(None) => Self::best(),
+            Err(e) => {
+                eprintln!(
+                    "meshpad-engine: {ISA_ENV}: {e}; using {}",
+                    Self::best().name()
+                );
+                Self::best()
             }
         }
-        Isa::Scalar
+    }
+
+    /// The best ISA this CPU supports.
+    pub fn best() -> Self {
+        Self::available()[0]
+    }
+
+    /// The ISA [`ISA_ENV`] asks for (`None` when it is unset or empty).
+    pub fn requested() -> Result<Option<Self>, IsaError> {
+        match std::env::var(ISA_ENV) {
+            Ok(v) if !v.trim().is_empty() => Self::by_name(v.trim()).map(Some),
+            _ => Ok(None),
+        }
+    }
+
+    /// The ISA of this name, if this CPU supports it.
+    pub fn by_name(name: &str) -> Result<Self, IsaError> {
+        if !ISA_NAMES.contains(&name) {
+            return Err(IsaError::Unknown {
+                name: name.to_owned(),
+            });
+        }
+        let available = Self::available();
+        available
+            .iter()
+            .copied()
+            .find(|i| i.name() == name)
+            .ok_or_else(|| IsaError::Unsupported {
+                name: name.to_owned(),
+                available: available
+                    .iter()
+                    .map(|i| i.name())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+            })
     }
 
     /// Every ISA this CPU supports, best first (the tests compare them all with scalar).
@@ -48,6 +115,9 @@ impl Isa {
         {
             if let Some(t) = Amx::detect() {
                 v.push(Isa::Amx(t));
+            }
+            if let Some(t) = Avx512Bf16::detect() {
+                v.push(Isa::Avx512Bf16(t));
             }
             if let Some(t) = Avx512::detect() {
                 v.push(Isa::Avx512(t));
@@ -60,12 +130,24 @@ impl Isa {
         v
     }
 
-    /// Name for reports (`avx512-amx`, `avx512`, `avx2`, `scalar`).
+    /// Whether bf16-weight GEMMs round the activations to bf16 ([`Isa::Avx512Bf16`]:
+    /// ~2^-9 relative per input) rather than keep them f32 (~2^-18 on AMX, exact elsewhere).
+    pub fn rounds_activations(self) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        if let Isa::Avx512Bf16(_) = self {
+            return true;
+        }
+        false
+    }
+
+    /// Name for reports and [`ISA_ENV`] (`amx`, `avx512-bf16`, `avx512`, `avx2`, `scalar`).
     pub fn name(self) -> &'static str {
         use super::simd::Simd;
         match self {
             #[cfg(target_arch = "x86_64")]
-            Isa::Amx(_) => "avx512-amx",
+            Isa::Amx(_) => "amx",
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512Bf16(_) => "avx512-bf16",
             #[cfg(target_arch = "x86_64")]
             Isa::Avx512(_) => Avx512::NAME,
             #[cfg(target_arch = "x86_64")]
@@ -82,16 +164,18 @@ macro_rules! isa_entry {
         $(#[$doc])*
         fn $name(isa: $crate::backend::cpu::dispatch::Isa, $arg: $args) -> $ret {
             use $crate::backend::cpu::dispatch::Isa;
-            // AMX changes only the GEMM of AMX-packed weights (`gemm.rs`); every other
-            // kernel runs its AVX-512 form.
+            // AMX and AVX512_BF16 change only the GEMMs of weights packed for them
+            // (`gemm.rs`); every other kernel runs its AVX-512 form.
             let isa = match isa {
                 #[cfg(target_arch = "x86_64")]
                 Isa::Amx(t) => Isa::Avx512(t.avx512()),
+                #[cfg(target_arch = "x86_64")]
+                Isa::Avx512Bf16(t) => Isa::Avx512(t.avx512()),
                 other => other,
             };
             match isa {
                 #[cfg(target_arch = "x86_64")]
-                Isa::Amx(_) => unreachable!("mapped to Avx512 above"),
+                Isa::Amx(_) | Isa::Avx512Bf16(_) => unreachable!("mapped to Avx512 above"),
                 #[cfg(target_arch = "x86_64")]
                 Isa::Avx512(t) => {
                     /// # Safety

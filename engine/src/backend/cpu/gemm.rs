@@ -15,7 +15,8 @@
 //!
 //! Where AMX-BF16 is available (`Isa::Amx`), bf16 weights are packed for `amx.rs` instead and
 //! every row count of those matrices runs there (same batch independence, ~2^-18 relative
-//! input rounding); f32 weights keep this kernel.
+//! input rounding); with `Isa::Avx512Bf16` they are packed for `dpbf16.rs` (inputs rounded
+//! to bf16, ~2^-9 relative); f32 weights keep this kernel.
 //!
 //! With AVX2 (16 registers, where a 32-lane vector is four of them), f32 and bf16 panels
 //! run in `avx2.rs` instead, on half panels, with bit-identical results.
@@ -29,6 +30,8 @@ use super::amx::{self, Amx};
 #[cfg(target_arch = "x86_64")]
 use super::avx2;
 use super::dispatch::{isa_entry, Isa};
+#[cfg(target_arch = "x86_64")]
+use super::dpbf16::{self, Avx512Bf16};
 use super::pool::ThreadPool;
 #[cfg(test)]
 use super::simd::gelu_scalar;
@@ -46,6 +49,10 @@ enum Panels {
     /// bf16 in the AMX tile layout (`amx.rs`); built only where AMX was detected.
     #[cfg(target_arch = "x86_64")]
     AmxBf16(Packed<u16>),
+    /// bf16 in the `vdpbf16ps` pair layout (`dpbf16.rs`); built only where AVX512_BF16 was
+    /// detected.
+    #[cfg(target_arch = "x86_64")]
+    DpBf16(Packed<u16>),
 }
 
 /// A weight matrix `[n, k]` (PyTorch `[out, in]`) repacked into column panels.
@@ -114,6 +121,28 @@ impl PackedMatrix {
         }
     }
 
+    /// Packs row-major bf16 bit patterns `w[n * k]` for the AVX512_BF16 kernel (the token
+    /// proves the CPU runs it), which rounds the activations to bf16. Every row count then
+    /// goes through that kernel.
+    #[cfg(target_arch = "x86_64")]
+    pub fn from_bf16_dp(_t: Avx512Bf16, w: &[u16], n: usize, k: usize) -> Self {
+        Self {
+            n,
+            k,
+            panels: n.div_ceil(NR),
+            data: Panels::DpBf16(Packed::new(&dpbf16::pack(w, n, k))),
+        }
+    }
+
+    /// Whether the GEMM on this matrix rounds its inputs to bf16 (`dpbf16.rs`).
+    pub fn rounds_inputs(&self) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        if let Panels::DpBf16(_) = self.data {
+            return true;
+        }
+        false
+    }
+
     /// Output size `n`.
     pub fn rows(&self) -> usize {
         self.n
@@ -130,7 +159,7 @@ impl PackedMatrix {
             Panels::F32(v) => v.len() * 4,
             Panels::Bf16(v) => v.len() * 2,
             #[cfg(target_arch = "x86_64")]
-            Panels::AmxBf16(v) => v.len() * 2,
+            Panels::AmxBf16(v) | Panels::DpBf16(v) => v.len() * 2,
         }
     }
 
@@ -144,6 +173,8 @@ impl PackedMatrix {
             }
             #[cfg(target_arch = "x86_64")]
             Panels::AmxBf16(v) => half::bf16::from_bits(amx::get(v, self.k, row, col)).to_f32(),
+            #[cfg(target_arch = "x86_64")]
+            Panels::DpBf16(v) => half::bf16::from_bits(dpbf16::get(v, self.k, row, col)).to_f32(),
         }
     }
 }
@@ -208,11 +239,20 @@ pub fn gemm(isa: Isa, pool: &ThreadPool, a: &GemmArgs<'_>, out: &mut [f32]) {
         return;
     }
     #[cfg(target_arch = "x86_64")]
+    if let Panels::DpBf16(w) = &a.w.data {
+        let t = Avx512Bf16::detect()
+            .expect("AVX512_BF16-packed weights exist only where AVX512_BF16 was detected");
+        run_panel_tasks(pool, tasks, a, &w[..], out_ptr, &|task| {
+            dpbf16::run(t, task)
+        });
+        return;
+    }
+    #[cfg(target_arch = "x86_64")]
     if let Isa::Avx2(t) = isa {
         let w = match &a.w.data {
             Panels::F32(w) => avx2::Weights::F32(w),
             Panels::Bf16(w) => avx2::Weights::Bf16(w),
-            Panels::AmxBf16(_) => unreachable!("handled above"),
+            Panels::AmxBf16(_) | Panels::DpBf16(_) => unreachable!("handled above"),
         };
         run_panel_tasks(pool, tasks, a, w, out_ptr, &|task| avx2::run(t, task));
         return;
@@ -326,7 +366,9 @@ fn gemm_task_generic<S: Simd>(s: S, t: &Task<'_, '_>) {
         Panels::F32(w) => panels_loop::<S, f32>(s, t, w),
         Panels::Bf16(w) => panels_loop::<S, u16>(s, t, w),
         #[cfg(target_arch = "x86_64")]
-        Panels::AmxBf16(_) => unreachable!("AMX panels run in amx.rs"),
+        Panels::AmxBf16(_) | Panels::DpBf16(_) => {
+            unreachable!("AMX and AVX512_BF16 panels run in their own kernels")
+        }
     }
 }
 
@@ -443,14 +485,22 @@ fn block<S: Simd, E: Elem, const MR: usize, const NP: usize>(
 }
 
 #[cfg(test)]
-/// Plain reference: `out = act(x W^T + b)` with f64 accumulation, for tests.
+/// Plain reference: `out = act(x W^T + b)` with f64 accumulation, for tests; the inputs
+/// rounded to bf16 where the matrix's kernel does that.
 pub fn gemm_reference(a: &GemmArgs<'_>, out: &mut [f32]) {
     let (n, k) = (a.w.n, a.w.k);
+    let input = |v: f32| {
+        if a.w.rounds_inputs() {
+            half::bf16::from_f32(v).to_f32()
+        } else {
+            v
+        }
+    };
     for r in 0..a.m {
         for c in 0..n {
             let mut acc = 0.0f64;
             for kk in 0..k {
-                acc += f64::from(a.x[r * k + kk]) * f64::from(a.w.get(c, kk));
+                acc += f64::from(input(a.x[r * k + kk])) * f64::from(a.w.get(c, kk));
             }
             let mut v = acc as f32 + a.bias.map_or(0.0, |b| b[c]);
             if a.act == Act::Gelu {
@@ -482,6 +532,10 @@ mod tests {
         #[cfg(target_arch = "x86_64")]
         if let Some(t) = Amx::detect() {
             mats.push(PackedMatrix::from_bf16_amx(t, &wb, n, k));
+        }
+        #[cfg(target_arch = "x86_64")]
+        if let Some(t) = Avx512Bf16::detect() {
+            mats.push(PackedMatrix::from_bf16_dp(t, &wb, n, k));
         }
         mats
     }
@@ -623,11 +677,11 @@ mod tests {
         for &(n, k) in &[(132, 64), (70, 33), (256, 96), (33, 1030), (1, 5)] {
             let wf: Vec<f32> = (0..n * k).map(|_| 4.0 * lcg(&mut seed)).collect();
             let bias: Vec<f32> = (0..n).map(|_| lcg(&mut seed)).collect();
-            // The AMX layout never reaches either kernel.
+            // The AMX and AVX512_BF16 layouts never reach either kernel.
             let mats = every_packing(&wf, n, k);
             for w in mats
                 .iter()
-                .filter(|w| !matches!(w.data, Panels::AmxBf16(_)))
+                .filter(|w| !matches!(w.data, Panels::AmxBf16(_) | Panels::DpBf16(_)))
             {
                 let kind = if matches!(w.data, Panels::F32(_)) {
                     "f32"

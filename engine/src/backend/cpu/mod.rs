@@ -1,8 +1,8 @@
 //! The CPU backend: hand-written SIMD kernels (AVX-512, AVX2+FMA, portable) on one persistent
 //! thread pool.
 //!
-//! Kernel modules (`simd`, `gemm`, `amx`, `avx2`, `attention`, `huge`, `slab`, `norm`, `pool`,
-//! `dispatch`) are private and hold the CPU backend's `unsafe`; this file is safe code that
+//! Kernel modules (`simd`, `gemm`, `amx`, `dpbf16`, `avx2`, `attention`, `huge`, `slab`, `norm`,
+//! `pool`, `roof`, `dispatch`) are private and hold the CPU backend's `unsafe`; this file is safe code that
 //! checks sizes and calls them. [`kernels`] exposes the kernel entry points to the
 //! benchmarks; everything else goes through [`Backend`].
 
@@ -12,10 +12,13 @@ mod attention;
 #[cfg(target_arch = "x86_64")]
 mod avx2;
 mod dispatch;
+#[cfg(target_arch = "x86_64")]
+mod dpbf16;
 mod gemm;
 mod huge;
 mod norm;
 mod pool;
+mod roof;
 mod simd;
 mod slab;
 
@@ -24,8 +27,8 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use self::attention::KvStore;
-pub use self::attention::{KvPrecision, MAX_HEAD_DIM};
-pub use self::dispatch::Isa;
+pub use self::attention::{KvPrecision, UnknownKvPrecision, MAX_HEAD_DIM};
+pub use self::dispatch::{Isa, IsaError, ISA_ENV, ISA_NAMES};
 use self::gemm::{GemmArgs, PackedMatrix};
 use self::norm::{NormArgs, NormOp};
 use self::pool::ThreadPool;
@@ -38,6 +41,8 @@ pub mod kernels {
     #[cfg(target_arch = "x86_64")]
     pub use super::amx::Amx;
     pub use super::attention::{attention, KvStore};
+    #[cfg(target_arch = "x86_64")]
+    pub use super::dpbf16::Avx512Bf16;
     pub use super::gemm::{gemm, GemmArgs, PackedMatrix};
     pub use super::norm::{row_norm, NormArgs, NormOp};
     pub use super::pool::ThreadPool;
@@ -140,6 +145,13 @@ impl CpuBackend {
         self.attention_ns.load(Ordering::Relaxed) as f64 * 1e-9
     }
 
+    /// The measured multiply-add roof of this backend's ISA on its threads, in GFLOP/s (the
+    /// best of `rounds` short register-only runs; `None` on the portable code). For AMX it is
+    /// the AVX-512 FMA roof: the tile unit's is not measured.
+    pub fn peak_gflops(&self, rounds: usize) -> Option<f64> {
+        roof::peak_gflops(self.isa, &self.pool, rounds)
+    }
+
     /// The pool (for the kernel benchmarks).
     pub fn pool(&self) -> &ThreadPool {
         &self.pool
@@ -152,11 +164,12 @@ impl Backend for CpuBackend {
     type KvCache = KvStore;
 
     fn name(&self) -> String {
-        let kv = match self.kv {
-            KvPrecision::F32 => "kv-f32",
-            KvPrecision::F16 => "kv-f16",
-        };
-        format!("cpu-{} x{} {kv}", self.isa.name(), self.pool.threads())
+        format!(
+            "cpu-{} x{} kv-{}",
+            self.isa.name(),
+            self.pool.threads(),
+            self.kv.name()
+        )
     }
 
     fn matrix(&self, rows: usize, cols: usize, data: &TensorData) -> BackendResult<PackedMatrix> {
@@ -164,6 +177,10 @@ impl Backend for CpuBackend {
             (TensorData::F32(v), _) => PackedMatrix::from_f32(v, rows, cols),
             #[cfg(target_arch = "x86_64")]
             (TensorData::Bf16(v), Isa::Amx(t)) => PackedMatrix::from_bf16_amx(t, v, rows, cols),
+            #[cfg(target_arch = "x86_64")]
+            (TensorData::Bf16(v), Isa::Avx512Bf16(t)) => {
+                PackedMatrix::from_bf16_dp(t, v, rows, cols)
+            }
             (TensorData::Bf16(v), _) => PackedMatrix::from_bf16(v, rows, cols),
         })
     }

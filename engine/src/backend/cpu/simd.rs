@@ -82,6 +82,12 @@ pub trait Simd: Copy + Send + Sync + 'static {
     /// `p` is valid for reading 32 u16 values.
     unsafe fn load_f16(self, p: *const u16) -> Self::V;
 
+    /// Loads 32 i8 values, widened to f32 (the 8-bit KV cache).
+    ///
+    /// # Safety
+    /// `p` is valid for reading 32 i8 values.
+    unsafe fn load_i8(self, p: *const i8) -> Self::V;
+
     /// GELU, tanh approximation (MODEL_SPEC.md section 3).
     #[inline(always)]
     fn gelu(self, x: Self::V) -> Self::V {
@@ -233,6 +239,12 @@ impl Simd for Scalar {
         // SAFETY: the caller guarantees 32 readable values.
         let raw = unsafe { p.cast::<[u16; LANES]>().read_unaligned() };
         std::array::from_fn(|i| half::f16::from_bits(raw[i]).to_f32())
+    }
+
+    unsafe fn load_i8(self, p: *const i8) -> Self::V {
+        // SAFETY: the caller guarantees 32 readable values.
+        let raw = unsafe { p.cast::<[i8; LANES]>().read_unaligned() };
+        std::array::from_fn(|i| f32::from(raw[i]))
     }
 }
 
@@ -431,6 +443,16 @@ mod x86 {
                 [
                     _mm512_cvtph_ps(_mm256_loadu_si256(p.cast())),
                     _mm512_cvtph_ps(_mm256_loadu_si256(p.add(16).cast())),
+                ]
+            }
+        }
+        #[inline(always)]
+        unsafe fn load_i8(self, p: *const i8) -> Self::V {
+            // SAFETY: the caller guarantees 32 readable bytes.
+            unsafe {
+                [
+                    _mm512_cvtepi32_ps(_mm512_cvtepi8_epi32(_mm_loadu_si128(p.cast()))),
+                    _mm512_cvtepi32_ps(_mm512_cvtepi8_epi32(_mm_loadu_si128(p.add(16).cast()))),
                 ]
             }
         }
@@ -648,6 +670,13 @@ mod x86 {
         unsafe fn load_f16(self, p: *const u16) -> Self::V {
             // SAFETY: the caller guarantees 64 readable bytes.
             map4!(|i| unsafe { _mm256_cvtph_ps(_mm_loadu_si128(p.add(8 * i).cast())) })
+        }
+        #[inline(always)]
+        unsafe fn load_i8(self, p: *const i8) -> Self::V {
+            // SAFETY: the caller guarantees 32 readable bytes.
+            map4!(|i| unsafe {
+                _mm256_cvtepi32_ps(_mm256_cvtepi8_epi32(_mm_loadl_epi64(p.add(8 * i).cast())))
+            })
         }
     }
 }
