@@ -120,7 +120,7 @@ fn bench_attention(c: &mut Criterion) {
     let (layers, h, dh) = (4usize, 4usize, 64usize);
     let d = h * dh;
     let mut g = c.benchmark_group(format!("attention-{}", isa.name()));
-    for precision in [KvPrecision::F32, KvPrecision::F16, KvPrecision::I8] {
+    for precision in KvPrecision::ALL.into_iter().filter(|p| p.runs_on(isa, dh)) {
         for &(rows, ctx) in &[(1usize, 364usize), (3, 364), (24, 364)] {
             let mut kv = KvStore::new(precision, layers, h, dh, 2112, 8);
             // Fill the caches up to ctx positions.
@@ -174,12 +174,11 @@ fn bench_attention_shared_prefix(c: &mut Criterion) {
     let fill = values(prefix * 3 * d, 3);
     let tail = values(own * 3 * d, 5);
     let qkv = values(cands * per * 3 * d, 4);
-    for (shared, precision) in [
-        (true, KvPrecision::F16),
-        (false, KvPrecision::F16),
-        (true, KvPrecision::I8),
-        (false, KvPrecision::I8),
-    ] {
+    for (shared, precision) in [KvPrecision::F16, KvPrecision::I8, KvPrecision::Bf16]
+        .into_iter()
+        .filter(|p| p.runs_on(isa, dh))
+        .flat_map(|p| [(true, p), (false, p)])
+    {
         let mut kv = KvStore::new(precision, layers, h, dh, 2112, cands);
         let mut o = vec![0.0; prefix * d];
         let seq = |slot, rows, pos0| AttnSeq {

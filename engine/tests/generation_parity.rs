@@ -45,6 +45,9 @@ const NEAR_TIE_BF16_INPUTS: f32 = 0.05;
 /// Bound on the bf16-input path's head logits against the f32-input path: twice the
 /// largest measured difference (0.0997, sample 3).
 const BF16_INPUTS_LOGIT_TOL: f32 = 0.2;
+/// The same bound with the bf16 KV cache too: about twice the largest measured difference
+/// (0.086, sample 2).
+const BF16_KV_LOGIT_TOL: f32 = 0.2;
 
 fn shipped_model_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/addition")
@@ -223,6 +226,29 @@ fn greedy_generation_matches_pytorch_with_and_without_the_speculator() {
 /// comparison is position by position): within [`BF16_INPUTS_LOGIT_TOL`].
 #[test]
 fn bf16_input_logits_stay_within_their_bound_of_the_f32_path() {
+    bf16_logits_within(KvPrecision::F32, BF16_INPUTS_LOGIT_TOL);
+}
+
+/// The same with the bf16 KV cache as well (bf16 dot products in attention).
+#[test]
+fn bf16_kv_cache_logits_stay_within_their_bound_of_the_f32_path() {
+    bf16_logits_within(KvPrecision::Bf16, BF16_KV_LOGIT_TOL);
+}
+
+/// Greedy decoding with the bf16 KV cache gives PyTorch's tokens but at near-ties.
+#[test]
+fn greedy_generation_matches_pytorch_with_the_bf16_kv_cache() {
+    let Some(isa) = Isa::available().into_iter().find(|i| i.has_bf16_dot()) else {
+        eprintln!("this CPU has no bf16 dot products; nothing to check");
+        return;
+    };
+    let be = Arc::new(CpuBackend::with_isa(isa, 2).with_kv_precision(KvPrecision::Bf16));
+    let name = be.name();
+    let diverged = assert_parity(be, NEAR_TIE_BF16_INPUTS, &name);
+    eprintln!("{name}: {diverged} near-tie divergences");
+}
+
+fn bf16_logits_within(kv: KvPrecision, tol: f32) {
     let isas = Isa::available();
     let Some(&rounded) = isas.iter().find(|i| i.rounds_activations()) else {
         eprintln!("this CPU has no bf16-input path; nothing to compare");
@@ -232,11 +258,11 @@ fn bf16_input_logits_stay_within_their_bound_of_the_f32_path() {
         .iter()
         .find(|i| !i.rounds_activations())
         .expect("scalar is always available");
-    let load = |isa: Isa| {
-        let be = Arc::new(CpuBackend::with_isa(isa, 2).with_kv_precision(KvPrecision::F32));
+    let load = |isa: Isa, kv: KvPrecision| {
+        let be = Arc::new(CpuBackend::with_isa(isa, 2).with_kv_precision(kv));
         AdditionModel::load(&shipped_model_dir(), be).expect("shipped model")
     };
-    let (a, b) = (load(rounded), load(exact));
+    let (a, b) = (load(rounded, kv), load(exact, KvPrecision::F32));
     let mut worst = 0.0f32;
     for case in cases().iter().filter(|c| c.name.ends_with("spec")) {
         let r = &case.request;
@@ -260,8 +286,8 @@ fn bf16_input_logits_stay_within_their_bound_of_the_f32_path() {
         worst = worst.max(e);
     }
     assert!(
-        worst < BF16_INPUTS_LOGIT_TOL,
-        "{} vs {}: max abs logit difference {worst}",
+        worst < tol,
+        "{} {kv} kv vs {}: max abs logit difference {worst}",
         rounded.name(),
         exact.name()
     );

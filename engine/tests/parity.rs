@@ -5,8 +5,9 @@
 //! default f16 cache and the i8 cache are held to looser bounds measured below (`F16_TOL`,
 //! `I8_TOL`). Schema version 2: both fixtures carry the sketch's view, the deletion fixture
 //! the vertex features. The fixture models' weights are f32, so the bf16-input GEMMs of
-//! `Isa::Avx512Bf16` (bf16 weights only) are not exercised here: `generation_parity.rs`
-//! holds them to the reference on the shipped bf16 model.
+//! `Isa::Avx512Bf16` (bf16 weights only) are not exercised here, nor is the bf16 KV cache
+//! (heads of 24 here; it needs multiples of 32): `generation_parity.rs` holds both to the
+//! reference on the shipped bf16 model.
 
 use std::sync::Arc;
 

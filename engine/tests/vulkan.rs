@@ -7,7 +7,7 @@
 use std::path::Path;
 use std::sync::{Arc, OnceLock};
 
-use meshpad_engine::backend::cpu::KvPrecision;
+use meshpad_engine::backend::cpu::{Isa, KvPrecision};
 use meshpad_engine::backend::vulkan::VulkanBackend;
 use meshpad_engine::backend::{Act, AttnSeq, BackendError};
 use meshpad_engine::weights::TensorData;
@@ -51,8 +51,14 @@ fn vk() -> Option<&'static VulkanBackend> {
     }
 }
 
+/// The reference: the best ISA with f32 GEMM inputs (the bf16-input GEMMs of
+/// `Isa::Avx512Bf16` keep a looser contract than the Vulkan kernels are held to).
 fn cpu() -> CpuBackend {
-    CpuBackend::new(1).with_kv_precision(KvPrecision::F32)
+    let isa = Isa::available()
+        .into_iter()
+        .find(|i| !i.rounds_activations())
+        .expect("the portable code keeps f32 inputs");
+    CpuBackend::with_isa(isa, 1).with_kv_precision(KvPrecision::F32)
 }
 
 fn rnd(seed: &mut u64, n: usize, scale: f32) -> Vec<f32> {

@@ -112,6 +112,9 @@ pub struct Args {
     /// `*_vs_compare` ratios (medians of each round's own ratio).
     #[arg(long)]
     compare_isa: Option<String>,
+    /// KV-cache storage of the `--compare-isa` backend (default: `--kv`).
+    #[arg(long, requires = "compare_isa")]
+    compare_kv: Option<KvPrecision>,
     /// Batch 8 also over kept meshes, so that the timed tokens' mean cache position is each
     /// of these: by default the README chair's generation (~700: 11,383 tokens over 8
     /// candidates from an empty mesh) and the sphereWithHole draw (~1,350: 1,064 kept
@@ -183,7 +186,7 @@ fn strokes(size: usize, seed: u64) -> StrokeSet {
 }
 
 /// [`strokes`] as the model's `[2, S, S]` input.
-fn sketch(size: usize, seed: u64) -> Vec<f32> {
+pub(super) fn sketch(size: usize, seed: u64) -> Vec<f32> {
     strokes(size, seed).to_model_input()
 }
 
@@ -222,7 +225,7 @@ pub(super) fn decode_rate<B: Backend>(
 }
 
 /// [`decode_rate`] of the given requests.
-fn decode_requests<B: Backend>(
+pub(super) fn decode_requests<B: Backend>(
     batch: &mut DecodeBatch<B>,
     requests: impl Iterator<Item = AdditionRequest>,
     tokens: usize,
@@ -444,7 +447,7 @@ fn kept_for(mean_position: usize, tokens: usize) -> Vec<u16> {
 /// Eight candidates of one request at a context: the chair sketch, a kept mesh from
 /// [`kept_for`], the shipped sampling with seeds 0..8, as a request's candidates share
 /// their prefill.
-fn at_context(
+pub(super) fn at_context(
     sketch: &[f32],
     mean_position: usize,
     tokens: usize,
@@ -546,19 +549,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 Some(name) => {
                     let isa = Isa::by_name(name)?;
                     Some(Arc::new(
-                        CpuBackend::with_isa(isa, b.threads()).with_kv_precision(args.kv),
+                        CpuBackend::with_isa(isa, b.threads())
+                            .with_kv_precision(args.compare_kv.unwrap_or(args.kv)),
                     ))
                 }
                 None => None,
             };
             let roof = |be: &CpuBackend| be.peak_gflops(5).map(round);
             let roofs = (roof(&b), compare.as_deref().and_then(roof));
-            let (isa, compare_name) = (b.isa().name(), compare.as_ref().map(|c| c.isa().name()));
+            let (isa, compare_name) = (b.isa().name(), compare.as_ref().map(|c| c.name()));
             measure(&args, b, compare, threads, &tmp, Some(&clock)).map(|mut out| {
                 out["isa"] = json!(isa);
                 out["roof_gflops"] = json!(roofs.0);
                 if let Some(name) = compare_name {
-                    out["compare_isa"] = json!(name);
+                    out["compare_backend"] = json!(name);
                     out["compare_roof_gflops"] = json!(roofs.1);
                 }
                 out

@@ -9,7 +9,10 @@
 //! of that rectangle (kept strokes the render, new strokes the rectangle). Seed 0, the
 //! shipped settings (8 candidates).
 //!
-//! Each round decodes the batch-8 measure of `meshpad bench` once, then runs every request
+//! Each round decodes the batch-8 measure of `meshpad bench` once, and once more at each
+//! request's own mean cache position (its kept tokens plus half a candidate's tokens, measured
+//! in the warm-up: `batch8_at_own_context`, with the request's decode rate over it), then runs
+//! every request
 //! through two in-process pipelines over the same models: one whose candidates prefill their
 //! shared prefix once (the shipped adder) and one where each candidate prefills its own
 //! copy, and through a third that shares prefixes but toggles spare seeds (none where the
@@ -29,7 +32,8 @@ use anyhow::{bail, Context};
 use meshpad_engine::{
     AdditionModel, Backend, CancelToken, DecodeBatch, DecodeStats, DeletionModel,
 };
-use meshpad_mesh::Mesh;
+use meshpad_mesh::tokenizer::tokenize;
+use meshpad_mesh::{Mesh, QuantizedMesh};
 use meshpad_pipeline::input::{parse_view, SketchKind};
 use meshpad_pipeline::local::{load_library, DEFAULT_MAX_BATCH};
 use meshpad_pipeline::models::FaceEvent;
@@ -40,7 +44,7 @@ use meshpad_pipeline::{
 use meshpad_sketch::{Bitmap, Camera, StrokeSet};
 use serde_json::{json, Value};
 
-use super::bench::{decode_rate, median};
+use super::bench::{at_context, decode_rate, decode_requests, median, sketch};
 
 /// Where Debian's assimp-testmodels puts its models (`MESHPAD_ASSIMP_MODELS` overrides).
 fn assimp_models() -> PathBuf {
@@ -99,6 +103,17 @@ struct Request {
 }
 
 impl Request {
+    /// Tokens of the mesh the request keeps before its candidates (the draw erases
+    /// nothing, so it keeps the whole mesh).
+    fn kept_tokens(&self) -> usize {
+        match &self.op {
+            Op::Generate(_) => 0,
+            Op::Edit { mesh, .. } | Op::Add { mesh, .. } => {
+                tokenize(&QuantizedMesh::from_mesh(mesh)).tokens.len()
+            }
+        }
+    }
+
     fn run(&self, p: &Pipeline) -> anyhow::Result<EditOutcome> {
         let (o, c) = (Options::default(), CancelToken::new());
         let out = match &self.op {
@@ -268,15 +283,27 @@ where
                 result,
             })
         };
-    // Warm-up: page in the weights, the caches, the renderer.
+    // Warm-up: page in the weights, the caches, the renderer. Each request's mean cache
+    // position while it decodes: its kept tokens, then half of a candidate's tokens.
+    let mut positions = Vec::with_capacity(reqs.len());
     for r in &reqs {
-        sample(&shared, r)?;
+        let w = sample(&shared, r)?;
+        let per_candidate = w.stats.tokens / w.result.stats.candidates.max(1);
+        positions.push(r.kept_tokens() + per_candidate / 2);
     }
+    let ctx_sketch = sketch(model.config().image_size, 0);
     let mut b8 = Vec::with_capacity(rounds);
+    let mut b8_own: Vec<Vec<f64>> = reqs.iter().map(|_| Vec::new()).collect();
     let mut runs: Vec<[Vec<Sample>; 4]> = reqs.iter().map(|_| Default::default()).collect();
     let variants = [&shared, &own, &toggled, &both];
     for round in 0..rounds {
         b8.push(decode_rate(batch8, 8, true, tokens)?);
+        for (&m, rates) in positions.iter().zip(&mut b8_own) {
+            if m + tokens / 2 + 2 <= model.config().max_seq_len {
+                let requests = at_context(&ctx_sketch, m, tokens);
+                rates.push(decode_requests(batch8, requests, tokens)?);
+            }
+        }
         for (r, samples) in reqs.iter().zip(&mut runs) {
             for k in 0..variants.len() {
                 let v = (round + k) % variants.len();
@@ -290,8 +317,9 @@ where
         "request_batch8_tokens_per_s".into(),
         json!(round2(median(b8.clone()))),
     );
-    for (r, [s, o, t, l]) in reqs.iter().zip(&runs) {
+    for (i, (r, [s, o, t, l])) in reqs.iter().zip(&runs).enumerate() {
         let mut v = report(r, s, o, &b8, threads);
+        v["batch8_at_own_context"] = own_context_report(positions[i], s, &b8_own[i]);
         v["toggled_spares"] = toggled_report(toggled_spares, s, t, &b8);
         v["with_library"] = library_report(s, l);
         out.insert(r.name.into(), v);
@@ -314,6 +342,22 @@ fn library_report(s: &[Sample], l: &[Sample]) -> Value {
             s.iter().zip(l).map(|(a, b)| b.wall_s / a.wall_s.max(1e-9)).collect(),
         )),
         "sources": sources,
+    })
+}
+
+/// The request's decode rate against batch 8 at its own mean cache position, in the same
+/// rounds (`None` figures where that position does not fit the model's sequence).
+fn own_context_report(position: usize, s: &[Sample], rates: &[f64]) -> Value {
+    if rates.is_empty() {
+        return json!({ "mean_position": position, "tokens_per_s_batch8": null });
+    }
+    let decode_rate = |x: &Sample| x.stats.tokens as f64 / x.decode_s().max(1e-9);
+    json!({
+        "mean_position": position,
+        "tokens_per_s_batch8": round2(median(rates.to_vec())),
+        "request_decode_over_it": round2(median(
+            s.iter().zip(rates).map(|(x, &b)| decode_rate(x) / b).collect()
+        )),
     })
 }
 

@@ -47,29 +47,48 @@ pub enum KvPrecision {
     /// 4 bytes per `dh` values; each value rounded to within half a step of 1/127 of its
     /// vector's largest magnitude.
     I8,
+    /// bf16 (8 significant bits, 2^-9 relative), stored in pairs as `vdpbf16ps` reads them:
+    /// scores and weighted sums are bf16 dot products with f32 sums, the queries and the
+    /// softmax weights rounded to bf16 too. Only with `Isa::Avx512Bf16` and head widths that
+    /// are multiples of 32 (the backend refuses it elsewhere).
+    Bf16,
 }
 
 impl KvPrecision {
-    /// Name for reports and flags (`f32`, `f16`, `i8`).
+    /// Every precision.
+    pub const ALL: [KvPrecision; 4] = [
+        KvPrecision::F32,
+        KvPrecision::F16,
+        KvPrecision::I8,
+        KvPrecision::Bf16,
+    ];
+
+    /// Name for reports and flags (`f32`, `f16`, `i8`, `bf16`).
     pub fn name(self) -> &'static str {
         match self {
             KvPrecision::F32 => "f32",
             KvPrecision::F16 => "f16",
             KvPrecision::I8 => "i8",
+            KvPrecision::Bf16 => "bf16",
         }
+    }
+
+    /// Whether a cache of this precision can run on `isa` with heads of width `dh`.
+    pub fn runs_on(self, isa: Isa, dh: usize) -> bool {
+        self != KvPrecision::Bf16 || (isa.has_bf16_dot() && dh.is_multiple_of(LANES))
     }
 }
 
 /// A `--kv` value that is not one of the precisions.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("unknown KV-cache precision {0:?} (one of f32, f16, i8)")]
+#[error("unknown KV-cache precision {0:?} (one of f32, f16, i8, bf16)")]
 pub struct UnknownKvPrecision(pub String);
 
 impl std::str::FromStr for KvPrecision {
     type Err = UnknownKvPrecision;
 
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        [KvPrecision::F32, KvPrecision::F16, KvPrecision::I8]
+        KvPrecision::ALL
             .into_iter()
             .find(|p| p.name() == s)
             .ok_or_else(|| UnknownKvPrecision(s.to_owned()))
@@ -98,12 +117,25 @@ pub(super) fn quantize_i8(xs: &[f32], out: &mut [i8]) -> f32 {
     max / 127.0
 }
 
+/// A bf16 bit pattern of the bf16 cache (its own type, so that the kernels tell its pair
+/// layout from the f16 cache's `u16`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[repr(transparent)]
+struct Bf16Bits(u16);
+
+// SAFETY: a transparent wrapper of u16, for which every bit pattern is valid and zero is
+// all-zero bytes.
+unsafe impl bytemuck::Zeroable for Bf16Bits {}
+// SAFETY: as above; no padding, `Copy`, `'static`.
+unsafe impl bytemuck::Pod for Bf16Bits {}
+
 /// One buffer of a slot in its storage type.
 #[derive(Debug, Clone)]
 enum Buf {
     F32(HugeBuf<f32>),
     F16(HugeBuf<u16>),
     I8(HugeBuf<i8>),
+    Bf16(HugeBuf<Bf16Bits>),
 }
 
 impl Buf {
@@ -112,7 +144,37 @@ impl Buf {
             KvPrecision::F32 => Buf::F32(HugeBuf::zeroed(len)),
             KvPrecision::F16 => Buf::F16(HugeBuf::zeroed(len)),
             KvPrecision::I8 => Buf::I8(HugeBuf::zeroed(len)),
+            KvPrecision::Bf16 => Buf::Bf16(HugeBuf::zeroed(len)),
         }
+    }
+
+    /// Stores key `key` (0..32) of the tile of one (layer, head) at `base`; returns its
+    /// scale (1 where the storage has none). Keys are transposed within the tile: value `j`
+    /// at `base + j * 32 + key`, or in the bf16 pair layout at `base + (j / 2) * 64 + key * 2
+    /// + j % 2`.
+    fn set_key(&mut self, base: usize, key: usize, xs: &[f32]) -> f32 {
+        if let Buf::Bf16(b) = self {
+            for (j, &x) in xs.iter().enumerate() {
+                b[base + (j / 2) * 2 * LANES + key * 2 + j % 2] = bf16_bits(x);
+            }
+            return 1.0;
+        }
+        self.set_strided(base + key, LANES, xs)
+    }
+
+    /// Stores value row `key` (0..32) of the tile of one (layer, head) at `base`; returns its
+    /// scale. Row-major (`base + key * dh + c`), or in the bf16 pair layout, positions in
+    /// pairs: `base + (key / 2) * 2 * dh + c * 2 + key % 2`.
+    fn set_value(&mut self, base: usize, key: usize, xs: &[f32]) -> f32 {
+        let dh = xs.len();
+        if let Buf::Bf16(b) = self {
+            let at = base + (key / 2) * 2 * dh + key % 2;
+            for (c, &x) in xs.iter().enumerate() {
+                b[at + c * 2] = bf16_bits(x);
+            }
+            return 1.0;
+        }
+        self.set_row(base + key * dh, xs)
     }
 
     /// Stores `xs[j]` at `at + j * stride` (a key column of a transposed tile); returns the
@@ -141,6 +203,7 @@ impl Buf {
                     b[at + j * stride] = x.to_bits();
                 }
             }
+            Buf::Bf16(_) => unreachable!("bf16 keys are stored by `set_key`"),
         }
         1.0
     }
@@ -151,6 +214,7 @@ impl Buf {
             (Buf::F32(d), Buf::F32(s)) => d[..n].copy_from_slice(&s[..n]),
             (Buf::F16(d), Buf::F16(s)) => d[..n].copy_from_slice(&s[..n]),
             (Buf::I8(d), Buf::I8(s)) => d[..n].copy_from_slice(&s[..n]),
+            (Buf::Bf16(d), Buf::Bf16(s)) => d[..n].copy_from_slice(&s[..n]),
             _ => panic!("kv copy: precision mismatch"),
         }
     }
@@ -165,6 +229,7 @@ impl Buf {
                 dst.reinterpret_cast_mut::<half::f16>()
                     .convert_from_f32_slice(xs);
             }
+            Buf::Bf16(_) => unreachable!("bf16 values are stored by `set_value`"),
         }
         1.0
     }
@@ -390,6 +455,12 @@ pub fn attention(
         dh <= MAX_HEAD_DIM && layer < kv.layers,
         "attention: bad shape"
     );
+    assert!(
+        kv.precision.runs_on(isa, dh),
+        "attention: a {} cache on {}",
+        kv.precision.name(),
+        isa.name()
+    );
     let cap = kv.cap;
     for s in seqs {
         assert!(
@@ -406,10 +477,8 @@ pub fn attention(
                 let base = (layer * h + head) * dh * LANES + (pos / LANES) * ts;
                 let k = &row[d + head * dh..d + (head + 1) * dh];
                 let v = &row[2 * d + head * dh..2 * d + (head + 1) * dh];
-                let tile = base + pos % LANES;
-                let k_scale = slot.k.set_strided(tile, LANES, k);
-                let vr = base + (pos % LANES) * dh;
-                let v_scale = slot.v.set_row(vr, v);
+                let k_scale = slot.k.set_key(base, pos % LANES, k);
+                let v_scale = slot.v.set_value(base, pos % LANES, v);
                 let at = (layer * h + head) * LANES + (pos / LANES) * ss + pos % LANES;
                 if let (Some(a), Some(b)) = (slot.ks.get_mut(at), slot.vs.get_mut(at)) {
                     *a = k_scale;
@@ -577,6 +646,8 @@ isa_entry!(
 /// The rows of one task at one head: pre-scaled queries, visible key counts, output pointers.
 struct Rows {
     q: [[f32; MAX_HEAD_DIM]; UNIT_ROWS],
+    /// The same queries rounded to bf16 pairs (dimensions `2i`, `2i + 1`), for the bf16 cache.
+    qb: [[u32; MAX_HEAD_DIM / 2]; UNIT_ROWS],
     visible: [usize; UNIT_ROWS],
     out: [*mut f32; UNIT_ROWS],
 }
@@ -598,6 +669,13 @@ impl Rows {
         let qs = &j.qkv[row * 3 * d + head * dh..row * 3 * d + (head + 1) * dh];
         for (dst, &src) in self.q[k].iter_mut().zip(qs) {
             *dst = src * scale;
+        }
+        if j.kv.precision == KvPrecision::Bf16 {
+            let b = |x: f32| u32::from(half::bf16::from_f32(x).to_bits());
+            let q = &self.q[k];
+            for (i, pair) in self.qb[k][..dh / 2].iter_mut().enumerate() {
+                *pair = b(q[2 * i]) | (b(q[2 * i + 1]) << 16);
+            }
         }
         // SAFETY: (row, head) belongs to this task alone; the slice [row * d + head * dh,
         // +dh) lies inside `out` (checked by `attention`).
@@ -644,6 +722,7 @@ fn attention_task_generic<S: Simd>(s: S, j: &Job<'_>) {
         KvPrecision::F32 => go!(f32),
         KvPrecision::F16 => go!(u16),
         KvPrecision::I8 => go!(i8),
+        KvPrecision::Bf16 => go!(Bf16Bits),
     }
 }
 
@@ -694,6 +773,7 @@ fn tasks<S: Simd, E: KvElem, const NC: usize>(s: S, j: &Job<'_>) {
     let dh = j.kv.dh;
     let mut g = Rows {
         q: [[0.0; MAX_HEAD_DIM]; UNIT_ROWS],
+        qb: [[0; MAX_HEAD_DIM / 2]; UNIT_ROWS],
         visible: [0; UNIT_ROWS],
         out: [std::ptr::null_mut(); UNIT_ROWS],
     };
@@ -780,7 +860,7 @@ fn passes<S: Simd, E: KvElem, const NC: usize>(
             .max()
             .unwrap_or(0)
             .min(limit);
-        let (q, vis, st) = (&g.q[r0..], &g.visible[r0..], &mut st[r0..]);
+        let (q, vis, st) = ((&g.q[r0..], &g.qb[r0..]), &g.visible[r0..], &mut st[r0..]);
         match n {
             1 => attend::<S, E, NC, 1>(s, q, vis, dh, hk, b0, b1, st),
             2 => attend::<S, E, NC, 2>(s, q, vis, dh, hk, b0, b1, st),
@@ -806,10 +886,13 @@ fn finish<S: Simd, const NC: usize>(s: S, st: &RowState<S::V, NC>, dh: usize, ou
     }
 }
 
-/// A cache element type: f32, f16 bit patterns, or i8 with scales.
+/// A cache element type: f32, f16 bit patterns, i8 with scales, or bf16 in pairs.
 trait KvElem: Copy {
     /// Whether values carry a per-position scale ([`HeadKv::ks`], [`HeadKv::vs`]).
     const SCALED: bool = false;
+    /// Whether keys and values lie in the bf16 pair layout (`Buf::set_key`), read by
+    /// [`Simd::dot_bf16`] instead of [`KvElem::load`].
+    const PAIRED: bool = false;
 
     /// The values of a buffer of this type.
     fn of(buf: &Buf) -> &[Self];
@@ -832,7 +915,7 @@ impl KvElem for f32 {
     fn of(buf: &Buf) -> &[Self] {
         match buf {
             Buf::F32(b) => b,
-            Buf::F16(_) | Buf::I8(_) => unreachable!("a store holds one precision"),
+            Buf::F16(_) | Buf::I8(_) | Buf::Bf16(_) => unreachable!("a store holds one precision"),
         }
     }
 
@@ -854,7 +937,7 @@ impl KvElem for u16 {
     fn of(buf: &Buf) -> &[Self] {
         match buf {
             Buf::F16(b) => b,
-            Buf::F32(_) | Buf::I8(_) => unreachable!("a store holds one precision"),
+            Buf::F32(_) | Buf::I8(_) | Buf::Bf16(_) => unreachable!("a store holds one precision"),
         }
     }
 
@@ -875,6 +958,35 @@ impl KvElem for u16 {
     }
 }
 
+impl KvElem for Bf16Bits {
+    const PAIRED: bool = true;
+
+    #[inline(always)]
+    fn of(buf: &Buf) -> &[Self] {
+        match buf {
+            Buf::Bf16(b) => b,
+            Buf::F32(_) | Buf::F16(_) | Buf::I8(_) => {
+                unreachable!("a store holds one precision")
+            }
+        }
+    }
+
+    #[inline(always)]
+    unsafe fn load<S: Simd>(_: S, _: *const Self) -> S::V {
+        unreachable!("the pair layout is read by dot_bf16")
+    }
+
+    #[inline(always)]
+    unsafe fn load_partial<S: Simd>(_: S, _: *const Self, _: usize) -> S::V {
+        unreachable!("the pair layout is read by dot_bf16")
+    }
+}
+
+/// `x` rounded to bf16 (nearest even).
+fn bf16_bits(x: f32) -> Bf16Bits {
+    Bf16Bits(half::bf16::from_f32(x).to_bits())
+}
+
 impl KvElem for i8 {
     const SCALED: bool = true;
 
@@ -882,7 +994,7 @@ impl KvElem for i8 {
     fn of(buf: &Buf) -> &[Self] {
         match buf {
             Buf::I8(b) => b,
-            Buf::F32(_) | Buf::F16(_) => unreachable!("a store holds one precision"),
+            Buf::F32(_) | Buf::F16(_) | Buf::Bf16(_) => unreachable!("a store holds one precision"),
         }
     }
 
@@ -928,7 +1040,7 @@ fn prefetch<T>(buf: &[T], i: usize) {
 #[inline(always)]
 fn attend<S: Simd, E: KvElem, const NC: usize, const R: usize>(
     s: S,
-    qs: &[[f32; MAX_HEAD_DIM]],
+    (qs, qbs): (&[[f32; MAX_HEAD_DIM]], &[[u32; MAX_HEAD_DIM / 2]]),
     visible: &[usize],
     dh: usize,
     hk: HeadKv<'_, E>,
@@ -954,6 +1066,8 @@ fn attend<S: Simd, E: KvElem, const NC: usize, const R: usize>(
         l[r] = st[r].l;
     }
     let mut p = [[0.0f32; LANES]; R];
+    // The weights of the bf16 cache, rounded to bf16 in pairs of positions.
+    let mut pb = [[0u32; LANES / 2]; R];
     // The queries cut to `dh`, so that the key loop's index needs no bounds check.
     let mut q: [&[f32]; R] = [&[]; R];
     for r in 0..R {
@@ -970,7 +1084,24 @@ fn attend<S: Simd, E: KvElem, const NC: usize, const R: usize>(
         let mut sc = [s.zero(); R];
         // One prefetch per cache line: 32 values are two lines in f32, one in f16.
         let wide = std::mem::size_of::<E>() > 2;
-        for jq in 0..dh {
+        // The bf16 pair layout: 64 values (two lines) per pair of dimensions, 32 keys each.
+        for jp in 0..if E::PAIRED { dh / 2 } else { 0 } {
+            let at = tb + jp * 2 * LANES;
+            if let Some(o) = next {
+                let o = o + jp * 2 * LANES;
+                prefetch(kt, o);
+                prefetch(kt, o + LANES);
+                prefetch(v, o);
+                prefetch(v, o + LANES);
+            }
+            for r in 0..R {
+                // SAFETY: jp < dh / 2 and b / 32 < cap / 32, so the 64 values at
+                // (b / 32) * ts + jp * 64 lie inside this tile of kt (32 * dh values); the
+                // cache is bf16 only where the CPU has AVX512_BF16 (`attention`'s check).
+                sc[r] = unsafe { s.dot_bf16(sc[r], qbs[r][jp], kt.as_ptr().add(at).cast()) };
+            }
+        }
+        for jq in 0..if E::PAIRED { 0 } else { dh } {
             if let Some(o) = next {
                 let o = o + jq * LANES;
                 prefetch(kt, o);
@@ -1015,6 +1146,7 @@ fn attend<S: Simd, E: KvElem, const NC: usize, const R: usize>(
             if m_new == f32::NEG_INFINITY {
                 // Nothing visible to this row in this block (and none before): p stays 0.
                 p[r] = [0.0; LANES];
+                pb[r] = [0; LANES / 2];
                 continue;
             }
             let e = s.exp(s.sub(scr, s.splat(m_new)));
@@ -1033,12 +1165,42 @@ fn attend<S: Simd, E: KvElem, const NC: usize, const R: usize>(
             }
             l[r] += s.reduce_sum(e);
             let e = if E::SCALED { s.mul(e, v_scale) } else { e };
+            if E::PAIRED {
+                // SAFETY: the cache is bf16 only where the CPU has AVX512_BF16.
+                pb[r] = unsafe { s.bf16_pairs(e) };
+                continue;
+            }
             // SAFETY: `p[r]` holds 32 writable values.
             unsafe { s.store(p[r].as_mut_ptr(), e) };
         }
+        // The bf16 pair layout: a pair of positions per dot product (dh is a multiple of 32,
+        // so every chunk is whole; a pair past `nb` has weight 0).
+        for c in 0..if E::PAIRED { NC } else { 0 } {
+            let c0 = c * LANES;
+            if c0 >= dh {
+                break;
+            }
+            let mut a = [s.zero(); R];
+            for r in 0..R {
+                a[r] = acc[r][c];
+            }
+            for i in 0..nb.div_ceil(2) {
+                // SAFETY: i < 16 and c0 + 32 <= dh, so the 64 values at tb + i * 2 * dh +
+                // 2 * c0 lie inside this tile of v (32 * dh values); bf16 only with
+                // AVX512_BF16 (`attention`'s check).
+                let at = unsafe { v.as_ptr().add(tb + i * 2 * dh + 2 * c0).cast() };
+                for r in 0..R {
+                    // SAFETY: `at` holds 64 readable values (above); AVX512_BF16 as above.
+                    a[r] = unsafe { s.dot_bf16(a[r], pb[r][i], at) };
+                }
+            }
+            for r in 0..R {
+                acc[r][c] = a[r];
+            }
+        }
         // Chunk by chunk, so that only one chunk's accumulators are live (R x 4 registers
         // on AVX2); each accumulator still sums over the keys in order.
-        for c in 0..NC {
+        for c in 0..if E::PAIRED { 0 } else { NC } {
             let c0 = c * LANES;
             if c0 >= dh {
                 break;
@@ -1150,7 +1312,9 @@ mod tests {
             for (precision, isa) in PRECISIONS
                 .into_iter()
                 .flat_map(|p| Isa::available().into_iter().map(move |i| (p, i)))
+                .filter(|&(p, i)| p.runs_on(i, dh))
             {
+                let tol = tolerance(precision);
                 // The f16 and i8 caches attend over keys and values rounded as they store
                 // them, exactly that.
                 let mut stored = qkv.clone();
@@ -1174,7 +1338,7 @@ mod tests {
                 attention(isa, &pool, &mut kv, 0, &qkv, &[seq], &mut got);
                 for (g, w) in got.iter().zip(&want) {
                     assert!(
-                        (g - w).abs() < 1e-5,
+                        (g - w).abs() < tol,
                         "{} {precision:?}: {g} vs {w}",
                         isa.name()
                     );
@@ -1213,7 +1377,7 @@ mod tests {
                 }
                 for (g, w) in got.iter().zip(&want) {
                     assert!(
-                        (g - w).abs() < 1e-5,
+                        (g - w).abs() < tol,
                         "{} {precision:?} incremental: {g} vs {w}",
                         isa.name()
                     );
@@ -1222,7 +1386,20 @@ mod tests {
         }
     }
 
-    const PRECISIONS: [KvPrecision; 3] = [KvPrecision::F32, KvPrecision::F16, KvPrecision::I8];
+    const PRECISIONS: [KvPrecision; 4] = KvPrecision::ALL;
+
+    /// The bound on each output against the f64 reference over the stored keys and values:
+    /// f32 rounding, and for the bf16 cache also the queries and the softmax weights rounded
+    /// to bf16 (2^-9 relative each).
+    fn tolerance(precision: KvPrecision) -> f32 {
+        match precision {
+            KvPrecision::Bf16 => BF16_TOL,
+            _ => 1e-5,
+        }
+    }
+
+    /// Measured: at most 3.4e-3 on these inputs (values in [-2, 2)); three times that.
+    const BF16_TOL: f32 = 1e-2;
 
     /// One head's key or value vector as the cache of `precision` holds it.
     fn round_as_stored(precision: KvPrecision, x: &mut [f32]) {
@@ -1231,6 +1408,9 @@ mod tests {
             KvPrecision::F16 => x
                 .iter_mut()
                 .for_each(|v| *v = half::f16::from_f32(*v).to_f32()),
+            KvPrecision::Bf16 => x
+                .iter_mut()
+                .for_each(|v| *v = half::bf16::from_f32(*v).to_f32()),
             KvPrecision::I8 => {
                 let mut q = vec![0i8; x.len()];
                 let scale = quantize_i8(x, &mut q);
@@ -1310,7 +1490,9 @@ mod tests {
             for (precision, isa) in PRECISIONS
                 .into_iter()
                 .flat_map(|p| Isa::available().into_iter().map(move |i| (p, i)))
+                .filter(|&(p, i)| p.runs_on(i, dh))
             {
+                let tol = tolerance(precision);
                 let cap = prefix_rows + steps * 3;
                 let prefill_seq = |slot| AttnSeq {
                     slot,
@@ -1413,7 +1595,7 @@ mod tests {
                                 let got = &a[(s.row0 + r) * d + head * dh..][..dh];
                                 for (g, w) in got.iter().zip(&want) {
                                     assert!(
-                                        (g - w).abs() < 1e-5,
+                                        (g - w).abs() < tol,
                                         "{} {precision:?}: {g} vs {w}",
                                         isa.name()
                                     );

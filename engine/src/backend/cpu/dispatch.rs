@@ -140,6 +140,12 @@ impl Isa {
         false
     }
 
+    /// Whether the kernels compiled for this ISA have `vdpbf16ps` (what the bf16 KV cache
+    /// needs).
+    pub fn has_bf16_dot(self) -> bool {
+        self.rounds_activations()
+    }
+
     /// Name for reports and [`ISA_ENV`] (`amx`, `avx512-bf16`, `avx512`, `avx2`, `scalar`).
     pub fn name(self) -> &'static str {
         use super::simd::Simd;
@@ -164,18 +170,29 @@ macro_rules! isa_entry {
         $(#[$doc])*
         fn $name(isa: $crate::backend::cpu::dispatch::Isa, $arg: $args) -> $ret {
             use $crate::backend::cpu::dispatch::Isa;
-            // AMX and AVX512_BF16 change only the GEMMs of weights packed for them
-            // (`gemm.rs`); every other kernel runs its AVX-512 form.
+            // AMX changes only the GEMMs of weights packed for it (`gemm.rs`); every other
+            // kernel runs its AVX-512 form.
             let isa = match isa {
                 #[cfg(target_arch = "x86_64")]
                 Isa::Amx(t) => Isa::Avx512(t.avx512()),
-                #[cfg(target_arch = "x86_64")]
-                Isa::Avx512Bf16(t) => Isa::Avx512(t.avx512()),
                 other => other,
             };
             match isa {
                 #[cfg(target_arch = "x86_64")]
-                Isa::Amx(_) | Isa::Avx512Bf16(_) => unreachable!("mapped to Avx512 above"),
+                Isa::Amx(_) => unreachable!("mapped to Avx512 above"),
+                // The AVX-512 kernels, compiled with AVX512_BF16 too: the bf16 KV cache's
+                // `Simd::dot_bf16` becomes `vdpbf16ps` here (its GEMMs run in `dpbf16.rs`).
+                #[cfg(target_arch = "x86_64")]
+                Isa::Avx512Bf16(t) => {
+                    /// # Safety
+                    /// The CPU supports the enabled features (the token proves it).
+                    #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,fma,avx512bf16")]
+                    unsafe fn entry(t: $crate::backend::cpu::simd::Avx512, $arg: $args) -> $ret {
+                        $generic(t, $arg)
+                    }
+                    // SAFETY: an `Avx512Bf16` token exists only on a CPU with these features.
+                    unsafe { entry(t.avx512(), $arg) }
+                }
                 #[cfg(target_arch = "x86_64")]
                 Isa::Avx512(t) => {
                     /// # Safety

@@ -432,6 +432,14 @@ impl Backend for CpuBackend {
         capacity: usize,
         slots: usize,
     ) -> BackendResult<KvStore> {
+        if !self.kv.runs_on(self.isa, head_dim) {
+            return Err(crate::backend::BackendError::Unavailable(format!(
+                "a {} KV cache needs the avx512-bf16 kernels (this backend runs {}) and heads \
+                 of a multiple of 32 values (these have {head_dim})",
+                self.kv.name(),
+                self.isa.name()
+            )));
+        }
         Ok(KvStore::new(
             self.kv, layers, heads, head_dim, capacity, slots,
         ))

@@ -88,6 +88,47 @@ pub trait Simd: Copy + Send + Sync + 'static {
     /// `p` is valid for reading 32 i8 values.
     unsafe fn load_i8(self, p: *const i8) -> Self::V;
 
+    /// `acc[l] + a0 * b[2l] + a1 * b[2l + 1]` for the 32 lanes, where `a0` and `a1` are the
+    /// bf16 halves of `pair` (low, high) and `b` holds 64 bf16 values (the bf16 KV cache's
+    /// pair layout). AVX-512 runs `vdpbf16ps` (exact products, f32 sums); this default is a
+    /// widening emulation for the ISAs that lack it.
+    ///
+    /// # Safety
+    /// `b` is valid for reading 64 values; on [`Avx512`] the CPU has AVX512_BF16 (the bf16
+    /// cache, the only caller, exists only with `Isa::Avx512Bf16`).
+    #[inline(always)]
+    unsafe fn dot_bf16(self, acc: Self::V, pair: u32, b: *const u16) -> Self::V {
+        // SAFETY: the caller guarantees 64 readable values.
+        let raw = unsafe { b.cast::<[u16; 2 * LANES]>().read_unaligned() };
+        let mut a = [0.0f32; LANES];
+        // SAFETY: `a` holds 32 values.
+        unsafe { self.store(a.as_mut_ptr(), acc) };
+        let widen = |x: u16| f32::from_bits(u32::from(x) << 16);
+        let (a0, a1) = (
+            f32::from_bits(pair << 16),
+            f32::from_bits(pair & 0xFFFF_0000),
+        );
+        for (l, v) in a.iter_mut().enumerate() {
+            *v += a0 * widen(raw[2 * l]) + a1 * widen(raw[2 * l + 1]);
+        }
+        // SAFETY: as above.
+        unsafe { self.load(a.as_ptr()) }
+    }
+
+    /// The 32 lanes rounded to bf16 (nearest even) and packed two by two: pair `i` holds
+    /// lane `2i` in its low half and lane `2i + 1` in its high half.
+    ///
+    /// # Safety
+    /// On [`Avx512`] the CPU has AVX512_BF16 (as for [`Simd::dot_bf16`]).
+    #[inline(always)]
+    unsafe fn bf16_pairs(self, v: Self::V) -> [u32; LANES / 2] {
+        let mut a = [0.0f32; LANES];
+        // SAFETY: `a` holds 32 values.
+        unsafe { self.store(a.as_mut_ptr(), v) };
+        let b = |x: f32| u32::from(half::bf16::from_f32(x).to_bits());
+        std::array::from_fn(|i| b(a[2 * i]) | (b(a[2 * i + 1]) << 16))
+    }
+
     /// GELU, tanh approximation (MODEL_SPEC.md section 3).
     #[inline(always)]
     fn gelu(self, x: Self::V) -> Self::V {
@@ -444,6 +485,34 @@ mod x86 {
                     _mm512_cvtph_ps(_mm256_loadu_si256(p.cast())),
                     _mm512_cvtph_ps(_mm256_loadu_si256(p.add(16).cast())),
                 ]
+            }
+        }
+        #[inline(always)]
+        unsafe fn dot_bf16(self, acc: Self::V, pair: u32, b: *const u16) -> Self::V {
+            // SAFETY: the caller guarantees 64 readable values and AVX512_BF16; the casts
+            // reinterpret 32 bf16 bit patterns.
+            unsafe {
+                let a: __m512bh = std::mem::transmute(_mm512_set1_epi32(pair as i32));
+                let lo: __m512bh = std::mem::transmute(_mm512_loadu_si512(b.cast()));
+                let hi: __m512bh = std::mem::transmute(_mm512_loadu_si512(b.add(32).cast()));
+                [
+                    _mm512_dpbf16_ps(acc[0], a, lo),
+                    _mm512_dpbf16_ps(acc[1], a, hi),
+                ]
+            }
+        }
+        #[inline(always)]
+        unsafe fn bf16_pairs(self, v: Self::V) -> [u32; LANES / 2] {
+            // SAFETY: the caller guarantees AVX512_BF16; the store writes 64 bytes into the
+            // 64-byte array.
+            unsafe {
+                let b = _mm512_cvtne2ps_pbh(v[1], v[0]);
+                let mut out = [0u32; LANES / 2];
+                _mm512_storeu_si512(
+                    out.as_mut_ptr().cast(),
+                    std::mem::transmute::<__m512bh, __m512i>(b),
+                );
+                out
             }
         }
         #[inline(always)]
