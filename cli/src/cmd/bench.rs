@@ -641,9 +641,12 @@ where
     let prefill_ms = median_ms(5, prefill)?;
     let holds = Holds::new(&cfg)?;
     let compare_model = match compare {
-        Some(be) => Some(Arc::new(
-            AdditionModel::load(&add_dir.path, be)
-                .with_context(|| format!("loading {}", add_dir.path.display()))?,
+        Some(be) => Some((
+            Arc::new(
+                AdditionModel::load(&add_dir.path, Arc::clone(&be))
+                    .with_context(|| format!("loading {}", add_dir.path.display()))?,
+            ),
+            be,
         )),
         None => None,
     };
@@ -659,7 +662,7 @@ where
     }
     let rounds = Rounds::measure(
         &model,
-        compare_model.as_ref(),
+        compare_model.as_ref().map(|(m, _)| m),
         args.repeat,
         args.tokens,
         &holds,
@@ -760,6 +763,7 @@ where
             args.request_repeat,
             threads,
             attention,
+            compare_model.as_ref().map(|(m, b)| (m, b)),
         )?;
         if let (Value::Object(o), Value::Object(r)) = (&mut out, r) {
             o.extend(r);

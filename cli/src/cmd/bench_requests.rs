@@ -21,7 +21,9 @@
 //! the model's (`--sources both`, `with_library` in each request's report). An adder wrapper
 //! keeps the engine's totals of
 //! each call: prefill, decode steps by the number of sequences live in them, tokens; on the
-//! CPU backend, the thread time spent in attention. Figures are medians over rounds, ratios
+//! CPU backend, the thread time spent in attention. With `--compare-isa`, a fifth pipeline,
+//! the shipped one on that backend, runs in the same rotation (`compare` in each request's
+//! report: wall time, decode rate and their speedups). Figures are medians over rounds, ratios
 //! the medians of each round's own ratio.
 
 use std::path::{Path, PathBuf};
@@ -219,13 +221,17 @@ pub fn measure<B: Backend + Send + Sync>(
     rounds: usize,
     threads: usize,
     attention: Option<&AttentionClock>,
+    compare: Option<(&Arc<AdditionModel<B>>, &Arc<B>)>,
 ) -> anyhow::Result<Value>
 where
     AdditionModel<B>: Send + Sync,
 {
     // The library shipped beside the models, which the shipped recipe reads.
     let library = load_library(deletion_dir.parent().unwrap_or(Path::new(".")), None)?;
-    let pipeline = |share: bool| -> anyhow::Result<(Pipeline, Arc<Recording<B>>)> {
+    let pipeline_on = |model: &Arc<AdditionModel<B>>,
+                       backend: &Arc<B>,
+                       share: bool|
+     -> anyhow::Result<(Pipeline, Arc<Recording<B>>)> {
         let adder = Arc::new(Recording {
             inner: LocalAdder::new(Arc::clone(model), DEFAULT_MAX_BATCH).with_prefix_sharing(share),
             last: Mutex::new(DecodeStats::default()),
@@ -237,7 +243,13 @@ where
             .with_library(library.clone());
         Ok((p, adder))
     };
+    let pipeline = |share: bool| pipeline_on(model, backend, share);
     let shared = pipeline(true)?;
+    // The shipped pipeline on the `--compare-isa` backend, a fifth variant of every round.
+    let compared = match compare {
+        Some((m, b)) => Some((pipeline_on(m, b, true)?, b.name())),
+        None => None,
+    };
     let own = pipeline(false)?;
     let shipped = GenerationSettings::shipped_default();
     let toggled_spares = if shipped.spare_candidates > 0 {
@@ -287,6 +299,9 @@ where
     // position while it decodes: its kept tokens, then half of a candidate's tokens.
     let mut positions = Vec::with_capacity(reqs.len());
     for r in &reqs {
+        if let Some((c, _)) = &compared {
+            sample(c, r)?;
+        }
         let w = sample(&shared, r)?;
         let per_candidate = w.stats.tokens / w.result.stats.candidates.max(1);
         positions.push(r.kept_tokens() + per_candidate / 2);
@@ -294,8 +309,11 @@ where
     let ctx_sketch = sketch(model.config().image_size, 0);
     let mut b8 = Vec::with_capacity(rounds);
     let mut b8_own: Vec<Vec<f64>> = reqs.iter().map(|_| Vec::new()).collect();
-    let mut runs: Vec<[Vec<Sample>; 4]> = reqs.iter().map(|_| Default::default()).collect();
-    let variants = [&shared, &own, &toggled, &both];
+    let mut runs: Vec<[Vec<Sample>; 5]> = reqs.iter().map(|_| Default::default()).collect();
+    let mut variants = vec![&shared, &own, &toggled, &both];
+    if let Some((c, _)) = &compared {
+        variants.push(c);
+    }
     for round in 0..rounds {
         b8.push(decode_rate(batch8, 8, true, tokens)?);
         for (&m, rates) in positions.iter().zip(&mut b8_own) {
@@ -317,14 +335,38 @@ where
         "request_batch8_tokens_per_s".into(),
         json!(round2(median(b8.clone()))),
     );
-    for (i, (r, [s, o, t, l])) in reqs.iter().zip(&runs).enumerate() {
+    for (i, (r, [s, o, t, l, c])) in reqs.iter().zip(&runs).enumerate() {
         let mut v = report(r, s, o, &b8, threads);
+        if let Some((_, name)) = &compared {
+            v["compare"] = compare_report(name, s, c);
+        }
         v["batch8_at_own_context"] = own_context_report(positions[i], s, &b8_own[i]);
         v["toggled_spares"] = toggled_report(toggled_spares, s, t, &b8);
         v["with_library"] = library_report(s, l);
         out.insert(r.name.into(), v);
     }
     Ok(Value::Object(out))
+}
+
+/// The request on the `--compare-isa` backend (`c`) beside the shipped one (`s`), round by
+/// round: wall time, and the decode rate (tokens over decode time, since the two backends'
+/// candidates may differ in length) with their ratios (medians of each round's).
+fn compare_report(backend: &str, s: &[Sample], c: &[Sample]) -> Value {
+    let rate = |x: &Sample| x.stats.tokens as f64 / x.decode_s().max(1e-9);
+    let med = |xs: &[Sample], f: &dyn Fn(&Sample) -> f64| median(xs.iter().map(f).collect());
+    json!({
+        "backend": backend,
+        "tokens": c[0].stats.tokens,
+        "wall_ms": round2(med(c, &|x| x.wall_s) * 1e3),
+        "decode_tokens_per_s": round2(med(c, &rate)),
+        "wall_speedup": round2(median(s.iter().zip(c).map(|(a, b)| b.wall_s / a.wall_s).collect())),
+        "addition_speedup": round2(median(
+            s.iter().zip(c).map(|(a, b)| b.addition_s / a.addition_s).collect()
+        )),
+        "decode_rate_speedup": round2(median(
+            s.iter().zip(c).map(|(a, b)| rate(a) / rate(b)).collect()
+        )),
+    })
 }
 
 /// The request with `--sources both` (`l`) beside the shipped one (`s`), round by round: its
