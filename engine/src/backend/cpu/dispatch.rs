@@ -221,3 +221,27 @@ macro_rules! isa_entry {
     };
 }
 pub(crate) use isa_entry;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_available_isa_is_found_by_its_name_and_others_are_refused() {
+        for isa in Isa::available() {
+            assert_eq!(Isa::by_name(isa.name()).map(Isa::name), Ok(isa.name()));
+        }
+        assert!(matches!(
+            Isa::by_name("avx9000"),
+            Err(IsaError::Unknown { .. })
+        ));
+        for name in ISA_NAMES {
+            if !Isa::available().iter().any(|i| i.name() == name) {
+                let e = Isa::by_name(name).map(Isa::name).unwrap_err();
+                assert!(matches!(e, IsaError::Unsupported { .. }), "{name}: {e}");
+                assert!(e.to_string().contains("scalar"), "{e}");
+            }
+        }
+        assert_eq!(Isa::best().name(), Isa::available()[0].name());
+    }
+}
