@@ -847,9 +847,17 @@ fn deadlines_admission_and_drain_on_sigterm() {
     };
     rt.block_on(async {
         // A deadline shorter than the work: DEADLINE_EXCEEDED, and the addition service
-        // drops the sequences of the abandoned call.
+        // drops the sequences of the abandoned call. The work is eight candidates with no
+        // face budget to end them early (several times the deadline's worth of decoding even
+        // on the fastest CPU path), so the deadline falls while they decode.
         let mut c = orchestrator(&url).await.unwrap();
-        let mut r = tonic::Request::new(req.clone());
+        let mut long = req.clone();
+        long.sampling = Some(pb::Sampling {
+            seed: 0,
+            candidates: Some(8),
+            ..Default::default()
+        });
+        let mut r = tonic::Request::new(long);
         r.set_timeout(Duration::from_millis(400));
         let s = c.generate(r).await.unwrap_err();
         assert_eq!(s.code(), Code::DeadlineExceeded, "{s:?}");
