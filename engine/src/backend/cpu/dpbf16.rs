@@ -23,8 +23,8 @@
 use std::arch::x86_64::*;
 use std::cell::RefCell;
 
-use super::gemm::{Act, PanelTask};
-use super::simd::{Avx512, Simd, LANES};
+use super::gemm::{finish_chunk, PanelTask};
+use super::simd::{Avx512, LANES};
 
 /// AVX-512 F/BW/DQ/VL + FMA + AVX512_BF16; a value proves the CPU has them.
 #[derive(Debug, Clone, Copy)]
@@ -252,24 +252,11 @@ unsafe fn block<const MR: usize, const NP: usize>(
             if valid == 0 {
                 continue;
             }
-            let mut v: <Avx512 as Simd>::V = v;
-            if let Some(b) = task.bias {
-                // SAFETY: c0 + valid <= n <= bias length (checked in `run`).
-                let bv = unsafe { s.load_partial(b.as_ptr().add(c0), valid) };
-                v = s.add(v, bv);
-            }
-            if task.act == Act::Gelu {
-                v = s.gelu(v);
-            }
-            // SAFETY: row + r < m and c0 + valid <= n, inside out (m * n values); this task
-            // owns the columns of panels p0..p1.
+            // SAFETY: row + r < m and c0 + valid <= n, inside out (m * n values) and the bias
+            // (checked in `run`); this task owns the columns of panels p0..p1.
             unsafe {
                 let o = task.out.add((row + r) * n + c0);
-                if valid == LANES {
-                    s.store(o, v);
-                } else {
-                    s.store_partial(o, v, valid);
-                }
+                finish_chunk(s, v, task.bias, task.act, c0, valid, o);
             }
         }
     }

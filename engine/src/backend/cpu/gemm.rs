@@ -461,25 +461,47 @@ fn block<S: Simd, E: Elem, const MR: usize, const NP: usize>(
             if valid == 0 {
                 continue;
             }
-            let mut v = v;
-            if let Some(b) = a.bias {
-                // SAFETY: c0 + valid <= n <= bias length (checked by `gemm`).
-                let bv = unsafe { s.load_partial(b.as_ptr().add(c0), valid) };
-                v = s.add(v, bv);
-            }
-            if a.act == Act::Gelu {
-                v = s.gelu(v);
-            }
-            // SAFETY: row + r < m and c0 + valid <= n, inside out (m * n values); this
-            // task owns columns of panels p0..p1, so no other thread writes here.
+            // SAFETY: row + r < m and c0 + valid <= n, inside out (m * n values) and the
+            // bias (checked by `gemm`); this task owns columns of panels p0..p1, so no other
+            // thread writes here.
             unsafe {
                 let o = t.out.0.add((row + r) * n + c0);
-                if valid == NR {
-                    s.store(o, v);
-                } else {
-                    s.store_partial(o, v, valid);
-                }
+                finish_chunk(s, v, a.bias, a.act, c0, valid, o);
             }
+        }
+    }
+}
+
+/// The epilogue of one 32-column output chunk starting at column `c0`, shared by every GEMM
+/// kernel: bias, activation, then the store of its `valid` columns to `out`.
+///
+/// # Safety
+/// `out` is writable for `valid` values that no other thread writes, and `bias`, if any,
+/// holds at least `c0 + valid` values.
+#[inline(always)]
+pub(super) unsafe fn finish_chunk<S: Simd>(
+    s: S,
+    mut v: S::V,
+    bias: Option<&[f32]>,
+    act: Act,
+    c0: usize,
+    valid: usize,
+    out: *mut f32,
+) {
+    if let Some(b) = bias {
+        // SAFETY: the caller guarantees c0 + valid bias values.
+        let bv = unsafe { s.load_partial(b.as_ptr().add(c0), valid) };
+        v = s.add(v, bv);
+    }
+    if act == Act::Gelu {
+        v = s.gelu(v);
+    }
+    // SAFETY: the caller guarantees `valid` writable values at `out`.
+    unsafe {
+        if valid == NR {
+            s.store(out, v);
+        } else {
+            s.store_partial(out, v, valid);
         }
     }
 }
